@@ -1,0 +1,43 @@
+"""Exceptions and the process exit codes they map to.
+
+Exit codes (documented in ``docs/cli.md``):
+
+====  ==========================================================
+0     success
+1     bad input: unreadable/unsupported mesh or texture, or a mesh
+      hlle-uv refuses (closed, non-manifold, several components...)
+2     bad usage: unknown option, invalid option value
+3     a quality gate was exceeded (output is still written)
+4     internal failure: a numerical solver did not converge
+====  ==========================================================
+"""
+
+EXIT_OK = 0
+EXIT_INPUT = 1
+EXIT_USAGE = 2
+EXIT_GATE = 3
+EXIT_SOLVER = 4
+
+
+class HlleUvError(Exception):
+    """Base class of every error hlle-uv reports to the user."""
+
+    exit_code = EXIT_INPUT
+
+
+class InputError(HlleUvError):
+    """The mesh or texture cannot be used (unreadable, or refused)."""
+
+    exit_code = EXIT_INPUT
+
+
+class UsageError(HlleUvError):
+    """An option value is invalid."""
+
+    exit_code = EXIT_USAGE
+
+
+class SolverError(HlleUvError):
+    """A numerical stage failed; the message says which and why."""
+
+    exit_code = EXIT_SOLVER

@@ -1,0 +1,23 @@
+"""Every numerical tolerance of hlle-uv, in one place."""
+
+#: Triangles whose 3D area is below this fraction of the mean area are
+#: treated as zero-area and removed at load time.
+ZERO_AREA_RELATIVE = 1e-14
+
+#: A UV triangle whose signed area is within this fraction of the mean UV
+#: area of zero counts as degenerate in the metrics.
+DEGENERATE_UV_RELATIVE = 1e-12
+
+#: Minimum number of points in a Hessian neighbourhood.  The quadratic fit
+#: has 6 monomials; one more point makes it over-determined.
+MIN_NEIGHBOURHOOD = 7
+
+#: Relative shift used for the shift-invert eigensolve of H (H is PSD and
+#: singular, so the shift sits just below zero).
+EIGEN_SHIFT_RELATIVE = 1e-9
+
+#: Convergence tolerance handed to the sparse eigensolver.
+EIGEN_TOL = 1e-10
+
+#: Default margin (fraction of the unit square) left around the layout.
+DEFAULT_MARGIN = 0.02

@@ -1,0 +1,36 @@
+"""Shared fixtures: where the reference meshes live, and skipping without them."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _shared_meshes() -> Path:
+    env = os.environ.get("HLLE_UV_SHARED_MESHES")
+    if env:
+        return Path(env)
+    return REPO.parent / "shared" / "meshes"
+
+
+SHARED_MESHES = _shared_meshes()
+
+
+@pytest.fixture(scope="session")
+def shared_meshes() -> Path:
+    """The ``../shared/meshes`` folder; the test is skipped where it is absent."""
+    if not SHARED_MESHES.is_dir():
+        pytest.skip(f"reference meshes not found at {SHARED_MESHES}")
+    return SHARED_MESHES
+
+
+def shared_mesh_files(kind: str):
+    """Reference meshes of one kind (``open``, ``closed``, ``messy``), sorted."""
+    folder = SHARED_MESHES / kind
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.iterdir() if p.suffix.lower() in {".obj", ".off", ".ply", ".stl", ".glb"})
