@@ -21,3 +21,8 @@ EIGEN_TOL = 1e-10
 
 #: Default margin (fraction of the unit square) left around the layout.
 DEFAULT_MARGIN = 0.02
+
+#: Neighbourhoods whose quadratic design matrix has a singular-value ratio
+#: below this are grown by a ring: nearly collinear point sets (boundary
+#: slivers) would otherwise amplify noise into the Hessian estimate.
+MIN_FIT_CONDITIONING = 0.003

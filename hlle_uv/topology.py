@@ -185,3 +185,155 @@ def face_normals(vertices, faces):
 def face_areas(vertices, faces):
     """Area of each triangle, shape (m,)."""
     return 0.5 * np.linalg.norm(face_normals(vertices, faces), axis=1)
+
+
+def unique_edges(faces):
+    """Same result as :func:`edge_counts`, via a 1-D integer key.
+
+    ``np.unique(axis=0)`` sorts rows as structured records, which is several
+    times slower than sorting one int64 key per half-edge.
+    """
+    half = directed_edges(faces)
+    key = np.sort(half, axis=1)
+    base = np.int64(key.max() + 1) if len(key) else np.int64(1)
+    flat, inverse, counts = np.unique(
+        key[:, 0] * base + key[:, 1], return_inverse=True, return_counts=True
+    )
+    edges = np.stack([flat // base, flat % base], axis=1)
+    return edges, counts, inverse.reshape(-1)
+
+
+def nonmanifold_vertices(faces, n_vertices):
+    """Vertices whose incident faces do not form one edge-connected fan.
+
+    A bowtie vertex (two fans touching at a point) is flagged, including a
+    boundary vertex shared by two boundary fans.  Assumes every edge has at
+    most two faces (check non-manifold edges first).
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    n_vertices : int
+
+    Returns
+    -------
+    (k,) int64
+        Indices of the non-manifold vertices, sorted.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    m = len(faces)
+    if m == 0:
+        return np.zeros(0, dtype=np.int64)
+    _, counts, inverse = unique_edges(faces)
+    # Corner ids f*3 + k; half-edge j*m + f starts at corner (f, j) and ends
+    # at corner (f, (j+1) % 3) -- the layout of directed_edges.
+    h = np.arange(3 * m)
+    f_of, j_of = h % m, h // m
+    start = f_of * 3 + j_of
+    end = f_of * 3 + (j_of + 1) % 3
+    interior = np.flatnonzero(counts[inverse] == 2)
+    order = interior[np.argsort(inverse[interior], kind="stable")]
+    h1, h2 = order[0::2], order[1::2]
+    corner_vertex = faces.reshape(-1)
+    # The two half-edges of an edge share both end vertices; link the
+    # corners that sit on the same vertex, whichever the orientation.
+    a = np.concatenate([start[h1], start[h1], end[h1], end[h1]])
+    b = np.concatenate([start[h2], end[h2], start[h2], end[h2]])
+    keep = corner_vertex[a] == corner_vertex[b]
+    a, b = a[keep], b[keep]
+    graph = sp.coo_matrix(
+        (np.ones(len(a), dtype=np.int8), (a, b)), shape=(3 * m, 3 * m)
+    )
+    _, labels = csgraph.connected_components(graph, directed=False)
+    fans = np.unique(corner_vertex * np.int64(3 * m) + labels)
+    fans_per_vertex = np.bincount(fans // (3 * m), minlength=n_vertices)
+    return np.flatnonzero(fans_per_vertex > 1).astype(np.int64)
+
+
+def orientation_flips(faces, *, weights=None):
+    """Faces to flip for a consistent orientation, or None if impossible.
+
+    Propagates orientation over the face-adjacency graph (faces sharing an
+    edge) with a breadth-first tree, then resolves each face's parity
+    relative to its root by pointer jumping: O(log depth) numpy steps.  In
+    every edge-connected patch the orientation carrying the larger total
+    weight (e.g. area) is kept.  Assumes every edge has at most two faces.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    weights : (m,) float, optional
+        Vote of each face for its original orientation (default: 1).
+
+    Returns
+    -------
+    flip : (m,) bool or None
+        Faces whose winding must be reversed; None when the surface is not
+        orientable (a Moebius-like loop of flips).
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    m = len(faces)
+    if m == 0:
+        return np.zeros(0, dtype=bool)
+    weights = np.ones(m) if weights is None else np.asarray(weights, float)
+    half = directed_edges(faces)
+    _, counts, inverse = unique_edges(faces)
+    interior = np.flatnonzero(counts[inverse] == 2)
+    order = interior[np.argsort(inverse[interior], kind="stable")]
+    h1, h2 = order[0::2], order[1::2]
+    f1, f2 = h1 % m, h2 % m
+    # Same direction along the shared edge means the two faces disagree.
+    parity = (half[h1, 0] == half[h2, 0]).astype(np.int8)
+
+    # A virtual root (node m) linked to one face of every patch makes a
+    # single BFS cover all patches.
+    n_patch, patch = csgraph.connected_components(
+        sp.coo_matrix(
+            (np.ones(len(f1), dtype=np.int8), (f1, f2)), shape=(m, m)
+        ),
+        directed=False,
+    )
+    first = np.full(n_patch, m, dtype=np.int64)
+    np.minimum.at(first, patch, np.arange(m))
+    rows = np.concatenate([f1, f2, np.full(n_patch, m), first])
+    cols = np.concatenate([f2, f1, first, np.full(n_patch, m)])
+    # Store parity + 1 so a zero parity is not dropped as a sparse zero.
+    vals = np.concatenate([parity, parity, np.zeros(2 * n_patch, np.int8)]) + 1
+    graph = sp.csr_matrix((vals, (rows, cols)), shape=(m + 1, m + 1))
+    _, pred = csgraph.breadth_first_order(
+        graph, m, directed=False, return_predecessors=True
+    )
+    pred = pred[:m].astype(np.int64)
+    up = np.asarray(graph[np.arange(m), pred]).reshape(-1).astype(np.int8) - 1
+    ptr = np.append(pred, m)
+    acc = np.append(up, np.int8(0))
+    # Pointer jumping: after k rounds acc[f] is the parity of the path from
+    # f up 2**k steps; the root is its own parent, so it converges.
+    while np.any(ptr != m):
+        acc = acc ^ acc[ptr]
+        ptr = ptr[ptr]
+    flip = acc[:m].astype(bool)
+    if np.any((flip[f1] ^ flip[f2]) != parity.astype(bool)):
+        return None
+    flipped_weight = np.bincount(patch, weights=weights * flip, minlength=n_patch)
+    total = np.bincount(patch, weights=weights, minlength=n_patch)
+    invert = flipped_weight > total - flipped_weight
+    return flip ^ invert[patch]
+
+
+def vertex_normals(vertices, faces):
+    """Area-weighted unit vertex normals, shape (n, 3).
+
+    Vertices whose incident normals cancel get an arbitrary unit vector
+    rather than NaN.
+    """
+    fn = face_normals(vertices, faces)
+    n = len(vertices)
+    normals = np.zeros((n, 3))
+    for corner in range(3):
+        np.add.at(normals, faces[:, corner], fn)
+    length = np.linalg.norm(normals, axis=1)
+    bad = length == 0
+    normals[bad] = (0.0, 0.0, 1.0)
+    length[bad] = 1.0
+    return normals / length[:, None]

@@ -1,0 +1,343 @@
+"""The Hessian (HLLE) energy of a sampled surface, and its null space.
+
+Donoho & Grimes (2003) estimate, for every point, a functional that maps
+the values of a function on the point's neighbourhood to the Hessian of
+that function in the neighbourhood's tangent coordinates.  Summing the
+squared estimates over all neighbourhoods gives a sparse positive
+semi-definite matrix ``H``; functions that are affine in isometric
+coordinates of the surface have zero Hessian everywhere, so for a
+developable surface the null space of ``H`` is spanned by the constant and
+the two flat coordinates.
+
+All neighbourhoods of one size are processed together with stacked
+``np.linalg.svd`` and ``np.linalg.qr``; there is no Python loop over points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import tolerances
+from .errors import SolverError
+
+
+@dataclass(frozen=True)
+class Neighbourhoods:
+    """Point neighbourhoods in compressed-row form.
+
+    Attributes
+    ----------
+    indptr : (n + 1,) int64
+    indices : (indptr[-1],) int64
+        ``indices[indptr[i]:indptr[i + 1]]`` are the points of the
+        neighbourhood of point ``i``; point ``i`` itself is among them.
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+
+    @property
+    def sizes(self) -> np.ndarray:
+        return np.diff(self.indptr)
+
+    def __len__(self) -> int:
+        return len(self.indptr) - 1
+
+
+def ring_neighbourhoods(adjacency, *, needs_growth=None,
+                        min_size=tolerances.MIN_NEIGHBOURHOOD, max_rings=4):
+    """Each point plus its 1-ring, grown ring by ring where it is too poor.
+
+    Parameters
+    ----------
+    adjacency : (n, n) sparse matrix
+        Symmetric point adjacency (mesh edges, or the edges of a coarse
+        sample graph).  The diagonal is ignored.
+    needs_growth : callable, optional
+        ``needs_growth(hoods, rows) -> (len(rows),) bool`` says which of the
+        neighbourhoods ``rows`` are still too poor for a stable quadratic fit
+        (see :func:`fit_conditioning`).  Neighbourhoods with fewer than
+        ``min_size`` points always grow: boundary and low-valence points are
+        the usual ones.
+    min_size : int
+    max_rings : int
+        Growth stops after this many rings even if still poor.
+
+    Returns
+    -------
+    Neighbourhoods
+    """
+    n = adjacency.shape[0]
+    step = (sp.csr_matrix(adjacency, dtype=bool) + sp.identity(n, dtype=bool, format="csr")).tocsr()
+    step.sort_indices()
+    hood = step.copy()
+    candidates = np.arange(n)
+    for _ in range(max_rings - 1):
+        current = Neighbourhoods(indptr=hood.indptr.astype(np.int64),
+                                 indices=hood.indices.astype(np.int64))
+        sizes = current.sizes
+        grow = sizes[candidates] < min_size
+        if needs_growth is not None:
+            rest = candidates[~grow]
+            if len(rest):
+                grow[~grow] = needs_growth(current, rest)
+        small = candidates[grow]
+        if len(small) == 0:
+            break
+        # Grow only the rows that need it: sparse row-selection times the
+        # one-ring operator gives the next ring of just those points.
+        grown = (hood[small] @ step).tocsr()
+        grown.sort_indices()
+        sizes = sizes.copy()
+        sizes[small] = np.diff(grown.indptr)
+        indptr = np.concatenate([[0], np.cumsum(sizes)])
+        indices = np.empty(indptr[-1], dtype=np.int64)
+        keep = np.ones(n, dtype=bool)
+        keep[small] = False
+        _scatter_rows(indices, indptr, np.flatnonzero(keep), hood.indptr, hood.indices)
+        _scatter_rows(indices, indptr, small, grown.indptr, grown.indices,
+                      src_rows=np.arange(len(small)))
+        hood = sp.csr_matrix((np.ones(len(indices), dtype=bool), indices, indptr),
+                             shape=(n, n))
+        candidates = small
+    return Neighbourhoods(indptr=hood.indptr.astype(np.int64),
+                          indices=hood.indices.astype(np.int64))
+
+
+def fit_conditioning(points, hoods, rows, *, normals=None):
+    """How well each neighbourhood supports a quadratic fit.
+
+    Returns the ratio of smallest to largest singular value of the
+    scale-free design matrix ``[1, u, v, u², uv, v²]``.  Nearly collinear
+    neighbourhoods (slivers along a boundary, a thin strip of points) give
+    ratios near zero: their Hessian estimate would amplify whatever in the
+    function is not quadratic.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+    hoods : Neighbourhoods
+    rows : (r,) int
+        Which neighbourhoods to rate.
+    normals : (n, 3) float, optional
+
+    Returns
+    -------
+    (r,) float64
+    """
+    out = np.empty(len(rows))
+    sizes = hoods.sizes[rows]
+    for size in np.unique(sizes):
+        sel = np.flatnonzero(sizes == size)
+        centres = rows[sel]
+        idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
+        y = _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
+        sv = np.linalg.svd(y, compute_uv=False)
+        out[sel] = sv[:, -1] / sv[:, 0]
+    return out
+
+
+def _scatter_rows(dst, dst_indptr, dst_rows, src_indptr, src_indices, src_rows=None):
+    """Copy CSR rows ``src_rows`` of a source into rows ``dst_rows`` of dst."""
+    if src_rows is None:
+        src_rows = dst_rows
+    lengths = src_indptr[src_rows + 1] - src_indptr[src_rows]
+    total = int(lengths.sum())
+    if total == 0:
+        return
+    # Flattened position of every copied entry, without a loop over rows.
+    offsets = np.repeat(np.cumsum(lengths) - lengths, lengths)
+    within = np.arange(total) - offsets
+    src_pos = np.repeat(src_indptr[src_rows], lengths) + within
+    dst_pos = np.repeat(dst_indptr[dst_rows], lengths) + within
+    dst[dst_pos] = src_indices[src_pos]
+
+
+def _tangent_coordinates(points, centres, idx, normals):
+    """Scale-free tangent coordinates of stacked neighbourhoods, (g, k, 2).
+
+    Measured from the centre point, in the tangent plane at the centre
+    (``normals`` given) or in the least-squares plane of the neighbourhood.
+    """
+    p = points[idx]  # (g, k, 3)
+    rel = p - points[centres][:, None, :]
+    if normals is None:
+        mean = p.mean(axis=1, keepdims=True)
+        _, _, vt = np.linalg.svd(p - mean, full_matrices=False)
+        frame = vt[:, :2, :]  # (g, 2, 3)
+    else:
+        frame = tangent_frames(normals[centres])
+    t = np.einsum("gkd,gcd->gkc", rel, frame)
+    # Scale-free fit: the Hessian estimate must not depend on mesh units.
+    scale = np.sqrt(np.mean(np.sum(t * t, axis=2), axis=1))
+    scale[scale == 0] = 1.0
+    return t / scale[:, None, None]
+
+
+def _monomials(t, degree):
+    """Fit basis in tangent coordinates ``t`` of shape (g, k, 2)."""
+    u = t[..., 0]
+    v = t[..., 1]
+    cols = [np.ones_like(u), u, v, u * u, u * v, v * v]
+    if degree >= 3:
+        cols += [u * u * u, u * u * v, u * v * v, v * v * v]
+    return np.stack(cols, axis=-1)
+
+
+def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2):
+    """Hessian estimators of a stack of equal-size neighbourhoods.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        All point positions.
+    centres : (g,) int
+        The point each neighbourhood belongs to.
+    idx : (g, k) int
+        Point indices of each neighbourhood.
+    normals : (n, 3) float, optional
+        Unit surface normals at the points.  When given, the tangent plane
+        of a neighbourhood is the one at its centre point.  Without them it
+        is the least-squares plane of the neighbourhood (an SVD, as in
+        Donoho–Grimes); on a curved surface that plane is tilted by
+        O(h / radius) wherever the neighbourhood is lopsided, which leaks the
+        surface's own curvature into the Hessian of the flat coordinates.
+    degree : {2, 3}
+        2 is Donoho–Grimes: Gram–Schmidt of ``[1, u, v, u², uv, v²]`` and the
+        last three orthonormal columns.  3 fits cubic terms too, so the
+        quadratic coefficients estimate the Hessian at the centre point
+        without the bias that surface curvature puts into the tangent
+        projection (needs ``k >= 10``).
+
+    Returns
+    -------
+    (g, 3, k) float64
+        Row ``r`` of block ``j`` maps the values on ``idx[j]`` to one
+        component of the Hessian.  Every block annihilates constants and
+        functions affine in the tangent coordinates.
+    """
+    t = _tangent_coordinates(points, centres, idx, normals)
+    y = _monomials(t, degree)
+    q, r = np.linalg.qr(y)
+    if degree == 2:
+        # Donoho–Grimes: the orthonormal quadratic directions.
+        return np.swapaxes(q[:, :, 3:6], 1, 2)
+    # Least-squares quadratic coefficients: rows 3..5 of R^-1 Q^T.
+    coef = np.linalg.solve(r, np.swapaxes(q, 1, 2))[:, 3:6, :]
+    # Frobenius weights of the Hessian (f_uu = 2c_uu, f_uv = c_uv, f_vv = 2c_vv),
+    # normalised so each neighbourhood carries comparable weight.
+    coef = coef * np.array([2.0, np.sqrt(2.0), 2.0])[None, :, None]
+    norm = np.sqrt(np.sum(coef * coef, axis=(1, 2)))
+    norm[norm == 0] = 1.0
+    return coef / norm[:, None, None] * np.sqrt(3.0)
+
+
+def tangent_frames(normals):
+    """Two unit tangent vectors per normal, shape (g, 2, 3).
+
+    The Hessian norm is invariant under rotations of the tangent basis, so
+    any orthonormal pair will do; this one is smooth in the normal except
+    near a fixed axis, and deterministic.
+    """
+    nrm = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    helper = np.zeros_like(nrm)
+    least = np.argmin(np.abs(nrm), axis=1)
+    helper[np.arange(len(nrm)), least] = 1.0
+    e1 = np.cross(nrm, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(nrm, e1)
+    return np.stack([e1, e2], axis=1)
+
+
+def hessian_energy(points, hoods, *, normals=None, degree=2):
+    """Assemble the global sparse Hessian energy matrix.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+    hoods : Neighbourhoods
+    normals : (n, 3) float, optional
+        See :func:`local_hessian_estimators`.
+    degree : {2, 3}
+        See :func:`local_hessian_estimators`.  Neighbourhoods too small for
+        a cubic fit fall back to the quadratic one.
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csr_matrix
+        Symmetric positive semi-definite; ``f @ H @ f`` is the summed squared
+        Hessian estimate of the function ``f``.
+    """
+    n = len(points)
+    sizes = hoods.sizes
+    rows, cols, vals = [], [], []
+    for size in np.unique(sizes):
+        centres = np.flatnonzero(sizes == size)
+        idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
+        deg = degree if size >= 10 + 2 else 2
+        est = local_hessian_estimators(points, centres, idx, normals=normals, degree=deg)
+        block = np.einsum("gri,grj->gij", est, est)
+        rows.append(np.repeat(idx, size, axis=1).ravel())
+        cols.append(np.tile(idx, (1, size)).ravel())
+        vals.append(block.ravel())
+    h = sp.coo_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(n, n),
+    ).tocsr()
+    h.sum_duplicates()
+    # Symmetrize exactly so the eigensolver sees a symmetric matrix.
+    return ((h + h.T) * 0.5).tocsr()
+
+
+def flat_coordinates(h, *, seed=0):
+    """The two non-constant null vectors of ``H``.
+
+    The three eigenvectors of smallest eigenvalue are computed with a
+    shift-invert Lanczos solve; the constant is then projected out, and the
+    2-D subspace that remains is returned.
+
+    Parameters
+    ----------
+    h : (n, n) sparse symmetric PSD matrix
+    seed : int
+        Seeds the solver's start vector (ARPACK's default is random, which
+        would make two identical runs differ in the last digits).
+
+    Returns
+    -------
+    coords : (n, 2) float64
+        Orthonormal, zero-mean columns spanning the embedding.  Their sign
+        and rotation are arbitrary; later stages fix the linear map.
+    eigenvalues : (3,) float64
+    """
+    n = h.shape[0]
+    if n < 4:
+        raise SolverError("too few points for an HLLE embedding (need at least 4)")
+    scale = float(abs(h).sum()) / n
+    shift = -tolerances.EIGEN_SHIFT_RELATIVE * max(scale, 1e-300)
+    v0 = np.random.default_rng(seed).uniform(0.5, 1.5, n)
+    try:
+        if n <= 600:
+            evals, evecs = np.linalg.eigh(h.toarray())
+            evals, evecs = evals[:3], evecs[:, :3]
+        else:
+            evals, evecs = spla.eigsh(
+                h, k=3, sigma=shift, which="LM", v0=v0, tol=tolerances.EIGEN_TOL,
+            )
+    except (RuntimeError, spla.ArpackError, spla.ArpackNoConvergence) as exc:
+        raise SolverError(f"HLLE eigensolve failed: {exc}") from exc
+    order = np.argsort(evals)
+    evals, evecs = evals[order], evecs[:, order]
+    centred = evecs - evecs.mean(axis=0, keepdims=True)
+    # Of the three smallest eigenvectors, the constant is gone after
+    # centring; the dominant 2-D part of what is left is the embedding.
+    u, s, _ = np.linalg.svd(centred, full_matrices=False)
+    coords = u[:, :2]
+    # Deterministic signs: the entry of largest magnitude is positive.
+    pivot = np.argmax(np.abs(coords), axis=0)
+    coords = coords * np.sign(coords[pivot, [0, 1]])
+    return coords, evals

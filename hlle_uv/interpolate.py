@@ -1,0 +1,54 @@
+"""Extend the UVs of a vertex sample to every vertex of the mesh.
+
+The extension minimizes the full-resolution Hessian energy with the sample
+held fixed.  Functions affine in the flat coordinates of a developable
+surface have zero Hessian energy, so when the sample's UVs are an exact
+flattening, so is the extension: free boundary included, with no boundary
+condition other than the sample itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import SolverError
+
+
+def hessian_extension(h, fixed, fixed_uv):
+    """Minimize ``tr(Uᵀ H U)`` over the free vertices, the fixed ones held.
+
+    Parameters
+    ----------
+    h : (n, n) sparse symmetric PSD
+        Full-resolution Hessian energy (:func:`hlle_uv.hessian.hessian_energy`).
+    fixed : (s,) int
+        Vertices whose UVs are known.
+    fixed_uv : (s, 2) float
+
+    Returns
+    -------
+    (n, 2) float64
+    """
+    n = h.shape[0]
+    uv = np.zeros((n, 2))
+    uv[fixed] = fixed_uv
+    free = np.ones(n, dtype=bool)
+    free[fixed] = False
+    if not free.any():
+        return uv
+    h = sp.csr_matrix(h)
+    h_ff = h[free][:, free].tocsc()
+    rhs = -(h[free][:, ~free] @ fixed_uv)
+    try:
+        # H_ff is symmetric positive definite once the sample pins the
+        # affine null space; SuperLU with a symmetric ordering keeps the
+        # fill of this 2-ring stencil moderate.
+        lu = spla.splu(h_ff, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        uv[free] = lu.solve(rhs)
+    except RuntimeError as exc:
+        raise SolverError(f"UV interpolation failed: {exc}") from exc
+    if not np.all(np.isfinite(uv)):
+        raise SolverError("UV interpolation produced non-finite values")
+    return uv

@@ -1,0 +1,211 @@
+"""The stages of hlle-uv, in order, behind one function: :func:`unwrap`.
+
+1. check     refuse what cannot be flattened, repair what can
+2. sample    a well-spread vertex subset with geodesic neighbourhoods
+3. hlle      Hessian energy of the sample and its null space
+4. extend    the sample's UVs carried to every vertex by the full Hessian
+5. normalize metric-correct linear map, orientation, box, unit square
+6. metrics   distortion of the final map
+
+Each stage takes and returns small explicit data (arrays and frozen
+records); timings per stage go into the result.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import __version__, checks, hessian, interpolate, metrics, normalize, sampling, tolerances, topology
+from .errors import UsageError
+from .mesh import Mesh
+
+log = logging.getLogger("hlle_uv")
+
+#: Meshes up to this many vertices are flattened at full resolution by
+#: default; larger ones through a sample of DEFAULT_SAMPLES vertices.
+FULL_RESOLUTION_LIMIT = 12_000
+DEFAULT_SAMPLES = 4_000
+
+
+@dataclass(frozen=True)
+class UnwrapResult:
+    """What :func:`unwrap` returns.
+
+    Attributes
+    ----------
+    mesh : Mesh
+        The mesh that was flattened, after cleaning and repair (vertex
+        indices refer to it; ``mesh.repairs`` says what changed).
+    uv : (n, 2) float64
+        One texture coordinate per vertex of ``mesh``, inside the unit
+        square, counter-clockwise where the faces are.
+    metrics : dict
+        Distortion metrics and run facts (see ``docs/metrics.md``).
+    samples : (s,) int64
+        The vertices HLLE ran on.
+    eigenvalues : (3,) float64
+        The three smallest eigenvalues of the sample's Hessian energy.
+    """
+
+    mesh: Mesh
+    uv: np.ndarray
+    metrics: dict
+    samples: np.ndarray
+    eigenvalues: np.ndarray = field(repr=False)
+
+
+def resolve_samples(samples, n_vertices):
+    """The sample size for a ``samples`` option value.
+
+    Parameters
+    ----------
+    samples : int, "all" or "auto"
+    n_vertices : int
+
+    Returns
+    -------
+    int
+    """
+    if samples in (None, "auto"):
+        return n_vertices if n_vertices <= FULL_RESOLUTION_LIMIT else DEFAULT_SAMPLES
+    if samples == "all":
+        return n_vertices
+    try:
+        count = int(samples)
+    except (TypeError, ValueError):
+        raise UsageError(f"samples must be a whole number, 'all' or 'auto', not {samples!r}") from None
+    if count < 50:
+        raise UsageError(f"samples must be at least 50, not {count}")
+    return min(count, n_vertices)
+
+
+class _Stages:
+    """Stage timer that also reports progress."""
+
+    def __init__(self, progress):
+        self.seconds = {}
+        self._progress = progress
+
+    def run(self, name, fn, *args, **kwargs):
+        if self._progress is not None:
+            self._progress(name, 0.0)
+        start = time.perf_counter()
+        out = fn(*args, **kwargs)
+        self.seconds[name] = round(time.perf_counter() - start, 4)
+        log.debug("%s: %.3f s", name, self.seconds[name])
+        if self._progress is not None:
+            self._progress(name, 1.0)
+        return out
+
+
+def _hessian_of(points, adjacency, normals):
+    """Hessian energy with neighbourhoods grown where a fit is unstable."""
+
+    def poor(hoods, rows):
+        return hessian.fit_conditioning(points, hoods, rows, normals=normals) < tolerances.MIN_FIT_CONDITIONING
+
+    hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor)
+    return hessian.hessian_energy(points, hoods, normals=normals), hoods
+
+
+def _flatten_sample(mesh, sample, normals, seed):
+    if sample.n_samples == mesh.n_vertices:
+        adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
+        h, hoods = _hessian_of(mesh.vertices, adjacency, normals)
+    else:
+        points = mesh.vertices[sample.vertices]
+        h, hoods = _hessian_of(points, sample.adjacency,
+                               sampling.cell_normals(mesh.vertices, mesh.faces, sample))
+    coords, evals = hessian.flat_coordinates(h, seed=seed)
+    return coords, evals, h, hoods
+
+
+def _layout(mesh, coords, *, margin):
+    """Metric-correct linear map, orientation, best box, unit square."""
+    edges, _, _ = topology.edge_counts(mesh.faces)
+    linear = normalize.isometric_linear_fit(coords, mesh.vertices, edges, mesh.faces)
+    uv = coords @ linear
+    areas = topology.face_areas(mesh.vertices, mesh.faces)
+    uv = normalize.orient_counter_clockwise(uv, mesh.faces, areas)
+    uv = uv @ normalize.min_area_rectangle_rotation(uv)
+    uv, scale = normalize.fit_unit_square(uv, margin=margin)
+    return uv, scale
+
+
+def unwrap(vertices, faces, *, samples="auto", margin=tolerances.DEFAULT_MARGIN,
+           seed=0, name="mesh", repairs=(), progress=None):
+    """Flatten an open triangle mesh into the unit texture square.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    samples : int, "all" or "auto"
+        How many vertices HLLE runs on; the others are interpolated.
+        ``"auto"`` uses every vertex up to ``FULL_RESOLUTION_LIMIT``.
+    margin : float
+        Free border of the unit square on each side, in ``[0, 0.5)``.
+    seed : int
+        Seeds the eigensolver's start vector; results are deterministic
+        for a given seed.
+    name : str
+        Used in messages and metrics.
+    repairs : sequence of str
+        Notes from loading, carried into the result.
+    progress : callable, optional
+        ``progress(stage, fraction)`` is called as stages start and end.
+
+    Returns
+    -------
+    UnwrapResult
+
+    Raises
+    ------
+    InputError
+        The mesh is refused (closed, non-manifold, several components...).
+    UsageError
+        An option is out of range.
+    SolverError
+        A numerical stage failed.
+    """
+    if not (0.0 <= float(margin) < 0.5):
+        raise UsageError(f"margin must be in [0, 0.5), not {margin}")
+    start = time.perf_counter()
+    stages = _Stages(progress)
+    mesh = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))
+    mesh = stages.run("check", checks.check_open_surface, mesh)
+    n_samples = resolve_samples(samples, mesh.n_vertices)
+
+    normals = topology.vertex_normals(mesh.vertices, mesh.faces)
+    sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
+                        n_samples=n_samples)
+    coords, evals, h, _ = stages.run("hlle", _flatten_sample, mesh, sample, normals, seed)
+    if sample.n_samples < mesh.n_vertices:
+        def extend():
+            adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
+            h_full, _ = _hessian_of(mesh.vertices, adjacency, normals)
+            return interpolate.hessian_extension(h_full, sample.vertices, coords)
+        coords = stages.run("extend", extend)
+    uv, scale = stages.run("normalize", _layout, mesh, coords, margin=margin)
+    loops = topology.boundary_loops(mesh.faces)
+    measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
+                          boundary_loops=loops)
+    measured.update(
+        name=name,
+        version=__version__,
+        n_samples=int(sample.n_samples),
+        boundary_loops=len(loops),
+        seams=0,
+        charts=1,
+        uv_scale=float(scale),
+        eigenvalues=[float(e) for e in evals],
+        repairs=list(mesh.repairs),
+        options={"samples": samples, "margin": float(margin), "seed": int(seed)},
+        seconds=dict(stages.seconds, total=round(time.perf_counter() - start, 4)),
+    )
+    return UnwrapResult(mesh=mesh, uv=uv, metrics=measured,
+                        samples=sample.vertices, eigenvalues=evals)

@@ -1,0 +1,158 @@
+"""A well-spread vertex sample with neighbourhoods that follow the surface.
+
+Euclidean nearest neighbours jump between the layers of a swiss roll, so
+the sample's neighbourhoods come from geodesic (edge-graph) Voronoi cells:
+two samples are neighbours when their cells touch across a mesh edge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+from . import topology
+
+
+@dataclass(frozen=True)
+class Sample:
+    """Sample vertices and their geodesic Voronoi cells.
+
+    Attributes
+    ----------
+    vertices : (s,) int64
+        Indices of the sample vertices in the full mesh, sorted.
+    cell : (n,) int64
+        For every mesh vertex, the position in ``vertices`` of its nearest
+        sample along the surface.
+    distance : (n,) float64
+        That geodesic (edge-graph) distance.
+    adjacency : (s, s) scipy.sparse.csr_matrix of bool
+        Samples whose cells share a mesh edge.
+    """
+
+    vertices: np.ndarray
+    cell: np.ndarray
+    distance: np.ndarray
+    adjacency: sp.csr_matrix
+
+    @property
+    def n_samples(self) -> int:
+        return int(len(self.vertices))
+
+
+def _voxel_representatives(points, candidates, spacing):
+    """One candidate per occupied voxel: the one nearest the voxel centre."""
+    p = points[candidates]
+    cells = np.floor(p / spacing).astype(np.int64)
+    offset = p / spacing - cells - 0.5
+    closeness = np.sum(offset * offset, axis=1)
+    # Sort by voxel, then by closeness; the first of each voxel wins.
+    order = np.lexsort((closeness, cells[:, 2], cells[:, 1], cells[:, 0]))
+    c = cells[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = np.any(c[1:] != c[:-1], axis=1)
+    return candidates[order[first]]
+
+
+def geodesic_sample(vertices, faces, *, n_samples, graph=None, max_rounds=8):
+    """Pick about ``n_samples`` well-spread vertices and their Voronoi cells.
+
+    The spacing is chosen so that voxel clustering yields the requested
+    count; every vertex farther than that spacing (along the surface) from
+    all samples gets a sample of its own in a further round, so layers that
+    share a voxel (a tightly rolled sheet) are still covered.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    n_samples : int
+        Requested sample size; the result is within a few percent of it.
+    graph : (n, n) sparse, optional
+        Edge-length graph (:func:`hlle_uv.topology.edge_length_graph`).
+
+    Returns
+    -------
+    Sample
+    """
+    n = len(vertices)
+    if graph is None:
+        graph = topology.edge_length_graph(vertices, faces)
+    if n_samples >= n:
+        samples = np.arange(n)
+        cell = np.arange(n)
+        return Sample(samples, cell, np.zeros(n), _cell_adjacency(faces, cell, n))
+    everything = np.arange(n)
+    lo = vertices.min(axis=0)
+    pts = vertices - lo
+    area = float(topology.face_areas(vertices, faces).sum())
+    spacing = np.sqrt(area / n_samples)
+    # Voxel counts fall as spacing grows; a few bisection steps on the log
+    # of the spacing hit the requested count closely.
+    lo_s, hi_s = spacing / 4, spacing * 4
+    for _ in range(24):
+        mid = np.sqrt(lo_s * hi_s)
+        count = len(_voxel_representatives(pts, everything, mid))
+        if count > n_samples:
+            lo_s = mid
+        else:
+            hi_s = mid
+        if abs(count - n_samples) <= max(1, n_samples // 100):
+            break
+    spacing = np.sqrt(lo_s * hi_s)
+    samples = np.sort(_voxel_representatives(pts, everything, spacing))
+    for _ in range(max_rounds):
+        dist, _, source = csgraph.dijkstra(
+            graph, directed=False, indices=samples, min_only=True,
+            return_predecessors=True,
+        )
+        uncovered = np.flatnonzero(dist > spacing)
+        if len(uncovered) == 0:
+            break
+        extra = _voxel_representatives(pts, uncovered, spacing)
+        samples = np.union1d(samples, extra)
+    else:
+        dist, _, source = csgraph.dijkstra(
+            graph, directed=False, indices=samples, min_only=True,
+            return_predecessors=True,
+        )
+    position = np.full(n, -1, dtype=np.int64)
+    position[samples] = np.arange(len(samples))
+    cell = position[source]
+    return Sample(samples.astype(np.int64), cell, dist,
+                  _cell_adjacency(faces, cell, len(samples)))
+
+
+def _cell_adjacency(faces, cell, n_cells):
+    """Cells that share a mesh edge, as a symmetric boolean matrix."""
+    half = topology.directed_edges(faces)
+    a, b = cell[half[:, 0]], cell[half[:, 1]]
+    cross = a != b
+    adj = sp.coo_matrix(
+        (np.ones(int(cross.sum()) * 2, dtype=bool),
+         (np.concatenate([a[cross], b[cross]]), np.concatenate([b[cross], a[cross]]))),
+        shape=(n_cells, n_cells),
+    ).tocsr()
+    adj.sum_duplicates()
+    return adj
+
+
+def cell_normals(vertices, faces, sample):
+    """Area-weighted normal of each sample's Voronoi cell, shape (s, 3).
+
+    A cell's normal averages over many faces, so it is a steadier tangent
+    plane for the coarse neighbourhood than the sample vertex's own normal.
+    """
+    fn = topology.face_normals(vertices, faces)
+    # Each face votes for the cell of its first corner: cells are many
+    # faces wide, so the choice of corner does not matter.
+    normals = np.zeros((sample.n_samples, 3))
+    np.add.at(normals, sample.cell[faces[:, 0]], fn)
+    length = np.linalg.norm(normals, axis=1)
+    bad = length == 0
+    normals[bad] = topology.vertex_normals(vertices, faces)[sample.vertices[bad]]
+    length[bad] = 1.0
+    return normals / length[:, None]
