@@ -157,7 +157,7 @@ def _scatter_rows(dst, dst_indptr, dst_rows, src_indptr, src_indices, src_rows=N
     dst[dst_pos] = src_indices[src_pos]
 
 
-def _tangent_coordinates(points, centres, idx, normals):
+def _tangent_coordinates(points, centres, idx, normals, unbend=False):
     """Scale-free tangent coordinates of stacked neighbourhoods, (g, k, 2).
 
     Measured from the centre point, in the tangent plane at the centre
@@ -169,13 +169,52 @@ def _tangent_coordinates(points, centres, idx, normals):
         mean = p.mean(axis=1, keepdims=True)
         _, _, vt = np.linalg.svd(p - mean, full_matrices=False)
         frame = vt[:, :2, :]  # (g, 2, 3)
+        t = np.einsum("gkd,gcd->gkc", rel, frame)
     else:
         frame = tangent_frames(normals[centres])
-    t = np.einsum("gkd,gcd->gkc", rel, frame)
+        t = np.einsum("gkd,gcd->gkc", rel, frame)
+        if unbend:
+            t = _unbend(t, np.einsum("gkd,gd->gk", rel, normals[centres]))
     # Scale-free fit: the Hessian estimate must not depend on mesh units.
     scale = np.sqrt(np.mean(np.sum(t * t, axis=2), axis=1))
     scale[scale == 0] = 1.0
     return t / scale[:, None, None]
+
+
+def _unbend(t, height):
+    """Stretch tangent projections to arc length along the normal section.
+
+    A neighbour at chord ``c`` and height ``z`` above the tangent plane
+    lies on the circle of curvature ``κ = 2z / c²`` through the centre,
+    tangent to the plane; its arc length from the centre along that circle
+    is ``2 asin(κc / 2) / κ``.  Placing the neighbour at that distance (in
+    the projected direction) approximates geodesic polar coordinates, in
+    which the flat coordinates of a developable surface are affine.  Plain
+    projection shortens distances by ``O(κ² c³)``, and the quadratic fit
+    reads that shortening as Hessian.
+
+    Parameters
+    ----------
+    t : (g, k, 2) float
+        Tangent-plane projections.
+    height : (g, k) float
+        Signed normal offsets.
+
+    Returns
+    -------
+    (g, k, 2) float64
+    """
+    proj = np.sqrt(np.sum(t * t, axis=2))
+    chord2 = proj * proj + height * height
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half_angle_sine = np.abs(height) / np.sqrt(chord2)  # sin of half the arc angle
+        arc = np.sqrt(chord2) * np.where(
+            half_angle_sine > 1e-8,
+            np.arcsin(np.clip(half_angle_sine, 0.0, 1.0)) / half_angle_sine,
+            1.0 + half_angle_sine * half_angle_sine / 6.0,
+        )
+        factor = np.where(proj > 0, arc / proj, 1.0)
+    return t * factor[..., None]
 
 
 def _monomials(t, degree):
@@ -188,7 +227,7 @@ def _monomials(t, degree):
     return np.stack(cols, axis=-1)
 
 
-def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2):
+def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, unbend=False):
     """Hessian estimators of a stack of equal-size neighbourhoods.
 
     Parameters
@@ -212,6 +251,11 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2):
         quadratic coefficients estimate the Hessian at the centre point
         without the bias that surface curvature puts into the tangent
         projection (needs ``k >= 10``).
+    unbend : bool
+        With ``normals``, place neighbours at their arc length along the
+        normal section instead of their projection (:func:`_unbend`).  It
+        pays off on coarse samples, where neighbours are far apart compared
+        to the curvature radius; on a fine 1-ring it only adds noise.
 
     Returns
     -------
@@ -220,7 +264,7 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2):
         component of the Hessian.  Every block annihilates constants and
         functions affine in the tangent coordinates.
     """
-    t = _tangent_coordinates(points, centres, idx, normals)
+    t = _tangent_coordinates(points, centres, idx, normals, unbend)
     y = _monomials(t, degree)
     q, r = np.linalg.qr(y)
     if degree == 2:
@@ -253,7 +297,7 @@ def tangent_frames(normals):
     return np.stack([e1, e2], axis=1)
 
 
-def hessian_energy(points, hoods, *, normals=None, degree=2):
+def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     """Assemble the global sparse Hessian energy matrix.
 
     Parameters
@@ -263,6 +307,7 @@ def hessian_energy(points, hoods, *, normals=None, degree=2):
     normals : (n, 3) float, optional
         See :func:`local_hessian_estimators`.
     degree : {2, 3}
+    unbend : bool
         See :func:`local_hessian_estimators`.  Neighbourhoods too small for
         a cubic fit fall back to the quadratic one.
 
@@ -278,8 +323,9 @@ def hessian_energy(points, hoods, *, normals=None, degree=2):
     for size in np.unique(sizes):
         centres = np.flatnonzero(sizes == size)
         idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
-        deg = degree if size >= 10 + 2 else 2
-        est = local_hessian_estimators(points, centres, idx, normals=normals, degree=deg)
+        deg = degree if size >= 11 else 2
+        est = local_hessian_estimators(points, centres, idx, normals=normals, degree=deg,
+                                       unbend=unbend)
         block = np.einsum("gri,grj->gij", est, est)
         rows.append(np.repeat(idx, size, axis=1).ravel())
         cols.append(np.tile(idx, (1, size)).ravel())

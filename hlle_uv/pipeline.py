@@ -102,14 +102,15 @@ class _Stages:
         return out
 
 
-def _hessian_of(points, adjacency, normals):
+def _hessian_of(points, adjacency, normals, *, degree=2, unbend=False,
+                min_size=tolerances.MIN_NEIGHBOURHOOD):
     """Hessian energy with neighbourhoods grown where a fit is unstable."""
 
     def poor(hoods, rows):
         return hessian.fit_conditioning(points, hoods, rows, normals=normals) < tolerances.MIN_FIT_CONDITIONING
 
-    hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor)
-    return hessian.hessian_energy(points, hoods, normals=normals), hoods
+    hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, min_size=min_size)
+    return hessian.hessian_energy(points, hoods, normals=normals, degree=degree, unbend=unbend), hoods
 
 
 def _flatten_sample(mesh, sample, normals, seed):
@@ -117,9 +118,12 @@ def _flatten_sample(mesh, sample, normals, seed):
         adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
         h, hoods = _hessian_of(mesh.vertices, adjacency, normals)
     else:
-        points = mesh.vertices[sample.vertices]
-        h, hoods = _hessian_of(points, sample.adjacency,
-                               sampling.cell_normals(mesh.vertices, mesh.faces, sample))
+        # The sample is coarse, so curvature between its points is large:
+        # cubic fits on two-ring neighbourhoods keep the Hessian estimate
+        # unbiased there, and the sample is small enough to afford them.
+        h, hoods = _hessian_of(mesh.vertices[sample.vertices], sample.adjacency,
+                               normals[sample.vertices], degree=3, unbend=True,
+                               min_size=tolerances.MIN_CUBIC_NEIGHBOURHOOD)
     coords, evals = hessian.flat_coordinates(h, seed=seed)
     return coords, evals, h, hoods
 

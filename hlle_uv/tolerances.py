@@ -26,3 +26,7 @@ DEFAULT_MARGIN = 0.02
 #: below this are grown by a ring: nearly collinear point sets (boundary
 #: slivers) would otherwise amplify noise into the Hessian estimate.
 MIN_FIT_CONDITIONING = 0.003
+
+#: Minimum neighbourhood of the coarse (sampled) level, fitted with cubic
+#: terms: 10 monomials, so two rings (about 19 points) in practice.
+MIN_CUBIC_NEIGHBOURHOOD = 12
