@@ -48,7 +48,7 @@ class Neighbourhoods:
         return len(self.indptr) - 1
 
 
-def ring_neighbourhoods(adjacency, *, needs_growth=None,
+def ring_neighbourhoods(adjacency, *, needs_growth=None, boundary=None,
                         min_size=tolerances.MIN_NEIGHBOURHOOD, max_rings=4):
     """Each point plus its 1-ring, grown ring by ring where it is too poor.
 
@@ -63,6 +63,9 @@ def ring_neighbourhoods(adjacency, *, needs_growth=None,
         (see :func:`fit_conditioning`).  Neighbourhoods with fewer than
         ``min_size`` points always grow: boundary and low-valence points are
         the usual ones.
+    boundary : (n,) bool, optional
+        Points on the boundary always get at least their 2-ring: their
+        1-ring is one-sided, so the fit there extrapolates.
     min_size : int
     max_rings : int
         Growth stops after this many rings even if still poor.
@@ -81,6 +84,8 @@ def ring_neighbourhoods(adjacency, *, needs_growth=None,
                                  indices=hood.indices.astype(np.int64))
         sizes = current.sizes
         grow = sizes[candidates] < min_size
+        if boundary is not None and len(candidates) == n:
+            grow |= boundary
         if needs_growth is not None:
             rest = candidates[~grow]
             if len(rest):

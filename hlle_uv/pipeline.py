@@ -102,27 +102,31 @@ class _Stages:
         return out
 
 
-def _hessian_of(points, adjacency, normals, *, degree=2, unbend=False,
+def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,
                 min_size=tolerances.MIN_NEIGHBOURHOOD):
     """Hessian energy with neighbourhoods grown where a fit is unstable."""
 
     def poor(hoods, rows):
         return hessian.fit_conditioning(points, hoods, rows, normals=normals) < tolerances.MIN_FIT_CONDITIONING
 
-    hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, min_size=min_size)
+    hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
+                                        min_size=min_size)
     return hessian.hessian_energy(points, hoods, normals=normals, degree=degree, unbend=unbend), hoods
 
 
-def _flatten_sample(mesh, sample, normals, seed):
+def _flatten_sample(mesh, sample, normals, boundary, seed):
     if sample.n_samples == mesh.n_vertices:
         adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
-        h, hoods = _hessian_of(mesh.vertices, adjacency, normals)
+        h, hoods = _hessian_of(mesh.vertices, adjacency, normals, boundary)
     else:
         # The sample is coarse, so curvature between its points is large:
         # cubic fits on two-ring neighbourhoods keep the Hessian estimate
         # unbiased there, and the sample is small enough to afford them.
+        # A sample is on the boundary when its cell reaches the boundary.
+        coarse_boundary = np.zeros(sample.n_samples, dtype=bool)
+        coarse_boundary[sample.cell[boundary]] = True
         h, hoods = _hessian_of(mesh.vertices[sample.vertices], sample.adjacency,
-                               normals[sample.vertices], degree=3, unbend=True,
+                               normals[sample.vertices], coarse_boundary, degree=3, unbend=True,
                                min_size=tolerances.MIN_CUBIC_NEIGHBOURHOOD)
     coords, evals = hessian.flat_coordinates(h, seed=seed)
     return coords, evals, h, hoods
@@ -185,13 +189,15 @@ def unwrap(vertices, faces, *, samples="auto", margin=tolerances.DEFAULT_MARGIN,
     n_samples = resolve_samples(samples, mesh.n_vertices)
 
     normals = topology.vertex_normals(mesh.vertices, mesh.faces)
+    boundary = np.zeros(mesh.n_vertices, dtype=bool)
+    boundary[topology.boundary_edges(mesh.faces)[:, 0]] = True
     sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
                         n_samples=n_samples)
-    coords, evals, h, _ = stages.run("hlle", _flatten_sample, mesh, sample, normals, seed)
+    coords, evals, h, _ = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
     if sample.n_samples < mesh.n_vertices:
         def extend():
             adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
-            h_full, _ = _hessian_of(mesh.vertices, adjacency, normals)
+            h_full, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary)
             return interpolate.hessian_extension(h_full, sample.vertices, coords)
         coords = stages.run("extend", extend)
     uv, scale = stages.run("normalize", _layout, mesh, coords, margin=margin)

@@ -1,0 +1,236 @@
+"""Validation and light repair of a mesh before any numerical work.
+
+:func:`clean` removes what is safe to remove (unreferenced vertices,
+duplicate faces, zero-area faces) and is shared by :func:`hlle_uv.io.load_mesh`
+and the API path.  :func:`check_open_surface` refuses what hlle-uv cannot
+flatten (closed, non-manifold, several pieces, non-orientable) and repairs an
+inconsistent face orientation.
+
+Every error is an :class:`~hlle_uv.errors.InputError` with a one-line message
+that does not name the file (the CLI adds ``PATH: ``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from . import topology
+from .errors import InputError
+from .mesh import Mesh
+from .tolerances import ZERO_AREA_RELATIVE
+
+
+def _count(n, singular, plural=None):
+    """``"1 face"`` / ``"1,113 faces"``."""
+    word = singular if n == 1 else (plural or singular + "s")
+    return f"{n:,} {word}"
+
+
+def _fewer_than_three_positions(points):
+    """True when ``points`` (k, 3) hold at most two distinct positions."""
+    differs = np.any(points != points[0], axis=1)
+    if not differs.any():
+        return True
+    second = points[np.argmax(differs)]
+    return not np.any(differs & np.any(points != second, axis=1))
+
+
+def validate_arrays(vertices, faces):
+    """Check shapes, finiteness and index range of raw arrays.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+
+    Raises
+    ------
+    InputError
+        Wrong shapes, no faces, NaN/inf coordinates, non-integer or
+        out-of-range indices.
+    """
+    try:
+        vertices = np.asarray(vertices, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"vertices are not numeric: {exc}") from exc
+    faces = np.asarray(faces)
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise InputError(
+            f"vertices must have shape (n, 3), got {tuple(vertices.shape)}"
+        )
+    if faces.size == 0:
+        raise InputError("the mesh has no faces")
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise InputError(f"faces must have shape (m, 3), got {tuple(faces.shape)}")
+    if faces.dtype.kind == "f":
+        # Float indices from a careless caller are fine if they are integral.
+        if not np.all(np.isfinite(faces)) or np.any(faces != np.round(faces)):
+            raise InputError("face indices must be integers")
+    elif faces.dtype.kind not in "iu":
+        raise InputError(f"face indices must be integers, got dtype {faces.dtype}")
+    bad_coord = ~np.isfinite(vertices).all(axis=1)
+    if bad_coord.any():
+        raise InputError(
+            f"{_count(int(bad_coord.sum()), 'vertex', 'vertices')} with NaN or "
+            "infinite coordinates"
+        )
+    n = len(vertices)
+    # Compare before casting so huge uint64 values cannot wrap around.
+    out = (faces < 0) | (faces >= n)
+    if out.any():
+        bad_faces = int(out.any(axis=1).sum())
+        raise InputError(
+            f"{_count(bad_faces, 'face')} with vertex indices outside 0..{n - 1}"
+            f" (the mesh has {_count(n, 'vertex', 'vertices')})"
+        )
+    return vertices, faces.astype(np.int64)
+
+
+def clean(mesh: Mesh) -> Mesh:
+    """Remove zero-area faces, duplicate faces and unreferenced vertices.
+
+    Duplicate faces are faces with the same vertex set, whatever their
+    winding; the first one is kept.  Vertices with equal positions are NOT
+    merged (that would change the topology).  Each removal appends a note to
+    ``repairs``.  The relative order of the kept vertices and faces is
+    preserved.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Arrays already checked by :func:`validate_arrays`.
+
+    Returns
+    -------
+    Mesh
+        A new mesh (the input is returned as is when nothing changed).
+    """
+    vertices, faces = mesh.vertices, mesh.faces
+    notes = list(mesh.repairs)
+
+    area = topology.face_areas(vertices, faces)
+    # Repeated indices give exactly zero area, so this also removes them.
+    zero = area <= ZERO_AREA_RELATIVE * area.mean()
+    if zero.any():
+        faces = faces[~zero]
+        notes.append(f"removed {_count(int(zero.sum()), 'zero-area face')}")
+
+    if len(faces):
+        key = np.sort(faces, axis=1)
+        # A lexsort plus a neighbour comparison is much faster than
+        # np.unique(axis=0); the stable sort keeps the first occurrence.
+        order = np.lexsort(key.T[::-1])
+        same = np.all(key[order[1:]] == key[order[:-1]], axis=1)
+        dup = np.zeros(len(faces), dtype=bool)
+        dup[order[1:][same]] = True
+        n_dup = int(dup.sum())
+        if n_dup:
+            faces = faces[~dup]
+            notes.append(f"removed {_count(n_dup, 'duplicate face')}")
+
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces.reshape(-1)] = True
+    n_unused = int((~used).sum())
+    if n_unused:
+        remap = np.cumsum(used) - 1
+        vertices = vertices[used]
+        faces = remap[faces]
+        notes.append(
+            f"removed {_count(n_unused, 'unreferenced vertex', 'unreferenced vertices')}"
+        )
+
+    if len(notes) == len(mesh.repairs):
+        return mesh
+    return replace(
+        mesh,
+        vertices=np.ascontiguousarray(vertices, dtype=np.float64),
+        faces=np.ascontiguousarray(faces, dtype=np.int64),
+        repairs=tuple(notes),
+    )
+
+
+def check_open_surface(mesh: Mesh) -> Mesh:
+    """Refuse what hlle-uv cannot flatten; repair face orientation.
+
+    Checks run cheap-first: array sanity, distinct vertices, cleaning,
+    connected components, non-manifold edges, non-manifold (bowtie)
+    vertices, boundary, orientability.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        Possibly raw arrays from the API (``hlle_uv.unwrap(vertices, faces)``).
+
+    Returns
+    -------
+    Mesh
+        A new, clean, consistently oriented mesh: vertices (n, 3) float64,
+        faces (m, 3) int64, ``repairs`` extended with what was changed.
+
+    Raises
+    ------
+    InputError
+        No faces; NaN/inf coordinates; out-of-range indices; fewer than 3
+        distinct vertices; several connected components; non-manifold edges
+        or vertices; no boundary (closed surface); non-orientable surface.
+    """
+    vertices, faces = validate_arrays(mesh.vertices, mesh.faces)
+    if _fewer_than_three_positions(vertices[faces.reshape(-1)]):
+        raise InputError("the mesh has fewer than 3 distinct vertices")
+    mesh = clean(replace(mesh, vertices=vertices, faces=faces))
+    vertices, faces = mesh.vertices, mesh.faces
+    if len(faces) == 0:
+        raise InputError("the mesh has no faces left after removing zero-area faces")
+    n = len(vertices)
+
+    n_comp, _ = topology.connected_components(faces, n)
+    if n_comp > 1:
+        raise InputError(
+            f"the mesh has {n_comp:,} connected components; "
+            "hlle-uv needs one connected surface"
+        )
+
+    _, counts, _ = topology.unique_edges(faces)
+    n_nonmanifold = int((counts > 2).sum())
+    if n_nonmanifold:
+        raise InputError(
+            f"{_count(n_nonmanifold, 'non-manifold edge')} "
+            "(shared by more than two faces)"
+        )
+
+    bowties = topology.nonmanifold_vertices(faces, n)
+    if len(bowties):
+        raise InputError(
+            f"{_count(len(bowties), 'non-manifold vertex', 'non-manifold vertices')}"
+            " (where separate fans of faces touch at a single point)"
+        )
+
+    if not np.any(counts == 1):
+        raise InputError("no boundary: hlle-uv flattens open surfaces")
+
+    flip = topology.orientation_flips(
+        faces, weights=topology.face_areas(vertices, faces)
+    )
+    if flip is None:
+        raise InputError(
+            "the surface is not orientable (like a Moebius strip); "
+            "hlle-uv needs an orientable surface"
+        )
+    n_flip = int(flip.sum())
+    if n_flip:
+        faces = faces.copy()
+        faces[flip] = faces[flip][:, ::-1]
+        mesh = replace(
+            mesh,
+            faces=faces,
+            repairs=mesh.repairs
+            + (f"re-oriented {_count(n_flip, 'face')} for consistent orientation",),
+        )
+    return mesh

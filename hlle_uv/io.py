@@ -1,0 +1,749 @@
+"""Reading meshes and writing textured results.
+
+This is the only module of hlle-uv that imports trimesh.  OBJ is parsed
+here directly rather than by trimesh because trimesh's OBJ loader drops
+unreferenced vertices silently, splits vertices at UV seams and material
+boundaries (which cuts the surface), maps index 0 to the last vertex and
+skips faces with fewer than three indices; hlle-uv needs the file's exact
+vertex order and topology.  PLY, OFF, STL and glTF go through trimesh after
+a header sanity check of our own (so a corrupt header can never make it
+allocate gigabytes).
+
+Every failure is an :class:`~hlle_uv.errors.InputError` with a one-line
+message; messages about an input file do not name it (the CLI prefixes
+``PATH: ``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import struct
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import checks
+from .errors import InputError, UsageError
+from .mesh import Mesh
+
+#: Suffixes :func:`load_mesh` accepts.
+MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
+
+#: Suffixes :func:`write_textured` accepts.
+OUTPUT_SUFFIXES = (".glb", ".obj")
+
+# A PLY header is a few hundred bytes; anything this long is not a header.
+_PLY_MAX_HEADER = 1 << 20
+
+_PLY_SIZES = {
+    "char": 1, "uchar": 1, "int8": 1, "uint8": 1,
+    "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+    "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
+    "double": 8, "float64": 8,
+}
+
+
+def _one_line(exc: BaseException, limit: int = 160) -> str:
+    """First line of an exception message, shortened, never empty."""
+    text = str(exc).strip().splitlines()
+    text = text[0] if text else type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _count(n, singular, plural=None):
+    word = singular if n == 1 else (plural or singular + "s")
+    return f"{n:,} {word}"
+
+
+def _read_input(path) -> tuple[Path, bytes]:
+    """Bytes of a mesh file after the checks common to every format."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if not path.exists():
+        raise InputError("file not found")
+    if path.is_dir():
+        raise InputError("is a directory, not a mesh file")
+    if suffix not in MESH_SUFFIXES:
+        shown = suffix or "(none)"
+        raise InputError(
+            f"unknown mesh format '{shown}' (expected {', '.join(MESH_SUFFIXES)})"
+        )
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror or _one_line(exc)}") from exc
+    if not data.strip():
+        raise InputError("empty file")
+    return path, data
+
+
+# --------------------------------------------------------------------- OBJ
+
+
+def _obj_text(data: bytes) -> str:
+    if b"\x00" in data:
+        raise InputError("binary data where an OBJ text file was expected")
+    # Comments may be in any encoding; only the numeric lines matter.
+    text = data.decode("utf-8", errors="replace")
+    text = text.replace("\r\n", "\n").replace("\r", "\n").replace("\\\n", " ")
+    return re.sub(r"#[^\n]*", "", text)
+
+
+def _statements(text: str, keyword: str) -> list[str]:
+    """Bodies of every ``keyword`` line, in file order."""
+    # A bare keyword (a file cut right after it) yields an empty body.
+    return re.findall(rf"^[ \t]*{keyword}(?:[ \t]([^\n]*))?$", text, flags=re.M)
+
+
+def _tokens(bodies: list[str]):
+    """Whitespace tokens of many lines plus the line of each token.
+
+    Returns
+    -------
+    tokens : (t,) str
+    line : (t,) int64
+        Index into ``bodies`` of each token.
+    counts : (len(bodies),) int64
+        Tokens per line.
+    """
+    # NUL was rejected earlier, so it is a safe line separator; one split of
+    # one string keeps the work in C.
+    tok = np.array(" \x00 ".join(bodies).split(), dtype=str)
+    sep = tok == "\x00"
+    line = np.cumsum(sep)[~sep]
+    tok = tok[~sep]
+    counts = np.bincount(line, minlength=len(bodies))
+    return tok, line, counts
+
+
+def _obj_floats(bodies, what, need):
+    """First ``need`` numbers of each line, as (len(bodies), need) float64."""
+    tok, _, counts = _tokens(bodies)
+    short = counts < need
+    if short.any():
+        raise InputError(
+            f"{_count(int(short.sum()), what + ' line')} with fewer than {need} "
+            "numbers (truncated or corrupt file?)"
+        )
+    try:
+        values = tok.astype(np.float64)
+    except ValueError as exc:
+        raise InputError(f"malformed {what} line: {_one_line(exc)}") from exc
+    starts = np.cumsum(counts) - counts
+    return values[starts[:, None] + np.arange(need)]
+
+
+def _resolve_obj_index(raw, line, before, total, what):
+    """OBJ 1-based / negative-relative indices to 0-based, checked.
+
+    ``before[l]`` is the number of ``what`` records defined before face line
+    ``l`` (negative indices count back from there).
+    """
+    idx = np.where(raw > 0, raw - 1, raw)
+    neg = raw < 0
+    if neg.any():
+        idx = np.where(neg, before[line] + raw, idx)
+    bad = (raw == 0) | (idx < 0) | (idx >= total)
+    if bad.any():
+        n_bad = len(np.unique(line[bad]))
+        raise InputError(
+            f"{_count(n_bad, 'face')} with {what} indices out of range "
+            f"(the file has {_count(total, what, what + 's' if what != 'vertex' else 'vertices')})"
+        )
+    return idx
+
+
+def _parse_obj(data: bytes, *, want_uv: bool = False):
+    """Vertices, triangulated faces and (optionally) per-corner UVs of an OBJ.
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+        Every ``v`` line, in file order.
+    faces : (m, 3) int64
+        Polygons fan-triangulated.
+    corner_uv : (m, 3, 2) float64 or None
+        Only with ``want_uv``.
+    """
+    text = _obj_text(data)
+    v_bodies = _statements(text, "v")
+    f_bodies = _statements(text, "f")
+    if not v_bodies and not f_bodies:
+        raise InputError("no vertex or face data found (not an OBJ file?)")
+    # Vertices first: a file cut inside its vertex block should say so, not
+    # just "no faces".
+    vertices = _obj_floats(v_bodies, "vertex", 3) if v_bodies else np.zeros((0, 3))
+    if not f_bodies:
+        raise InputError("no faces: the file holds only points")
+
+    tok, line, counts = _tokens(f_bodies)
+    short = counts < 3
+    if short.any():
+        raise InputError(
+            f"{_count(int(short.sum()), 'face line')} with fewer than 3 vertices "
+            "(truncated or corrupt file?)"
+        )
+    head = np.char.partition(tok, "/")
+    vt_part = np.char.partition(head[:, 2], "/")[:, 0]
+    try:
+        raw_v = head[:, 0].astype(np.int64)
+    except (ValueError, OverflowError) as exc:
+        raise InputError(f"malformed face line: {_one_line(exc)}") from exc
+
+    # Relative (negative) indices count back from the face line, so they
+    # need the number of records defined before each face line.
+    need_order = bool((raw_v < 0).any())
+    raw_vt = None
+    if want_uv:
+        missing = vt_part == ""
+        if missing.all():
+            raise InputError("no texture coordinates (faces have no v/vt indices)")
+        if missing.any():
+            raise InputError(
+                f"{_count(len(np.unique(line[missing])), 'face')} without texture "
+                "coordinates (f v/vt ...)"
+            )
+        try:
+            raw_vt = vt_part.astype(np.int64)
+        except (ValueError, OverflowError) as exc:
+            raise InputError(f"malformed face line: {_one_line(exc)}") from exc
+        need_order |= bool((raw_vt < 0).any())
+    before_v = before_vt = None
+    if need_order:
+        kinds = np.array(re.findall(r"^[ \t]*(vt|v|f)(?:[ \t]|$)", text, flags=re.M))
+        is_f = kinds == "f"
+        before_v = np.cumsum(kinds == "v")[is_f]
+        before_vt = np.cumsum(kinds == "vt")[is_f]
+    v_idx = _resolve_obj_index(raw_v, line, before_v, len(vertices), "vertex")
+
+    # Fan triangulation: polygon with corners s..s+k-1 gives
+    # (s, s+j+1, s+j+2) for j = 0..k-3.
+    n_tri = counts - 2
+    start = np.cumsum(counts) - counts
+    tri_line = np.repeat(np.arange(len(counts)), n_tri)
+    j = np.arange(int(n_tri.sum())) - np.repeat(np.cumsum(n_tri) - n_tri, n_tri)
+    s = start[tri_line]
+    corners = np.stack([s, s + j + 1, s + j + 2], axis=1)
+    faces = v_idx[corners]
+
+    corner_uv = None
+    if want_uv:
+        vt_bodies = _statements(text, "vt")
+        if not vt_bodies:
+            raise InputError("no texture coordinates (no vt lines)")
+        vt = _obj_floats(vt_bodies, "vt", 2)
+        vt_idx = _resolve_obj_index(raw_vt, line, before_vt, len(vt), "texture coordinate")
+        corner_uv = vt[vt_idx[corners]]
+    return vertices, faces, corner_uv
+
+
+# --------------------------------------------------------------- PLY / OFF / STL
+
+
+def _check_ply_header(data: bytes) -> int:
+    """Refuse a PLY whose header cannot be honest about its size.
+
+    Returns
+    -------
+    int
+        The declared vertex count.
+    """
+    if not data.startswith(b"ply"):
+        raise InputError("not a PLY file (missing 'ply' magic)")
+    end = data.find(b"end_header", 0, _PLY_MAX_HEADER)
+    if end < 0:
+        raise InputError("PLY header has no end_header line (truncated or corrupt)")
+    newline = data.find(b"\n", end)
+    body = 0 if newline < 0 else len(data) - newline - 1
+    fmt = None
+    elements = []  # [name, count, min bytes binary, min bytes ascii]
+    for raw in data[:end].decode("ascii", errors="replace").splitlines()[1:]:
+        words = raw.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        try:
+            if words[0] == "format":
+                fmt = words[1]
+            elif words[0] == "element":
+                elements.append([words[1], int(words[2]), 0, 0])
+            elif words[0] == "property" and elements:
+                el = elements[-1]
+                if words[1] == "list":
+                    # A face list holds at least a triangle; other lists
+                    # (e.g. texcoord) may be empty.
+                    items = 3 if words[4] in ("vertex_indices", "vertex_index") else 0
+                    el[2] += _PLY_SIZES[words[2]] + items * _PLY_SIZES[words[3]]
+                    el[3] += 2 * (1 + items)
+                else:
+                    el[2] += _PLY_SIZES[words[1]]
+                    el[3] += 2
+        except (IndexError, KeyError, ValueError) as exc:
+            raise InputError(f"malformed PLY header line '{raw.strip()[:60]}'") from exc
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise InputError(f"unsupported PLY format '{fmt}'")
+    if any(el[1] < 0 for el in elements):
+        raise InputError("PLY header declares a negative element count")
+    column = 2 if fmt.startswith("binary") else 3
+    need = sum(el[1] * el[column] for el in elements)
+    if need > body:
+        what = " and ".join(
+            _count(el[1], el[0], "vertices" if el[0] == "vertex" else None)
+            for el in elements if el[1]
+        )
+        raise InputError(
+            f"PLY header declares {what} but the file holds only {body:,} bytes "
+            "of data (truncated or corrupt)"
+        )
+    if fmt == "ascii":
+        stripped = data[newline + 1:].strip()
+        lines = stripped.count(b"\n") + 1 if stripped else 0
+        declared = sum(el[1] for el in elements)
+        if lines < declared:
+            raise InputError(
+                f"truncated PLY: the header declares {declared:,} elements but "
+                f"the file has {lines:,} data lines"
+            )
+    vertex = [el[1] for el in elements if el[0] == "vertex"]
+    return vertex[0] if vertex else 0
+
+
+def _check_off_header(data: bytes):
+    if b"\x00" in data:
+        raise InputError("binary data where an OFF text file was expected")
+    text = re.sub(rb"#[^\n]*", b"", data)
+    words = text.split()
+    if not words or not words[0].upper().endswith(b"OFF"):
+        raise InputError("not an OFF file (missing OFF header)")
+    try:
+        n_v, n_f = int(words[1]), int(words[2])
+    except (IndexError, ValueError) as exc:
+        raise InputError("malformed OFF header (expected vertex and face counts)") from exc
+    if n_v < 0 or n_f < 0:
+        raise InputError("OFF header declares a negative count")
+    if len(words) - 4 < 3 * n_v + 4 * n_f:
+        raise InputError(
+            f"truncated OFF: the header declares {n_v:,} vertices and {n_f:,} "
+            f"faces but the file holds only {len(words) - 4:,} numbers"
+        )
+
+
+def _check_stl(data: bytes):
+    if len(data) >= 84:
+        (n_tri,) = struct.unpack_from("<I", data, 80)
+        if len(data) == 84 + 50 * n_tri:
+            return
+    head = data.lstrip()[:5].lower()
+    if head != b"solid" or b"\x00" in data:
+        raise InputError(
+            "not an STL file (binary size does not match its triangle count, "
+            "and it is not ASCII STL)"
+        )
+
+
+def _check_gltf(data: bytes, suffix: str):
+    if suffix == ".glb":
+        if len(data) < 12 or data[:4] != b"glTF":
+            raise InputError("not a GLB file (missing 'glTF' magic)")
+        (declared,) = struct.unpack_from("<I", data, 8)
+        if declared > len(data):
+            raise InputError(
+                f"truncated GLB: the header declares {declared:,} bytes but the "
+                f"file has {len(data):,}"
+            )
+        return
+    try:
+        json.loads(data)
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise InputError(f"not a glTF file (invalid JSON: {_one_line(exc)})") from exc
+
+
+def _trimesh_load(path: Path, suffix: str):
+    """Load through trimesh; any failure becomes an InputError."""
+    import trimesh
+
+    fmt = suffix.lstrip(".").upper()
+    try:
+        loaded = trimesh.load(str(path), file_type=suffix.lstrip("."), process=False)
+    except MemoryError as exc:
+        raise InputError(f"{fmt} file too large to load") from exc
+    except Exception as exc:  # noqa: BLE001 -- parsers raise anything
+        raise InputError(f"cannot parse {fmt} file: {_one_line(exc)}") from exc
+    return loaded
+
+
+def _trimesh_parts(loaded):
+    """Triangle meshes of a trimesh result (scenes flattened with transforms).
+
+    Returns
+    -------
+    list of trimesh.Trimesh
+        Non-empty; trimesh hands back an empty Scene, a PointCloud or a Path
+        instead of raising when a file has no faces.
+    """
+    import trimesh
+
+    if isinstance(loaded, trimesh.Scene):
+        parts = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)]
+    elif isinstance(loaded, trimesh.Trimesh):
+        parts = [loaded]
+    else:
+        parts = []
+    parts = [p for p in parts if len(p.faces)]
+    if not parts:
+        points = isinstance(loaded, trimesh.PointCloud) or (
+            isinstance(loaded, trimesh.Scene) and len(loaded.geometry)
+        )
+        if points:
+            raise InputError("no faces: the file holds only points or lines")
+        raise InputError("no faces: the file holds no triangle geometry")
+    return parts
+
+
+def _concatenate(parts):
+    """Stack vertices and faces of several trimesh parts, no merging."""
+    offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+    vertices = np.concatenate([np.asarray(p.vertices, np.float64) for p in parts])
+    faces = np.concatenate(
+        [np.asarray(p.faces, np.int64) + o for p, o in zip(parts, offsets)]
+    )
+    return vertices, faces
+
+
+# ------------------------------------------------------------------ loading
+
+
+def load_mesh(path) -> Mesh:
+    """Read a triangle mesh, keeping the file's vertex order.
+
+    Polygons are triangulated; glTF scenes are flattened (node transforms
+    applied) and concatenated.  Unreferenced vertices, duplicate faces and
+    zero-area faces are removed and reported in ``repairs``.  Vertices with
+    equal positions are not merged, except in STL, which stores every
+    triangle separately and has no other way to express shared vertices.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        ``.obj``, ``.ply``, ``.off``, ``.stl``, ``.glb`` or ``.gltf``.
+
+    Returns
+    -------
+    Mesh
+        vertices (n, 3) float64, faces (m, 3) int64, name = file name.
+
+    Raises
+    ------
+    InputError
+        Missing, empty, unreadable, truncated or corrupt file; unknown
+        format; no faces; NaN/inf coordinates; out-of-range face indices.
+        The message is one line and does not contain the path.
+    """
+    path, data = _read_input(path)
+    suffix = path.suffix.lower()
+    repairs = []
+    if suffix == ".obj":
+        vertices, faces, _ = _parse_obj(data)
+    else:
+        declared_vertices = None
+        if suffix == ".ply":
+            declared_vertices = _check_ply_header(data)
+        elif suffix == ".off":
+            _check_off_header(data)
+        elif suffix == ".stl":
+            _check_stl(data)
+        else:
+            _check_gltf(data, suffix)
+        vertices, faces = _concatenate(_trimesh_parts(_trimesh_load(path, suffix)))
+        if declared_vertices is not None and len(vertices) != declared_vertices:
+            raise InputError(
+                f"truncated PLY: the header declares {declared_vertices:,} "
+                f"vertices but {len(vertices):,} were read"
+            )
+        if suffix == ".stl" and len(vertices):
+            vertices, faces, merged = _merge_stl(vertices, faces)
+            if merged:
+                repairs.append(
+                    f"merged {_count(merged, 'coincident STL vertex', 'coincident STL vertices')}"
+                )
+    vertices, faces = checks.validate_arrays(vertices, faces)
+    mesh = Mesh(vertices=vertices, faces=faces, name=path.name, repairs=tuple(repairs))
+    return checks.clean(mesh)
+
+
+def _merge_stl(vertices, faces):
+    """Merge exactly coincident positions (STL has no vertex sharing)."""
+    unique, first, inverse = np.unique(
+        vertices, axis=0, return_index=True, return_inverse=True
+    )
+    # Number the merged vertices by first appearance to keep file order.
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return unique[order], rank[inverse.reshape(-1)][faces], len(vertices) - len(unique)
+
+
+def load_uv_mesh(path):
+    """Read a mesh with texture coordinates, as per-corner UVs.
+
+    Per-corner UVs sidestep the vertex splitting at UV seams that indexed
+    formats need.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        OBJ with ``vt`` (and ``f v/vt``), or glTF/GLB with ``TEXCOORD_0``.
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    corner_uv : (m, 3, 2) float64
+        UV of each face corner in the OBJ convention (v up): glTF's
+        downward v is flipped back.
+
+    Raises
+    ------
+    InputError
+        As :func:`load_mesh`, or when the file has no texture coordinates.
+    """
+    path, data = _read_input(path)
+    suffix = path.suffix.lower()
+    if suffix == ".obj":
+        vertices, faces, corner_uv = _parse_obj(data, want_uv=True)
+    elif suffix in (".glb", ".gltf"):
+        _check_gltf(data, suffix)
+        parts = _trimesh_parts(_trimesh_load(path, suffix))
+        uvs = [getattr(p.visual, "uv", None) for p in parts]
+        if any(uv is None or len(uv) != len(p.vertices) for uv, p in zip(uvs, parts)):
+            raise InputError("no texture coordinates (TEXCOORD_0) in the file")
+        vertices, faces = _concatenate(parts)
+        vertices, faces = checks.validate_arrays(vertices, faces)
+        # trimesh already flips glTF's v to the OBJ convention on load.
+        uv = np.concatenate([np.asarray(u, np.float64)[:, :2] for u in uvs])
+        corner_uv = uv[faces]
+    else:
+        raise InputError(
+            f"no texture coordinates: {suffix} files carry none hlle-uv reads "
+            "(use .obj or .glb)"
+        )
+    vertices, faces = checks.validate_arrays(vertices, faces)
+    if not np.all(np.isfinite(corner_uv)):
+        raise InputError("NaN or infinite texture coordinates")
+    return vertices, faces, corner_uv
+
+
+# ------------------------------------------------------------------ writing
+
+
+def _glb_bytes(vertices, faces, uv, texture) -> bytes:
+    """A complete binary glTF 2.0 file (deterministic bytes)."""
+    pos = np.ascontiguousarray(vertices, dtype="<f4")
+    tex = np.asarray(uv, dtype=np.float64).copy()
+    # glTF puts the texture origin top-left: v points down.
+    tex[:, 1] = 1.0 - tex[:, 1]
+    tex = np.ascontiguousarray(tex, dtype="<f4")
+    idx = np.ascontiguousarray(faces, dtype="<u4").reshape(-1)
+
+    blobs = [idx.tobytes(), pos.tobytes(), tex.tobytes(), bytes(texture.data)]
+    views, chunks, offset = [], [], 0
+    targets = [34963, 34962, 34962, None]  # ELEMENT_ARRAY_BUFFER, ARRAY_BUFFER
+    for blob, target in zip(blobs, targets):
+        view = {"buffer": 0, "byteOffset": offset, "byteLength": len(blob)}
+        if target is not None:
+            view["target"] = target
+        views.append(view)
+        pad = (-len(blob)) % 4
+        chunks.append(blob + b"\x00" * pad)
+        offset += len(blob) + pad
+    binary = b"".join(chunks)
+
+    gltf = {
+        "asset": {"version": "2.0", "generator": "hlle-uv"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "meshes": [{
+            "primitives": [{
+                "attributes": {"POSITION": 1, "TEXCOORD_0": 2},
+                "indices": 0,
+                "material": 0,
+                "mode": 4,
+            }],
+        }],
+        "materials": [{
+            "pbrMetallicRoughness": {
+                "baseColorTexture": {"index": 0},
+                "metallicFactor": 0.0,
+                "roughnessFactor": 1.0,
+            },
+            # Open surfaces are seen from both sides.
+            "doubleSided": True,
+        }],
+        "textures": [{"sampler": 0, "source": 0}],
+        "images": [{"bufferView": 3, "mimeType": texture.mime}],
+        "samplers": [{
+            "magFilter": 9729, "minFilter": 9729,  # LINEAR
+            "wrapS": 33071, "wrapT": 33071,  # CLAMP_TO_EDGE
+        }],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5125, "count": int(idx.size),
+             "type": "SCALAR",
+             "min": [int(idx.min())], "max": [int(idx.max())]},
+            {"bufferView": 1, "componentType": 5126, "count": int(len(pos)),
+             "type": "VEC3",
+             # The spec requires POSITION bounds; float32 values are exact
+             # in JSON's float64 repr, so they match the data bit for bit.
+             "min": [float(x) for x in pos.min(axis=0)],
+             "max": [float(x) for x in pos.max(axis=0)]},
+            {"bufferView": 2, "componentType": 5126, "count": int(len(tex)),
+             "type": "VEC2"},
+        ],
+        "bufferViews": views,
+        "buffers": [{"byteLength": len(binary)}],
+    }
+    text = json.dumps(gltf, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    text += b" " * ((-len(text)) % 4)
+    total = 12 + 8 + len(text) + 8 + len(binary)
+    return b"".join([
+        struct.pack("<4sII", b"glTF", 2, total),
+        struct.pack("<I4s", len(text), b"JSON"), text,
+        struct.pack("<I4s", len(binary), b"BIN\x00"), binary,
+    ])
+
+
+def _obj_files(stem: str, vertices, faces, uv, texture) -> dict[str, bytes]:
+    """File name -> bytes of an OBJ + MTL + image triple."""
+    image_name = stem + texture.suffix
+    n, m = len(vertices), len(faces)
+    # %r gives the shortest text that reads back to the same float64, so
+    # coordinates survive a round trip exactly and bytes are deterministic.
+    v_text = ("v %r %r %r\n" * n) % tuple(np.asarray(vertices, np.float64).reshape(-1).tolist())
+    vt_text = ("vt %r %r\n" * n) % tuple(np.asarray(uv, np.float64).reshape(-1).tolist())
+    one = np.repeat(np.asarray(faces, np.int64) + 1, 2, axis=1)
+    f_text = ("f %d/%d %d/%d %d/%d\n" * m) % tuple(one.reshape(-1).tolist())
+    obj = "".join([
+        "# written by hlle-uv\n",
+        f"mtllib {stem}.mtl\n",
+        v_text, vt_text,
+        "usemtl hlle_uv\n",
+        f_text,
+    ])
+    mtl = (
+        "# written by hlle-uv\n"
+        "newmtl hlle_uv\n"
+        "Ka 1 1 1\nKd 1 1 1\nKs 0 0 0\nd 1\nillum 1\n"
+        f"map_Kd {image_name}\n"
+    )
+    return {
+        f"{stem}.obj": obj.encode("utf-8"),
+        f"{stem}.mtl": mtl.encode("utf-8"),
+        image_name: bytes(texture.data),
+    }
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _write_atomic(folder: Path, files: dict[str, bytes]) -> list[Path]:
+    """Write all files or none: temps first, then ``os.replace`` each.
+
+    If a later replace fails, files already moved into place are removed;
+    a file they overwrote is not restored.
+    """
+    temps: dict[str, str] = {}
+    placed: list[Path] = []
+    # mkstemp creates 0600 files; results should get the usual permissions.
+    mode = 0o666 & ~_umask()
+    try:
+        for name, blob in files.items():
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
+            temps[name] = tmp
+            os.chmod(tmp, mode)
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(blob)
+        for name, tmp in temps.items():
+            final = folder / name
+            os.replace(tmp, final)
+            placed.append(final)
+    except BaseException:
+        for tmp in temps.values():
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        # A half-written result (an OBJ without its MTL...) is worse than
+        # none, so files already moved into place go too.
+        for final in placed:
+            try:
+                os.unlink(final)
+            except OSError:
+                pass
+        raise
+    return placed
+
+
+def write_textured(path, vertices, faces, uv, texture) -> list[Path]:
+    """Write a textured mesh as GLB or OBJ+MTL+image, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Output file; the suffix picks the format: ``.glb`` (one file, image
+        embedded) or ``.obj`` (also writes ``stem.mtl`` and ``stem.png`` or
+        ``stem.jpg`` beside it).
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    uv : (n, 2) float
+        One texture coordinate per vertex, OBJ convention (v up).
+    texture : hlle_uv.texture.Texture
+
+    Returns
+    -------
+    list of Path
+        The files written.
+
+    Raises
+    ------
+    UsageError
+        The suffix is neither ``.glb`` nor ``.obj``.
+    InputError
+        The output cannot be written (missing folder, permissions, disk
+        full...): exit code 1 like every other environment problem.  This
+        message names the path, since it is not an input file.  Nothing
+        is left behind on failure.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in OUTPUT_SUFFIXES:
+        raise UsageError(
+            f"unknown output format '{suffix or '(none)'}' (expected .glb or .obj)"
+        )
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    uv = np.asarray(uv, dtype=np.float64)
+    # Bad arrays here are a programming error, not bad user input.
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise ValueError(f"vertices must have shape (n, 3), got {vertices.shape}")
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+        raise ValueError(f"faces must have shape (m, 3), m > 0, got {faces.shape}")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise ValueError("face indices out of range")
+    if uv.shape != (len(vertices), 2):
+        raise ValueError(f"uv must have shape ({len(vertices)}, 2), got {uv.shape}")
+    folder = path.parent
+    if not folder.is_dir():
+        raise InputError(f"cannot write {path}: folder {folder} does not exist")
+    if suffix == ".glb":
+        files = {path.name: _glb_bytes(vertices, faces, uv, texture)}
+    else:
+        files = _obj_files(path.stem, vertices, faces, uv, texture)
+    try:
+        return _write_atomic(folder, files)
+    except OSError as exc:
+        raise InputError(f"cannot write {path}: {exc.strerror or _one_line(exc)}") from exc

@@ -1,0 +1,326 @@
+"""Distortion, validity and coverage metrics of a UV map.
+
+Every field is documented in ``docs/metrics.md``.  In short: each triangle's
+Jacobian from its 3D plane to its UV triangle is computed after scaling the
+UVs uniformly so that the total UV area equals the total 3D area; its
+singular values ``s1 >= s2`` give stretch, conformal and area distortion.
+Coverage fields are measured on the UVs as given (no rescaling) on a texel
+grid of the unit square (see :mod:`hlle_uv.raster`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import tolerances
+from .raster import coverage_counts
+
+#: Candidate pairs of boundary edges tested per chunk; bounds memory.
+_PAIRS_PER_CHUNK = 1 << 22
+
+
+def _corner_uv(faces, uv):
+    """UVs per corner, shape (m, 3, 2), from per-vertex or per-corner UVs."""
+    uv = np.asarray(uv, dtype=np.float64)
+    if uv.ndim == 2 and uv.shape[1] == 2:
+        return uv[faces]
+    if uv.ndim == 3 and uv.shape[1:] == (3, 2):
+        if len(uv) != len(faces):
+            raise ValueError(
+                f"per-corner uv has {len(uv)} faces, mesh has {len(faces)}"
+            )
+        return uv
+    raise ValueError(f"uv must have shape (n, 2) or (m, 3, 2), got {uv.shape}")
+
+
+def triangle_singular_values(vertices, faces, uv):
+    """Per-triangle Jacobian singular values of the 3D -> UV map.
+
+    UVs are used as given (no area normalisation).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    uv : (n, 2) float or (m, 3, 2) float
+        Per-vertex or per-corner UVs.
+
+    Returns
+    -------
+    sigma1 : (m,) float64
+        Largest singular value.
+    sigma2 : (m,) float64
+        Smallest singular value, ``>= 0``.
+    det : (m,) float64
+        Jacobian determinant, ``sigma1 * sigma2`` signed by orientation;
+        ``nan`` where the 3D triangle has zero area.
+    area3d : (m,) float64
+        3D triangle areas.
+    area_uv : (m,) float64
+        Signed UV areas (positive = counter-clockwise).
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    tuv = _corner_uv(faces, uv)
+    p = vertices[faces]
+    e1 = p[:, 1] - p[:, 0]
+    e2 = p[:, 2] - p[:, 0]
+    normal = np.cross(e1, e2)
+    nlen = np.linalg.norm(normal, axis=1)
+    l1 = np.linalg.norm(e1, axis=1)
+    area3d = 0.5 * nlen
+
+    # Orthonormal frame of the triangle's plane: x along e1, y = n x x, so
+    # the 3D triangle is counter-clockwise in its frame (the face order
+    # defines the orientation) and lies at q0 = 0, q1 = (l1, 0), q2 = (a, b).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = np.einsum("ij,ij->i", e1, e2) / l1
+        b = nlen / l1
+        d1 = tuv[:, 1] - tuv[:, 0]
+        d2 = tuv[:, 2] - tuv[:, 0]
+        # J @ [[l1, a], [0, b]] = [d1 d2]  =>  J = [d1 d2] @ inv(Q).
+        j00 = d1[:, 0] / l1
+        j10 = d1[:, 1] / l1
+        j01 = (d2[:, 0] - a * j00) / b
+        j11 = (d2[:, 1] - a * j10) / b
+    area_uv = 0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+
+    # Closed-form SVD of a 2x2 matrix: J = similarity + anti-similarity,
+    # s1 = q + r, s2 = |q - r|, det = q^2 - r^2 (Blinn's decomposition).
+    e = 0.5 * (j00 + j11)
+    f = 0.5 * (j00 - j11)
+    g = 0.5 * (j10 + j01)
+    h = 0.5 * (j10 - j01)
+    q = np.hypot(e, h)
+    r = np.hypot(f, g)
+    sigma1 = q + r
+    sigma2 = np.abs(q - r)
+    det = j00 * j11 - j01 * j10
+    return sigma1, sigma2, det, area3d, area_uv
+
+
+def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
+                       boundary_loops=None):
+    """Distortion, flip, degeneracy and coverage metrics of a UV map.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+        Triangles; their vertex order defines the 3D orientation.
+    uv : (n, 2) float or (m, 3, 2) float
+        Per-vertex UVs, or per-corner UVs (maps with seams).
+    coverage_resolution : int
+        Texels per side of the grid ``uv_fill`` and ``overlap`` are
+        measured on.
+    boundary_loops : list of (k,) int arrays, optional
+        When given (per-vertex ``uv`` only), the number of crossing pairs of
+        boundary edges is reported as ``boundary_intersections``.
+
+    Returns
+    -------
+    dict
+        ``stretch_l2``, ``stretch_linf``, ``conformal``, ``area``,
+        ``uv_fill``, ``overlap`` (Python floats; the four distortion values
+        are ``float('inf')`` when any triangle is degenerate in UV),
+        ``flipped``, ``degenerate``, ``n_vertices``, ``n_faces`` (ints) and
+        optionally ``boundary_intersections`` (int).  See
+        ``docs/metrics.md``.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    tuv = _corner_uv(faces, uv)
+    if not np.all(np.isfinite(tuv)):
+        raise ValueError("uv contains non-finite values")
+    s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, tuv)
+
+    n_faces = len(faces)
+    abs_uv = np.abs(area_uv)
+    mean_uv = abs_uv.mean() if n_faces else 0.0
+    degenerate = abs_uv <= tolerances.DEGENERATE_UV_RELATIVE * mean_uv
+    # A 3D triangle without area has no plane to measure from: it carries
+    # no weight and is neither flipped nor degenerate.
+    valid3d = area3d > tolerances.ZERO_AREA_RELATIVE * (area3d.mean() if n_faces else 0.0)
+    degenerate &= valid3d
+    good = valid3d & ~degenerate
+
+    total3d = area3d[valid3d].sum()
+    total_uv = abs_uv[valid3d].sum()
+    # Uniform UV scale making total |UV area| equal to the 3D area; the
+    # Jacobian scales linearly with it.
+    scale = np.sqrt(total3d / total_uv) if total_uv > 0 else 0.0
+    s1 = s1 * scale
+    s2 = s2 * scale
+
+    inf = float("inf")
+    if degenerate.any() or not good.any():
+        stretch_l2 = stretch_linf = conformal = area = inf
+    else:
+        w = area3d[good]
+        a, b = s1[good], s2[good]
+        wsum = w.sum()
+        stretch_l2 = float(np.sqrt(np.sum(w * 0.5 * (1.0 / a**2 + 1.0 / b**2)) / wsum))
+        stretch_linf = float(np.max(1.0 / b))
+        conformal = float(np.sum(w * (a / b)) / wsum)
+        area = float(np.sum(w * np.abs(np.log(a * b))) / wsum)
+
+    flipped = int(np.count_nonzero(good & (area_uv < 0)))
+
+    counts = coverage_counts(tuv, coverage_resolution)
+    covered = int(np.count_nonzero(counts))
+    uv_fill = covered / counts.size
+    overlap = int(np.count_nonzero(counts > 1)) / covered if covered else 0.0
+
+    out = {
+        "stretch_l2": stretch_l2,
+        "stretch_linf": stretch_linf,
+        "conformal": conformal,
+        "area": area,
+        "flipped": flipped,
+        "degenerate": int(np.count_nonzero(degenerate)),
+        "uv_fill": float(uv_fill),
+        "overlap": float(overlap),
+        "n_vertices": int(len(vertices)),
+        "n_faces": int(n_faces),
+    }
+    if boundary_loops is not None:
+        uvv = np.asarray(uv, dtype=np.float64)
+        if uvv.ndim != 2:
+            raise ValueError("boundary_loops needs per-vertex uv of shape (n, 2)")
+        out["boundary_intersections"] = boundary_self_intersections(uvv, boundary_loops)
+    return out
+
+
+def _orient(ax, ay, bx, by, cx, cy):
+    """Twice the signed area of (a, b, c), elementwise."""
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+def _segments_intersect(p, q, r, s):
+    """Closed segments pq and rs share a point, elementwise.
+
+    Parameters
+    ----------
+    p, q, r, s : (k, 2) float
+
+    Returns
+    -------
+    (k,) bool
+    """
+    o1 = _orient(p[:, 0], p[:, 1], q[:, 0], q[:, 1], r[:, 0], r[:, 1])
+    o2 = _orient(p[:, 0], p[:, 1], q[:, 0], q[:, 1], s[:, 0], s[:, 1])
+    o3 = _orient(r[:, 0], r[:, 1], s[:, 0], s[:, 1], p[:, 0], p[:, 1])
+    o4 = _orient(r[:, 0], r[:, 1], s[:, 0], s[:, 1], q[:, 0], q[:, 1])
+    # When all four orientations vanish the segments are collinear and the
+    # test below says True: correct only because the caller already required
+    # overlapping bounding boxes, which for collinear segments is exactly
+    # "they share a point".
+    return (np.sign(o1) * np.sign(o2) <= 0) & (np.sign(o3) * np.sign(o4) <= 0)
+
+
+def boundary_self_intersections(uv, boundary_loops):
+    """Number of pairs of boundary edges that intersect in UV.
+
+    Boundary edges join consecutive vertices of each loop, closing the loop.
+    Pairs of edges sharing a vertex index are not tested (they always touch).
+    Touching counts as intersecting (closed segments).
+
+    A uniform grid of cells about one typical edge long is the broad phase;
+    each candidate pair is tested once, in the cell holding the lower-left
+    corner of the overlap of the two bounding boxes.
+
+    Parameters
+    ----------
+    uv : (n, 2) float
+        Per-vertex UVs.
+    boundary_loops : list of (k,) int arrays
+        Vertex indices of each loop in order.
+
+    Returns
+    -------
+    int
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    loops = [np.asarray(lp, dtype=np.int64).reshape(-1) for lp in boundary_loops]
+    loops = [lp for lp in loops if len(lp) >= 2]
+    if not loops:
+        return 0
+    ea = np.concatenate(loops)
+    eb = np.concatenate([np.roll(lp, -1) for lp in loops])
+    # A two-vertex "loop" would give the same edge twice.
+    two = np.concatenate([np.full(len(lp), len(lp) == 2) for lp in loops])
+    first = np.concatenate([np.arange(len(lp)) == 0 for lp in loops])
+    keep = ~two | first
+    ea, eb = ea[keep], eb[keep]
+    n_edges = len(ea)
+    if n_edges < 2:
+        return 0
+
+    pa, pb = uv[ea], uv[eb]
+    lo = np.minimum(pa, pb)
+    hi = np.maximum(pa, pb)
+    extent = hi - lo
+    span = np.maximum(hi.max(axis=0) - lo.min(axis=0), 1e-300)
+    # Cell about one median edge long, but no more than ~4 cells per edge on
+    # average per axis, and a grid of at most 4096^2 cells.
+    cell = max(float(np.median(extent.max(axis=1))),
+               float(span.max()) / 4096.0,
+               float(span.max()) / (4.0 * np.sqrt(n_edges)))
+    if cell <= 0:
+        cell = 1.0
+    origin = lo.min(axis=0)
+    # Long edges cover many cells; coarsen until the expansion stays linear
+    # in the number of edges (a few doublings at most).
+    while True:
+        c_lo = np.floor((lo - origin) / cell).astype(np.int64)
+        c_hi = np.floor((hi - origin) / cell).astype(np.int64)
+        n_cells = np.prod(c_hi - c_lo + 1, axis=1).sum()
+        if n_cells <= max(16 * n_edges, 1 << 20):
+            break
+        cell *= 2.0
+    ncx = int(c_hi[:, 0].max()) + 1
+
+    # Expand every edge into the cells its bounding box covers.
+    nx = c_hi[:, 0] - c_lo[:, 0] + 1
+    ny = c_hi[:, 1] - c_lo[:, 1] + 1
+    ncell = nx * ny
+    eid = np.repeat(np.arange(n_edges), ncell)
+    local = np.arange(len(eid)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
+    cx = c_lo[eid, 0] + local % nx[eid]
+    cy = c_lo[eid, 1] + local // nx[eid]
+    key = cy * ncx + cx
+    order = np.argsort(key, kind="stable")
+    key, eid = key[order], eid[order]
+
+    # Within a cell of k entries, entry at position p pairs with p+1..end.
+    _, start, size = np.unique(key, return_index=True, return_counts=True)
+    group_end = np.repeat(start + size, size)
+    after = group_end - np.arange(len(key)) - 1
+    cum = np.cumsum(after)
+    count = 0
+    pos = 0
+    while pos < len(key):
+        # Chunk of entries whose pairs fit the budget (at least one entry).
+        base = cum[pos - 1] if pos else 0
+        stop = int(np.searchsorted(cum, base + _PAIRS_PER_CHUNK, side="right"))
+        stop = max(stop, pos + 1)
+        n_after = after[pos:stop]
+        ii = np.repeat(np.arange(pos, stop), n_after)
+        jj = ii + 1 + (np.arange(len(ii)) - np.repeat(np.cumsum(n_after) - n_after, n_after))
+        pos = stop
+        if len(ii) == 0:
+            continue
+        cell_key = key[ii]
+        i, j = eid[ii], eid[jj]
+        # Bounding boxes overlap, tested in the cell of their overlap's
+        # lower-left corner only (so each pair counts once).
+        olo = np.maximum(lo[i], lo[j])
+        ohi = np.minimum(hi[i], hi[j])
+        ok = np.all(olo <= ohi, axis=1)
+        oc = np.floor((olo - origin) / cell).astype(np.int64)
+        ok &= (oc[:, 1] * ncx + oc[:, 0]) == cell_key
+        ok &= (ea[i] != ea[j]) & (ea[i] != eb[j]) & (eb[i] != ea[j]) & (eb[i] != eb[j])
+        i, j = i[ok], j[ok]
+        if len(i):
+            count += int(np.count_nonzero(_segments_intersect(pa[i], pb[i], pa[j], pb[j])))
+    return count

@@ -1,0 +1,146 @@
+"""Texture images: loading a user's image, or drawing a checker.
+
+Pillow only.  A :class:`Texture` carries encoded bytes ready to embed in a
+GLB or to write beside an OBJ.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from .errors import InputError, UsageError
+
+# glTF 2.0 core only allows these two; anything else is converted to PNG.
+_KEEP = {"PNG": ("image/png", ".png"), "JPEG": ("image/jpeg", ".jpg")}
+
+
+@dataclass(frozen=True)
+class Texture:
+    """An encoded image.
+
+    Attributes
+    ----------
+    data : bytes
+        The encoded file (PNG or JPEG).
+    mime : str
+        ``'image/png'`` or ``'image/jpeg'``.
+    suffix : str
+        ``'.png'`` or ``'.jpg'``.
+    width, height : int
+        Size in pixels.
+    """
+
+    data: bytes
+    mime: str
+    suffix: str
+    width: int
+    height: int
+
+
+def _png(image: Image.Image) -> bytes:
+    buffer = io.BytesIO()
+    # Fixed settings and no metadata: identical pixels give identical bytes.
+    image.save(buffer, format="PNG", optimize=False, compress_level=6)
+    return buffer.getvalue()
+
+
+def load_texture(path) -> Texture:
+    """Read an image for texturing.
+
+    PNG and JPEG files are kept byte for byte; any other format Pillow reads
+    is converted to PNG.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    Texture
+
+    Raises
+    ------
+    InputError
+        Missing, unreadable, truncated or non-image file (one line, no path).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError("texture file not found")
+    if path.is_dir():
+        raise InputError("texture path is a directory, not an image")
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read texture: {exc.strerror or exc}") from exc
+    if not data:
+        raise InputError("empty texture file")
+    try:
+        with Image.open(io.BytesIO(data)) as probe:
+            fmt = probe.format
+            probe.verify()
+        # verify() checks structure only; decoding catches truncated data.
+        with Image.open(io.BytesIO(data)) as image:
+            image.load()
+            width, height = image.size
+            if fmt not in _KEEP:
+                mode = "RGBA" if ("A" in image.getbands() or "transparency" in image.info) else "RGB"
+                data = _png(image.convert(mode))
+    except Exception as exc:  # noqa: BLE001 -- Pillow raises many kinds
+        text = str(exc).strip().splitlines()
+        reason = text[0][:120] if text else type(exc).__name__
+        raise InputError(f"not a readable image ({reason})") from exc
+    mime, suffix = _KEEP.get(fmt, _KEEP["PNG"])
+    return Texture(data=data, mime=mime, suffix=suffix, width=width, height=height)
+
+
+def checker_texture(*, squares: int = 8, size: int = 1024) -> Texture:
+    """A two-colour checker with a faint colour gradient, as PNG.
+
+    Light grey and dark blue squares; red grows along u and green along v,
+    so a mirrored or rotated layout is visible.  The square at the texture
+    origin (u = 0, v = 0, bottom-left) is dark.
+
+    Parameters
+    ----------
+    squares : int
+        Squares per side, at least 1.
+    size : int
+        Image width and height in pixels, at least 8.
+
+    Returns
+    -------
+    Texture
+        Deterministic PNG bytes.
+
+    Raises
+    ------
+    UsageError
+        ``squares`` < 1, ``size`` < 8, or more squares than pixels.
+    """
+    for name, value, low in (("squares", squares, 1), ("size", size, 8)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise UsageError(f"{name} must be an integer, got {value!r}")
+        if value < low:
+            raise UsageError(f"{name} must be at least {low}, got {value}")
+    if squares > size:
+        raise UsageError(f"squares ({squares}) cannot exceed size ({size})")
+    size, squares = int(size), int(squares)
+    # Row 0 is the top of the image, i.e. v = 1.
+    u = (np.arange(size) + 0.5) / size
+    v = 1.0 - u
+    cell_u = np.minimum((u * squares).astype(int), squares - 1)
+    cell_v = np.minimum((v * squares).astype(int), squares - 1)
+    dark = (cell_v[:, None] + cell_u[None, :]) % 2 == 0
+    light_rgb = np.array([225.0, 225.0, 220.0])
+    dark_rgb = np.array([40.0, 62.0, 120.0])
+    rgb = np.where(dark[..., None], dark_rgb, light_rgb)
+    rgb[..., 0] += 30.0 * (u[None, :] - 0.5)
+    rgb[..., 1] += 30.0 * (v[:, None] - 0.5)
+    pixels = np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+    data = _png(Image.fromarray(pixels, mode="RGB"))
+    return Texture(data=data, mime="image/png", suffix=".png", width=size, height=size)

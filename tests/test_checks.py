@@ -1,0 +1,272 @@
+"""Refusal and repair of meshes before unwrapping (hlle_uv.checks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hlle_uv import topology
+from hlle_uv.checks import check_open_surface, clean, validate_arrays
+from hlle_uv.errors import InputError
+from hlle_uv.mesh import Mesh
+
+from conftest import shared_mesh_files
+
+
+def grid(n=6):
+    """Open (n x n)-vertex unit-square grid, consistently oriented (+z)."""
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    vertices = np.column_stack([x.ravel(), y.ravel(), 0.1 * x.ravel() * y.ravel()])
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1))
+    a = (j * n + i).ravel()
+    faces = np.concatenate(
+        [np.column_stack([a, a + 1, a + n + 1]), np.column_stack([a, a + n + 1, a + n])]
+    )
+    return vertices, faces
+
+
+def moebius(n=24):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    centre = np.column_stack([np.cos(t), np.sin(t), np.zeros(n)])
+    # The width direction turns by half a revolution along the loop.
+    w = 0.3 * np.column_stack(
+        [np.cos(t / 2) * np.cos(t), np.cos(t / 2) * np.sin(t), np.sin(t / 2)]
+    )
+    vertices = np.concatenate([centre + w, centre - w])  # top 0..n-1, bottom n..2n-1
+    top, bottom = np.arange(n), np.arange(n) + n
+    nxt_top = np.append(top[1:], bottom[0])  # the twist glues top to bottom
+    nxt_bottom = np.append(bottom[1:], top[0])
+    faces = np.concatenate([
+        np.column_stack([top, bottom, nxt_bottom]),
+        np.column_stack([top, nxt_bottom, nxt_top]),
+    ])
+    return vertices, faces
+
+
+def tetrahedron():
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    faces = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    return vertices, faces
+
+
+def refuse(vertices, faces, pattern):
+    with pytest.raises(InputError, match=pattern) as info:
+        check_open_surface(Mesh(np.asarray(vertices), np.asarray(faces)))
+    message = str(info.value)
+    assert "\n" not in message and message
+    return message
+
+
+def test_valid_grid_passes_unchanged():
+    v, f = grid()
+    out = check_open_surface(Mesh(v, f, name="grid"))
+    assert out.repairs == ()
+    assert out.vertices.dtype == np.float64 and out.faces.dtype == np.int64
+    np.testing.assert_array_equal(out.faces, f)
+    assert out.name == "grid"
+
+
+def test_raw_lists_are_accepted():
+    v, f = grid(3)
+    out = check_open_surface(Mesh(v.tolist(), f.tolist()))
+    assert out.faces.shape == (8, 3)
+
+
+def test_no_faces():
+    v, _ = grid()
+    refuse(v, np.zeros((0, 3), int), "no faces")
+
+
+def test_bad_shapes():
+    v, f = grid()
+    refuse(v[:, :2], f, r"shape \(n, 3\)")
+    refuse(v, f[:, :2], r"shape \(m, 3\)")
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_coordinates(value):
+    v, f = grid()
+    v[3, 1] = value
+    refuse(v, f, "1 vertex with NaN or infinite coordinates")
+
+
+@pytest.mark.parametrize("index", [-1, 36, 10**12])
+def test_out_of_range_index(index):
+    v, f = grid()
+    f = f.copy()
+    f[2, 1] = index
+    refuse(v, f, r"1 face with vertex indices outside 0\.\.35")
+
+
+def test_float_indices():
+    v, f = grid()
+    out = check_open_surface(Mesh(v, f.astype(float)))
+    assert out.faces.dtype == np.int64
+    refuse(v, f + 0.5, "integers")
+
+
+def test_fewer_than_three_distinct_vertices():
+    v = np.array([[0, 0, 0], [1, 1, 1], [0, 0, 0], [1, 1, 1.0]])
+    refuse(v, [[0, 1, 2], [1, 2, 3]], "fewer than 3 distinct vertices")
+
+
+def test_non_manifold_edge():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1.0]])
+    f = [[0, 1, 2], [1, 0, 3], [0, 1, 4]]
+    refuse(v, f, r"^1 non-manifold edge \(shared by more than two faces\)$")
+
+
+def test_bowtie_vertex():
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [-1, 0, 0], [-1, -1, 0.0]])
+    refuse(v, [[0, 1, 2], [0, 3, 4]], "^1 non-manifold vertex")
+
+
+def test_two_boundary_fans_on_a_vertex():
+    # Two grid patches glued at one corner vertex (a boundary vertex with
+    # two boundary fans).
+    v, f = grid(3)
+    v2 = v.copy()
+    v2[:, :2] = -v2[:, :2]
+    vertices = np.concatenate([v, v2[1:]])
+    remap = np.concatenate([[0], np.arange(1, 9) + 9 - 1])
+    faces = np.concatenate([f, remap[f]])
+    refuse(vertices, faces, "^1 non-manifold vertex")
+
+
+def test_several_components():
+    v, f = grid(3)
+    vertices = np.concatenate([v, v + [5, 0, 0], v + [10, 0, 0]])
+    faces = np.concatenate([f, f + 9, f + 18])
+    refuse(
+        vertices, faces,
+        "^the mesh has 3 connected components; hlle-uv needs one connected surface$",
+    )
+
+
+def test_closed_surface():
+    refuse(*tetrahedron(), "^no boundary: hlle-uv flattens open surfaces$")
+
+
+def test_moebius_strip():
+    v, f = moebius()
+    # Sanity: a manifold strip with a boundary (whose half-edges cannot be
+    # consistently directed, hence no boundary_loops here).
+    _, counts, _ = topology.edge_counts(f)
+    assert counts.max() == 2 and (counts == 1).sum() == 2 * 24
+    assert len(topology.nonmanifold_vertices(f, len(v))) == 0
+    refuse(v, f, "not orientable")
+
+
+def test_inconsistent_orientation_is_repaired():
+    v, f = grid(8)
+    rng = np.random.default_rng(0)
+    flipped = rng.random(len(f)) < 0.3
+    bad = f.copy()
+    bad[flipped] = bad[flipped][:, ::-1]
+    assert not topology.orientation_consistent(bad)
+    out = check_open_surface(Mesh(v, bad))
+    assert topology.orientation_consistent(out.faces)
+    assert out.repairs == (
+        f"re-oriented {int(flipped.sum())} faces for consistent orientation",
+    )
+    # The majority orientation (the original one) is kept.
+    normals = topology.face_normals(out.vertices, out.faces)
+    assert np.all(normals[:, 2] > 0)
+    np.testing.assert_array_equal(np.sort(out.faces, 1), np.sort(f, 1))
+
+
+def test_orientation_majority_is_area_weighted():
+    v, f = grid(3)
+    assert not topology.orientation_flips(f).any()
+    # Reverse 5 of 8 faces, but give the 3 untouched faces most of the area.
+    bad = f.copy()
+    bad[:5] = bad[:5, ::-1]
+    weights = np.array([1, 1, 1, 1, 1, 10, 10, 10.0])
+    flips = topology.orientation_flips(bad, weights=weights)
+    np.testing.assert_array_equal(flips, np.arange(8) < 5)
+    by_count = topology.orientation_flips(bad)
+    np.testing.assert_array_equal(by_count, np.arange(8) >= 5)
+
+
+def test_clean_removes_and_reports():
+    v, f = grid(3)
+    extra = np.array([[0, 0, 9.0]])
+    vertices = np.concatenate([v[:4], extra, v[4:]])  # unreferenced vertex 4
+    remap = np.where(np.arange(9) >= 4, np.arange(9) + 1, np.arange(9))
+    faces = remap[f]
+    faces = np.concatenate([faces, faces[[0]][:, ::-1], [[0, 1, 1]]])
+    out = clean(Mesh(vertices, faces))
+    assert out.repairs == (
+        "removed 1 zero-area face",
+        "removed 1 duplicate face",
+        "removed 1 unreferenced vertex",
+    )
+    np.testing.assert_array_equal(out.vertices, v)
+    np.testing.assert_array_equal(out.faces, f)
+
+
+def test_clean_is_identity_on_clean_mesh():
+    v, f = grid(3)
+    mesh = Mesh(v, f)
+    assert clean(mesh) is mesh
+
+
+def test_check_open_surface_cleans_api_arrays():
+    v, f = grid(4)
+    faces = np.concatenate([f, f[:2]])
+    vertices = np.concatenate([v, [[7, 7, 7.0]]])
+    out = check_open_surface(Mesh(vertices, faces))
+    assert out.repairs == ("removed 2 duplicate faces", "removed 1 unreferenced vertex")
+    assert out.n_vertices == 16
+
+
+def test_validate_arrays_huge_unsigned_indices():
+    v, f = grid(3)
+    f = f.astype(np.uint64)
+    f[0, 0] = np.iinfo(np.uint64).max
+    with pytest.raises(InputError, match="outside"):
+        validate_arrays(v, f)
+
+
+# ------------------------------------------------------- shared meshes
+
+
+def _load(path):
+    from hlle_uv.io import load_mesh
+
+    return load_mesh(path)
+
+
+@pytest.mark.parametrize(
+    "path", shared_mesh_files("closed"), ids=lambda p: p.name
+)
+def test_shared_closed_meshes_are_refused(path):
+    with pytest.raises(InputError, match="^no boundary: hlle-uv flattens open surfaces$"):
+        check_open_surface(_load(path))
+
+
+MESSY = {
+    "bunny_nonmanifold.ply": r"^\d[\d,]* non-manifold edges \(shared by more than two faces\)$",
+    "truck_50_components.obj": "^the mesh has 50 connected components; hlle-uv needs one connected surface$",
+}
+
+
+@pytest.mark.parametrize("path", shared_mesh_files("messy"), ids=lambda p: p.name)
+def test_shared_messy_meshes(path):
+    mesh = _load(path)
+    if path.name == "inconsistent_orientation.obj":
+        assert not topology.orientation_consistent(mesh.faces)
+        out = check_open_surface(mesh)
+        assert topology.orientation_consistent(out.faces)
+        assert any(r.startswith("re-oriented ") for r in out.repairs)
+        # Every face is either kept or reversed, nothing else.
+        np.testing.assert_array_equal(np.sort(out.faces, 1), np.sort(mesh.faces, 1))
+    else:
+        assert path.name in MESSY, f"no expectation for {path.name}"
+        with pytest.raises(InputError, match=MESSY[path.name]):
+            check_open_surface(mesh)
+
+
+def test_no_shared_meshes_means_empty_lists(shared_meshes):
+    # With the folder present, both kinds must be populated.
+    assert shared_mesh_files("closed") and shared_mesh_files("messy")

@@ -1,0 +1,76 @@
+"""Null-space facts of the Hessian energy and of its neighbourhoods."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.spatial import Delaunay
+
+from hlle_uv import hessian, topology
+
+
+def _planar_patch(n=400, seed=0):
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(-1, 1, (n, 2))
+    faces = Delaunay(xy).simplices
+    # A rotated, shifted plane in 3D: its flat coordinates are x and y.
+    rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    vertices = np.c_[xy, np.zeros(n)] @ rot.T + [3.0, -1.0, 2.0]
+    return vertices, faces, xy
+
+
+@pytest.mark.parametrize("use_normals", [False, True])
+@pytest.mark.parametrize("degree", [2, 3])
+def test_null_space_contains_constant_and_linear(use_normals, degree):
+    vertices, faces, xy = _planar_patch()
+    adjacency = topology.vertex_adjacency(faces, len(vertices))
+    hoods = hessian.ring_neighbourhoods(adjacency, min_size=12 if degree == 3 else 7)
+    normals = topology.vertex_normals(vertices, faces) if use_normals else None
+    h = hessian.hessian_energy(vertices, hoods, normals=normals, degree=degree)
+    scale = abs(h).max()
+    for f in (np.ones(len(xy)), xy[:, 0], xy[:, 1], 2 * xy[:, 0] - 3 * xy[:, 1] + 5):
+        assert np.abs(h @ f).max() <= 1e-9 * scale * np.abs(f).max()
+    # A quadratic function is *not* in the null space.
+    q = xy[:, 0] ** 2 + xy[:, 0] * xy[:, 1]
+    assert q @ h @ q > 1e-3 * scale * (q @ q) / len(q)
+
+
+def test_three_smallest_eigenvectors_span_constant_and_coordinates():
+    vertices, faces, xy = _planar_patch(n=900, seed=1)
+    adjacency = topology.vertex_adjacency(faces, len(vertices))
+    h = hessian.hessian_energy(vertices, hessian.ring_neighbourhoods(adjacency))
+    coords, evals = hessian.flat_coordinates(h)
+    assert np.all(np.abs(evals) < 1e-9 * abs(h).max())
+    # The flat coordinates are a linear image of the embedding (and back).
+    basis = np.c_[np.ones(len(xy)), coords]
+    fit, *_ = np.linalg.lstsq(basis, xy, rcond=None)
+    assert np.abs(basis @ fit - xy).max() < 1e-8
+    assert np.allclose(coords.mean(axis=0), 0, atol=1e-10)
+
+
+def test_energy_is_symmetric_psd_and_scale_free():
+    vertices, faces, _ = _planar_patch(n=300, seed=2)
+    vertices = vertices + 0.05 * np.sin(3 * vertices)  # curved
+    adjacency = topology.vertex_adjacency(faces, len(vertices))
+    hoods = hessian.ring_neighbourhoods(adjacency)
+    h = hessian.hessian_energy(vertices, hoods)
+    assert abs(h - h.T).max() < 1e-12
+    assert np.linalg.eigvalsh(h.toarray()).min() > -1e-10
+    h_scaled = hessian.hessian_energy(vertices * 1e3, hoods)
+    assert abs(h - h_scaled).max() < 1e-8 * abs(h).max()
+
+
+def test_neighbourhoods_contain_centre_and_grow_at_boundary():
+    vertices, faces, _ = _planar_patch(n=300, seed=3)
+    adjacency = topology.vertex_adjacency(faces, len(vertices))
+    boundary = np.unique(topology.boundary_edges(faces))
+    mask = np.zeros(len(vertices), dtype=bool)
+    mask[boundary] = True
+    hoods = hessian.ring_neighbourhoods(adjacency, min_size=7, boundary=mask)
+    for i in range(len(vertices)):
+        row = hoods.indices[hoods.indptr[i]:hoods.indptr[i + 1]]
+        assert i in row
+        assert len(np.unique(row)) == len(row)
+        assert len(row) >= 7
+    one_ring = (sp.csr_matrix(adjacency) + sp.identity(len(vertices))).tocsr()
+    grown = hoods.sizes[boundary] > np.diff(one_ring.indptr)[boundary]
+    assert grown.all()

@@ -1,0 +1,548 @@
+"""Mesh loading, textured writing and UV reading (hlle_uv.io)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hlle_uv import io as hio
+from hlle_uv.errors import InputError, UsageError
+from hlle_uv.texture import Texture, checker_texture
+
+from conftest import REPO, shared_mesh_files
+
+VALIDATOR_SCRIPT = REPO / ".ci" / "validate_gltf.mjs"
+VALIDATOR_PACKAGE = REPO / ".ci" / "node" / "node_modules" / "gltf-validator"
+
+
+def grid(n=5):
+    x, y = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    vertices = np.column_stack([x.ravel(), y.ravel(), 0.25 * np.sin(3 * x.ravel())])
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1))
+    a = (j * n + i).ravel()
+    faces = np.concatenate(
+        [np.column_stack([a, a + 1, a + n + 1]), np.column_stack([a, a + n + 1, a + n])]
+    )
+    return vertices, faces
+
+
+def grid_uv(vertices):
+    rng = np.random.default_rng(3)
+    return np.clip(vertices[:, :2] * 0.9 + 0.05 + rng.normal(0, 0.01, (len(vertices), 2)), 0, 1)
+
+
+def write_obj(path, vertices, faces, *, header=""):
+    lines = [header] if header else []
+    lines += [f"v {x!r} {y!r} {z!r}" for x, y, z in vertices.tolist()]
+    lines += ["f " + " ".join(str(i + 1) for i in f) for f in faces.tolist()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def ply_ascii(vertices, faces, *, n_vertices=None, n_faces=None):
+    head = (
+        "ply\nformat ascii 1.0\n"
+        f"element vertex {len(vertices) if n_vertices is None else n_vertices}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        f"element face {len(faces) if n_faces is None else n_faces}\n"
+        "property list uchar int vertex_indices\nend_header\n"
+    )
+    body = "".join(f"{x} {y} {z}\n" for x, y, z in vertices.tolist())
+    body += "".join(f"{len(f)} " + " ".join(map(str, f)) + "\n" for f in faces.tolist())
+    return (head + body).encode()
+
+
+def one_line_error(path, pattern, loader=hio.load_mesh):
+    with pytest.raises(InputError, match=pattern) as info:
+        loader(path)
+    message = str(info.value)
+    assert message and "\n" not in message
+    assert str(path) not in message and Path(path).name not in message
+    return info.value
+
+
+# ------------------------------------------------------------------ loading
+
+
+def test_obj_keeps_vertex_order_and_reports_unreferenced(tmp_path):
+    v, f = grid()
+    # Put an unreferenced vertex in the middle of the file.
+    vertices = np.concatenate([v[:7], [[9.0, 9.0, 9.0]], v[7:]])
+    faces = np.where(f >= 7, f + 1, f)
+    mesh = hio.load_mesh(write_obj(tmp_path / "m.obj", vertices, faces))
+    np.testing.assert_array_equal(mesh.vertices, v)
+    np.testing.assert_array_equal(mesh.faces, f)
+    assert mesh.repairs == ("removed 1 unreferenced vertex",)
+    assert mesh.name == "m.obj"
+    assert mesh.vertices.dtype == np.float64 and mesh.faces.dtype == np.int64
+
+
+def test_obj_polygons_relative_indices_and_extras(tmp_path):
+    text = (
+        "# comment\nmtllib nothing.mtl\no thing\n"
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0 1.0 0.5 0.5\n"
+        "vn 0 0 1\nvt 0 0\nusemtl a\n"
+        "f 1//1 2//1 3//1 4//1\n"
+        "v 2 0 0\nusemtl b\nf -4 -1 -3\n"
+        "l 1 2\n"
+    )
+    path = tmp_path / "p.obj"
+    path.write_text(text)
+    mesh = hio.load_mesh(path)
+    assert mesh.n_vertices == 5
+    np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [0, 2, 3], [1, 4, 2]])
+
+
+def test_obj_with_vt_is_not_split_at_seams(tmp_path):
+    path = tmp_path / "seam.obj"
+    path.write_text(
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
+        "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvt 0.5 0.5\n"
+        "f 1/1 2/2 3/3\nf 1/5 3/3 4/4\n"
+    )
+    mesh = hio.load_mesh(path)
+    assert mesh.n_vertices == 4
+    np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [0, 2, 3]])
+
+
+def test_ply_and_off(tmp_path):
+    v, f = grid()
+    (tmp_path / "m.ply").write_bytes(ply_ascii(v, f))
+    off = "OFF\n# c\n{} {} 0\n".format(len(v), len(f))
+    off += "".join(f"{x} {y} {z}\n" for x, y, z in v.tolist())
+    off += "".join("3 " + " ".join(map(str, t)) + "\n" for t in f.tolist())
+    (tmp_path / "m.off").write_text(off)
+    for name in ("m.ply", "m.off"):
+        mesh = hio.load_mesh(tmp_path / name)
+        np.testing.assert_allclose(mesh.vertices, v, atol=1e-6)
+        np.testing.assert_array_equal(mesh.faces, f)
+        assert mesh.repairs == ()
+
+
+def test_stl_vertices_are_merged(tmp_path):
+    v, f = grid()
+    tri = v[f].astype("<f4")
+    normals = np.zeros((len(f), 3), "<f4")
+    records = np.zeros(len(f), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    records["n"], records["v"] = normals, tri
+    data = b"\0" * 80 + struct.pack("<I", len(f)) + records.tobytes()
+    (tmp_path / "m.stl").write_bytes(data)
+    mesh = hio.load_mesh(tmp_path / "m.stl")
+    assert mesh.n_vertices == len(v) and mesh.n_faces == len(f)
+    np.testing.assert_allclose(mesh.vertices[mesh.faces], tri, atol=1e-7)
+    assert mesh.repairs == (f"merged {3 * len(f) - len(v)} coincident STL vertices",)
+
+
+def test_repairs_are_reported(tmp_path):
+    v, f = grid()
+    faces = np.concatenate([f, f[[3]][:, [1, 0, 2]], [[0, 0, 1]]])
+    mesh = hio.load_mesh(write_obj(tmp_path / "r.obj", v, faces))
+    assert mesh.repairs == ("removed 1 zero-area face", "removed 1 duplicate face")
+    np.testing.assert_array_equal(mesh.faces, f)
+
+
+GRID_V, GRID_F = grid(3)
+
+
+def _obj_text(vertices=GRID_V, faces=GRID_F):
+    return "".join(f"v {x} {y} {z}\n" for x, y, z in vertices.tolist()) + "".join(
+        "f " + " ".join(str(i + 1) for i in t) + "\n" for t in faces.tolist()
+    )
+
+
+def _huge_binary_ply():
+    head = (
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 4000000000\n"
+        b"property float x\nproperty float y\nproperty float z\n"
+        b"element face 1\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    return head + np.eye(3, dtype="<f4").tobytes() + struct.pack("<B3i", 3, 0, 1, 2)
+
+
+BAD_INPUTS = {
+    # name: (file name, bytes or None for "do not create", message pattern)
+    "missing": ("missing.obj", None, "^file not found$"),
+    "unknown-ext": ("m.xyz", b"1 2 3\n", r"^unknown mesh format '\.xyz' \(expected \.obj, \.ply"),
+    "no-ext": ("noext", b"1 2 3\n", r"^unknown mesh format '\(none\)'"),
+    "empty-obj": ("e.obj", b"", "^empty file$"),
+    "blank-ply": ("e.ply", b"  \n\n", "^empty file$"),
+    "garbage-obj": ("g.obj", bytes(range(256)) * 3, "binary data"),
+    "garbage-ply": ("g.ply", bytes(range(256)) * 3, "not a PLY file"),
+    "garbage-off": ("g.off", b"hello world\n1 2 3\n", "not an OFF file"),
+    "garbage-stl": ("g.stl", bytes(range(256)) * 3, "not an STL file"),
+    "garbage-glb": ("g.glb", bytes(range(256)) * 3, "not a GLB file"),
+    "garbage-gltf": ("g.gltf", b"{not json", "not a glTF file"),
+    "text-obj": ("t.obj", b"hello\nworld\n", "no vertex or face data"),
+    "points-only-obj": ("p.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\n", "^no faces: the file holds only points$"),
+    "points-only-ply": (
+        "p.ply",
+        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        b"property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n",
+        "^no faces",
+    ),
+    "truncated-obj-face": ("t.obj", _obj_text().encode()[:-4], "fewer than 3 vertices"),
+    "truncated-obj-vertex": ("t.obj", _obj_text().encode()[:20], "fewer than 3 numbers"),
+    "truncated-ply": ("t.ply", ply_ascii(GRID_V, GRID_F)[:-20], "truncated"),
+    "truncated-binary-ply": ("t.ply", _huge_binary_ply().replace(b"4000000000", b"3")[:-3], "truncated"),
+    "truncated-off": ("t.off", b"OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n", "^truncated OFF"),
+    "huge-ply-header": ("h.ply", _huge_binary_ply(), "declares 4,000,000,000 vertices"),
+    "huge-ascii-ply-header": ("h.ply", ply_ascii(GRID_V, GRID_F, n_faces=4_000_000_000), "4,000,000,000 faces"),
+    "huge-off-header": ("h.off", b"OFF\n4000000000 1 0\n0 0 0\n", "declares 4,000,000,000 vertices"),
+    "nan-obj": ("n.obj", _obj_text().replace("v 0.0 0.0 0.0", "v nan 0 0", 1).encode(), "NaN or infinite"),
+    "inf-ply": ("n.ply", ply_ascii(GRID_V, GRID_F).replace(b"\n1.0 0.0 0.0", b"\ninf 0.0 0.0", 1), "NaN or infinite"),
+    "bad-index-obj": ("b.obj", _obj_text().replace("f 1 2 5", "f 1 2 50").encode(), "^1 face with vertex indices out of range"),
+    "zero-index-obj": ("b.obj", _obj_text().replace("f 1 2 5", "f 0 2 5").encode(), "out of range"),
+    "negative-index-obj": ("b.obj", _obj_text().replace("f 1 2 5", "f -20 2 5").encode(), "out of range"),
+    "bad-index-ply": ("b.ply", ply_ascii(GRID_V, np.where(GRID_F == 4, 40, GRID_F)), "vertex indices outside 0..8"),
+    "negative-index-ply": ("b.ply", ply_ascii(GRID_V, np.where(GRID_F == 4, -1, GRID_F)), "vertex indices outside"),
+    "bad-index-off": ("b.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n", "outside the range"),
+    "malformed-obj": ("m.obj", b"v 0 0 zero\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "malformed vertex line"),
+    "malformed-face-obj": ("m.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n", "malformed face line"),
+    "truncated-glb": ("t.glb", b"glTF" + struct.pack("<II", 2, 10_000) + b"\0" * 20, "truncated GLB"),
+    "corrupt-glb": ("c.glb", b"glTF" + struct.pack("<II", 2, 28) + struct.pack("<I4s", 8, b"JSON") + b"{oops}  ", "cannot parse GLB"),
+    "empty-gltf": ("e.gltf", b'{"asset": {"version": "2.0"}}', "no faces"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_inputs(tmp_path, case):
+    name, data, pattern = BAD_INPUTS[case]
+    path = tmp_path / name
+    if data is not None:
+        path.write_bytes(data)
+    one_line_error(path, pattern)
+
+
+def test_directory_is_refused(tmp_path):
+    folder = tmp_path / "d.obj"
+    folder.mkdir()
+    one_line_error(folder, "is a directory")
+
+
+def test_parser_exceptions_are_chained(tmp_path):
+    name, data, pattern = BAD_INPUTS["corrupt-glb"]
+    path = tmp_path / name
+    path.write_bytes(data)
+    error = one_line_error(path, pattern)
+    assert error.__cause__ is not None
+
+
+# ------------------------------------------------------------------ writing
+
+
+@pytest.fixture(scope="module")
+def small_texture():
+    return checker_texture(squares=2, size=16)
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".obj"])
+def test_round_trip(tmp_path, small_texture, suffix):
+    v, f = grid()
+    uv = grid_uv(v)
+    written = hio.write_textured(tmp_path / f"out{suffix}", v, f, uv, small_texture)
+    expected = ["out.glb"] if suffix == ".glb" else ["out.obj", "out.mtl", "out.png"]
+    assert [p.name for p in written] == expected
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(expected)
+    vertices, faces, corner_uv = hio.load_uv_mesh(tmp_path / f"out{suffix}")
+    np.testing.assert_allclose(vertices, v, atol=1e-6, rtol=0)
+    np.testing.assert_array_equal(faces, f)
+    assert corner_uv.shape == (len(f), 3, 2)
+    np.testing.assert_allclose(corner_uv, uv[f], atol=1e-6, rtol=0)
+    # load_mesh sees the same mesh (and for OBJ the same vertex order).
+    mesh = hio.load_mesh(tmp_path / f"out{suffix}")
+    np.testing.assert_allclose(mesh.vertices, v, atol=1e-6, rtol=0)
+    np.testing.assert_array_equal(mesh.faces, f)
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".obj"])
+def test_double_write_is_byte_identical(tmp_path, small_texture, suffix):
+    v, f = grid()
+    uv = grid_uv(v)
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    first = hio.write_textured(tmp_path / "a" / f"m{suffix}", v, f, uv, small_texture)
+    second = hio.write_textured(tmp_path / "b" / f"m{suffix}", v, f, uv, small_texture)
+    assert [p.name for p in first] == [p.name for p in second]
+    for a, b in zip(first, second):
+        assert a.read_bytes() == b.read_bytes()
+    # Overwriting in place gives the same bytes again.
+    again = hio.write_textured(tmp_path / "a" / f"m{suffix}", v, f, uv, small_texture)
+    for a, b in zip(again, second):
+        assert a.read_bytes() == b.read_bytes()
+
+
+def _parse_glb(data):
+    magic, version, length = struct.unpack_from("<4sII", data, 0)
+    assert (magic, version, length) == (b"glTF", 2, len(data))
+    json_len, json_type = struct.unpack_from("<I4s", data, 12)
+    assert json_type == b"JSON" and json_len % 4 == 0
+    gltf = json.loads(data[20:20 + json_len])
+    bin_len, bin_type = struct.unpack_from("<I4s", data, 20 + json_len)
+    assert bin_type == b"BIN\x00" and bin_len % 4 == 0
+    binary = data[28 + json_len:28 + json_len + bin_len]
+    assert 28 + json_len + bin_len == len(data)
+    return gltf, binary
+
+
+def test_glb_layout(tmp_path, small_texture):
+    v, f = grid()
+    uv = grid_uv(v)
+    (path,) = hio.write_textured(tmp_path / "m.glb", v, f, uv, small_texture)
+    gltf, binary = _parse_glb(path.read_bytes())
+    assert gltf["asset"]["version"] == "2.0"
+    assert all(view["byteOffset"] % 4 == 0 for view in gltf["bufferViews"])
+    prim = gltf["meshes"][0]["primitives"][0]
+    assert set(prim["attributes"]) == {"POSITION", "TEXCOORD_0"}
+
+    def accessor(i, dtype, width):
+        acc = gltf["accessors"][i]
+        view = gltf["bufferViews"][acc["bufferView"]]
+        raw = binary[view["byteOffset"]:view["byteOffset"] + view["byteLength"]]
+        return acc, np.frombuffer(raw, dtype=dtype).reshape(acc["count"], width)
+
+    acc, pos = accessor(prim["attributes"]["POSITION"], "<f4", 3)
+    np.testing.assert_array_equal(acc["min"], pos.min(axis=0))
+    np.testing.assert_array_equal(acc["max"], pos.max(axis=0))
+    _, tex = accessor(prim["attributes"]["TEXCOORD_0"], "<f4", 2)
+    # glTF's v axis points down.
+    np.testing.assert_allclose(tex[:, 0], uv[:, 0], atol=1e-7)
+    np.testing.assert_allclose(tex[:, 1], 1.0 - uv[:, 1], atol=1e-7)
+    _, idx = accessor(prim["indices"], "<u4", 1)
+    np.testing.assert_array_equal(idx.reshape(-1, 3), f)
+    material = gltf["materials"][prim["material"]]
+    tex_index = material["pbrMetallicRoughness"]["baseColorTexture"]["index"]
+    image = gltf["images"][gltf["textures"][tex_index]["source"]]
+    assert image["mimeType"] == "image/png"
+    view = gltf["bufferViews"][image["bufferView"]]
+    assert binary[view["byteOffset"]:view["byteOffset"] + view["byteLength"]] == small_texture.data
+
+
+def test_obj_layout(tmp_path):
+    v, f = grid(3)
+    uv = grid_uv(v)
+    jpeg = Texture(data=b"\xff\xd8fake", mime="image/jpeg", suffix=".jpg", width=1, height=1)
+    written = hio.write_textured(tmp_path / "x.obj", v, f, uv, jpeg)
+    assert [p.name for p in written] == ["x.obj", "x.mtl", "x.jpg"]
+    lines = (tmp_path / "x.obj").read_text().splitlines()
+    assert "mtllib x.mtl" in lines and "usemtl hlle_uv" in lines
+    assert sum(line.startswith("v ") for line in lines) == len(v)
+    assert sum(line.startswith("vt ") for line in lines) == len(v)
+    faces = [line for line in lines if line.startswith("f ")]
+    a, b, c = f[0] + 1
+    assert faces[0] == f"f {a}/{a} {b}/{b} {c}/{c}"
+    assert "map_Kd x.jpg" in (tmp_path / "x.mtl").read_text().splitlines()
+    assert (tmp_path / "x.jpg").read_bytes() == jpeg.data
+
+
+def test_write_bad_suffix_and_folder(tmp_path, small_texture):
+    v, f = grid(3)
+    uv = grid_uv(v)
+    with pytest.raises(UsageError, match=r"unknown output format '\.ply'"):
+        hio.write_textured(tmp_path / "m.ply", v, f, uv, small_texture)
+    with pytest.raises(InputError, match="^cannot write .*does not exist"):
+        hio.write_textured(tmp_path / "nope" / "m.glb", v, f, uv, small_texture)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("fail_at", [1, 2, 3])
+def test_failed_replace_leaves_nothing(tmp_path, monkeypatch, small_texture, fail_at):
+    v, f = grid(3)
+    uv = grid_uv(v)
+    calls = {"n": 0}
+    real_replace = os.replace
+
+    def flaky_replace(src, dst):
+        calls["n"] += 1
+        if calls["n"] == fail_at:
+            raise OSError(28, "No space left on device")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(hio.os, "replace", flaky_replace)
+    with pytest.raises(InputError, match="^cannot write .*No space left on device$"):
+        hio.write_textured(tmp_path / "m.obj", v, f, uv, small_texture)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch, small_texture):
+    v, f = grid(3)
+    uv = grid_uv(v)
+    real_fdopen = os.fdopen
+    calls = {"n": 0}
+
+    class Failing:
+        def __init__(self, handle):
+            self.handle = handle
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.handle.close()
+
+        def write(self, blob):
+            self.handle.write(blob[: len(blob) // 2])
+            raise OSError(5, "Input/output error")
+
+    def fdopen(fd, mode="r", *args, **kwargs):
+        calls["n"] += 1
+        handle = real_fdopen(fd, mode, *args, **kwargs)
+        return Failing(handle) if calls["n"] == 2 else handle
+
+    monkeypatch.setattr(hio.os, "fdopen", fdopen)
+    with pytest.raises(InputError, match="Input/output error"):
+        hio.write_textured(tmp_path / "m.obj", v, f, uv, small_texture)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_interrupt_leaves_nothing(tmp_path, monkeypatch, small_texture):
+    v, f = grid(3)
+    uv = grid_uv(v)
+
+    def interrupted(src, dst):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(hio.os, "replace", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        hio.write_textured(tmp_path / "m.glb", v, f, uv, small_texture)
+    assert list(tmp_path.iterdir()) == []
+
+
+def _validator_available():
+    return shutil.which("node") is not None and VALIDATOR_PACKAGE.is_dir()
+
+
+@pytest.mark.skipif(not _validator_available(), reason="node or gltf-validator not installed")
+@pytest.mark.parametrize("image", ["png", "jpeg"])
+def test_khronos_validator_reports_no_errors(tmp_path, image):
+    from PIL import Image
+    import io
+
+    v, f = grid()
+    uv = grid_uv(v)
+    if image == "png":
+        texture = checker_texture(squares=4, size=64)
+    else:
+        buffer = io.BytesIO()
+        Image.new("RGB", (48, 32), (200, 100, 50)).save(buffer, format="JPEG")
+        texture = Texture(buffer.getvalue(), "image/jpeg", ".jpg", 48, 32)
+    (path,) = hio.write_textured(tmp_path / "m.glb", v, f, uv, texture)
+    run = subprocess.run(
+        ["node", str(VALIDATOR_SCRIPT), str(path)],
+        capture_output=True, text=True, timeout=60,
+    )
+    report = json.loads(run.stdout)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    assert report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+    assert run.returncode == 0
+
+
+# ----------------------------------------------------------- reading UVs
+
+
+def test_load_uv_mesh_polygons_and_relative_vt(tmp_path):
+    path = tmp_path / "q.obj"
+    path.write_text(
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\n"
+        "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+        "f 1/-4/1 2/-3/1 3/-2/1 4/-1/1\n"
+    )
+    vertices, faces, corner_uv = hio.load_uv_mesh(path)
+    np.testing.assert_array_equal(faces, [[0, 1, 2], [0, 2, 3]])
+    np.testing.assert_array_equal(corner_uv, vertices[faces][:, :, :2])
+
+
+@pytest.mark.parametrize(
+    "name, text, pattern",
+    [
+        ("novt.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "no texture coordinates"),
+        ("nolines.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1/1 2/1 3/1\n", "no texture coordinates"),
+        ("badvt.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/9\n",
+         "texture coordinate indices out of range"),
+        ("m.ply", None, "no texture coordinates"),
+    ],
+)
+def test_load_uv_mesh_refuses(tmp_path, name, text, pattern):
+    path = tmp_path / name
+    if text is None:
+        path.write_bytes(ply_ascii(GRID_V, GRID_F))
+    else:
+        path.write_text(text)
+    one_line_error(path, pattern, loader=hio.load_uv_mesh)
+
+
+def test_load_uv_mesh_glb_without_uv(tmp_path):
+    # A minimal valid GLB with positions and indices but no TEXCOORD_0.
+    v, f = grid(3)
+    pos = v.astype("<f4").tobytes()
+    idx = f.astype("<u4").tobytes()
+    gltf = {
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 1}, "indices": 0}]}],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5125, "count": f.size, "type": "SCALAR"},
+            {"bufferView": 1, "componentType": 5126, "count": len(v), "type": "VEC3",
+             "min": v.min(0).tolist(), "max": v.max(0).tolist()},
+        ],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": len(idx)},
+            {"buffer": 0, "byteOffset": len(idx), "byteLength": len(pos)},
+        ],
+        "buffers": [{"byteLength": len(idx) + len(pos)}],
+    }
+    text = json.dumps(gltf).encode()
+    text += b" " * (-len(text) % 4)
+    binary = idx + pos
+    data = struct.pack("<4sII", b"glTF", 2, 28 + len(text) + len(binary))
+    data += struct.pack("<I4s", len(text), b"JSON") + text
+    data += struct.pack("<I4s", len(binary), b"BIN\x00") + binary
+    path = tmp_path / "nouv.glb"
+    path.write_bytes(data)
+    mesh = hio.load_mesh(path)
+    np.testing.assert_array_equal(mesh.faces, f)
+    one_line_error(path, "no texture coordinates", loader=hio.load_uv_mesh)
+
+
+# ------------------------------------------------------- shared meshes
+
+
+def _shared(kind, name):
+    paths = [p for p in shared_mesh_files(kind) if p.name == name]
+    if not paths:
+        pytest.skip(f"shared mesh {kind}/{name} not available")
+    return paths[0]
+
+
+def test_shared_bunny_unreferenced_vertices():
+    mesh = hio.load_mesh(_shared("open", "bunny_5holes.obj"))
+    assert mesh.repairs == ("removed 1,113 unreferenced vertices",)
+    assert mesh.n_vertices == 35947 - 1113
+
+
+def test_shared_beetle_duplicate_positions_not_merged():
+    mesh = hio.load_mesh(_shared("open", "beetle_20k_11holes.off"))
+    assert mesh.n_vertices == 19887
+    assert len(np.unique(mesh.vertices, axis=0)) == 19887 - 2
+
+
+def test_shared_spot_vt_seams_not_split():
+    # trimesh would split spot at its UV seams into 13 pieces.
+    from hlle_uv.checks import check_open_surface
+
+    mesh = hio.load_mesh(_shared("closed", "spot.obj"))
+    assert mesh.n_vertices == 2930
+    with pytest.raises(InputError, match="no boundary"):
+        check_open_surface(mesh)
+
+
+def test_obj_cut_after_keyword(tmp_path):
+    path = tmp_path / "cut.obj"
+    path.write_bytes(_obj_text().encode()[:15])
+    one_line_error(path, "fewer than 3 numbers")
