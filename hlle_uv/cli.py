@@ -183,11 +183,10 @@ def _run(input_path, output, texture_path, checker, texture_size, samples,
     else:
         image = texture.checker_texture(squares=checker, size=texture_size)
     mesh = io.load_mesh(input_path)
-    for note in mesh.repairs:
-        log.warning("%s: %s", input_path, note)
     result = unwrap(mesh.vertices, mesh.faces, samples=samples, margin=margin, seed=seed,
                     name=Path(input_path).name, repairs=mesh.repairs, progress=progress)
-    for note in result.mesh.repairs[len(mesh.repairs):]:
+    # Reported only once the mesh is accepted, so a refusal stays one line.
+    for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
     written = io.write_textured(out, result.mesh.vertices, result.mesh.faces, result.uv, image)
     m = result.metrics

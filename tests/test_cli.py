@@ -1,0 +1,139 @@
+"""Exact exit codes and file behaviour of the hlle-uv command."""
+
+import json
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from hlle_uv.cli import main
+from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE
+from hlle_uv.io import load_uv_mesh
+
+from conftest import REPO, shared_mesh_files
+
+SAMPLE = REPO / "sample_meshes" / "strip_7holes.obj"
+
+
+@pytest.fixture()
+def runner():
+    return CliRunner()
+
+
+def _run(runner, args, cwd, monkeypatch):
+    monkeypatch.chdir(cwd)
+    result = runner.invoke(main, [str(a) for a in args], catch_exceptions=False)
+    return result, sorted(p.name for p in Path(cwd).iterdir())
+
+
+def test_success_writes_glb_and_metrics_to_stdout(runner, tmp_path):
+    out = tmp_path / "out.glb"
+    result = runner.invoke(main, [str(SAMPLE), "-o", str(out), "--metrics", "-", "-q"])
+    assert result.exit_code == EXIT_OK, result.output
+    metrics = json.loads(result.stdout)
+    assert metrics["flipped"] == 0 and metrics["n_vertices"] > 0
+    assert metrics["output"] == str(out)
+    assert out.stat().st_size > 1000
+
+
+def test_default_output_is_input_stem_glb_in_cwd(runner, tmp_path, monkeypatch):
+    result, files = _run(runner, [SAMPLE, "-q"], tmp_path, monkeypatch)
+    assert result.exit_code == EXIT_OK
+    assert files == ["strip_7holes.glb"]
+
+
+def test_obj_output_round_trips(runner, tmp_path):
+    out = tmp_path / "flat.obj"
+    metrics = tmp_path / "m.json"
+    result = runner.invoke(main, [str(SAMPLE), "-o", str(out), "--metrics", str(metrics), "-q"])
+    assert result.exit_code == EXIT_OK
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flat.mtl", "flat.obj", "flat.png", "m.json"]
+    _, faces, corner_uv = load_uv_mesh(out)
+    assert corner_uv.min() >= 0 and corner_uv.max() <= 1
+    assert json.loads(metrics.read_text())["n_faces"] == len(faces)
+
+
+def test_identical_runs_are_byte_identical(runner, tmp_path):
+    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+    for out in (a, b):
+        assert runner.invoke(main, [str(SAMPLE), "-o", str(out), "-q"]).exit_code == EXIT_OK
+    assert a.read_bytes() == b.read_bytes()
+
+
+@pytest.mark.parametrize(
+    "content, suffix",
+    [
+        (b"", ".obj"),
+        (b"\x00\xff\x13garbage" * 40, ".obj"),
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\n", ".obj"),  # points only
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", ".obj"),  # bad index
+        (b"v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", ".obj"),
+        (b"ply\nformat ascii 1.0\nelement vertex 4000000000\nproperty float x\n"
+         b"property float y\nproperty float z\nend_header\n0 0 0\n", ".ply"),
+        (b"solid\n", ".xyz"),
+    ],
+    ids=["empty", "garbage", "points-only", "bad-index", "nan", "huge-ply", "unknown-ext"],
+)
+def test_bad_input_exit_1_one_line_no_output(runner, tmp_path, content, suffix):
+    bad = tmp_path / f"bad{suffix}"
+    bad.write_bytes(content)
+    out = tmp_path / "out.glb"
+    result = runner.invoke(main, [str(bad), "-o", str(out)])
+    assert result.exit_code == EXIT_INPUT
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hlle-uv: error: ") and str(bad) in lines[0]
+    assert "Traceback" not in result.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == [bad.name]
+
+
+def test_missing_file_and_bad_texture(runner, tmp_path):
+    result = runner.invoke(main, [str(tmp_path / "nope.obj"), "-o", str(tmp_path / "o.glb")])
+    assert result.exit_code == EXIT_INPUT and "not found" in result.stderr
+    texture = tmp_path / "t.png"
+    texture.write_text("not an image")
+    result = runner.invoke(main, [str(SAMPLE), "--texture", str(texture), "-o", str(tmp_path / "o.glb")])
+    assert result.exit_code == EXIT_INPUT and str(texture) in result.stderr
+    assert not (tmp_path / "o.glb").exists()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [["--samples", "lots"], ["--samples", "10"], ["--margin", "0.5"], ["-o", "x.ply"],
+     ["--checker", "0"], ["--bogus"]],
+)
+def test_bad_usage_exit_2(runner, tmp_path, monkeypatch, args):
+    result, files = _run(runner, [SAMPLE, *args], tmp_path, monkeypatch)
+    assert result.exit_code == EXIT_USAGE
+    assert files == []
+    assert "Traceback" not in result.output
+
+
+def test_version_and_help(runner):
+    assert runner.invoke(main, ["--version"]).exit_code == EXIT_OK
+    result = runner.invoke(main, ["--help"])
+    assert result.exit_code == EXIT_OK and "--samples" in result.output
+
+
+def test_repairs_are_reported(runner, tmp_path):
+    mesh = tmp_path / "extra.obj"
+    text = SAMPLE.read_text() + "v 100 100 100\n"
+    mesh.write_text(text)
+    result = runner.invoke(main, [str(mesh), "-o", str(tmp_path / "o.glb")])
+    assert result.exit_code == EXIT_OK
+    assert "unreferenced" in result.stderr
+
+
+@pytest.mark.parametrize("path", shared_mesh_files("closed") + shared_mesh_files("messy"),
+                         ids=lambda p: p.name)
+def test_reference_defective_meshes(runner, tmp_path, path):
+    out = tmp_path / "out.glb"
+    result = runner.invoke(main, [str(path), "-o", str(out), "--metrics", "-", "-q"])
+    if path.name == "inconsistent_orientation.obj":
+        # Repaired, then a valid map; its flips are the next stage's work,
+        # but orientation repair must not create mirror images.
+        assert result.exit_code == EXIT_OK
+        assert out.exists()
+    else:
+        assert result.exit_code == EXIT_INPUT
+        assert len(result.stderr.strip().splitlines()) == 1
+        assert not out.exists()

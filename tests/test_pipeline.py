@@ -1,0 +1,137 @@
+"""End-to-end properties of hlle_uv.unwrap on surfaces with a known answer."""
+
+import numpy as np
+import pytest
+
+import hlle_uv
+from hlle_uv import normalize, synthetic, topology
+from hlle_uv.errors import InputError, UsageError
+
+GROUND_TRUTH = [
+    synthetic.swiss_roll_with_hole,
+    synthetic.bent_strip_with_holes,
+    synthetic.cone_patch_with_holes,
+]
+
+
+def _rms_to_truth(uv, truth, vertices):
+    """RMS distance after the best similarity (no mirror), over the bbox diagonal."""
+    aligned = normalize.similarity_align(uv, truth)
+    diag = np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))
+    return np.sqrt(np.mean(np.sum((aligned - truth) ** 2, axis=1))) / diag
+
+
+@pytest.fixture(scope="module", params=GROUND_TRUTH, ids=lambda g: g.__name__)
+def developable(request):
+    return request.param()
+
+
+@pytest.mark.parametrize("samples", ["all", 1500])
+def test_developable_ground_truth_recovered(developable, samples):
+    vertices, faces, truth = developable
+    result = hlle_uv.unwrap(vertices, faces, samples=samples)
+    m = result.metrics
+    # Mirror-free similarity: the texture is not mirrored either.
+    assert _rms_to_truth(result.uv, truth, vertices) <= 1e-3
+    assert m["flipped"] == 0
+    assert m["degenerate"] == 0
+    assert m["seams"] == 0 and m["charts"] == 1
+    assert result.uv.shape == (len(vertices), 2)
+    expected = len(vertices) if samples == "all" else samples
+    assert abs(m["n_samples"] - expected) <= 0.05 * expected
+    assert m["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_multi_hole_surface_stays_one_chart():
+    vertices, faces, _ = synthetic.bent_strip_with_holes()
+    result = hlle_uv.unwrap(vertices, faces)
+    assert result.metrics["boundary_loops"] == 8
+    assert result.metrics["boundary_intersections"] == 0
+
+
+def test_aspect_ratio_of_three_to_one_strip_is_kept():
+    vertices, faces, truth = synthetic.strip(aspect=3.0)
+    uv = hlle_uv.unwrap(vertices, faces).uv
+    design = np.c_[truth, np.ones(len(truth))]
+    fit, *_ = np.linalg.lstsq(design, uv, rcond=None)
+    s = np.linalg.svd(fit[:2], compute_uv=False)
+    assert s[0] / s[1] == pytest.approx(1.0, abs=0.01)
+    # The layout is landscape and fills the square's width.
+    extent = uv.max(axis=0) - uv.min(axis=0)
+    assert extent[0] == pytest.approx(1 - 2 * 0.02, rel=1e-9)
+    assert extent[0] / extent[1] == pytest.approx(3.0, rel=0.02)
+
+
+def test_uv_in_unit_square_with_margin():
+    vertices, faces, _ = synthetic.cone_patch_with_holes()
+    uv = hlle_uv.unwrap(vertices, faces, margin=0.1).uv
+    assert uv.min() >= 0.1 - 1e-12 and uv.max() <= 0.9 + 1e-12
+
+
+def test_counter_clockwise_for_either_face_orientation():
+    vertices, faces, truth = synthetic.cone_patch_with_holes()
+    flipped_faces = faces[:, ::-1]
+    result = hlle_uv.unwrap(vertices, flipped_faces)
+    # Seen from the other side, the flattening is the mirror image.
+    mirrored = truth * [-1.0, 1.0]
+    assert _rms_to_truth(result.uv, mirrored, vertices) <= 1e-3
+    assert result.metrics["flipped"] == 0
+
+
+def test_invariant_under_rigid_motion_scale_and_vertex_order():
+    vertices, faces, _ = synthetic.swiss_roll_with_hole()
+    base = hlle_uv.unwrap(vertices, faces).metrics
+    rng = np.random.default_rng(5)
+    rot, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    if np.linalg.det(rot) < 0:
+        rot[:, 0] *= -1
+    moved = (vertices @ rot.T + [10.0, -3.0, 7.0]) * 1e-3
+    perm = rng.permutation(len(vertices))
+    inverse = np.argsort(perm)
+    shuffled_faces = inverse[faces][rng.permutation(len(faces))]
+    other = hlle_uv.unwrap(moved[perm], shuffled_faces).metrics
+    for key in ("stretch_l2", "conformal", "area"):
+        assert other[key] == pytest.approx(base[key], rel=1e-4, abs=1e-6)
+    assert other["flipped"] == base["flipped"] == 0
+
+
+def test_deterministic():
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=2000)
+    a = hlle_uv.unwrap(vertices, faces, samples=800).uv
+    b = hlle_uv.unwrap(vertices, faces, samples=800).uv
+    assert np.array_equal(a, b)
+
+
+def test_refuses_closed_surface():
+    # A tetrahedron: closed.
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    with pytest.raises(InputError, match="no boundary"):
+        hlle_uv.unwrap(v, f)
+
+
+@pytest.mark.parametrize("kwargs", [{"samples": 3}, {"samples": "many"}, {"margin": 0.5}])
+def test_bad_options(kwargs):
+    vertices, faces, _ = synthetic.strip(n=500)
+    with pytest.raises(UsageError):
+        hlle_uv.unwrap(vertices, faces, **kwargs)
+
+
+def test_stage_timings_reported():
+    vertices, faces, _ = synthetic.strip(n=3000)
+    m = hlle_uv.unwrap(vertices, faces, samples=1000).metrics
+    assert {"check", "sample", "hlle", "extend", "normalize", "metrics", "total"} <= set(m["seconds"])
+
+
+def test_sample_cells_follow_the_surface():
+    """Geodesic cells never join the layers of the roll."""
+    from hlle_uv import sampling
+
+    vertices, faces, truth = synthetic.swiss_roll_with_hole()
+    sample = sampling.geodesic_sample(vertices, faces, n_samples=500)
+    rows, cols = sample.adjacency.nonzero()
+    flat = np.linalg.norm(truth[sample.vertices[rows]] - truth[sample.vertices[cols]], axis=1)
+    space = np.linalg.norm(vertices[sample.vertices[rows]] - vertices[sample.vertices[cols]], axis=1)
+    # Neighbours are as close in the flat domain as in space: no shortcuts.
+    assert np.all(flat <= space * 1.05 + 1e-12)
+    assert topology.connected_components(faces, len(vertices))[0] == 1
