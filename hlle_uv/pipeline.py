@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import __version__, checks, hessian, interpolate, metrics, normalize, sampling, tolerances, topology
+from . import refine as refinement
 from .errors import UsageError
 from .mesh import Mesh
 
@@ -132,20 +133,22 @@ def _flatten_sample(mesh, sample, normals, boundary, seed):
     return coords, evals, h, hoods
 
 
-def _layout(mesh, coords, *, margin):
-    """Metric-correct linear map, orientation, best box, unit square."""
+def _metric_layout(mesh, coords):
+    """Metric-correct linear map, counter-clockwise where the faces are."""
     edges, _, _ = topology.edge_counts(mesh.faces)
     linear = normalize.isometric_linear_fit(coords, mesh.vertices, edges, mesh.faces)
-    uv = coords @ linear
     areas = topology.face_areas(mesh.vertices, mesh.faces)
-    uv = normalize.orient_counter_clockwise(uv, mesh.faces, areas)
+    return normalize.orient_counter_clockwise(coords @ linear, mesh.faces, areas)
+
+
+def _place(uv, *, margin):
+    """Best box, then the unit square with a margin."""
     uv = uv @ normalize.min_area_rectangle_rotation(uv)
-    uv, scale = normalize.fit_unit_square(uv, margin=margin)
-    return uv, scale
+    return normalize.fit_unit_square(uv, margin=margin)
 
 
-def unwrap(vertices, faces, *, samples="auto", margin=tolerances.DEFAULT_MARGIN,
-           seed=0, name="mesh", repairs=(), progress=None):
+def unwrap(vertices, faces, *, samples="auto", refine="isometric",
+           margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None):
     """Flatten an open triangle mesh into the unit texture square.
 
     Parameters
@@ -155,6 +158,11 @@ def unwrap(vertices, faces, *, samples="auto", margin=tolerances.DEFAULT_MARGIN,
     samples : int, "all" or "auto"
         How many vertices HLLE runs on; the others are interpolated.
         ``"auto"`` uses every vertex up to ``FULL_RESOLUTION_LIMIT``.
+    refine : {"isometric", "untangle", "none"}
+        ``"isometric"`` (default) untangles the HLLE map and then minimizes
+        its geometric stretch; ``"untangle"`` stops once it is flip-free;
+        ``"none"`` keeps the raw HLLE map (the paper's result, folds and
+        all).  See :mod:`hlle_uv.refine`.
     margin : float
         Free border of the unit square on each side, in ``[0, 0.5)``.
     seed : int
@@ -182,6 +190,8 @@ def unwrap(vertices, faces, *, samples="auto", margin=tolerances.DEFAULT_MARGIN,
     """
     if not (0.0 <= float(margin) < 0.5):
         raise UsageError(f"margin must be in [0, 0.5), not {margin}")
+    if refine not in refinement.REFINE_MODES:
+        raise UsageError(f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {refine!r}")
     start = time.perf_counter()
     stages = _Stages(progress)
     mesh = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))
@@ -200,7 +210,9 @@ def unwrap(vertices, faces, *, samples="auto", margin=tolerances.DEFAULT_MARGIN,
             h_full, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary)
             return interpolate.hessian_extension(h_full, sample.vertices, coords)
         coords = stages.run("extend", extend)
-    uv, scale = stages.run("normalize", _layout, mesh, coords, margin=margin)
+    uv = stages.run("normalize", _metric_layout, mesh, coords)
+    uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv, mode=refine)
+    uv, scale = stages.run("place", _place, uv, margin=margin)
     loops = topology.boundary_loops(mesh.faces)
     measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
                           boundary_loops=loops)
@@ -214,7 +226,9 @@ def unwrap(vertices, faces, *, samples="auto", margin=tolerances.DEFAULT_MARGIN,
         uv_scale=float(scale),
         eigenvalues=[float(e) for e in evals],
         repairs=list(mesh.repairs),
-        options={"samples": samples, "margin": float(margin), "seed": int(seed)},
+        refine={"mode": report.mode, "flip_free": report.flip_free,
+                "untangle_rounds": report.untangle_rounds, "iterations": report.iterations},
+        options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed)},
         seconds=dict(stages.seconds, total=round(time.perf_counter() - start, 4)),
     )
     return UnwrapResult(mesh=mesh, uv=uv, metrics=measured,

@@ -30,3 +30,26 @@ MIN_FIT_CONDITIONING = 0.003
 #: Minimum neighbourhood of the coarse (sampled) level, fitted with cubic
 #: terms: 10 monomials, so two rings (about 19 points) in practice.
 MIN_CUBIC_NEIGHBOURHOOD = 12
+
+#: Weight of the area term in the foldover-free (untangling) energy.
+UNTANGLE_AREA_WEIGHT = 0.5
+
+#: Most ε-rounds of untangling.
+UNTANGLE_MAX_ROUNDS = 30
+
+#: L-BFGS iteration cap of each refinement stage.
+REFINE_MAX_ITER = 1000
+
+#: A refined triangle counts as positively oriented when the determinant of
+#: its (area-normalized) Jacobian exceeds this.
+FLIP_FREE_MIN_DET = 1e-8
+
+#: Refinement stops when its energy fell by less than this fraction over
+#: the last REFINE_WINDOW iterations.
+REFINE_WINDOW = 20
+REFINE_WINDOW_DECREASE = 1e-2
+
+#: Refinement refactorizes its preconditioner with current per-triangle
+#: stiffness every REFINE_REFRESH iterations, clamped to this ratio.
+REFINE_REFRESH = 10
+REFINE_MAX_STIFFNESS = 1e4
