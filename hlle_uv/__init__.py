@@ -7,7 +7,6 @@ layer over it.
 __version__ = "0.1.0"
 
 from .errors import HlleUvError, InputError, SolverError, UsageError  # noqa: E402
-from .pipeline import UnwrapResult, unwrap  # noqa: E402
 
 __all__ = [
     "__version__",
@@ -18,3 +17,13 @@ __all__ = [
     "UsageError",
     "SolverError",
 ]
+
+
+def __getattr__(name):
+    # Lazy, so that importing the command line does not load numpy before
+    # it has chosen the BLAS thread count (see hlle_uv.cli).
+    if name in ("unwrap", "UnwrapResult"):
+        from . import pipeline
+
+        return getattr(pipeline, name)
+    raise AttributeError(f"module 'hlle_uv' has no attribute {name!r}")

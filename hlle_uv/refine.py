@@ -263,7 +263,9 @@ class _Preconditioner:
                              options={"SymmetricMode": True})
 
     def solve(self, g):
-        return self._lu.solve(g)
+        # SuperLU returns Fortran order; the L-BFGS dot products on mixed
+        # layouts are a hundred times slower than on C-ordered arrays.
+        return np.ascontiguousarray(self._lu.solve(g))
 
     def apply(self, x):
         return self.matrix @ x
@@ -280,6 +282,7 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     (checked every few iterations) says so, or after ``max_iter``.
     """
     trail = []
+    x = np.ascontiguousarray(x, dtype=np.float64)
     f, g = fun(x)
     if not np.isfinite(f):
         raise SolverError("refinement started from an infeasible map")
@@ -292,8 +295,8 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         q = g.copy()
         alphas = []
         for s, y in zip(reversed(s_hist), reversed(y_hist)):
-            rho = 1.0 / np.vdot(y, s)
-            a = rho * np.vdot(s, q)
+            rho = 1.0 / _dot(y, s)
+            a = rho * _dot(s, q)
             alphas.append((a, rho, s, y))
             q -= a * y
         r = precondition.solve(q)
@@ -302,16 +305,16 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
             # preconditioner's norm; the longer sᵀPs / sᵀy step is rejected by
             # the barrier far more often, which costs more than this solve.
             s, y = s_hist[-1], y_hist[-1]
-            r *= np.vdot(s, y) / np.vdot(y, precondition.solve(y))
+            r *= _dot(s, y) / _dot(y, precondition.solve(y))
         for a, rho, s, y in reversed(alphas):
-            b = rho * np.vdot(y, r)
+            b = rho * _dot(y, r)
             r += (a - b) * s
         d = -r
-        slope = np.vdot(g, d)
+        slope = _dot(g, d)
         if slope >= 0:  # not a descent direction: restart from the preconditioner
             s_hist, y_hist = [], []
             d = -precondition.solve(g)
-            slope = np.vdot(g, d)
+            slope = _dot(g, d)
         step = 1.0 if s_hist else min(1.0, 1.0 / max(np.abs(d).max(), 1e-300) * 1e-2 * _extent(x))
         if safe_step is not None:
             step = min(step, 0.8 * safe_step(x, d))
@@ -326,7 +329,7 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         if not accepted:
             break
         s_vec, y_vec = x_new - x, g_new - g
-        if np.vdot(s_vec, y_vec) > 1e-12 * np.vdot(s_vec, s_vec) ** 0.5 * np.vdot(y_vec, y_vec) ** 0.5:
+        if _dot(s_vec, y_vec) > 1e-12 * _dot(s_vec, s_vec) ** 0.5 * _dot(y_vec, y_vec) ** 0.5:
             s_hist.append(s_vec)
             y_hist.append(y_vec)
             if len(s_hist) > memory:
@@ -341,6 +344,15 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         if done is not None and it % 5 == 0 and done(x):
             break
     return x, f, it
+
+
+def _dot(a, b):
+    """Inner product of two C-ordered (n, 2) arrays.
+
+    einsum rather than BLAS: a threaded BLAS dot waits for a second core,
+    which on a shared machine costs milliseconds per call.
+    """
+    return float(np.einsum("i,i->", a.ravel(), b.ravel()))
 
 
 def _extent(x):
@@ -470,7 +482,10 @@ def _untangle(x, ref, precondition, *, max_iter, progress=None, max_rounds=toler
         fun = lambda z: untangle_energy(z, ref, eps)  # noqa: E731
         # Untangling only has to reach a flip-free map; the stretch stage
         # does the rest, so each round stops as soon as nothing is inverted.
+        # Each ε-round must converge for the ε update to make sense, so its
+        # stall test is much tighter than the stretch stage's.
         x, energy, its = _lbfgs(fun, x, precondition, max_iter=max_iter, done=positive,
+                                tol=tolerances.UNTANGLE_WINDOW_DECREASE,
                                 stiffness=lambda z: _untangle_stiffness(z, ref, eps))
         total_its += its
         detmin = _min_det(x, ref)

@@ -47,7 +47,8 @@ FLIP_FREE_MIN_DET = 1e-8
 #: Refinement stops when its energy fell by less than this fraction over
 #: the last REFINE_WINDOW iterations.
 REFINE_WINDOW = 20
-REFINE_WINDOW_DECREASE = 1e-2
+REFINE_WINDOW_DECREASE = 3e-3
+UNTANGLE_WINDOW_DECREASE = 1e-5
 
 #: Refinement refactorizes its preconditioner with current per-triangle
 #: stiffness every REFINE_REFRESH iterations, clamped to this ratio.
