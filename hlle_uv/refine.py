@@ -29,11 +29,11 @@ import scipy.sparse.linalg as spla
 
 from . import tolerances, topology
 from .errors import SolverError
+from .metrics import boundary_self_intersections
 
 log = logging.getLogger("hlle_uv")
 
 REFINE_MODES = ("isometric", "untangle", "none")
-STRETCH_HISTORY = None
 
 
 @dataclass(frozen=True)
@@ -273,13 +273,16 @@ class _Preconditioner:
 
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
            window=tolerances.REFINE_WINDOW, tol=tolerances.REFINE_WINDOW_DECREASE,
-           done=None, history=None, stiffness=None, refresh=tolerances.REFINE_REFRESH):
+           done=None, stiffness=None, refresh=tolerances.REFINE_REFRESH, guard=None):
     """Preconditioned L-BFGS with backtracking; returns (x, f, iterations).
 
     ``safe_step(x, d)`` bounds the step so the iterate stays feasible (no
     triangle inverts).  Stops when the energy fell by less than the
     fraction ``tol`` over the last ``window`` iterations, when ``done(x)``
     (checked every few iterations) says so, or after ``max_iter``.
+    ``guard(x_new)`` may veto a step that passed the sufficient-decrease
+    test (the boundary-crossing check); a vetoed step is halved like a
+    rejected one.
     """
     trail = []
     x = np.ascontiguousarray(x, dtype=np.float64)
@@ -322,7 +325,8 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         for _ in range(40):
             x_new = x + step * d
             f_new, g_new = fun(x_new)
-            if np.isfinite(f_new) and f_new <= f + 1e-4 * step * slope:
+            if np.isfinite(f_new) and f_new <= f + 1e-4 * step * slope and (
+                    guard is None or guard(x_new)):
                 accepted = True
                 break
             step *= 0.5
@@ -336,8 +340,6 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
                 s_hist.pop(0)
                 y_hist.pop(0)
         x, f, g = x_new, f_new, g_new
-        if history is not None:
-            history.append(f)
         trail.append(f)
         if len(trail) > window and trail[-window - 1] - f <= tol * abs(f):
             break
@@ -413,9 +415,18 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     uv_area = float(np.dot(ref.area, np.abs(_det(*jac))))
     x = (uv - uv.mean(axis=0)) * np.sqrt(ref.total_area / max(uv_area, 1e-300))
     precondition = _Preconditioner(vertices, faces, ref)
+    loops = topology.boundary_loops(faces)
     iterations = 0
     rounds = 0
+
+    def no_new_crossings(allowed):
+        # A free boundary may run into itself: a locally injective map that
+        # overlaps globally.  Steps that add boundary crossings are vetoed,
+        # so a map that starts without crossings never gets one.
+        return lambda z: boundary_self_intersections(z, loops) <= allowed
     if not _flip_free(x, faces, ref):
+        # No crossing guard here: unfolding a fold moves boundary across
+        # boundary on the way, so the guard would freeze it.
         x, rounds, its = _untangle(x, ref, precondition, max_iter=max_iter, progress=progress)
         iterations += its
     flip_free = _flip_free(x, faces, ref)
@@ -423,7 +434,8 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         fun = lambda z: stretch_energy(z, ref)  # noqa: E731
         safe = lambda z, d: max_safe_step(z, d, ref)  # noqa: E731
         x, _, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
-                           history=STRETCH_HISTORY, stiffness=lambda z: _stretch_stiffness(z, ref))
+                           stiffness=lambda z: _stretch_stiffness(z, ref),
+                           guard=no_new_crossings(boundary_self_intersections(x, loops)))
         iterations += its
         flip_free = _flip_free(x, faces, ref)
     if progress is not None:
@@ -464,7 +476,8 @@ def _min_det(uv, ref):
     return float(_det(*_jacobian(uv, ref))[ref.area > 0].min())
 
 
-def _untangle(x, ref, precondition, *, max_iter, progress=None, max_rounds=tolerances.UNTANGLE_MAX_ROUNDS):
+def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None,
+              max_rounds=tolerances.UNTANGLE_MAX_ROUNDS):
     """Garanzha's ε-continuation until every triangle is positive."""
     detmin = _min_det(x, ref)
     # With a free boundary a large ε would make collapsing the whole map
@@ -485,7 +498,7 @@ def _untangle(x, ref, precondition, *, max_iter, progress=None, max_rounds=toler
         # Each ε-round must converge for the ε update to make sense, so its
         # stall test is much tighter than the stretch stage's.
         x, energy, its = _lbfgs(fun, x, precondition, max_iter=max_iter, done=positive,
-                                tol=tolerances.UNTANGLE_WINDOW_DECREASE,
+                                tol=tolerances.UNTANGLE_WINDOW_DECREASE, guard=guard,
                                 stiffness=lambda z: _untangle_stiffness(z, ref, eps))
         total_its += its
         detmin = _min_det(x, ref)

@@ -26,10 +26,12 @@ def developable(request):
     return request.param()
 
 
+@pytest.mark.parametrize("refine", ["none", "isometric"])
 @pytest.mark.parametrize("samples", ["all", 1500])
-def test_developable_ground_truth_recovered(developable, samples):
+def test_developable_ground_truth_recovered(developable, samples, refine):
+    # refine="none" checks HLLE and the metric-correct normalization alone.
     vertices, faces, truth = developable
-    result = hlle_uv.unwrap(vertices, faces, samples=samples)
+    result = hlle_uv.unwrap(vertices, faces, samples=samples, refine=refine)
     m = result.metrics
     # Mirror-free similarity: the texture is not mirrored either.
     assert _rms_to_truth(result.uv, truth, vertices) <= 1e-3

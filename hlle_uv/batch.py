@@ -1,0 +1,475 @@
+"""Many meshes in one run: worker processes, or a Dask cluster.
+
+Each file is one task: :func:`work` loads, flattens and writes it exactly as
+the single-file command does (through ``cli._run``) and returns a record;
+it never raises for a bad file, so one failure does not stop the others.
+
+Determinism: a file's result depends only on the file and the options.
+Worker processes are started with one BLAS/OpenMP thread each (also for
+``-j 1``, which runs in one worker process too), so results are
+byte-identical for every ``-j``.  On Dask the workers' environment is the
+cluster's; ``docs/ci.md`` says what they need.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import multiprocessing
+import os
+import signal
+import sys
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, HlleUvError, InputError, UsageError
+
+log = logging.getLogger("hlle_uv")
+
+#: Environment variables that pin BLAS / OpenMP to one thread in workers.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                    "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+#: How long to try reaching a Dask scheduler before giving up.
+DASK_CONNECT_TIMEOUT = "15s"
+
+#: Exit code of a run stopped by Ctrl-C (128 + SIGINT).
+EXIT_INTERRUPTED = 130
+
+# Set in pool worker processes, and while one runs a task (see _interrupted).
+_POOL_WORKER = False
+_IN_TASK = False
+
+
+# ------------------------------------------------------------------ gates
+
+
+def gate_failures(metrics, *, max_flipped=None, max_stretch=None, max_overlap=None):
+    """Quality gates a result exceeds.
+
+    Parameters
+    ----------
+    metrics : dict
+        ``flipped``, ``stretch_l2`` and ``overlap`` are read; ``None`` or a
+        missing value (infinite stretch of a degenerate map) exceeds any
+        threshold.
+    max_flipped : int, optional
+    max_stretch, max_overlap : float, optional
+
+    Returns
+    -------
+    list of str
+        One ``"name value > limit"`` per exceeded gate; empty when all pass.
+    """
+    failures = []
+    for name, limit in (("flipped", max_flipped), ("stretch_l2", max_stretch),
+                        ("overlap", max_overlap)):
+        if limit is None:
+            continue
+        value = metrics.get(name)
+        if value is None or not math.isfinite(value) or value > limit:
+            shown = "inf" if value is None or math.isinf(value) else f"{value:.6g}"
+            failures.append(f"{name} {shown} > {limit:g}")
+    return failures
+
+
+# ------------------------------------------------------------------ planning
+
+
+@dataclass(frozen=True)
+class Task:
+    """One file of a batch, everything a worker needs (picklable).
+
+    Attributes
+    ----------
+    input : str
+        The path as the user gave it (reported back).
+    output : str
+        Output path, ``out_dir/<stem>.<format>``.
+    source, target : str
+        The same, absolute (workers may run elsewhere, on a shared
+        filesystem).
+    options : dict
+        Keyword options of ``cli._run`` other than paths and progress.
+    gates : dict
+        Keyword arguments of :func:`gate_failures`.
+    log_level : int
+        Level of the ``hlle_uv`` logger in the worker.
+    size : int
+        Input bytes; large files are started first.
+    """
+
+    input: str
+    output: str
+    source: str
+    target: str
+    options: dict = field(default_factory=dict)
+    gates: dict = field(default_factory=dict)
+    log_level: int = logging.WARNING
+    size: int = 0
+
+
+def expand_inputs(inputs, *, suffixes):
+    """Files of a batch: files as given, folders as their mesh files.
+
+    Parameters
+    ----------
+    inputs : sequence of str
+    suffixes : sequence of str
+        Lower-case suffixes taken from a folder (not recursive).
+
+    Returns
+    -------
+    list of str
+        Paths in the given order, each folder's files sorted by name.
+        Missing files are kept: they fail as files, not as usage.
+    """
+    files = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(p for p in path.iterdir()
+                           if p.is_file() and p.suffix.lower() in suffixes)
+            files.extend(str(p) for p in found)
+        else:
+            files.append(str(item))
+    return files
+
+
+def plan(files, out_dir, *, fmt, options, gates, log_level):
+    """Tasks for files, refusing two inputs that would write one output.
+
+    Returns
+    -------
+    list of Task
+
+    Raises
+    ------
+    UsageError
+        No input, or two inputs with the same stem.
+    """
+    if not files:
+        raise UsageError("no input meshes (a folder holds no .obj/.ply/.off/.stl/.glb/.gltf)")
+    out_dir = Path(out_dir)
+    tasks, seen = [], {}
+    for item in files:
+        output = out_dir / f"{Path(item).stem}.{fmt}"
+        if output.name in seen:
+            raise UsageError(f"{seen[output.name]} and {item} would both write {output}")
+        seen[output.name] = item
+        try:
+            size = os.path.getsize(item)
+        except OSError:
+            size = 0
+        tasks.append(Task(input=str(item), output=str(output),
+                          source=os.path.abspath(item), target=os.path.abspath(output),
+                          options=dict(options), gates=dict(gates),
+                          log_level=log_level, size=size))
+    return tasks
+
+
+# ------------------------------------------------------------------ one file
+
+
+def _configure_worker_logging(level):
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("hlle-uv: %(message)s"))
+    log.handlers[:] = [handler]
+    log.setLevel(level)
+    log.propagate = False
+
+
+def work(task):
+    """Flatten one file of a batch; never raises for a bad file.
+
+    Parameters
+    ----------
+    task : Task
+
+    Returns
+    -------
+    dict
+        The batch record: ``input``, ``output`` (``None`` when nothing was
+        written), ``status`` (``"ok"``, ``"gate"`` or ``"error"``),
+        ``exit_code``, ``error`` (one line or ``None``), ``metrics`` (dict
+        or ``None``), ``seconds``.
+    """
+    global _IN_TASK
+    from . import cli
+
+    _configure_worker_logging(task.log_level)
+    _IN_TASK = True
+    start = time.perf_counter()
+    record = {"input": task.input, "output": None, "status": "error",
+              "exit_code": EXIT_SOLVER, "error": None, "metrics": None}
+    try:
+        metrics = cli._run(task.source, task.target, metrics_path=None,
+                           progress=cli._Progress(enabled=False), **task.options)
+        # Paths as the user wrote them, not the workers' absolute ones.
+        metrics["input"], metrics["output"] = task.input, task.output
+        failures = gate_failures(metrics, **task.gates)
+        record.update(output=task.output, metrics=cli.jsonable(metrics),
+                      status="gate" if failures else "ok",
+                      exit_code=EXIT_GATE if failures else EXIT_OK,
+                      error="; ".join(failures) or None)
+    except KeyboardInterrupt:
+        # A terminated pool worker (see _interrupted): the writers have
+        # cleaned up, nothing is left to report.  Elsewhere (Dask, tests)
+        # Ctrl-C is the caller's.
+        if _POOL_WORKER:
+            os._exit(EXIT_INTERRUPTED)
+        raise
+    except HlleUvError as exc:
+        where = getattr(exc, "path", None)
+        record.update(exit_code=exc.exit_code, error=f"{where}: {exc}" if where else str(exc))
+    except (MemoryError, RecursionError) as exc:
+        record.update(error=f"out of resources ({type(exc).__name__})")
+    except Exception as exc:  # noqa: BLE001 - one bad file must not stop the batch
+        record.update(error=f"internal error: {type(exc).__name__}: {exc}")
+    finally:
+        _IN_TASK = False
+    record["seconds"] = round(time.perf_counter() - start, 4)
+    return record
+
+
+def _interrupted(signum, frame):
+    # Inside a task: unwind like Ctrl-C, so the atomic writers remove their
+    # temporary files on the way out; work() then ends the process.  The
+    # executor would catch the exception and wait for more work otherwise.
+    if _IN_TASK:
+        raise KeyboardInterrupt
+    os._exit(EXIT_INTERRUPTED)
+
+
+def _init_worker():
+    # The parent coordinates Ctrl-C (the terminal sends it to the whole
+    # process group); a worker stops when the parent terminates it.
+    global _POOL_WORKER
+    _POOL_WORKER = True
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _interrupted)
+
+
+# ------------------------------------------------------------------ running
+
+
+def _failed(task, message, code=EXIT_SOLVER):
+    return {"input": task.input, "output": None, "status": "error", "exit_code": code,
+            "error": message, "metrics": None, "seconds": 0.0}
+
+
+def _remove_temporaries(tasks):
+    """Temporary files an abruptly stopped worker may have left."""
+    for task in tasks:
+        folder = Path(task.target).parent
+        stem = Path(task.target).stem
+        for tmp in folder.glob(f".{stem}.*.tmp"):
+            tmp.unlink(missing_ok=True)
+
+
+class _Ordered:
+    """Hands records to ``emit`` in task order as they complete."""
+
+    def __init__(self, n, emit):
+        self.records = [None] * n
+        self._next = 0
+        self._emit = emit
+
+    def add(self, index, record):
+        self.records[index] = record
+        while self._next < len(self.records) and self.records[self._next] is not None:
+            self._emit(self.records[self._next])
+            self._next += 1
+
+
+def _largest_first(tasks):
+    return sorted(range(len(tasks)), key=lambda i: (-tasks[i].size, i))
+
+
+def run_pool(tasks, *, jobs, emit, on_done=None):
+    """Run tasks on ``jobs`` spawned worker processes.
+
+    Parameters
+    ----------
+    tasks : list of Task
+    jobs : int
+    emit : callable
+        ``emit(record)``, called in task order.
+    on_done : callable, optional
+        ``on_done(record)``, called in completion order (progress).
+
+    Returns
+    -------
+    list of dict
+        The records, in task order.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        After stopping the workers and removing temporary files.
+    """
+    ordered = _Ordered(len(tasks), emit)
+    saved = {k: os.environ.get(k) for k in THREAD_VARIABLES}
+    # Children inherit the environment at spawn, before they import numpy;
+    # an ignored SIGINT is inherited too, closing the window before the
+    # initializer runs.
+    os.environ.update({k: "1" for k in THREAD_VARIABLES})
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_init_worker)
+    try:
+        pending = {pool.submit(work, tasks[i]): i for i in _largest_first(tasks)}
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+    try:
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=pending.get):
+                index = pending.pop(fut)
+                try:
+                    record = fut.result()
+                except BrokenProcessPool:
+                    record = _failed(tasks[index], "worker process died (out of memory?)")
+                if on_done is not None:
+                    on_done(record)
+                ordered.add(index, record)
+    except KeyboardInterrupt:
+        for fut in pending:
+            fut.cancel()
+        stop = getattr(pool, "terminate_workers", None)  # Python >= 3.14
+        if stop is not None:
+            stop()
+        else:
+            for process in list(getattr(pool, "_processes", {}).values()):
+                process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        _remove_temporaries(tasks)
+        raise
+    pool.shutdown(wait=True)
+    return ordered.records
+
+
+def run_dask(tasks, *, address, emit, on_done=None):
+    """Run tasks on an existing Dask distributed cluster.
+
+    Files travel by path: the workers must see ``Task.source`` and
+    ``Task.target`` (absolute) on a shared filesystem, and have the same
+    hlle-uv installed.
+
+    Parameters
+    ----------
+    tasks : list of Task
+    address : str
+        Scheduler address, e.g. ``tcp://10.0.0.5:8786``.
+    emit, on_done : callable
+        As for :func:`run_pool`.
+
+    Returns
+    -------
+    list of dict
+
+    Raises
+    ------
+    UsageError
+        Dask is not installed (the ``dask`` extra).
+    InputError
+        The scheduler cannot be reached.
+    """
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        raise UsageError("--dask needs Dask: pip install 'hlle-uv[dask]'") from None
+    ordered = _Ordered(len(tasks), emit)
+    try:
+        client = Client(address, timeout=DASK_CONNECT_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InputError(f"cannot connect to the Dask scheduler at {address}: {exc}") from None
+    futures = {}
+    try:
+        for i in _largest_first(tasks):
+            # pure=False: a rerun must recompute, not reuse a cached result.
+            futures[client.submit(work, tasks[i], pure=False, priority=tasks[i].size)] = i
+        for fut in as_completed(list(futures)):
+            index = futures[fut]
+            try:
+                record = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker fails its file only
+                record = _failed(tasks[index], f"dask: {type(exc).__name__}: {exc}")
+            if on_done is not None:
+                on_done(record)
+            ordered.add(index, record)
+    except KeyboardInterrupt:
+        # Tasks already running finish on their workers (their writes are
+        # atomic); nothing new starts.
+        client.cancel(list(futures))
+        raise
+    finally:
+        client.close()
+    return ordered.records
+
+
+def worst_exit_code(records):
+    """Exit code of a batch: the largest of its files' codes.
+
+    So 4 (a solver failed) > 3 (a gate was exceeded) > 1 (a bad input) > 0.
+    """
+    return max((int(r["exit_code"]) for r in records), default=EXIT_OK)
+
+
+def summary(records, *, version):
+    """The ``--summary`` document (``hlle-uv compare`` reads it).
+
+    Returns
+    -------
+    dict
+    """
+    counts = {s: sum(r["status"] == s for r in records) for s in ("ok", "gate", "error")}
+    return {"version": version, "exit_code": worst_exit_code(records),
+            "n_files": len(records), "counts": counts, "files": list(records)}
+
+
+class Progress:
+    """A one-line batch progress bar on stderr (terminals only)."""
+
+    def __init__(self, total, *, enabled, width=30):
+        self.total = total
+        self.enabled = enabled and total > 0
+        self.width = width
+        self.done = 0
+        self.failed = 0
+        self.start = time.perf_counter()
+        self.draw()
+
+    def draw(self):
+        if not self.enabled:
+            return
+        filled = self.width * self.done // self.total
+        bar = "#" * filled + "." * (self.width - filled)
+        extra = f", {self.failed} failed" if self.failed else ""
+        elapsed = time.perf_counter() - self.start
+        sys.stderr.write(f"\r\033[Khlle-uv: [{bar}] {self.done}/{self.total} files{extra}, "
+                         f"{elapsed:.0f} s")
+        sys.stderr.flush()
+
+    def clear(self):
+        if self.enabled:
+            sys.stderr.write("\r\033[K")
+            sys.stderr.flush()
+
+    def __call__(self, record):
+        self.done += 1
+        self.failed += record["status"] != "ok"
+        self.draw()
+
+
+__all__ = ["Task", "work", "plan", "expand_inputs", "gate_failures", "run_pool", "run_dask",
+           "worst_exit_code", "summary", "Progress", "EXIT_INTERRUPTED", "EXIT_INPUT"]

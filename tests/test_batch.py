@@ -1,0 +1,180 @@
+"""Batch mode of the main command: JSON lines, exit codes, -j, Ctrl-C, Dask."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from hlle_uv.cli import main
+from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_USAGE
+from hlle_uv.io import load_uv_mesh
+
+from conftest import REPO
+
+SAMPLES = sorted((REPO / "sample_meshes").glob("*.obj"))
+
+
+@pytest.fixture()
+def runner():
+    return CliRunner()
+
+
+@pytest.fixture()
+def inputs(tmp_path):
+    """The bundled samples plus one broken file, in a folder of their own."""
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for path in SAMPLES:
+        shutil.copy(path, folder / path.name)
+    (folder / "broken.off").write_text("OFF\n3 1 0\n0 0 0\n")
+    return folder
+
+
+def _batch(runner, args):
+    result = runner.invoke(main, [str(a) for a in args])
+    lines = [json.loads(line) for line in result.stdout.splitlines()]
+    return result, lines
+
+
+def _outputs(folder):
+    return {p.name: p.read_bytes() for p in sorted(Path(folder).iterdir())}
+
+
+def test_batch_lines_exit_code_and_identical_outputs_for_any_j(runner, inputs, tmp_path):
+    files = sorted(inputs.iterdir())
+    r1, lines1 = _batch(runner, [*files, "--out-dir", tmp_path / "j1", "-j", "1", "-q"])
+    r2, lines2 = _batch(runner, [*files, "--out-dir", tmp_path / "j2", "-j", "2",
+                                 "--summary", tmp_path / "summary.json", "-q"])
+    for result, lines in ((r1, lines1), (r2, lines2)):
+        # A bad input is exit code 1, and it does not stop the others.
+        assert result.exit_code == EXIT_INPUT, result.output
+        assert [line["input"] for line in lines] == [str(f) for f in files]
+        broken = [line for line in lines if line["status"] == "error"]
+        assert len(broken) == 1 and broken[0]["input"].endswith("broken.off")
+        assert broken[0]["exit_code"] == EXIT_INPUT and "truncated" in broken[0]["error"]
+        assert broken[0]["output"] is None and broken[0]["metrics"] is None
+        for line in lines:
+            assert set(line) == {"input", "output", "status", "exit_code", "error",
+                                 "metrics", "seconds"}
+        assert "broken.off" in result.stderr
+    ok = [line for line in lines2 if line["status"] == "ok"]
+    assert len(ok) == len(SAMPLES)
+    assert all(line["metrics"]["flipped"] == 0 and line["metrics"]["seams"] == 0 for line in ok)
+    assert all(line["output"].endswith(".glb") for line in ok)
+    assert _outputs(tmp_path / "j1") == _outputs(tmp_path / "j2")
+    assert sorted(_outputs(tmp_path / "j1")) == sorted(p.stem + ".glb" for p in SAMPLES)
+
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["exit_code"] == EXIT_INPUT and summary["counts"] == {
+        "ok": len(SAMPLES), "gate": 0, "error": 1}
+    # The summary is a baseline for compare, against itself or the lines.
+    (tmp_path / "lines.jsonl").write_text(r1.stdout)
+    result = runner.invoke(main, ["compare", str(tmp_path / "summary.json"),
+                                  str(tmp_path / "lines.jsonl")])
+    assert result.exit_code == EXIT_OK, result.output
+
+
+def test_folder_input_obj_format_and_gates(runner, inputs, tmp_path):
+    out = tmp_path / "out"
+    result, lines = _batch(runner, [inputs, "--out-dir", out, "--format", "obj",
+                                    "--max-stretch", "1", "-q"])
+    # No real map is an exact isometry: every readable file exceeds the gate.
+    statuses = {Path(line["input"]).name: line["status"] for line in lines}
+    assert statuses == {**{p.name: "gate" for p in SAMPLES}, "broken.off": "error"}
+    gated = [line for line in lines if line["status"] == "gate"]
+    assert all(line["exit_code"] == EXIT_GATE for line in gated)
+    assert all("stretch_l2" in line["error"] for line in gated)
+    # Gated outputs are still written; the worst code wins (3 over 1).
+    for line in gated:
+        assert Path(line["output"]).exists()
+    assert result.exit_code == EXIT_GATE
+    assert {p.suffix for p in out.iterdir()} == {".obj", ".mtl", ".png"}
+
+
+def test_single_input_gates(runner, tmp_path):
+    out = tmp_path / "o.glb"
+    result = runner.invoke(main, [str(SAMPLES[0]), "-o", str(out), "--max-flipped", "0",
+                                  "--max-overlap", "0", "-q"])
+    assert result.exit_code == EXIT_OK
+    result = runner.invoke(main, [str(SAMPLES[0]), "-o", str(out), "--max-stretch", "1", "-q"])
+    assert result.exit_code == EXIT_GATE and out.exists()
+    assert result.stderr.strip().startswith("hlle-uv: gate: ") and "stretch_l2" in result.stderr
+
+
+@pytest.mark.parametrize("extra", [["-o", "x.glb", "--out-dir", "d"], ["--metrics", "m.json", "--out-dir", "d"],
+                                   [], ["--out-dir", "d", "-j", "0"]],
+                         ids=["output", "metrics", "no-out-dir", "jobs-0"])
+def test_batch_usage_errors(runner, tmp_path, monkeypatch, extra):
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(main, [str(SAMPLES[0]), str(SAMPLES[1]), *extra])
+    assert result.exit_code == EXIT_USAGE
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_same_stem_twice_is_usage(runner, tmp_path):
+    other = tmp_path / "a" / SAMPLES[0].name
+    other.parent.mkdir()
+    shutil.copy(SAMPLES[0], other)
+    result = runner.invoke(main, [str(SAMPLES[0]), str(other), "--out-dir", str(tmp_path / "o")])
+    assert result.exit_code == EXIT_USAGE and "both write" in result.stderr
+    result = runner.invoke(main, [str(SAMPLES[0]), "--summary", "s.json"])
+    assert result.exit_code == EXIT_USAGE
+
+
+def test_ctrl_c_stops_cleanly(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for i in range(12):
+        shutil.copy(SAMPLES[i % len(SAMPLES)], folder / f"m{i:02d}.obj")
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from hlle_uv.cli import main; main()", str(folder),
+         "--out-dir", str(out), "-j", "2", "--summary", str(tmp_path / "s.json")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True)
+    # Wait until the first file is done, then Ctrl-C the whole process group
+    # as a terminal does.
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (out.is_dir() and any(out.glob("*.glb"))):
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    leftovers = sorted(p.name for p in out.iterdir())
+    assert not [n for n in leftovers if n.endswith(".tmp") or n.startswith(".")]
+    assert len(leftovers) < 12
+    for name in leftovers:  # every file there is complete
+        load_uv_mesh(out / name)
+    for line in stdout.splitlines():
+        json.loads(line)
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_dask_local_cluster_matches_j1(runner, tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    files = SAMPLES
+    r1, _ = _batch(runner, [*files, "--out-dir", tmp_path / "j1", "-q"])
+    assert r1.exit_code == EXIT_OK
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        result, lines = _batch(runner, [*files, "--out-dir", tmp_path / "dask",
+                                        "--dask", cluster.scheduler_address, "-q"])
+    assert result.exit_code == EXIT_OK, result.output
+    assert [line["status"] for line in lines] == ["ok"] * len(files)
+    assert _outputs(tmp_path / "j1") == _outputs(tmp_path / "dask")
+
+
+def test_dask_unreachable_scheduler(runner, tmp_path, monkeypatch):
+    pytest.importorskip("dask.distributed")
+    monkeypatch.setattr("hlle_uv.batch.DASK_CONNECT_TIMEOUT", "1s")
+    result = runner.invoke(main, [str(SAMPLES[0]), "--out-dir", str(tmp_path / "o"),
+                                  "--dask", "tcp://127.0.0.1:1", "-q"])
+    assert result.exit_code == EXIT_INPUT
+    assert len(result.stderr.strip().splitlines()) == 1 and "Dask scheduler" in result.stderr
