@@ -332,7 +332,9 @@ def run_pool(tasks, *, jobs, emit, on_done=None):
                 os.environ[key] = value
     try:
         while pending:
-            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            # A timeout keeps the main thread returning to the interpreter,
+            # where a pending Ctrl-C is raised promptly.
+            done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
             for fut in sorted(done, key=pending.get):
                 index = pending.pop(fut)
                 try:

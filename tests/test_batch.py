@@ -131,7 +131,7 @@ def test_same_stem_twice_is_usage(runner, tmp_path):
 def test_ctrl_c_stops_cleanly(tmp_path):
     folder = tmp_path / "in"
     folder.mkdir()
-    for i in range(12):
+    for i in range(30):
         shutil.copy(SAMPLES[i % len(SAMPLES)], folder / f"m{i:02d}.obj")
     out = tmp_path / "out"
     proc = subprocess.Popen(
@@ -149,7 +149,7 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     assert "interrupted" in stderr and "Traceback" not in stderr
     leftovers = sorted(p.name for p in out.iterdir())
     assert not [n for n in leftovers if n.endswith(".tmp") or n.startswith(".")]
-    assert len(leftovers) < 12
+    assert len(leftovers) < 30
     for name in leftovers:  # every file there is complete
         load_uv_mesh(out / name)
     for line in stdout.splitlines():
