@@ -233,9 +233,10 @@ class _Preconditioner:
     the translation the free boundary leaves undetermined.
     """
 
-    def __init__(self, vertices, faces, ref):
+    def __init__(self, vertices, faces, ref, pinned=None):
         self.n = len(vertices)
         self.faces = faces
+        self.pinned = pinned
         v = vertices[faces]
         cot = np.empty((len(faces), 3))
         for k in range(3):
@@ -258,7 +259,13 @@ class _Preconditioner:
         lap = sp.coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
         lap = lap - sp.diags(np.asarray(lap.sum(axis=1)).ravel())
         shift = 1e-6 * float(lap.diagonal().mean())
-        self.matrix = (lap + shift * sp.identity(n)).tocsc()
+        matrix = lap + shift * sp.identity(n)
+        if self.pinned is not None:
+            # Pinned vertices do not move: identity rows and columns keep the
+            # solve's result zero there for a gradient that is zero there.
+            free = sp.diags((~self.pinned).astype(float))
+            matrix = free @ matrix @ free + sp.diags(self.pinned.astype(float))
+        self.matrix = matrix.tocsc()
         self._lu = spla.splu(self.matrix, permc_spec="MMD_AT_PLUS_A",
                              options={"SymmetricMode": True})
 
@@ -427,8 +434,18 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     if not _flip_free(x, faces, ref):
         # No crossing guard here: unfolding a fold moves boundary across
         # boundary on the way, so the guard would freeze it.
-        x, rounds, its = _untangle(x, ref, precondition, max_iter=max_iter, progress=progress)
+        local, rounds, its = _untangle_locally(vertices, faces, x, ref, max_iter=max_iter)
         iterations += its
+        # The local result is kept only when it is flip-free without boundary
+        # crossings: held vertices cannot move out of the way of a crossing,
+        # which a global untangle usually resolves.
+        if _flip_free(local, faces, ref) and boundary_self_intersections(local, loops) == 0:
+            x = local
+        else:
+            x, more_rounds, its = _untangle(x, ref, precondition, max_iter=max_iter,
+                                            progress=progress)
+            rounds += more_rounds
+            iterations += its
     flip_free = _flip_free(x, faces, ref)
     if mode == "isometric" and flip_free:
         fun = lambda z: stretch_energy(z, ref)  # noqa: E731
@@ -476,7 +493,57 @@ def _min_det(uv, ref):
     return float(_det(*_jacobian(uv, ref))[ref.area > 0].min())
 
 
-def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None,
+def _untangle_locally(vertices, faces, x, ref, *, max_iter):
+    """Untangle only around the inverted triangles, the rest held in place.
+
+    Folds in a fine scan are usually local (a nostril, an eyelid); solving
+    on a few rings around them costs a fraction of the whole mesh.  The
+    region grows while folds remain; if they cover too much of the mesh the
+    caller untangles globally.
+
+    Returns
+    -------
+    x : (n, 2) float64
+    rounds, iterations : int
+    """
+    n = len(vertices)
+    det = _det(*_jacobian(x, ref))
+    bad = (det <= tolerances.FLIP_FREE_MIN_DET) & (ref.area > 0)
+    if bad.mean() > tolerances.LOCAL_UNTANGLE_MAX_FRACTION:
+        return x, 0, 0
+    adjacency = topology.vertex_adjacency(faces, n).astype(bool)
+    rounds = iterations = 0
+    for rings in tolerances.LOCAL_UNTANGLE_RINGS:
+        region = np.zeros(n, dtype=bool)
+        region[faces[bad].ravel()] = True
+        for _ in range(rings):
+            region |= (adjacency @ region)
+        if region.mean() > 0.5:
+            break
+        # Faces touching the region; their outside corners are pinned.
+        touching = np.any(region[faces], axis=1)
+        used = np.unique(faces[touching])
+        index = np.full(n, -1, dtype=np.int64)
+        index[used] = np.arange(len(used))
+        sub_faces = index[faces[touching]]
+        pinned = ~region[used]
+        sub_ref = reference_shapes(vertices[used], sub_faces)
+        pre = _Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned)
+        sub_x, r, its = _untangle(x[used], sub_ref, pre, max_iter=max_iter, pinned=pinned)
+        rounds += r
+        iterations += its
+        x = x.copy()
+        x[used] = sub_x
+        det = _det(*_jacobian(x, ref))
+        bad = (det <= tolerances.FLIP_FREE_MIN_DET) & (ref.area > 0)
+        log.debug("local untangle, %d rings, %d free vertices: %d triangles left inverted",
+                  rings, int(region.sum()), int(bad.sum()))
+        if not bad.any():
+            break
+    return x, rounds, iterations
+
+
+def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinned=None,
               max_rounds=tolerances.UNTANGLE_MAX_ROUNDS):
     """Garanzha's ε-continuation until every triangle is positive."""
     detmin = _min_det(x, ref)
@@ -491,8 +558,12 @@ def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None,
     def positive(z):
         return _min_det(z, ref) > tolerances.FLIP_FREE_MIN_DET
 
+    free = None if pinned is None else (~pinned).astype(float)[:, None]
     for rounds in range(1, max_rounds + 1):
-        fun = lambda z: untangle_energy(z, ref, eps)  # noqa: E731
+        def fun(z, eps=eps):
+            energy, grad = untangle_energy(z, ref, eps)
+            return energy, (grad if free is None else grad * free)
+
         # Untangling only has to reach a flip-free map; the stretch stage
         # does the rest, so each round stops as soon as nothing is inverted.
         # Each ε-round must converge for the ε update to make sense, so its

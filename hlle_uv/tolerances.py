@@ -54,3 +54,8 @@ UNTANGLE_WINDOW_DECREASE = 1e-5
 #: stiffness every REFINE_REFRESH iterations, clamped to this ratio.
 REFINE_REFRESH = 10
 REFINE_MAX_STIFFNESS = 1e4
+
+#: Untangling first works on a few rings around the inverted triangles
+#: (these ring counts, in turn) when they are at most this fraction of all.
+LOCAL_UNTANGLE_MAX_FRACTION = 0.2
+LOCAL_UNTANGLE_RINGS = (4, 8, 16)
