@@ -58,4 +58,4 @@ REFINE_MAX_STIFFNESS = 1e4
 #: Untangling first works on a few rings around the inverted triangles
 #: (these ring counts, in turn) when they are at most this fraction of all.
 LOCAL_UNTANGLE_MAX_FRACTION = 0.2
-LOCAL_UNTANGLE_RINGS = (4, 8, 16)
+LOCAL_UNTANGLE_RINGS = (2, 4, 8)
