@@ -546,3 +546,29 @@ def test_obj_cut_after_keyword(tmp_path):
     path = tmp_path / "cut.obj"
     path.write_bytes(_obj_text().encode()[:15])
     one_line_error(path, "fewer than 3 numbers")
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".glb"])
+def test_written_files_reload_in_trimesh_with_the_same_uvs(tmp_path, suffix):
+    """An independent reader (trimesh) sees our UVs, v up, and the image."""
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    import hlle_uv
+    from hlle_uv import synthetic
+    from hlle_uv.io import write_textured
+    from hlle_uv.texture import checker_texture
+
+    vertices, faces, _ = synthetic.cone_patch_with_holes(n=800)
+    uv = hlle_uv.unwrap(vertices, faces).uv
+    out = tmp_path / f"cone{suffix}"
+    write_textured(out, vertices, faces, uv, checker_texture(squares=4, size=64))
+    loaded = trimesh.load(out, process=False, force="mesh")
+    # Match loaded vertices to ours by position (readers may reorder).
+    dist, index = cKDTree(vertices).query(np.asarray(loaded.vertices))
+    assert dist.max() < 1e-5
+    assert len(np.unique(index)) == len(vertices)
+    assert np.abs(np.asarray(loaded.visual.uv) - uv[index]).max() < 1e-6
+    image = loaded.visual.material.image if suffix == ".obj" else \
+        loaded.visual.material.baseColorTexture
+    assert image is not None and image.size == (64, 64)
