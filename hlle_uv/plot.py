@@ -1,0 +1,584 @@
+"""UV layout pictures: the map over its texture, flips, boundaries, distortion.
+
+:func:`uv_plot` draws, in this order: the texture (faded outside the map,
+full strength where triangles cover it) or, with ``color=``, each triangle
+filled by a distortion measure; flipped triangles filled red; the
+wireframe; boundary loops (and, for per-corner UVs, seams) thicker; a title
+line with the mesh name and its key metrics; a colour bar for ``color=``.
+
+It stays readable from a few hundred to a million triangles: the wireframe
+is drawn only while edges are long enough on screen to be told apart
+(otherwise the picture is the colour field alone), and flipped triangles
+too small to see get a red dot as well.  Everything is vectorized numpy +
+Pillow (see :mod:`hlle_uv.render` for the rasterizer).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from . import render
+from .errors import UsageError
+from .metrics import _corner_uv, triangle_singular_values
+
+#: Distortion measures ``color=`` accepts.
+COLOR_MEASURES = ("stretch", "conformal", "area")
+
+FLIP_RGB = np.array([225.0, 25.0, 25.0], dtype=np.float32)
+EDGE_RGB = np.array([35.0, 35.0, 40.0], dtype=np.float32)
+BOUNDARY_RGB = np.array([0.0, 0.0, 0.0], dtype=np.float32)
+_EMPTY_RGB = (232, 232, 228)  # the part of the canvas outside the unit square
+
+# Colour maps as control points, linearly interpolated.  Sequential
+# (viridis-like) for measures >= their ideal, diverging purple-white-green
+# for log area; neither uses red, which is reserved for flips.
+_SEQUENTIAL = np.array([
+    [68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=np.float32)
+_DIVERGING = np.array([
+    [118, 42, 131], [175, 141, 195], [247, 247, 247], [127, 191, 123], [27, 120, 55]],
+    dtype=np.float32)
+
+# Plots up to 600 px with up to this many triangles are drawn at twice the
+# resolution and downsampled, which anti-aliases the wireframe.
+_SUPERSAMPLE_LIMIT = 200_000
+# The wireframe is drawn while the median edge is at least this many
+# output pixels long; shorter edges would just grey the picture out.
+_MIN_EDGE_PIXELS = 6.0
+# Above this share of flipped triangles, flips are blended, not opaque.
+_MANY_FLIPS = 0.02
+
+
+def colormap(values, *, diverging=False):
+    """RGB colours of values in ``[0, 1]``.
+
+    Parameters
+    ----------
+    values : (k,) float
+    diverging : bool
+
+    Returns
+    -------
+    (k, 3) float32
+    """
+    lut = _DIVERGING if diverging else _SEQUENTIAL
+    t = np.clip(np.nan_to_num(np.asarray(values, dtype=np.float64), nan=0.0), 0.0, 1.0)
+    x = t * (len(lut) - 1)
+    i = np.minimum(x.astype(np.int64), len(lut) - 2)
+    f = (x - i).astype(np.float32)[:, None]
+    return lut[i] * (1 - f) + lut[i + 1] * f
+
+
+def summary_metrics(singular, n_vertices):
+    """The distortion fields of :func:`hlle_uv.metrics.distortion_metrics`
+    from precomputed singular values, without the coverage fields.
+
+    The UV plot needs the singular values for its colours anyway; computing
+    the title's numbers from them saves a second pass over a million
+    triangles.  The formulas and tolerances are those of
+    :mod:`hlle_uv.metrics` (a test checks that both agree).
+
+    Parameters
+    ----------
+    singular : tuple
+        What :func:`hlle_uv.metrics.triangle_singular_values` returns.
+    n_vertices : int
+
+    Returns
+    -------
+    dict
+        ``stretch_l2``, ``stretch_linf``, ``conformal``, ``area``,
+        ``flipped``, ``degenerate``, ``n_vertices``, ``n_faces``.
+    """
+    from . import tolerances
+
+    s1, s2, _, area3d, area_uv = singular
+    n_faces = len(s1)
+    abs_uv = np.abs(area_uv)
+    degenerate = abs_uv <= tolerances.DEGENERATE_UV_RELATIVE * (abs_uv.mean() if n_faces else 0.0)
+    valid3d = area3d > tolerances.ZERO_AREA_RELATIVE * (area3d.mean() if n_faces else 0.0)
+    degenerate &= valid3d
+    good = valid3d & ~degenerate
+    total_uv = abs_uv[valid3d].sum()
+    scale = np.sqrt(area3d[valid3d].sum() / total_uv) if total_uv > 0 else 0.0
+    out = dict(stretch_l2=float("inf"), stretch_linf=float("inf"), conformal=float("inf"),
+               area=float("inf"))
+    if not degenerate.any() and good.any():
+        w = area3d[good]
+        a, b = s1[good] * scale, s2[good] * scale
+        out.update(stretch_l2=float(np.sqrt(np.sum(w * 0.5 * (1.0 / a**2 + 1.0 / b**2)) / w.sum())),
+                   stretch_linf=float(np.max(1.0 / b)),
+                   conformal=float(np.sum(w * (a / b)) / w.sum()),
+                   area=float(np.sum(w * np.abs(np.log(a * b))) / w.sum()))
+    out.update(flipped=int(np.count_nonzero(good & (area_uv < 0))),
+               degenerate=int(np.count_nonzero(degenerate)), n_vertices=int(n_vertices),
+               n_faces=int(n_faces))
+    return out
+
+
+def face_distortion(vertices, faces, uv, measure, *, singular=None):
+    """Per-triangle distortion and the value range to colour it with.
+
+    The UVs are scaled uniformly so that their total area equals the 3D
+    area (as in :mod:`hlle_uv.metrics`).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    uv : (n, 2) or (m, 3, 2) float
+    singular : tuple, optional
+        :func:`hlle_uv.metrics.triangle_singular_values` of the map, when
+        already computed.
+    measure : {"stretch", "conformal", "area"}
+        ``stretch``: L2 stretch ``sqrt((1/s1^2 + 1/s2^2) / 2)``;
+        ``conformal``: ``s1 / s2``; ``area``: ``log2(s1 s2)`` (0 is
+        area-preserving, +1 twice the texture area).
+
+    Returns
+    -------
+    values : (m,) float64
+        ``nan`` where the measure is undefined (degenerate triangles).
+    low, high : float
+        Colour bar range (robust percentiles, symmetric for ``area``).
+    label : str
+    """
+    if measure not in COLOR_MEASURES:
+        raise UsageError(f"unknown colour measure {measure!r} (expected {', '.join(COLOR_MEASURES)})")
+    if singular is None:
+        singular = triangle_singular_values(vertices, faces, uv)
+    s1, s2, _, area3d, area_uv = singular
+    total_uv = np.abs(area_uv).sum()
+    scale = np.sqrt(area3d.sum() / total_uv) if total_uv > 0 else 1.0
+    s1, s2 = s1 * scale, s2 * scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if measure == "stretch":
+            values = np.sqrt(0.5 * (1.0 / s1**2 + 1.0 / s2**2))
+            label = "L2 stretch"
+        elif measure == "conformal":
+            values = s1 / s2
+            label = "conformal distortion s1/s2"
+        else:
+            values = np.log2(s1 * s2)
+            label = "log2 area ratio (UV / 3D)"
+    values = np.where(np.isfinite(values), values, np.nan)
+    finite = values[np.isfinite(values)]
+    if len(finite) == 0:
+        return values, 0.0, 1.0, label
+    if measure == "area":
+        high = max(float(np.percentile(np.abs(finite), 98)), 0.05)
+        return values, -high, high, label
+    low = 1.0 if measure == "conformal" else float(np.percentile(finite, 2))
+    high = max(float(np.percentile(finite, 98)), low + 0.05)
+    return values, low, high, label
+
+
+def _font(size):
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow without FreeType: fixed bitmap font
+        return ImageFont.load_default()
+
+
+def _single_edges(a, b):
+    """Mask of edges ``(a[i], b[i])`` that occur once, in either direction.
+
+    Parameters
+    ----------
+    a, b : (e,) int64
+        Endpoint ids, all below 2**31.
+
+    Returns
+    -------
+    (e,) bool
+    """
+    lo = np.minimum(a, b)
+    hi = np.maximum(a, b)
+    # One int64 per undirected edge: a 1-D sort is several times faster
+    # than np.unique over rows.
+    key = lo * (int(hi.max(initial=0)) + 1) + hi
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    same_prev = np.zeros(len(k), dtype=bool)
+    same_prev[1:] = k[1:] == k[:-1]
+    same_next = np.zeros(len(k), dtype=bool)
+    same_next[:-1] = same_prev[1:]
+    single = np.empty(len(k), dtype=bool)
+    single[order] = ~(same_prev | same_next)
+    return single
+
+
+def _uv_boundary(faces, tuv):
+    """Edges to draw thick: the mesh boundary and, for cut maps, the seams.
+
+    An edge is a seam or boundary edge when no other face has the same
+    edge with the same two UVs.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    tuv : (m, 3, 2) float
+
+    Returns
+    -------
+    (b, 2, 2) float64
+        UV endpoints.
+    """
+    m = len(faces)
+    if m == 0:
+        return np.zeros((0, 2, 2))
+    # Corner ids: vertex index plus exact UV, so corners of one vertex with
+    # different UVs (the two sides of a seam) are different corners.
+    flat_uv = np.ascontiguousarray(tuv.reshape(-1, 2))
+    bits = flat_uv.view(np.int64)
+    vid = faces.reshape(-1)
+    order = np.lexsort((bits[:, 1], bits[:, 0], vid))
+    new = np.ones(len(order), dtype=bool)
+    new[1:] = ((vid[order][1:] != vid[order][:-1])
+               | np.any(bits[order][1:] != bits[order][:-1], axis=1))
+    cid = np.empty(len(order), dtype=np.int64)
+    cid[order] = np.cumsum(new) - 1
+    cid = cid.reshape(m, 3)
+    a = np.concatenate([cid[:, 0], cid[:, 1], cid[:, 2]])
+    b = np.concatenate([cid[:, 1], cid[:, 2], cid[:, 0]])
+    ends = np.stack([np.concatenate([tuv[:, 0], tuv[:, 1], tuv[:, 2]]),
+                     np.concatenate([tuv[:, 1], tuv[:, 2], tuv[:, 0]])], axis=1)
+    return ends[_single_edges(a, b)]
+
+
+def _boundary_from_vertex_uv(faces, uv):
+    a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
+    b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    single = _single_edges(a, b)
+    return np.stack([uv[a[single]], uv[b[single]]], axis=1)
+
+
+def _line_pixels(segments, width, height):
+    """Pixels along segments, one sample per pixel of length (DDA).
+
+    Parameters
+    ----------
+    segments : (e, 2, 2) float
+        Endpoints in pixel coordinates (x right, y down).
+
+    Returns
+    -------
+    (k,) int64
+        Flat pixel indices ``row * width + col`` inside the image.
+    """
+    if len(segments) == 0:
+        return np.zeros(0, dtype=np.int64)
+    d = segments[:, 1] - segments[:, 0]
+    n = np.ceil(np.abs(d).max(axis=1)).astype(np.int64) + 1
+    seg = np.repeat(np.arange(len(segments)), n)
+    t = (np.arange(len(seg)) - np.repeat(np.cumsum(n) - n, n)) / np.maximum(n[seg] - 1, 1)
+    p = segments[seg, 0] + t[:, None] * d[seg]
+    col = np.floor(p[:, 0]).astype(np.int64)
+    row = np.floor(p[:, 1]).astype(np.int64)
+    ok = (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    return row[ok] * width + col[ok]
+
+
+def _dilate(pixels, radius, width, height):
+    """Flat pixel indices grown by a disk of ``radius`` pixels."""
+    if radius <= 0 or len(pixels) == 0:
+        return pixels
+    r = int(np.ceil(radius))
+    dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
+    disk = (dx * dx + dy * dy) <= radius * radius + 0.25
+    dx, dy = dx[disk], dy[disk]
+    row = pixels // width
+    col = pixels % width
+    rr = (row[:, None] + dy[None, :]).reshape(-1)
+    cc = (col[:, None] + dx[None, :]).reshape(-1)
+    ok = (rr >= 0) & (rr < height) & (cc >= 0) & (cc < width)
+    return np.unique(rr[ok] * width + cc[ok])
+
+
+def plot_title(name, metrics):
+    """The title line: mesh name and key metrics.
+
+    Parameters
+    ----------
+    name : str
+    metrics : dict
+        As :func:`hlle_uv.metrics.distortion_metrics` returns.
+
+    Returns
+    -------
+    str
+    """
+    n_faces = int(metrics.get("n_faces", 0))
+    flipped = int(metrics.get("flipped", 0))
+    share = 100.0 * flipped / n_faces if n_faces else 0.0
+
+    def num(key):
+        value = metrics.get(key)
+        if value is None:
+            return "n/a"
+        value = float(value)
+        return "inf" if not np.isfinite(value) else f"{value:.3f}"
+
+    parts = [name, f"{n_faces:,} triangles", f"stretch L2 {num('stretch_l2')}",
+             f"conformal {num('conformal')}", f"area {num('area')}",
+             f"flipped {flipped:,} ({share:.2f}%)"]
+    if "charts" in metrics:
+        parts.insert(2, f"{int(metrics['charts'])} chart" + ("s" if int(metrics["charts"]) != 1 else ""))
+    return "  \u00b7  ".join(parts)
+
+
+def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="mesh",
+            metrics=None, size=1024, wireframe="auto"):
+    """The UV layout over the texture, with flips, boundaries and distortion.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    uv : (n, 2) float or (m, 3, 2) float
+        Per-vertex UVs, or per-corner UVs (maps with seams, other tools'
+        output); seams are drawn like boundaries.
+    texture : Texture, PIL.Image.Image, (h, w, 3) array or None
+        Drawn under the layout in the unit square; ``None``: the default
+        checker.
+    color : {"stretch", "conformal", "area"} or None
+        Fill triangles by this distortion measure (:func:`face_distortion`)
+        instead of showing the texture, and add a colour bar.
+    title : str or None
+        The title line; ``None`` builds one from ``name`` and the metrics
+        (:func:`plot_title`); ``""`` leaves the title out.
+    name : str
+        Mesh name for the default title.
+    metrics : dict or None
+        Metrics for the title (e.g. ``UnwrapResult.metrics``); computed
+        when ``None`` and a default title is wanted.
+    size : int
+        Side of the square plot area in pixels (the title and colour bar
+        add a few rows).
+    wireframe : "auto", bool
+        ``"auto"`` draws triangle edges only while the median edge is at
+        least 6 pixels long (shorter edges would grey the picture out).
+
+    Returns
+    -------
+    PIL.Image.Image
+        RGB.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    size = int(size)
+    if size < 64:
+        raise UsageError(f"plot size must be at least 64, not {size}")
+    tuv = _corner_uv(faces, uv)
+    if not np.all(np.isfinite(tuv)):
+        raise UsageError("uv contains NaN or infinite values")
+    m = len(faces)
+    # Per-pixel work dominates small meshes: supersampling 1024 px would
+    # cost four times as much for little gain, so only small plots get it.
+    ss = 2 if (m <= _SUPERSAMPLE_LIMIT and size <= 600) else 1
+    res = size * ss
+
+    # Plot domain: the unit square, grown to the map's bounding box when the
+    # map leaves it (other tools' maps need not be normalised), square.
+    lo = np.minimum(tuv.reshape(-1, 2).min(axis=0) if m else 0.0, 0.0)
+    hi = np.maximum(tuv.reshape(-1, 2).max(axis=0) if m else 1.0, 1.0)
+    span = float((hi - lo).max())
+    pad = 0.02 * span
+    centre = 0.5 * (lo + hi)
+    lo = centre - 0.5 * span - pad
+    scale = res / (span + 2 * pad)
+
+    def to_pixels(p):
+        return np.stack([(p[..., 0] - lo[0]) * scale, res - (p[..., 1] - lo[1]) * scale], axis=-1)
+
+    screen = to_pixels(tuv)
+
+    # One pass of singular values serves the colours and the title.
+    need_sv = color is not None or (title is None and metrics is None)
+    singular = triangle_singular_values(vertices, faces, tuv) if need_sv else None
+    if singular is not None:
+        area_uv = singular[4]
+    else:
+        d1 = tuv[:, 1] - tuv[:, 0]
+        d2 = tuv[:, 2] - tuv[:, 0]
+        area_uv = 0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
+    # Same sign convention as the metrics: clockwise in UV is flipped.
+    flipped = area_uv < 0
+    # Painter's order: flipped triangles last, so they stay visible where
+    # they fold under their neighbours.
+    order = np.argsort(flipped, kind="stable")
+    fid_sorted = render.rasterize(screen[order], None, res, res)
+    fid = np.where(fid_sorted >= 0, order[np.maximum(fid_sorted, 0)], -1)
+
+    tex = render.texture_array(texture)
+    canvas = np.empty((res, res, 3), dtype=np.float32)
+    canvas[:] = np.asarray(_EMPTY_RGB, dtype=np.float32)
+    # Unit square: the texture, faded so that the covered part stands out.
+    q0 = to_pixels(np.array([0.0, 1.0]))
+    q1 = to_pixels(np.array([1.0, 0.0]))
+    c0, r0 = np.floor(q0 + 0.5).astype(int)
+    c1, r1 = np.floor(q1 + 0.5).astype(int)
+    tex_img = np.asarray(Image.fromarray(np.clip(tex, 0, 255).astype(np.uint8)).resize(
+        (max(c1 - c0, 1), max(r1 - r0, 1)), Image.BILINEAR), dtype=np.float32)
+    canvas[r0:r1, c0:c1] = 0.35 * tex_img + 0.65 * 255.0
+
+    rows, cols = np.nonzero(fid >= 0)
+    fpix = fid[rows, cols]
+    colorbar = None
+    if color is not None:
+        values, vlo, vhi, label = face_distortion(vertices, faces, tuv, color, singular=singular)
+        t = (values - vlo) / (vhi - vlo)
+        face_rgb = colormap(t, diverging=(color == "area"))
+        face_rgb[~np.isfinite(values)] = 128.0
+        canvas[rows, cols] = face_rgb[fpix]
+        colorbar = (vlo, vhi, label, color == "area")
+    elif len(rows):
+        # A pixel's UV is its position, so covered pixels inside the unit
+        # square take the resized texture as is (no per-pixel lookup); the
+        # few outside it (maps leaving the square) sample with wrapping.
+        inside = (rows >= r0) & (rows < r1) & (cols >= c0) & (cols < c1)
+        canvas[rows[inside], cols[inside]] = tex_img[rows[inside] - r0, cols[inside] - c0]
+        out_r, out_c = rows[~inside], cols[~inside]
+        if len(out_r):
+            uvp = np.stack([(out_c + 0.5) / scale + lo[0], (res - out_r - 0.5) / scale + lo[1]], axis=1)
+            canvas[out_r, out_c] = render.sample_bilinear(tex, uvp)
+    flip_pix = flipped[fpix]
+    # A map folded over itself flips a large share of its triangles; opaque
+    # red would then hide the layout, so the red is blended in instead.
+    many_flips = m > 0 and np.count_nonzero(flipped) > _MANY_FLIPS * m
+    alpha = 0.55 if many_flips else 1.0
+    fr, fc = rows[flip_pix], cols[flip_pix]
+    canvas[fr, fc] = (1 - alpha) * canvas[fr, fc] + alpha * FLIP_RGB
+
+    # Wireframe: each edge once per face (shared edges twice, harmless).
+    # The median of a strided subset is plenty to decide on a wireframe.
+    step = max(m // 20_000, 1)
+    sub = screen[::step]
+    median_edge = float(np.median(np.linalg.norm(sub[:, [1, 2, 0]] - sub, axis=2))) / ss if m else 0.0
+    draw_wire = (median_edge >= _MIN_EDGE_PIXELS) if wireframe == "auto" else bool(wireframe)
+    flat = canvas.reshape(-1, 3)
+    if draw_wire:
+        segs = np.stack([screen, screen[:, [1, 2, 0]]], axis=2).reshape(-1, 2, 2)
+        pix = np.unique(_line_pixels(segs, res, res))
+        # Lighter lines for denser meshes keep the fill readable.
+        alpha = float(np.clip(0.25 + 0.05 * median_edge, 0.3, 0.75))
+        flat[pix] = (1 - alpha) * flat[pix] + alpha * EDGE_RGB
+    # Boundary loops (and seams) thicker, on top of everything.
+    if np.asarray(uv).ndim == 3:
+        bseg = _uv_boundary(faces, tuv)
+    else:
+        bseg = _boundary_from_vertex_uv(faces, np.asarray(uv, dtype=np.float64))
+    bpix = _line_pixels(to_pixels(bseg), res, res)
+    thick = 1.0 * ss if m <= 20_000 else 0.6 * ss
+    flat[_dilate(np.unique(bpix), thick, res, res)] = BOUNDARY_RGB
+
+    # Flips too small to see as triangles get a dot, over the boundary:
+    # flips are what the picture must not hide.
+    flip_ids = np.nonzero(flipped)[0]
+    tiny = flip_ids[np.ptp(screen[flip_ids], axis=1).max(axis=1) / ss < 6.0]
+    if many_flips:
+        # Dots for thousands of flips would merge into one red blob.
+        tiny = tiny[:0]
+    if len(tiny):
+        centres = np.floor(screen[tiny].mean(axis=1)).astype(np.int64)
+        inside = (centres[:, 0] >= 0) & (centres[:, 0] < res) & (centres[:, 1] >= 0) & (centres[:, 1] < res)
+        dots = centres[inside, 1] * res + centres[inside, 0]
+        flat[_dilate(dots, 3.0 * ss, res, res)] = FLIP_RGB
+    img = Image.fromarray(np.clip(np.rint(canvas), 0, 255).astype(np.uint8), mode="RGB")
+    if ss > 1:
+        img = img.reduce(ss)
+
+    if title is None:
+        if metrics is None:
+            metrics = summary_metrics(singular, len(vertices))
+        title = plot_title(name, metrics)
+    return _decorate(img, title, colorbar)
+
+
+def _decorate(img, title, colorbar):
+    """Add the title line above and the colour bar below a plot."""
+    width = img.width
+    font_size = max(11, width // 56)
+    font = _font(font_size)
+    title_h = int(font_size * 1.9) if title else 0
+    bar_h = int(font_size * 3.6) if colorbar else 0
+    out = Image.new("RGB", (width, img.height + title_h + bar_h), (255, 255, 255))
+    out.paste(img, (0, title_h))
+    draw = ImageDraw.Draw(out)
+    if title:
+        # Shrink the font until the title fits on one line.
+        fs = font_size
+        while fs > 8 and draw.textlength(title, font=font) > width - 16:
+            fs -= 1
+            font = _font(fs)
+        draw.text((8, title_h // 2), title, fill=(20, 20, 20), font=font, anchor="lm")
+        font = _font(font_size)
+    if colorbar:
+        vlo, vhi, label, diverging = colorbar
+        y0 = img.height + title_h + int(font_size * 0.5)
+        bar_w = width - 2 * 60
+        ramp = colormap(np.linspace(0.0, 1.0, bar_w), diverging=diverging)
+        strip = np.repeat(ramp[None, :, :], int(font_size * 1.1), axis=0)
+        out.paste(Image.fromarray(strip.astype(np.uint8)), (60, y0))
+        ty = y0 + int(font_size * 1.1) + 2
+        draw.text((60, ty), f"{vlo:+.3g}" if diverging else f"{vlo:.3g}", fill=(20, 20, 20), font=font, anchor="lt")
+        draw.text((60 + bar_w, ty), f"{vhi:.3g}+" if not diverging else f"{vhi:+.3g}",
+                  fill=(20, 20, 20), font=font, anchor="rt")
+        draw.text((width // 2, ty), label + "   (flipped: red)", fill=(20, 20, 20), font=font,
+                  anchor="mt")
+    return out
+
+
+def save_pictures(vertices, faces, uv, *, uv_plot_path=None, preview_path=None, texture=None,
+                  color=None, view="three-quarter", name="mesh", metrics=None, size=1024):
+    """Write the UV plot and/or the preview of a map as PNG files (atomically).
+
+    This is what ``--uv-plot``, ``--preview`` and ``hlle-uv plot`` call.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    uv : (n, 2) or (m, 3, 2) float
+    uv_plot_path, preview_path : str or os.PathLike or None
+        Where to write each picture; ``None`` skips it.
+    texture, color, name, metrics
+        As for :func:`uv_plot` (``texture`` is used by the preview too).
+    view : str
+        As for :func:`hlle_uv.render.preview`.
+    size : int
+        Plot area / preview side in pixels.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+
+    Raises
+    ------
+    UsageError
+        Unknown ``color`` or ``view``, or a path not ending in ``.png``.
+    InputError
+        A file cannot be written.
+    """
+    from pathlib import Path
+
+    written = []
+    for path in (uv_plot_path, preview_path):
+        if path is not None and Path(path).suffix.lower() != ".png":
+            raise UsageError(f"pictures are written as PNG: '{path}' does not end in .png")
+    if color is not None and color not in COLOR_MEASURES:
+        raise UsageError(f"unknown colour measure {color!r} (expected {', '.join(COLOR_MEASURES)})")
+    if preview_path is not None:
+        # Checked before the (slower) plot, so a bad view fails fast.
+        render._parse_view(view)
+    if uv_plot_path is not None:
+        img = uv_plot(vertices, faces, uv, texture=texture, color=color, name=name,
+                      metrics=metrics, size=size)
+        render.save_png(img, uv_plot_path)
+        written.append(Path(uv_plot_path))
+    if preview_path is not None:
+        img = render.preview(vertices, faces, uv, texture, view=view, size=size)
+        render.save_png(img, preview_path)
+        written.append(Path(preview_path))
+    return written
