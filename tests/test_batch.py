@@ -137,7 +137,10 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-c", "from hlle_uv.cli import main; main()", str(folder),
          "--out-dir", str(out), "-j", "2", "--summary", str(tmp_path / "s.json")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True,
+        # As from a terminal: a run started in the background of a script
+        # inherits an ignored SIGINT, which Python (rightly) keeps ignoring.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Wait until the first file is done, then Ctrl-C the whole process group
     # as a terminal does.
     deadline = time.monotonic() + 60
