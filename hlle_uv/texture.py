@@ -91,8 +91,11 @@ def load_texture(path) -> Texture:
                 mode = "RGBA" if ("A" in image.getbands() or "transparency" in image.info) else "RGB"
                 data = _png(image.convert(mode))
     except Exception as exc:  # noqa: BLE001 -- Pillow raises many kinds
-        text = str(exc).strip().splitlines()
-        reason = text[0][:120] if text else type(exc).__name__
+        if isinstance(exc, Image.UnidentifiedImageError):
+            reason = "unknown image format; PNG or JPEG expected"
+        else:
+            text = str(exc).strip().splitlines()
+            reason = text[0][:120] if text else type(exc).__name__
         raise InputError(f"not a readable image ({reason})") from exc
     mime, suffix = _KEEP.get(fmt, _KEEP["PNG"])
     return Texture(data=data, mime=mime, suffix=suffix, width=width, height=height)
