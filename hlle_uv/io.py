@@ -17,15 +17,14 @@ message; messages about an input file do not name it (the CLI prefixes
 from __future__ import annotations
 
 import json
-import os
 import re
 import struct
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from . import checks
+from .atomic import write_files
 from .errors import InputError, UsageError
 from .mesh import Mesh
 
@@ -644,50 +643,6 @@ def _obj_files(stem: str, vertices, faces, uv, texture) -> dict[str, bytes]:
     }
 
 
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def _write_atomic(folder: Path, files: dict[str, bytes]) -> list[Path]:
-    """Write all files or none: temps first, then ``os.replace`` each.
-
-    If a later replace fails, files already moved into place are removed;
-    a file they overwrote is not restored.
-    """
-    temps: dict[str, str] = {}
-    placed: list[Path] = []
-    # mkstemp creates 0600 files; results should get the usual permissions.
-    mode = 0o666 & ~_umask()
-    try:
-        for name, blob in files.items():
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
-            temps[name] = tmp
-            os.chmod(tmp, mode)
-            with os.fdopen(fd, "wb") as handle:
-                handle.write(blob)
-        for name, tmp in temps.items():
-            final = folder / name
-            os.replace(tmp, final)
-            placed.append(final)
-    except BaseException:
-        for tmp in temps.values():
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-        # A half-written result (an OBJ without its MTL...) is worse than
-        # none, so files already moved into place go too.
-        for final in placed:
-            try:
-                os.unlink(final)
-            except OSError:
-                pass
-        raise
-    return placed
-
-
 def write_textured(path, vertices, faces, uv, texture) -> list[Path]:
     """Write a textured mesh as GLB or OBJ+MTL+image, atomically.
 
@@ -743,7 +698,4 @@ def write_textured(path, vertices, faces, uv, texture) -> list[Path]:
         files = {path.name: _glb_bytes(vertices, faces, uv, texture)}
     else:
         files = _obj_files(path.stem, vertices, faces, uv, texture)
-    try:
-        return _write_atomic(folder, files)
-    except OSError as exc:
-        raise InputError(f"cannot write {path}: {exc.strerror or _one_line(exc)}") from exc
+    return write_files(folder, files)

@@ -23,14 +23,12 @@ cracks however small its triangles are.
 from __future__ import annotations
 
 import io as _io
-import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-from .errors import InputError, UsageError
+from .atomic import write_bytes
+from .errors import UsageError
 
 #: Candidate (triangle, pixel) pairs per block; bounds the peak memory at
 #: roughly 100 bytes per candidate.
@@ -508,22 +506,6 @@ def save_png(image, path):
     InputError
         The file cannot be written (the message names the path).
     """
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            image.save(handle, format="PNG", optimize=False, compress_level=6)
-        mask = os.umask(0o022)
-        os.umask(mask)
-        os.chmod(tmp, 0o666 & ~mask)
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise InputError(f"cannot write {path}: {exc.strerror or exc}") from exc
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    buffer = _io.BytesIO()
+    image.save(buffer, format="PNG", optimize=False, compress_level=6)
+    return write_bytes(path, buffer.getvalue())

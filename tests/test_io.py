@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hlle_uv import atomic
 from hlle_uv import io as hio
 from hlle_uv.errors import InputError, UsageError
 from hlle_uv.texture import Texture, checker_texture
@@ -364,7 +365,7 @@ def test_failed_replace_leaves_nothing(tmp_path, monkeypatch, small_texture, fai
             raise OSError(28, "No space left on device")
         return real_replace(src, dst)
 
-    monkeypatch.setattr(hio.os, "replace", flaky_replace)
+    monkeypatch.setattr(atomic.os, "replace", flaky_replace)
     with pytest.raises(InputError, match="^cannot write .*No space left on device$"):
         hio.write_textured(tmp_path / "m.obj", v, f, uv, small_texture)
     assert list(tmp_path.iterdir()) == []
@@ -395,7 +396,7 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch, small_texture):
         handle = real_fdopen(fd, mode, *args, **kwargs)
         return Failing(handle) if calls["n"] == 2 else handle
 
-    monkeypatch.setattr(hio.os, "fdopen", fdopen)
+    monkeypatch.setattr(atomic.os, "fdopen", fdopen)
     with pytest.raises(InputError, match="Input/output error"):
         hio.write_textured(tmp_path / "m.obj", v, f, uv, small_texture)
     assert list(tmp_path.iterdir()) == []
@@ -408,7 +409,7 @@ def test_interrupt_leaves_nothing(tmp_path, monkeypatch, small_texture):
     def interrupted(src, dst):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(hio.os, "replace", interrupted)
+    monkeypatch.setattr(atomic.os, "replace", interrupted)
     with pytest.raises(KeyboardInterrupt):
         hio.write_textured(tmp_path / "m.glb", v, f, uv, small_texture)
     assert list(tmp_path.iterdir()) == []

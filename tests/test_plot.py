@@ -133,7 +133,6 @@ def test_large_meshes_draw_the_colour_field_not_the_wireframe():
 
 # ------------------------------------------------------------------ the CLI
 
-from pathlib import Path  # noqa: E402
 
 from click.testing import CliRunner  # noqa: E402
 from PIL import Image  # noqa: E402

@@ -6,7 +6,6 @@ import pytest
 import hlle_uv
 from hlle_uv import io, metrics, refine, synthetic, topology
 
-from conftest import SHARED_MESHES
 
 
 @pytest.fixture(scope="module")
