@@ -55,11 +55,11 @@ class _Progress:
         self.enabled = enabled
         self._shown = False
 
-    def __call__(self, stage, fraction):
+    def __call__(self, stage, fraction, detail=None):
         if not self.enabled:
             return
-        state = "done" if fraction >= 1.0 else "..."
-        click.echo(f"\r\033[Khlle-uv: {stage} {state}", err=True, nl=False)
+        state = " done" if fraction >= 1.0 else (f": {detail}" if detail else " ...")
+        click.echo(f"\r\033[Khlle-uv: {stage}{state}", err=True, nl=False)
         self._shown = True
 
     def close(self):

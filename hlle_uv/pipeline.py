@@ -173,7 +173,9 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     repairs : sequence of str
         Notes from loading, carried into the result.
     progress : callable, optional
-        ``progress(stage, fraction)`` is called as stages start and end.
+        ``progress(stage, fraction, detail=None)`` is called as stages start
+        (fraction 0) and end (1), and in between with a short ``detail``
+        text during long stages (refinement).
 
     Returns
     -------
@@ -211,7 +213,9 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
             return interpolate.hessian_extension(h_full, sample.vertices, coords)
         coords = stages.run("extend", extend)
     uv = stages.run("normalize", _metric_layout, mesh, coords)
-    uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv, mode=refine)
+    detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
+    uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv,
+                            mode=refine, progress=detail)
     uv, scale = stages.run("place", _place, uv, margin=margin)
     loops = topology.boundary_loops(mesh.faces)
     measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,

@@ -280,7 +280,8 @@ class _Preconditioner:
 
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
            window=tolerances.REFINE_WINDOW, tol=tolerances.REFINE_WINDOW_DECREASE,
-           done=None, stiffness=None, refresh=tolerances.REFINE_REFRESH, guard=None):
+           done=None, stiffness=None, refresh=tolerances.REFINE_REFRESH, guard=None,
+           tick=None):
     """Preconditioned L-BFGS with backtracking; returns (x, f, iterations).
 
     ``safe_step(x, d)`` bounds the step so the iterate stays feasible (no
@@ -289,7 +290,8 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     (checked every few iterations) says so, or after ``max_iter``.
     ``guard(x_new)`` may veto a step that passed the sufficient-decrease
     test (the boundary-crossing check); a vetoed step is halved like a
-    rejected one.
+    rejected one.  ``tick(iteration, f)`` is called after every step
+    (progress reports).
     """
     trail = []
     x = np.ascontiguousarray(x, dtype=np.float64)
@@ -348,6 +350,8 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
                 y_hist.pop(0)
         x, f, g = x_new, f_new, g_new
         trail.append(f)
+        if tick is not None:
+            tick(it, f)
         if len(trail) > window and trail[-window - 1] - f <= tol * abs(f):
             break
         if done is not None and it % 5 == 0 and done(x):
@@ -405,7 +409,8 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     max_iter : int
         L-BFGS iteration cap per stage.
     progress : callable, optional
-        ``progress(fraction)``.
+        ``progress(text)`` is called every few iterations with a short
+        description of where refinement is (for a progress line).
 
     Returns
     -------
@@ -450,13 +455,16 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     if mode == "isometric" and flip_free:
         fun = lambda z: stretch_energy(z, ref)  # noqa: E731
         safe = lambda z, d: max_safe_step(z, d, ref)  # noqa: E731
+        def tick(it, f):
+            if progress is not None and it % 10 == 0:
+                progress(f"reducing stretch, iteration {it}, stretch_l2 {np.sqrt(f):.4f}")
+
         x, _, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
                            stiffness=lambda z: _stretch_stiffness(z, ref),
-                           guard=no_new_crossings(boundary_self_intersections(x, loops)))
+                           guard=no_new_crossings(boundary_self_intersections(x, loops)),
+                           tick=tick)
         iterations += its
         flip_free = _flip_free(x, faces, ref)
-    if progress is not None:
-        progress(1.0)
     return x, RefineReport(mode, rounds, iterations, flip_free)
 
 
@@ -568,15 +576,17 @@ def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinn
         # does the rest, so each round stops as soon as nothing is inverted.
         # Each ε-round must converge for the ε update to make sense, so its
         # stall test is much tighter than the stretch stage's.
+        def tick(it, f, rounds=rounds):
+            if progress is not None and it % 10 == 0:
+                progress(f"untangling folds, round {rounds}, iteration {it}")
+
         x, energy, its = _lbfgs(fun, x, precondition, max_iter=max_iter, done=positive,
                                 tol=tolerances.UNTANGLE_WINDOW_DECREASE, guard=guard,
-                                stiffness=lambda z: _untangle_stiffness(z, ref, eps))
+                                stiffness=lambda z: _untangle_stiffness(z, ref, eps), tick=tick)
         total_its += its
         detmin = _min_det(x, ref)
         log.debug("untangle round %d: eps %.3g, min det %.3g, %d iterations",
                   rounds, eps, detmin, its)
-        if progress is not None:
-            progress(min(0.9, rounds / max_rounds))
         if detmin > tolerances.FLIP_FREE_MIN_DET:
             break
         sigma = max(1.0 - energy / max(energy_prev, 1e-300), 0.1)
