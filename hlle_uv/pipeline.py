@@ -118,7 +118,7 @@ def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,
 def _flatten_sample(mesh, sample, normals, boundary, seed):
     if sample.n_samples == mesh.n_vertices:
         adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
-        h, hoods = _hessian_of(mesh.vertices, adjacency, normals, boundary)
+        h, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary)
     else:
         # The sample is coarse, so curvature between its points is large:
         # cubic fits on two-ring neighbourhoods keep the Hessian estimate
@@ -126,11 +126,10 @@ def _flatten_sample(mesh, sample, normals, boundary, seed):
         # A sample is on the boundary when its cell reaches the boundary.
         coarse_boundary = np.zeros(sample.n_samples, dtype=bool)
         coarse_boundary[sample.cell[boundary]] = True
-        h, hoods = _hessian_of(mesh.vertices[sample.vertices], sample.adjacency,
+        h, _ = _hessian_of(mesh.vertices[sample.vertices], sample.adjacency,
                                normals[sample.vertices], coarse_boundary, degree=3, unbend=True,
                                min_size=tolerances.MIN_CUBIC_NEIGHBOURHOOD)
-    coords, evals = hessian.flat_coordinates(h, seed=seed)
-    return coords, evals, h, hoods
+    return hessian.flat_coordinates(h, seed=seed)
 
 
 def _metric_layout(mesh, coords):
@@ -205,7 +204,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     boundary[topology.boundary_edges(mesh.faces)[:, 0]] = True
     sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
                         n_samples=n_samples)
-    coords, evals, h, _ = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
+    coords, evals = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
     if sample.n_samples < mesh.n_vertices:
         def extend():
             adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
