@@ -434,8 +434,18 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     def no_new_crossings(allowed):
         # A free boundary may run into itself: a locally injective map that
         # overlaps globally.  Steps that add boundary crossings are vetoed,
-        # so a map that starts without crossings never gets one.
-        return lambda z: boundary_self_intersections(z, loops) <= allowed
+        # and the allowance ratchets down as crossings disappear, so a
+        # crossing once resolved never comes back.
+        state = {"allowed": allowed}
+
+        def guard(z):
+            count = boundary_self_intersections(z, loops)
+            if count > state["allowed"]:
+                return False
+            state["allowed"] = count
+            return True
+
+        return guard
     if not _flip_free(x, faces, ref):
         # No crossing guard here: unfolding a fold moves boundary across
         # boundary on the way, so the guard would freeze it.
