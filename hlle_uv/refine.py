@@ -247,7 +247,10 @@ class _Preconditioner:
         # Obtuse and needle triangles give negative or huge weights; clamp
         # so the matrix stays an M-matrix and well conditioned.
         self.cot = np.clip(cot, 1e-2, 1e2)
-        self.reweight(np.ones(len(faces)))
+        # Factorized on first use: every minimization starts by reweighting
+        # to the current stiffness, so an unweighted factorization here
+        # would be thrown away.
+        self._lu = None
 
     def reweight(self, stiffness):
         """Refactorize with per-triangle stiffness factors, shape (m,)."""
@@ -270,11 +273,15 @@ class _Preconditioner:
                              options={"SymmetricMode": True})
 
     def solve(self, g):
+        if self._lu is None:
+            self.reweight(np.ones(len(self.faces)))
         # SuperLU returns Fortran order; the L-BFGS dot products on mixed
         # layouts are a hundred times slower than on C-ordered arrays.
         return np.ascontiguousarray(self._lu.solve(g))
 
     def apply(self, x):
+        if self._lu is None:
+            self.reweight(np.ones(len(self.faces)))
         return self.matrix @ x
 
 
