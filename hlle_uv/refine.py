@@ -456,12 +456,16 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     if not _flip_free(x, faces, ref):
         # No crossing guard here: unfolding a fold moves boundary across
         # boundary on the way, so the guard would freeze it.
-        local, rounds, its = _untangle_locally(vertices, faces, x, ref, max_iter=max_iter)
-        iterations += its
         # The local result is kept only when it is flip-free without boundary
         # crossings: held vertices cannot move out of the way of a crossing,
-        # which a global untangle usually resolves.
-        if _flip_free(local, faces, ref) and boundary_self_intersections(local, loops) == 0:
+        # which a global untangle usually resolves.  A start that already
+        # has crossings therefore goes global at once.
+        local = None
+        if boundary_self_intersections(x, loops) == 0:
+            local, rounds, its = _untangle_locally(vertices, faces, x, ref, max_iter=max_iter)
+            iterations += its
+        if (local is not None and _flip_free(local, faces, ref)
+                and boundary_self_intersections(local, loops) == 0):
             x = local
         else:
             x, more_rounds, its = _untangle(x, ref, precondition, max_iter=max_iter,
