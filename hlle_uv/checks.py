@@ -22,7 +22,7 @@ from .mesh import Mesh
 from .tolerances import ZERO_AREA_RELATIVE
 
 
-def _count(n, singular, plural=None):
+def count_words(n, singular, plural=None):
     """``"1 face"`` / ``"1,113 faces"``."""
     word = singular if n == 1 else (plural or singular + "s")
     return f"{n:,} {word}"
@@ -78,7 +78,7 @@ def validate_arrays(vertices, faces):
     bad_coord = ~np.isfinite(vertices).all(axis=1)
     if bad_coord.any():
         raise InputError(
-            f"{_count(int(bad_coord.sum()), 'vertex', 'vertices')} with NaN or "
+            f"{count_words(int(bad_coord.sum()), 'vertex', 'vertices')} with NaN or "
             "infinite coordinates"
         )
     n = len(vertices)
@@ -87,8 +87,8 @@ def validate_arrays(vertices, faces):
     if out.any():
         bad_faces = int(out.any(axis=1).sum())
         raise InputError(
-            f"{_count(bad_faces, 'face')} with vertex indices outside 0..{n - 1}"
-            f" (the mesh has {_count(n, 'vertex', 'vertices')})"
+            f"{count_words(bad_faces, 'face')} with vertex indices outside 0..{n - 1}"
+            f" (the mesh has {count_words(n, 'vertex', 'vertices')})"
         )
     return vertices, faces.astype(np.int64)
 
@@ -120,7 +120,7 @@ def clean(mesh: Mesh) -> Mesh:
     zero = area <= ZERO_AREA_RELATIVE * area.mean()
     if zero.any():
         faces = faces[~zero]
-        notes.append(f"removed {_count(int(zero.sum()), 'zero-area face')}")
+        notes.append(f"removed {count_words(int(zero.sum()), 'zero-area face')}")
 
     if len(faces):
         key = np.sort(faces, axis=1)
@@ -133,7 +133,7 @@ def clean(mesh: Mesh) -> Mesh:
         n_dup = int(dup.sum())
         if n_dup:
             faces = faces[~dup]
-            notes.append(f"removed {_count(n_dup, 'duplicate face')}")
+            notes.append(f"removed {count_words(n_dup, 'duplicate face')}")
 
     used = np.zeros(len(vertices), dtype=bool)
     used[faces.reshape(-1)] = True
@@ -143,7 +143,7 @@ def clean(mesh: Mesh) -> Mesh:
         vertices = vertices[used]
         faces = remap[faces]
         notes.append(
-            f"removed {_count(n_unused, 'unreferenced vertex', 'unreferenced vertices')}"
+            f"removed {count_words(n_unused, 'unreferenced vertex', 'unreferenced vertices')}"
         )
 
     if len(notes) == len(mesh.repairs):
@@ -197,18 +197,18 @@ def check_open_surface(mesh: Mesh) -> Mesh:
             "hlle-uv needs one connected surface"
         )
 
-    _, counts, _ = topology.unique_edges(faces)
+    _, counts, _ = topology.edge_counts(faces)
     n_nonmanifold = int((counts > 2).sum())
     if n_nonmanifold:
         raise InputError(
-            f"{_count(n_nonmanifold, 'non-manifold edge')} "
+            f"{count_words(n_nonmanifold, 'non-manifold edge')} "
             "(shared by more than two faces)"
         )
 
     bowties = topology.nonmanifold_vertices(faces, n)
     if len(bowties):
         raise InputError(
-            f"{_count(len(bowties), 'non-manifold vertex', 'non-manifold vertices')}"
+            f"{count_words(len(bowties), 'non-manifold vertex', 'non-manifold vertices')}"
             " (where separate fans of faces touch at a single point)"
         )
 
@@ -231,6 +231,6 @@ def check_open_surface(mesh: Mesh) -> Mesh:
             mesh,
             faces=faces,
             repairs=mesh.repairs
-            + (f"re-oriented {_count(n_flip, 'face')} for consistent orientation",),
+            + (f"re-oriented {count_words(n_flip, 'face')} for consistent orientation",),
         )
     return mesh

@@ -118,6 +118,23 @@ def _output_path(input_path, output):
     return out
 
 
+def gate_options(command):
+    """The quality gates shared by the map and metrics commands.
+
+    Exceeding one gives exit code 3; any output is still written.
+    """
+    for option in reversed([
+        click.option("--max-flipped", type=click.IntRange(min=0), default=None,
+                     help="Gate: exit 3 when more triangles are flipped (output still written)."),
+        click.option("--max-stretch", type=click.FloatRange(min=1.0), default=None,
+                     help="Gate: exit 3 when stretch_l2 is larger (output still written)."),
+        click.option("--max-overlap", type=click.FloatRange(min=0.0, max=1.0), default=None,
+                     help="Gate: exit 3 when overlap is larger (output still written)."),
+    ]):
+        command = option(command)
+    return command
+
+
 @click.command(name="hlle-uv", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("inputs", metavar="INPUT...", nargs=-1, required=True,
                 type=click.Path(path_type=str))
@@ -141,12 +158,7 @@ def _output_path(input_path, output):
               help="Seed of the eigensolver's start vector.")
 @click.option("--margin", type=click.FloatRange(min=0.0, max=0.5, max_open=True),
               default=0.02, show_default=True, help="Free border of the unit square per side.")
-@click.option("--max-flipped", type=click.IntRange(min=0), default=None,
-              help="Gate: exit 3 when more triangles are flipped (output still written).")
-@click.option("--max-stretch", type=click.FloatRange(min=1.0), default=None,
-              help="Gate: exit 3 when stretch_l2 is larger (output still written).")
-@click.option("--max-overlap", type=click.FloatRange(min=0.0, max=1.0), default=None,
-              help="Gate: exit 3 when overlap is larger (output still written).")
+@gate_options
 @click.option("--out-dir", type=click.Path(file_okay=False), default=None,
               help="Batch: write OUT_DIR/<stem>.<format> per input (several inputs or a folder).")
 @click.option("--format", "out_format", type=click.Choice(["glb", "obj"]), default="glb",
@@ -404,12 +416,7 @@ _SETTINGS = {"help_option_names": ["-h", "--help"]}
               help="Write the JSON to FILE ('-' for stdout).")
 @click.option("--coverage-resolution", type=click.IntRange(min=16, max=16384), default=1024,
               show_default=True, help="Texels per side of the uv_fill / overlap grid.")
-@click.option("--max-flipped", type=click.IntRange(min=0), default=None,
-              help="Gate: exit 3 when more triangles are flipped.")
-@click.option("--max-stretch", type=click.FloatRange(min=1.0), default=None,
-              help="Gate: exit 3 when stretch_l2 is larger.")
-@click.option("--max-overlap", type=click.FloatRange(min=0.0, max=1.0), default=None,
-              help="Gate: exit 3 when overlap is larger.")
+@gate_options
 @click.option("-q", "--quiet", count=True, help="Less log output.")
 def metrics_command(meshes, output, coverage_resolution, max_flipped, max_stretch,
                     max_overlap, quiet):

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from . import checks
+from .checks import count_words
 from .atomic import write_files
 from .errors import InputError, UsageError
 from .mesh import Mesh
@@ -50,11 +51,6 @@ def _one_line(exc: BaseException, limit: int = 160) -> str:
     text = str(exc).strip().splitlines()
     text = text[0] if text else type(exc).__name__
     return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _count(n, singular, plural=None):
-    word = singular if n == 1 else (plural or singular + "s")
-    return f"{n:,} {word}"
 
 
 def _read_input(path) -> tuple[Path, bytes]:
@@ -124,7 +120,7 @@ def _obj_floats(bodies, what, need):
     short = counts < need
     if short.any():
         raise InputError(
-            f"{_count(int(short.sum()), what + ' line')} with fewer than {need} "
+            f"{count_words(int(short.sum()), what + ' line')} with fewer than {need} "
             "numbers (truncated or corrupt file?)"
         )
     try:
@@ -149,8 +145,8 @@ def _resolve_obj_index(raw, line, before, total, what):
     if bad.any():
         n_bad = len(np.unique(line[bad]))
         raise InputError(
-            f"{_count(n_bad, 'face')} with {what} indices out of range "
-            f"(the file has {_count(total, what, what + 's' if what != 'vertex' else 'vertices')})"
+            f"{count_words(n_bad, 'face')} with {what} indices out of range "
+            f"(the file has {count_words(total, what, what + 's' if what != 'vertex' else 'vertices')})"
         )
     return idx
 
@@ -182,7 +178,7 @@ def _parse_obj(data: bytes, *, want_uv: bool = False):
     short = counts < 3
     if short.any():
         raise InputError(
-            f"{_count(int(short.sum()), 'face line')} with fewer than 3 vertices "
+            f"{count_words(int(short.sum()), 'face line')} with fewer than 3 vertices "
             "(truncated or corrupt file?)"
         )
     head = np.char.partition(tok, "/")
@@ -202,7 +198,7 @@ def _parse_obj(data: bytes, *, want_uv: bool = False):
             raise InputError("no texture coordinates (faces have no v/vt indices)")
         if missing.any():
             raise InputError(
-                f"{_count(len(np.unique(line[missing])), 'face')} without texture "
+                f"{count_words(len(np.unique(line[missing])), 'face')} without texture "
                 "coordinates (f v/vt ...)"
             )
         try:
@@ -289,7 +285,7 @@ def _check_ply_header(data: bytes) -> int:
     need = sum(el[1] * el[column] for el in elements)
     if need > body:
         what = " and ".join(
-            _count(el[1], el[0], "vertices" if el[0] == "vertex" else None)
+            count_words(el[1], el[0], "vertices" if el[0] == "vertex" else None)
             for el in elements if el[1]
         )
         raise InputError(
@@ -465,7 +461,7 @@ def load_mesh(path) -> Mesh:
             vertices, faces, merged = _merge_stl(vertices, faces)
             if merged:
                 repairs.append(
-                    f"merged {_count(merged, 'coincident STL vertex', 'coincident STL vertices')}"
+                    f"merged {count_words(merged, 'coincident STL vertex', 'coincident STL vertices')}"
                 )
     vertices, faces = checks.validate_arrays(vertices, faces)
     mesh = Mesh(vertices=vertices, faces=faces, name=path.name, repairs=tuple(repairs))

@@ -44,9 +44,13 @@ def edge_counts(faces):
     """
     half = directed_edges(faces)
     key = np.sort(half, axis=1)
-    edges, inverse, counts = np.unique(
-        key, axis=0, return_inverse=True, return_counts=True
+    # One int64 key per half-edge: np.unique(axis=0) sorts rows as
+    # structured records, several times slower.
+    base = np.int64(key.max() + 1) if len(key) else np.int64(1)
+    flat, inverse, counts = np.unique(
+        key[:, 0] * base + key[:, 1], return_inverse=True, return_counts=True
     )
+    edges = np.stack([flat // base, flat % base], axis=1)
     return edges, counts, inverse.reshape(-1)
 
 
@@ -187,22 +191,6 @@ def face_areas(vertices, faces):
     return 0.5 * np.linalg.norm(face_normals(vertices, faces), axis=1)
 
 
-def unique_edges(faces):
-    """Same result as :func:`edge_counts`, via a 1-D integer key.
-
-    ``np.unique(axis=0)`` sorts rows as structured records, which is several
-    times slower than sorting one int64 key per half-edge.
-    """
-    half = directed_edges(faces)
-    key = np.sort(half, axis=1)
-    base = np.int64(key.max() + 1) if len(key) else np.int64(1)
-    flat, inverse, counts = np.unique(
-        key[:, 0] * base + key[:, 1], return_inverse=True, return_counts=True
-    )
-    edges = np.stack([flat // base, flat % base], axis=1)
-    return edges, counts, inverse.reshape(-1)
-
-
 def nonmanifold_vertices(faces, n_vertices):
     """Vertices whose incident faces do not form one edge-connected fan.
 
@@ -224,7 +212,7 @@ def nonmanifold_vertices(faces, n_vertices):
     m = len(faces)
     if m == 0:
         return np.zeros(0, dtype=np.int64)
-    _, counts, inverse = unique_edges(faces)
+    _, counts, inverse = edge_counts(faces)
     # Corner ids f*3 + k; half-edge j*m + f starts at corner (f, j) and ends
     # at corner (f, (j+1) % 3) -- the layout of directed_edges.
     h = np.arange(3 * m)
@@ -277,7 +265,7 @@ def orientation_flips(faces, *, weights=None):
         return np.zeros(0, dtype=bool)
     weights = np.ones(m) if weights is None else np.asarray(weights, float)
     half = directed_edges(faces)
-    _, counts, inverse = unique_edges(faces)
+    _, counts, inverse = edge_counts(faces)
     interior = np.flatnonzero(counts[inverse] == 2)
     order = interior[np.argsort(inverse[interior], kind="stable")]
     h1, h2 = order[0::2], order[1::2]

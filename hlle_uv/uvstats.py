@@ -86,7 +86,7 @@ def seams_and_charts(faces, corner_uv):
     swap = half[:, 0] > half[:, 1]
     uv_lo = np.where(swap[:, None], uv_b, uv_a)
     uv_hi = np.where(swap[:, None], uv_a, uv_b)
-    _, counts, inverse = topology.unique_edges(faces)
+    _, counts, inverse = topology.edge_counts(faces)
 
     # The first half-edge of each edge is its reference: the others agree
     # (share the edge's UVs) or not.
