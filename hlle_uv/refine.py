@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+import qdldl
 
 from . import tolerances, topology
 from .errors import SolverError
@@ -223,20 +223,29 @@ def max_safe_step(uv, direction, ref):
 
 
 class _Preconditioner:
-    """Solve with a weighted, clamped cotangent Laplacian of the 3D mesh.
+    """Sparse SPD solves shaped like the distortion energies' Hessian.
 
-    Near the isometric map the distortion energies' Hessian looks like the
-    Dirichlet energy's, which is this Laplacian.  Triangles that are nearly
-    collapsed in UV are far stiffer than that, so :meth:`reweight` scales
-    each triangle's stencil by its current stiffness (as SLIM's proxy
-    matrices do) and refactorizes.  A small diagonal shift stands in for
-    the translation the free boundary leaves undetermined.
+    Two kinds of matrix share one sparsity pattern (the mesh's edges):
+
+    - :meth:`reweight`: a cotangent Laplacian of the 3D mesh, each
+      triangle's stencil scaled by its current stiffness (as SLIM's proxy
+      matrices do); one matrix for both UV coordinates.  Near the isometric
+      map the energies' Hessian looks like the Dirichlet energy's, which is
+      this Laplacian.
+    - :meth:`reweight_blocks`: the u-u and v-v blocks of the energy's
+      projected Newton Hessian (per-triangle Hessians with their negative
+      eigenvalues clipped), one matrix per coordinate.  They follow each
+      triangle's anisotropy, which the Laplacian cannot.
+
+    A small diagonal shift stands in for the translation the free
+    boundary leaves undetermined.  The pattern never changes, so each
+    LDLᵀ factorization (QDLDL, approximate minimum degree ordering) is
+    analysed once and a reweighting only recomputes its numbers.
     """
 
     def __init__(self, vertices, faces, ref, pinned=None):
-        self.n = len(vertices)
+        self.n = n = len(vertices)
         self.faces = faces
-        self.pinned = pinned
         v = vertices[faces]
         cot = np.empty((len(faces), 3))
         for k in range(3):
@@ -247,47 +256,183 @@ class _Preconditioner:
         # Obtuse and needle triangles give negative or huge weights; clamp
         # so the matrix stays an M-matrix and well conditioned.
         self.cot = np.clip(cot, 1e-2, 1e2)
+        # Entry k of a face's off-diagonal triple joins corners k+1 and k+2
+        # (the edge opposite corner k); the keys are upper-triangle (row <
+        # column), then the diagonal.
+        i = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+        j = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
+        self._edge_lo, self._edge_hi = np.minimum(i, j), np.maximum(i, j)
+        keys = np.concatenate([self._edge_lo * n + self._edge_hi,
+                               np.arange(n, dtype=np.int64) * (n + 1)])
+        unique, slot = np.unique(keys, return_inverse=True)
+        rows, cols = np.divmod(unique, n)
+        # CSC of the upper triangle orders entries by column, then row.
+        order = np.lexsort((rows, cols))
+        position = np.empty_like(order)
+        position[order] = np.arange(len(order))
+        slot = position[slot]
+        self._indices = rows[order]
+        self._indptr = np.searchsorted(cols[order], np.arange(n + 1))
+        self._edge_slot = slot[:3 * len(faces)]
+        self._diag_slot = slot[3 * len(faces):]
+        self.pinned = pinned
+        if pinned is not None:
+            # Entries touching a pinned vertex: zero off the diagonal, one on
+            # it, so a solve leaves pinned vertices where they are.
+            self._off_pinned = pinned[rows[order]] | pinned[cols[order]]
         # Factorized on first use: every minimization starts by reweighting
-        # to the current stiffness, so an unweighted factorization here
-        # would be thrown away.
-        self._lu = None
+        # to its own energy, so a factorization here would be thrown away.
+        self._solvers = [None, None]
+        self._per_coordinate = False
 
     def reweight(self, stiffness):
-        """Refactorize with per-triangle stiffness factors, shape (m,)."""
-        faces, n = self.faces, self.n
-        w = 0.5 * self.cot * stiffness[:, None]
-        rows = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 2], faces[:, 0], faces[:, 0], faces[:, 1]])
-        cols = np.concatenate([faces[:, 2], faces[:, 1], faces[:, 0], faces[:, 2], faces[:, 1], faces[:, 0]])
-        vals = -np.concatenate([w[:, 0], w[:, 0], w[:, 1], w[:, 1], w[:, 2], w[:, 2]])
-        lap = sp.coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
-        lap = lap - sp.diags(np.asarray(lap.sum(axis=1)).ravel())
-        shift = 1e-6 * float(lap.diagonal().mean())
-        matrix = lap + shift * sp.identity(n)
+        """Refactorize the Laplacian with per-triangle stiffness factors, (m,)."""
+        w = (0.5 * self.cot * stiffness[:, None]).T.ravel()  # edge-major, as the keys
+        degree = np.bincount(self._edge_lo, weights=w, minlength=self.n)
+        degree += np.bincount(self._edge_hi, weights=w, minlength=self.n)
+        self._factorize(0, -w, degree)
+        self._per_coordinate = False
+
+    def reweight_blocks(self, blocks):
+        """Refactorize with per-triangle 3×3 blocks, one set per coordinate.
+
+        Parameters
+        ----------
+        blocks : (2, m, 3, 3) float
+            Symmetric positive semi-definite blocks for u and for v, rows and
+            columns in the order of the face's corners.
+        """
+        for k in (0, 1):
+            b = blocks[k]
+            off = np.concatenate([b[:, 1, 2], b[:, 2, 0], b[:, 0, 1]])
+            diag = np.bincount(self.faces.ravel(), weights=np.einsum("mii->mi", b).ravel(),
+                               minlength=self.n)
+            self._factorize(k, off, diag)
+        self._per_coordinate = True
+
+    def _factorize(self, k, off, diag):
+        data = np.bincount(self._edge_slot, weights=off, minlength=len(self._indices))
+        data[self._diag_slot] += diag + 1e-6 * max(float(diag.mean()), 1e-300)
         if self.pinned is not None:
-            # Pinned vertices do not move: identity rows and columns keep the
-            # solve's result zero there for a gradient that is zero there.
-            free = sp.diags((~self.pinned).astype(float))
-            matrix = free @ matrix @ free + sp.diags(self.pinned.astype(float))
-        self.matrix = matrix.tocsc()
-        self._lu = spla.splu(self.matrix, permc_spec="MMD_AT_PLUS_A",
-                             options={"SymmetricMode": True})
+            data[self._off_pinned] = 0.0
+            data[self._diag_slot[self.pinned]] = 1.0
+        upper = sp.csc_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
+        try:
+            if self._solvers[k] is None:
+                self._solvers[k] = qdldl.Solver(upper, upper=True)
+            else:
+                self._solvers[k].update(upper, upper=True)
+        except ValueError as exc:
+            raise SolverError(f"refinement preconditioner factorization failed: {exc}") from exc
 
     def solve(self, g):
-        if self._lu is None:
+        if self._solvers[0] is None:
             self.reweight(np.ones(len(self.faces)))
-        # SuperLU returns Fortran order; the L-BFGS dot products on mixed
-        # layouts are a hundred times slower than on C-ordered arrays.
-        return np.ascontiguousarray(self._lu.solve(g))
+        out = np.empty_like(g, dtype=np.float64)
+        for k in range(g.shape[1]):
+            solver = self._solvers[k if self._per_coordinate else 0]
+            out[:, k] = solver.solve(np.ascontiguousarray(g[:, k]))
+        return out
 
-    def apply(self, x):
-        if self._lu is None:
-            self.reweight(np.ones(len(self.faces)))
-        return self.matrix @ x
+
+_HALF_ROOT = np.sqrt(0.5)
+#: Orthonormal basis of 2×2 matrices as vectors ``(j00, j01, j10, j11)``:
+#: two similarities (eigenvalue +1 of the Hessian of ``det J``), then two
+#: reflections times a scale (eigenvalue -1).
+_SIMILARITY_BASIS = np.array([[_HALF_ROOT, 0.0, 0.0, _HALF_ROOT], [0.0, _HALF_ROOT, -_HALF_ROOT, 0.0],
+                              [_HALF_ROOT, 0.0, 0.0, -_HALF_ROOT], [0.0, _HALF_ROOT, _HALF_ROOT, 0.0]])
+
+
+def _isotropic_hessian_eigensystem(jac, f_a, f_d, f_ad, f_dd):
+    """Eigenpairs of the Hessian in ``J`` of ``f(a = ‖J‖², d = det J)``.
+
+    Closed form, no per-triangle ``eigh``: split ``J = C + A`` into its
+    similarity part ``C`` and its reflection part ``A``.  ``∇a = 2(C + A)``
+    and ``∇d = C - A``, so the rank-two terms of the Hessian live in the
+    plane of ``C`` and ``A``, where they form a 2×2 matrix; on the two
+    directions orthogonal to it the Hessian is ``2 f_a ± f_d``.
+
+    Parameters
+    ----------
+    jac : (m, 4) float
+        ``(j00, j01, j10, j11)`` per triangle.
+    f_a, f_d, f_ad, f_dd : (m,) float
+        Derivatives of ``f`` (``f_aa`` is zero for the stretch energy).
+
+    Returns
+    -------
+    eigenvalues : (m, 4) float64
+    eigenvectors : (m, 4, 4) float64
+        ``eigenvectors[:, :, k]`` belongs to ``eigenvalues[:, k]``.
+    """
+    coord = jac @ _SIMILARITY_BASIS.T
+    basis = _SIMILARITY_BASIS
+
+    def unit_pair(x, y, first, second):
+        norm = np.hypot(x, y)
+        safe = np.where(norm > 0, norm, 1.0)
+        cos = np.where(norm > 0, x / safe, 1.0)
+        sin = np.where(norm > 0, y / safe, 0.0)
+        along = cos[:, None] * first + sin[:, None] * second
+        across = -sin[:, None] * first + cos[:, None] * second
+        return norm, along, across
+
+    c, c_hat, c_perp = unit_pair(coord[:, 0], coord[:, 1], basis[0], basis[1])
+    r, a_hat, a_perp = unit_pair(coord[:, 2], coord[:, 3], basis[2], basis[3])
+    m11 = 2 * f_a + f_d + (4 * f_ad + f_dd) * c * c
+    m22 = 2 * f_a - f_d + (f_dd - 4 * f_ad) * r * r
+    m12 = -f_dd * c * r
+    mean, half_gap = 0.5 * (m11 + m22), 0.5 * (m11 - m22)
+    radius = np.hypot(half_gap, m12)
+    angle = 0.5 * np.arctan2(m12, half_gap)
+    cos, sin = np.cos(angle)[:, None], np.sin(angle)[:, None]
+    eigenvalues = np.stack([mean + radius, mean - radius, 2 * f_a + f_d, 2 * f_a - f_d], axis=1)
+    eigenvectors = np.stack([cos * c_hat + sin * a_hat, cos * a_hat - sin * c_hat, c_perp, a_perp],
+                            axis=2)
+    return eigenvalues, eigenvectors
+
+
+def _stretch_blocks(uv, ref):
+    """Projected Newton blocks of the stretch energy, see :meth:`_Preconditioner.reweight_blocks`.
+
+    ``stretch_energy`` is ``s·q`` with ``s`` the UV area and ``q`` the mean
+    of ``‖J‖²/2det²``; at the current scale it has the same minimizers as
+    the sum of per-triangle terms ``q + μ s`` with ``μ = q/s``.  Each term is
+    a function of ``a = ‖J‖²`` and ``d = det J``; its Hessian in ``J`` has
+    its negative eigenvalues clipped, and the u-u and v-v parts are mapped
+    to the triangle's corners.
+
+    Returns
+    -------
+    (2, m, 3, 3) float64
+    """
+    j = _jacobian(uv, ref)
+    jac = np.stack(j, axis=1)
+    a = np.einsum("mi,mi->m", jac, jac)
+    d = np.where(ref.area > 0, _det(*j), 1.0)
+    w = ref.area / ref.total_area
+    q = 0.5 * float(np.dot(w, a / (d * d)))
+    mu = q / max(float(np.dot(w, d)), 1e-300)
+    inv_d = 1.0 / d
+    inv_d2 = inv_d * inv_d
+    values, vectors = _isotropic_hessian_eigensystem(
+        jac, 0.5 * inv_d2, mu - a * inv_d2 * inv_d, -inv_d2 * inv_d, 3.0 * a * inv_d2 * inv_d2)
+    values = np.maximum(values, 0.0) * w[:, None]
+    # dJ/d(corner values) for one coordinate: row c of J from corners 0, 1, 2.
+    b00, b01, b10, b11 = ref.inverse_edges
+    grad = np.stack([np.stack([-b00 - b10, b00, b10], axis=1),
+                     np.stack([-b01 - b11, b01, b11], axis=1)], axis=1)  # (m, 2, 3)
+    blocks = []
+    for rows in (slice(0, 2), slice(2, 4)):
+        part = vectors[:, rows, :]
+        block = np.einsum("mik,mk,mjk->mij", part, values, part)
+        blocks.append(np.einsum("mai,mab,mbj->mij", grad, block, grad, optimize=True))
+    return np.stack(blocks)
 
 
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
            window=tolerances.REFINE_WINDOW, tol=tolerances.REFINE_WINDOW_DECREASE,
-           done=None, stiffness=None, refresh=tolerances.REFINE_REFRESH, guard=None,
+           done=None, reweight=None, refresh=tolerances.REFINE_REFRESH, guard=None,
            tick=None):
     """Preconditioned L-BFGS with backtracking; returns (x, f, iterations).
 
@@ -297,44 +442,54 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     (checked every few iterations) says so, or after ``max_iter``.
     ``guard(x_new)`` may veto a step that passed the sufficient-decrease
     test (the boundary-crossing check); a vetoed step is halved like a
-    rejected one.  ``tick(iteration, f)`` is called after every step
-    (progress reports).
+    rejected one.  ``reweight(x)`` refactorizes the preconditioner for
+    the iterate ``x`` every ``refresh`` iterations.  ``tick(iteration, f)``
+    is called after every step (progress reports).
     """
     trail = []
     x = np.ascontiguousarray(x, dtype=np.float64)
     f, g = fun(x)
     if not np.isfinite(f):
         raise SolverError("refinement started from an infeasible map")
-    s_hist, y_hist = [], []
+    # One preconditioner solve per iteration: h = P⁻¹g is kept for the
+    # current iterate and P⁻¹y = h_new - h for every stored pair, so the
+    # two-loop recursion gets P⁻¹q by linearity instead of a second solve.
+    # After a refresh the stored P⁻¹y belong to the previous matrix; that
+    # only changes the initial Hessian guess, and a direction that is not
+    # downhill falls back to -P⁻¹g.
+    history = []
+    h = None
     it = 0
     for it in range(1, max_iter + 1):
-        if stiffness is not None and it % refresh == 1:
-            precondition.reweight(stiffness(x))
-        # Two-loop recursion with the preconditioner as initial inverse Hessian.
+        if reweight is not None and it % refresh == 1:
+            reweight(x)
+            h = None
+        if h is None:
+            h = precondition.solve(g)
         q = g.copy()
+        r = h.copy()
         alphas = []
-        for s, y in zip(reversed(s_hist), reversed(y_hist)):
-            rho = 1.0 / _dot(y, s)
+        for s, y, z, rho in reversed(history):
             a = rho * _dot(s, q)
-            alphas.append((a, rho, s, y))
+            alphas.append(a)
             q -= a * y
-        r = precondition.solve(q)
-        if s_hist:
+            r -= a * z
+        if history:
             # Scale H0 = γ P⁻¹ with γ = sᵀy / yᵀP⁻¹y, the secant fit in the
             # preconditioner's norm; the longer sᵀPs / sᵀy step is rejected by
-            # the barrier far more often, which costs more than this solve.
-            s, y = s_hist[-1], y_hist[-1]
-            r *= _dot(s, y) / _dot(y, precondition.solve(y))
-        for a, rho, s, y in reversed(alphas):
+            # the barrier far more often.
+            s, y, z, rho = history[-1]
+            r *= _dot(s, y) / max(_dot(y, z), 1e-300)
+        for (s, y, z, rho), a in zip(history, reversed(alphas)):
             b = rho * _dot(y, r)
             r += (a - b) * s
         d = -r
         slope = _dot(g, d)
-        if slope >= 0:  # not a descent direction: restart from the preconditioner
-            s_hist, y_hist = [], []
-            d = -precondition.solve(g)
+        if not slope < 0:  # not a descent direction: restart from the preconditioner
+            history = []
+            d = -h
             slope = _dot(g, d)
-        step = 1.0 if s_hist else min(1.0, 1.0 / max(np.abs(d).max(), 1e-300) * 1e-2 * _extent(x))
+        step = 1.0 if history else min(1.0, 1.0 / max(np.abs(d).max(), 1e-300) * 1e-2 * _extent(x))
         if safe_step is not None:
             step = min(step, 0.8 * safe_step(x, d))
         accepted = False
@@ -348,13 +503,14 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
             step *= 0.5
         if not accepted:
             break
+        h_new = precondition.solve(g_new)
         s_vec, y_vec = x_new - x, g_new - g
-        if _dot(s_vec, y_vec) > 1e-12 * _dot(s_vec, s_vec) ** 0.5 * _dot(y_vec, y_vec) ** 0.5:
-            s_hist.append(s_vec)
-            y_hist.append(y_vec)
-            if len(s_hist) > memory:
-                s_hist.pop(0)
-                y_hist.pop(0)
+        sy = _dot(s_vec, y_vec)
+        if sy > 1e-12 * _dot(s_vec, s_vec) ** 0.5 * _dot(y_vec, y_vec) ** 0.5:
+            history.append((s_vec, y_vec, h_new - h, 1.0 / sy))
+            if len(history) > memory:
+                history.pop(0)
+        h = h_new
         x, f, g = x_new, f_new, g_new
         trail.append(f)
         if tick is not None:
@@ -481,7 +637,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
                 progress(f"reducing stretch, iteration {it}, stretch_l2 {np.sqrt(f):.4f}")
 
         x, _, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
-                           stiffness=lambda z: _stretch_stiffness(z, ref),
+                           reweight=lambda z: precondition.reweight_blocks(_stretch_blocks(z, ref)),
                            guard=no_new_crossings(boundary_self_intersections(x, loops)),
                            tick=tick)
         iterations += its
@@ -496,12 +652,6 @@ def _clamped(h, ref):
     cum = np.cumsum(ref.area[good][order])
     median = h[good][order][np.searchsorted(cum, 0.5 * cum[-1])]
     return np.clip(h / max(median, 1e-300), 1.0, tolerances.REFINE_MAX_STIFFNESS)
-
-
-def _stretch_stiffness(uv, ref):
-    """Curvature scale of ``‖J‖²/det²`` per triangle: about ``1/det²``."""
-    det = _det(*_jacobian(uv, ref))
-    return _clamped(1.0 / np.maximum(det, 1e-300) ** 2, ref)
 
 
 def _untangle_stiffness(uv, ref, eps):
@@ -603,7 +753,8 @@ def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinn
 
         x, energy, its = _lbfgs(fun, x, precondition, max_iter=max_iter, done=positive,
                                 tol=tolerances.UNTANGLE_WINDOW_DECREASE, guard=guard,
-                                stiffness=lambda z: _untangle_stiffness(z, ref, eps), tick=tick)
+                                reweight=lambda z: precondition.reweight(_untangle_stiffness(z, ref, eps)),
+                                tick=tick)
         total_its += its
         detmin = _min_det(x, ref)
         log.debug("untangle round %d: eps %.3g, min det %.3g, %d iterations",
