@@ -167,6 +167,9 @@ def stretch_energy(uv, ref):
     ``F = (Σ A det J / Σ A) · Σ A (1/σ1² + 1/σ2²) / (2 Σ A)``, which equals
     ``stretch_l2²`` of the map for a flip-free layout and is invariant under
     uniform scaling of the UVs.  ``1/σ1² + 1/σ2² = ‖J‖² / det J²``.
+    ``F ≥ 1``, with equality only for an isometry up to scale:
+    ``(1/σ1² + 1/σ2²)/2 ≥ 1/det`` and, by Cauchy-Schwarz with weights that
+    sum to one, ``(Σ w det)(Σ w/det) ≥ 1``.
 
     Returns ``inf`` (and no gradient) if any weighted triangle is inverted
     or degenerate.
@@ -433,7 +436,7 @@ def _stretch_blocks(uv, ref):
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
            window=tolerances.REFINE_WINDOW, tol=tolerances.REFINE_WINDOW_DECREASE,
            done=None, reweight=None, refresh=tolerances.REFINE_REFRESH, guard=None,
-           tick=None):
+           tick=None, lower_bound=None, bound_gap=0.0):
     """Preconditioned L-BFGS with backtracking; returns (x, f, iterations).
 
     ``safe_step(x, d)`` bounds the step so the iterate stays feasible (no
@@ -444,13 +447,22 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     test (the boundary-crossing check); a vetoed step is halved like a
     rejected one.  ``reweight(x)`` refactorizes the preconditioner for
     the iterate ``x`` every ``refresh`` iterations.  ``tick(iteration, f)``
-    is called after every step (progress reports).
+    is called after every step (progress reports).  ``lower_bound`` is a
+    value the energy cannot go below: once the energy is within the
+    fraction ``bound_gap`` of it, the loop stops, before the first
+    iteration if need be.
     """
     trail = []
     x = np.ascontiguousarray(x, dtype=np.float64)
     f, g = fun(x)
     if not np.isfinite(f):
         raise SolverError("refinement started from an infeasible map")
+
+    def near_bound(value):
+        return lower_bound is not None and value - lower_bound <= bound_gap * abs(value)
+
+    if near_bound(f):
+        return x, f, 0
     # One preconditioner solve per iteration: h = P⁻¹g is kept for the
     # current iterate and P⁻¹y = h_new - h for every stored pair, so the
     # two-loop recursion gets P⁻¹q by linearity instead of a second solve.
@@ -516,6 +528,8 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         if tick is not None:
             tick(it, f)
         if len(trail) > window and trail[-window - 1] - f <= tol * abs(f):
+            break
+        if near_bound(f):
             break
         if done is not None and it % 5 == 0 and done(x):
             break
@@ -639,7 +653,8 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         x, _, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
                            reweight=lambda z: precondition.reweight_blocks(_stretch_blocks(z, ref)),
                            guard=no_new_crossings(boundary_self_intersections(x, loops)),
-                           tick=tick)
+                           tick=tick, lower_bound=1.0,
+                           bound_gap=tolerances.STRETCH_ISOMETRY_GAP)
         iterations += its
         flip_free = _flip_free(x, faces, ref)
     return x, RefineReport(mode, rounds, iterations, flip_free)

@@ -50,6 +50,11 @@ REFINE_WINDOW = 20
 REFINE_WINDOW_DECREASE = 3e-3
 UNTANGLE_WINDOW_DECREASE = 1e-5
 
+#: The stretch stage also stops once stretch_l2² is within this fraction of
+#: its lower bound 1 (an isometry): a nearly developable map has nothing
+#: left to gain (stretch_l2 within 5e-4 of 1).
+STRETCH_ISOMETRY_GAP = 1e-3
+
 #: Refinement refactorizes its preconditioner with current per-triangle
 #: stiffness every REFINE_REFRESH iterations, clamped to this ratio.
 REFINE_REFRESH = 10

@@ -63,6 +63,80 @@ def test_max_safe_step_stops_before_the_first_collapse(strip):
     assert min_area(1.001 * t) < 0
 
 
+def _hessian_of_isotropic(jac, f_a, f_d, f_ad, f_dd):
+    """The Hessian in J of f(‖J‖², det J), assembled term by term."""
+    grad_a = 2.0 * jac
+    grad_d = np.stack([jac[:, 3], -jac[:, 2], -jac[:, 1], jac[:, 0]], axis=1)
+    det_hessian = np.zeros((4, 4))
+    det_hessian[0, 3] = det_hessian[3, 0] = 1.0
+    det_hessian[1, 2] = det_hessian[2, 1] = -1.0
+    outer = lambda p, q: p[:, :, None] * q[:, None, :]  # noqa: E731
+    return ((2 * f_a)[:, None, None] * np.eye(4) + f_d[:, None, None] * det_hessian
+            + f_ad[:, None, None] * (outer(grad_a, grad_d) + outer(grad_d, grad_a))
+            + f_dd[:, None, None] * outer(grad_d, grad_d))
+
+
+def test_closed_form_eigensystem_matches_eigh():
+    rng = np.random.default_rng(3)
+    jac = rng.normal(size=(500, 4))
+    # Pure similarities, pure reflections and zero: the degenerate bases.
+    jac[0], jac[1], jac[2] = [1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, -1.0], 0.0
+    derivs = rng.normal(size=(4, 500))
+    hess = _hessian_of_isotropic(jac, *derivs)
+    values, vectors = refine._isotropic_hessian_eigensystem(jac, *derivs)
+    rebuilt = np.einsum("mij,mj,mkj->mik", vectors, values, vectors)
+    assert np.abs(rebuilt - hess).max() < 1e-10 * np.abs(hess).max()
+    assert np.abs(np.einsum("mji,mjk->mik", vectors, vectors) - np.eye(4)).max() < 1e-12
+    np.testing.assert_allclose(np.sort(values, axis=1), np.linalg.eigvalsh(hess), atol=1e-10)
+
+
+def test_stretch_blocks_are_the_projected_newton_hessian(strip):
+    """Against a dense assembly: per-triangle Hessian of q + μ s by eigh, clipped."""
+    vertices, faces, truth = strip
+    ref = refine.reference_shapes(vertices, faces)
+    rng = np.random.default_rng(4)
+    x = truth @ np.array([[1.2, 0.3], [-0.1, 0.9]]) + 0.003 * rng.normal(size=truth.shape)
+    blocks = refine._stretch_blocks(x, ref)
+    j = np.stack(refine._jacobian(x, ref), axis=1)
+    a, d = np.einsum("mi,mi->m", j, j), j[:, 0] * j[:, 3] - j[:, 1] * j[:, 2]
+    w = ref.area / ref.total_area
+    mu = 0.5 * np.dot(w, a / d**2) / np.dot(w, d)
+    hess = _hessian_of_isotropic(j, 0.5 / d**2, mu - a / d**3, -1.0 / d**3, 3.0 * a / d**4)
+    lam, vec = np.linalg.eigh(hess)
+    hess = np.einsum("mij,mj,mkj->mik", vec, np.maximum(lam, 0) * w[:, None], vec)
+    b00, b01, b10, b11 = ref.inverse_edges
+    grad = np.stack([np.stack([-b00 - b10, b00, b10], 1), np.stack([-b01 - b11, b01, b11], 1)], 1)
+    for k, rows in enumerate((slice(0, 2), slice(2, 4))):
+        expected = np.einsum("mai,mab,mbj->mij", grad, hess[:, rows, rows], grad)
+        np.testing.assert_allclose(blocks[k], expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+    # The preconditioner built from them solves with their assembled matrices.
+    pre = refine._Preconditioner(vertices, faces, ref)
+    pre.reweight_blocks(blocks)
+    g = rng.normal(size=x.shape)
+    out = pre.solve(g)
+    n = len(vertices)
+    for k in (0, 1):
+        dense = np.zeros((n, n))
+        for corner_i in range(3):
+            for corner_j in range(3):
+                np.add.at(dense, (faces[:, corner_i], faces[:, corner_j]), blocks[k][:, corner_i, corner_j])
+        dense += 1e-6 * np.diag(dense).mean() * np.eye(n)
+        np.testing.assert_allclose(dense @ out[:, k], g[:, k], rtol=1e-6, atol=1e-8 * np.abs(g).max())
+
+
+def test_laplacian_preconditioner_keeps_pinned_vertices(strip):
+    vertices, faces, _ = strip
+    ref = refine.reference_shapes(vertices, faces)
+    pinned = np.zeros(len(vertices), dtype=bool)
+    pinned[::7] = True
+    pre = refine._Preconditioner(vertices, faces, ref, pinned=pinned)
+    pre.reweight(np.linspace(1.0, 3.0, len(faces)))
+    g = np.random.default_rng(5).normal(size=(len(vertices), 2))
+    g[pinned] = 0.0
+    out = pre.solve(g)
+    assert np.all(out[pinned] == 0.0) and np.abs(out[~pinned]).max() > 0
+
+
 def test_untangles_a_folded_map_with_free_boundary():
     vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
     # Fold a patch of the exact flattening, touching the outer boundary,
@@ -105,3 +179,14 @@ def test_real_scans_come_out_flip_free(shared_meshes, name):
     # Refinement never makes the map more stretched than HLLE left it.
     assert m["stretch_l2"] <= raw.metrics["stretch_l2"] * (1 + 1e-9)
     assert m["overlap"] == 0.0
+
+
+def test_stretch_stage_stops_at_an_isometry(strip):
+    """stretch_l2 ≥ 1, so an exact flattening has nothing left to reduce."""
+    vertices, faces, truth = strip
+    uv, report = refine.refine(vertices, faces, truth @ [[0.0, -2.0], [2.0, 0.0]], mode="isometric")
+    assert report.iterations == 0 and report.flip_free
+    # A map stretched 10% along one axis is refined back to an isometry.
+    uv, report = refine.refine(vertices, faces, truth * [1.1, 1.0], mode="isometric")
+    assert report.iterations > 0
+    assert metrics.distortion_metrics(vertices, faces, uv)["stretch_l2"] < 1.0 + 5e-4
