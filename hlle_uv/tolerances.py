@@ -51,9 +51,10 @@ REFINE_WINDOW_DECREASE = 3e-3
 UNTANGLE_WINDOW_DECREASE = 1e-5
 
 #: The stretch stage also stops once stretch_l2² is within this fraction of
-#: its lower bound 1 (an isometry): a nearly developable map has nothing
-#: left to gain (stretch_l2 within 5e-4 of 1).
-STRETCH_ISOMETRY_GAP = 1e-3
+#: its lower bound 1 (an isometry): an exact flattening has nothing left to
+#: gain (stretch_l2 within 5e-6 of 1).  1e-3 was too loose: it kept the flat
+#: maze's raw area distortion 0.006, where LSCM reaches 0.000.
+STRETCH_ISOMETRY_GAP = 1e-5
 
 #: Refinement refactorizes its preconditioner with current per-triangle
 #: stiffness every REFINE_REFRESH iterations, clamped to this ratio.
