@@ -35,6 +35,7 @@ REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import peers  # noqa: E402
+import report  # noqa: E402
 
 from hlle_uv import io, metrics, texture, topology, unwrap  # noqa: E402
 
@@ -158,16 +159,7 @@ def write_markdown(rows, args):
                      for k in ("rigid", "scale 1e-3", "scale 1e3", "shuffled") if k in t]
             lines.append(f"| {r['mesh']} | " + " | ".join(cells) + " |")
     section = "\n".join(lines) + "\n"
-    doc = REPO / "docs" / "benchmarks.md"
-    text = doc.read_text() if doc.exists() else "# Benchmarks\n\n"
-    marker = "## Refinement: hlle-uv against libigl LSCM and SLIM"
-    if marker in text:
-        head, _, rest = text.partition(marker)
-        nxt = rest.find("\n## ")
-        text = head + section + (rest[nxt + 1:] if nxt >= 0 else "")
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    doc.write_text(text)
+    report.write_section(section)
 
 
 if __name__ == "__main__":

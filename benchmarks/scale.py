@@ -33,6 +33,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+
+import report  # noqa: E402
 
 LSCM_SCRIPT = """
 import sys, time
@@ -192,17 +195,7 @@ def write_markdown(rows, args):
     lines += ["", f"Growth exponent between the two largest sizes that finished: ours "
               f"α = {fmt(alpha)}, LSCM α = {fmt(alpha_lscm)}.", "",
               "![time against vertices, log-log](images/scale.png)", ""]
-    section = "\n".join(lines)
-    doc = REPO / "docs" / "benchmarks.md"
-    text = doc.read_text() if doc.exists() else "# Benchmarks\n\n"
-    marker = "## Scale: end-to-end time against mesh size"
-    if marker in text:
-        head, _, rest = text.partition(marker)
-        nxt = rest.find("\n## ")
-        text = head + section + (rest[nxt + 1:] if nxt >= 0 else "")
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    doc.write_text(text)
+    report.write_section("\n".join(lines))
 
 
 if __name__ == "__main__":
