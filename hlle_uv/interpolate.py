@@ -31,24 +31,42 @@ def hessian_extension(h, fixed, fixed_uv):
     -------
     (n, 2) float64
     """
+    return hessian_extender(h, fixed)(fixed_uv)
+
+
+def hessian_extender(h, fixed):
+    """:func:`hessian_extension` for one ``fixed`` set, factorized once.
+
+    Returns
+    -------
+    callable
+        ``extend(fixed_uv)`` with ``fixed_uv`` (s, 2), returning (n, 2).
+    """
     n = h.shape[0]
-    uv = np.zeros((n, 2))
-    uv[fixed] = fixed_uv
     free = np.ones(n, dtype=bool)
     free[fixed] = False
-    if not free.any():
-        return uv
     h = sp.csr_matrix(h)
-    h_ff = h[free][:, free].tocsc()
-    rhs = -(h[free][:, ~free] @ fixed_uv)
-    try:
-        # H_ff is symmetric positive definite once the sample pins the
-        # affine null space; SuperLU with a symmetric ordering keeps the
-        # fill of this 2-ring stencil moderate.
-        lu = spla.splu(h_ff, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-        uv[free] = lu.solve(rhs)
-    except RuntimeError as exc:
-        raise SolverError(f"UV interpolation failed: {exc}") from exc
-    if not np.all(np.isfinite(uv)):
-        raise SolverError("UV interpolation produced non-finite values")
-    return uv
+    coupling = h[free][:, ~free]
+    lu = None
+    if free.any():
+        h_ff = h[free][:, free].tocsc()
+        try:
+            # H_ff is symmetric positive definite once the sample pins the
+            # affine null space; SuperLU with a symmetric ordering keeps the
+            # fill of this 2-ring stencil moderate.
+            lu = spla.splu(h_ff, permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
+        except RuntimeError as exc:
+            raise SolverError(f"UV interpolation failed: {exc}") from exc
+    order = np.argsort(fixed)
+
+    def extend(fixed_uv):
+        uv = np.zeros((n, 2))
+        uv[fixed] = fixed_uv
+        if lu is not None:
+            # ~free lists the fixed vertices in index order.
+            uv[free] = lu.solve(-(coupling @ np.asarray(fixed_uv)[order]))
+        if not np.all(np.isfinite(uv)):
+            raise SolverError("UV interpolation produced non-finite values")
+        return uv
+
+    return extend

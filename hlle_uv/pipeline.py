@@ -140,6 +140,55 @@ def _metric_layout(mesh, coords):
     return normalize.orient_counter_clockwise(coords @ linear, mesh.faces, areas)
 
 
+def _coarse_start(mesh, sample, uv, extender, mode, loops, progress):
+    """Refine on the sample's coarse triangulation, then prolong: a better start.
+
+    Untangling a globally folded HLLE map costs hundreds of iterations;
+    on the coarse triangulation of the sample (its geodesic Delaunay
+    triangles) each is some thirty times cheaper.  The refined coarse map
+    is carried to every vertex by the same Hessian extension as the HLLE
+    coordinates.  It replaces the direct start only when the coarse map is
+    flip-free and the prolonged map has fewer inverted triangles.
+
+    Returns
+    -------
+    uv : (n, 2) float64
+    record : dict
+        For the metrics: coarse size, whether it was used, and why not.
+    """
+    faces = sampling.dual_triangles(mesh.faces, sample)
+    record = {"vertices": int(sample.n_samples), "faces": int(len(faces)), "used": False}
+    if not sampling.is_clean_surface(faces, sample.n_samples, len(loops)):
+        record["reason"] = "coarse triangulation is not a clean surface"
+        return uv, record
+    coarse_uv, report = refinement.refine(mesh.vertices[sample.vertices], faces,
+                                          uv[sample.vertices], mode=mode, progress=progress)
+    record.update(iterations=report.iterations, flip_free=report.flip_free)
+    if not report.flip_free:
+        record["reason"] = "coarse refinement is not flip-free"
+        return uv, record
+    # Piecewise linear, not the Hessian extension: the refined coarse map is
+    # not smooth where the surface is curved, and a Hessian-energy
+    # interpolant overshoots there.  Refinement rescales its start to the
+    # surface's area, so the coarse map's scale does not matter.
+    prolonged = sampling.linear_prolongation(mesh.vertices, sample, faces) @ coarse_uv
+    before = int(np.count_nonzero(normalize.signed_areas(uv, mesh.faces) <= 0))
+    after = int(np.count_nonzero(normalize.signed_areas(prolonged, mesh.faces) <= 0))
+    record.update(inverted_direct=before, inverted_prolonged=after)
+    if after >= before:
+        record["reason"] = "prolonged map is no less folded"
+        return uv, record
+    # Near the boundary the extension extrapolates; where that makes the
+    # boundary cross itself and the direct start did not, untangling the
+    # crossing would cost more than the warm start saves.
+    crossing = metrics.boundary_self_intersections
+    if crossing(prolonged, loops) > crossing(uv, loops):
+        record["reason"] = "prolonged map has more boundary crossings"
+        return uv, record
+    record["used"] = True
+    return prolonged, record
+
+
 def _place(uv, *, margin):
     """Best box, then the unit square with a margin."""
     uv = uv @ normalize.min_area_rectangle_rotation(uv)
@@ -205,18 +254,26 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
                         n_samples=n_samples)
     coords, evals = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
+    loops = topology.boundary_loops(mesh.faces)
+    extender = None
     if sample.n_samples < mesh.n_vertices:
         def extend():
             adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
             h_full, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary)
-            return interpolate.hessian_extension(h_full, sample.vertices, coords)
-        coords = stages.run("extend", extend)
+            prolong = interpolate.hessian_extender(h_full, sample.vertices)
+            return prolong, prolong(coords)
+        extender, coords = stages.run("extend", extend)
     uv = stages.run("normalize", _metric_layout, mesh, coords)
+    coarse = None
+    if refine != "none" and extender is not None:
+        coarse_detail = None if progress is None else (
+            lambda text: progress("coarse", 0.5, text))
+        uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender, refine,
+                                loops, coarse_detail)
     detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
     uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv,
                             mode=refine, progress=detail)
     uv, scale = stages.run("place", _place, uv, margin=margin)
-    loops = topology.boundary_loops(mesh.faces)
     measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
                           boundary_loops=loops)
     measured.update(
@@ -230,7 +287,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         eigenvalues=[float(e) for e in evals],
         repairs=list(mesh.repairs),
         refine={"mode": report.mode, "flip_free": report.flip_free,
-                "untangle_rounds": report.untangle_rounds, "iterations": report.iterations},
+                "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
+                "coarse": coarse},
         options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed)},
         seconds=dict(stages.seconds, total=round(time.perf_counter() - start, 4)),
     )

@@ -723,7 +723,11 @@ def _untangle_locally(vertices, faces, x, ref, *, max_iter):
         pinned = ~region[used]
         sub_ref = reference_shapes(vertices[used], sub_faces)
         pre = _Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned)
-        sub_x, r, its = _untangle(x[used], sub_ref, pre, max_iter=max_iter, pinned=pinned)
+        # A region too small for its folds cannot become positive with its
+        # rim held: bounded rounds give up on it quickly, for a wider one.
+        sub_x, r, its = _untangle(x[used], sub_ref, pre, pinned=pinned,
+                                  max_iter=min(max_iter, tolerances.LOCAL_UNTANGLE_MAX_ITER),
+                                  max_rounds=tolerances.LOCAL_UNTANGLE_MAX_ROUNDS)
         rounds += r
         iterations += its
         x = x.copy()

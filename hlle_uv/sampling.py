@@ -156,3 +156,114 @@ def cell_normals(vertices, faces, sample):
     normals[bad] = topology.vertex_normals(vertices, faces)[sample.vertices[bad]]
     length[bad] = 1.0
     return normals / length[:, None]
+
+
+def dual_triangles(faces, sample):
+    """The sample's coarse triangulation: one triangle per Voronoi corner.
+
+    Every mesh face whose three corners lie in three different cells marks
+    a point where those cells meet; its triple of samples, oriented like
+    that face, is a coarse triangle (duplicates dropped).  For a sampling
+    that resolves the surface this is the geodesic Delaunay triangulation,
+    a manifold with the mesh's holes; :func:`is_clean_surface` tells.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    sample : Sample
+
+    Returns
+    -------
+    (k, 3) int64
+        Indices into ``sample.vertices``.
+    """
+    corners = sample.cell[np.asarray(faces)]
+    distinct = ((corners[:, 0] != corners[:, 1]) & (corners[:, 1] != corners[:, 2])
+                & (corners[:, 0] != corners[:, 2]))
+    triples = corners[distinct]
+    _, first = np.unique(np.sort(triples, axis=1), axis=0, return_index=True)
+    return triples[np.sort(first)].astype(np.int64)
+
+
+def is_clean_surface(faces, n_vertices, n_loops):
+    """Whether coarse faces form a consistently oriented manifold surface.
+
+    Every vertex used, every edge in one or two faces, every vertex one
+    fan, one orientation throughout, one piece, and ``n_loops`` boundary
+    loops (the fine mesh's holes, none lost or added).
+    """
+    if len(faces) == 0 or len(np.unique(faces)) != n_vertices:
+        return False
+    _, counts, _ = topology.edge_counts(faces)
+    if counts.max() > 2 or len(topology.nonmanifold_vertices(faces, n_vertices)):
+        return False
+    flips = topology.orientation_flips(faces)
+    if flips is None or np.any(flips):
+        return False
+    if topology.connected_components(faces, n_vertices)[0] != 1:
+        return False
+    return len(topology.boundary_loops(faces)) == n_loops
+
+
+def linear_prolongation(vertices, sample, coarse_faces):
+    """Piecewise-linear interpolation from the coarse triangulation, (n, s).
+
+    Every vertex is written in barycentric coordinates of one coarse
+    triangle around its own cell's sample: of those, the triangle whose
+    plane holds the vertex's projection most nearly inside it (largest
+    smallest barycentric coordinate).  The coordinates come from the 3D
+    positions alone, so a folded layout does not mislead them.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    sample : Sample
+    coarse_faces : (k, 3) int
+        From :func:`dual_triangles`.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix
+        Three entries a row (the sample vertices get their own sample with
+        weight one); rows sum to one.
+    """
+    n, s = len(vertices), sample.n_samples
+    k = len(coarse_faces)
+    # Coarse triangles around each sample, as CSR rows.
+    incidence = sp.csr_matrix((np.ones(3 * k), (coarse_faces.ravel(), np.repeat(np.arange(k), 3))),
+                              shape=(s, k))
+    counts = np.diff(incidence.indptr)[sample.cell]
+    rows = np.repeat(np.arange(n), counts)
+    starts = incidence.indptr[sample.cell]
+    offsets = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
+    candidates = incidence.indices[np.repeat(starts, counts) + offsets]
+    corner = sample.vertices[coarse_faces[candidates]]  # (c, 3) mesh vertex ids
+    a = vertices[corner[:, 0]]
+    e1 = vertices[corner[:, 1]] - a
+    e2 = vertices[corner[:, 2]] - a
+    p = vertices[rows] - a
+    g11 = np.einsum("ij,ij->i", e1, e1)
+    g12 = np.einsum("ij,ij->i", e1, e2)
+    g22 = np.einsum("ij,ij->i", e2, e2)
+    r1 = np.einsum("ij,ij->i", p, e1)
+    r2 = np.einsum("ij,ij->i", p, e2)
+    det = g11 * g22 - g12 * g12
+    safe = np.where(det > 0, det, 1.0)
+    beta = np.where(det > 0, (g22 * r1 - g12 * r2) / safe, 0.0)
+    gamma = np.where(det > 0, (g11 * r2 - g12 * r1) / safe, 0.0)
+    alpha = 1.0 - beta - gamma
+    bary = np.stack([alpha, beta, gamma], axis=1)
+    score = np.where(det > 0, bary.min(axis=1), -np.inf)
+    # Best candidate per vertex: sort by (vertex, -score), keep the first.
+    order = np.lexsort((-score, rows))
+    first = order[np.r_[True, rows[order][1:] != rows[order][:-1]]]
+    best_rows = rows[first]
+    weights = bary[first]
+    cols = coarse_faces[candidates[first]]
+    out = sp.csr_matrix((weights.ravel(), (np.repeat(best_rows, 3), cols.ravel())), shape=(n, s))
+    # Samples interpolate themselves exactly.
+    exact = sp.csr_matrix((np.ones(s), (sample.vertices, np.arange(s))), shape=(n, s))
+    is_sample = np.zeros(n, dtype=bool)
+    is_sample[sample.vertices] = True
+    keep = sp.diags((~is_sample).astype(float))
+    return (keep @ out + exact).tocsr()

@@ -64,3 +64,6 @@ REFINE_MAX_STIFFNESS = 1e4
 #: (these ring counts, in turn) when they are at most this fraction of all.
 LOCAL_UNTANGLE_MAX_FRACTION = 0.2
 LOCAL_UNTANGLE_RINGS = (2, 4, 8)
+#: Iterations per ε-round and rounds of one local attempt.
+LOCAL_UNTANGLE_MAX_ITER = 300
+LOCAL_UNTANGLE_MAX_ROUNDS = 6
