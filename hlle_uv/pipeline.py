@@ -140,6 +140,9 @@ def _metric_layout(mesh, coords):
     return normalize.orient_counter_clockwise(coords @ linear, mesh.faces, areas)
 
 
+import os
+
+
 def _coarse_start(mesh, sample, uv, extender, mode, loops, progress):
     """Refine on the sample's coarse triangulation, then prolong: a better start.
 
@@ -162,7 +165,7 @@ def _coarse_start(mesh, sample, uv, extender, mode, loops, progress):
         record["reason"] = "coarse triangulation is not a clean surface"
         return uv, record
     coarse_uv, report = refinement.refine(mesh.vertices[sample.vertices], faces,
-                                          uv[sample.vertices], mode=mode, progress=progress)
+                                          uv[sample.vertices], mode=os.environ.get("CMODE", mode), progress=progress)
     record.update(iterations=report.iterations, flip_free=report.flip_free)
     if not report.flip_free:
         record["reason"] = "coarse refinement is not flip-free"
@@ -171,7 +174,12 @@ def _coarse_start(mesh, sample, uv, extender, mode, loops, progress):
     # not smooth where the surface is curved, and a Hessian-energy
     # interpolant overshoots there.  Refinement rescales its start to the
     # surface's area, so the coarse map's scale does not matter.
-    prolonged = sampling.linear_prolongation(mesh.vertices, sample, faces) @ coarse_uv
+    if os.environ.get("PROLONG") == "linear":
+        prolonged = sampling.linear_prolongation(mesh.vertices, sample, faces) @ coarse_uv
+    elif os.environ.get("PROLONG") == "hessian":
+        prolonged = extender(coarse_uv)
+    else:
+        prolonged = interpolate.harmonic_extension(mesh.vertices, mesh.faces, sample.vertices, coarse_uv)
     before = int(np.count_nonzero(normalize.signed_areas(uv, mesh.faces) <= 0))
     after = int(np.count_nonzero(normalize.signed_areas(prolonged, mesh.faces) <= 0))
     record.update(inverted_direct=before, inverted_prolonged=after)
