@@ -71,38 +71,3 @@ def hessian_extender(h, fixed):
 
     return extend
 
-
-def harmonic_extension(vertices, faces, fixed, fixed_uv):
-    """Minimize the clamped-cotangent Dirichlet energy, ``fixed`` held.
-
-    With positive weights every free vertex lands at a convex combination
-    of its neighbours, so the interpolant neither overshoots between the
-    fixed vertices nor extrapolates past a free boundary (where the
-    natural boundary condition holds).
-
-    Returns
-    -------
-    (n, 2) float64
-    """
-    n = len(vertices)
-    v = vertices[faces]
-    weights = np.empty((len(faces), 3))
-    for k in range(3):
-        a = v[:, (k + 1) % 3] - v[:, k]
-        b = v[:, (k + 2) % 3] - v[:, k]
-        cross = np.linalg.norm(np.cross(a, b), axis=1)
-        weights[:, k] = np.clip(np.einsum("ij,ij->i", a, b) / np.maximum(cross, 1e-300), 1e-2, 1e2)
-    i = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    j = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
-    w = weights.T.ravel()
-    lap = sp.coo_matrix((np.r_[-w, -w], (np.r_[i, j], np.r_[j, i])), shape=(n, n)).tocsr()
-    lap = lap - sp.diags(np.asarray(lap.sum(axis=1)).ravel())
-    free = np.ones(n, dtype=bool)
-    free[fixed] = False
-    uv = np.zeros((n, 2))
-    uv[fixed] = fixed_uv
-    order = np.argsort(fixed)
-    lu = spla.splu(lap[free][:, free].tocsc(), permc_spec="MMD_AT_PLUS_A",
-                   options={"SymmetricMode": True})
-    uv[free] = lu.solve(-(lap[free][:, ~free] @ np.asarray(fixed_uv)[order]))
-    return uv

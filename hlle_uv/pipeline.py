@@ -140,18 +140,21 @@ def _metric_layout(mesh, coords):
     return normalize.orient_counter_clockwise(coords @ linear, mesh.faces, areas)
 
 
-import os
-
-
-def _coarse_start(mesh, sample, uv, extender, mode, loops, progress):
+def _coarse_start(mesh, sample, uv, extender, loops, progress):
     """Refine on the sample's coarse triangulation, then prolong: a better start.
 
     Untangling a globally folded HLLE map costs hundreds of iterations;
     on the coarse triangulation of the sample (its geodesic Delaunay
-    triangles) each is some thirty times cheaper.  The refined coarse map
-    is carried to every vertex by the same Hessian extension as the HLLE
-    coordinates.  It replaces the direct start only when the coarse map is
-    flip-free and the prolonged map has fewer inverted triangles.
+    triangles) each is some thirty times cheaper.  The coarse map is
+    untangled and then made as isometric as possible in the symmetric
+    Dirichlet sense, which, unlike Sander's stretch, also penalizes
+    expansion: a stretch-optimal coarse map blows its smallest triangles
+    up (up to 28 times their area on face_26k) and the extension then
+    folds the fine triangles around them.  The coarse map is carried to
+    every vertex by the same Hessian extension as the HLLE coordinates.
+    It replaces the direct start only when it is flip-free without
+    boundary overlaps and the prolonged map has fewer inverted triangles
+    and no more boundary crossings than the direct start.
 
     Returns
     -------
@@ -165,21 +168,18 @@ def _coarse_start(mesh, sample, uv, extender, mode, loops, progress):
         record["reason"] = "coarse triangulation is not a clean surface"
         return uv, record
     coarse_uv, report = refinement.refine(mesh.vertices[sample.vertices], faces,
-                                          uv[sample.vertices], mode=os.environ.get("CMODE", mode), progress=progress)
+                                          uv[sample.vertices], mode=refinement.COARSE_MODE,
+                                          progress=progress)
     record.update(iterations=report.iterations, flip_free=report.flip_free)
     if not report.flip_free:
         record["reason"] = "coarse refinement is not flip-free"
         return uv, record
-    # Piecewise linear, not the Hessian extension: the refined coarse map is
-    # not smooth where the surface is curved, and a Hessian-energy
-    # interpolant overshoots there.  Refinement rescales its start to the
-    # surface's area, so the coarse map's scale does not matter.
-    if os.environ.get("PROLONG") == "linear":
-        prolonged = sampling.linear_prolongation(mesh.vertices, sample, faces) @ coarse_uv
-    elif os.environ.get("PROLONG") == "hessian":
-        prolonged = extender(coarse_uv)
-    else:
-        prolonged = interpolate.harmonic_extension(mesh.vertices, mesh.faces, sample.vertices, coarse_uv)
+    if metrics.boundary_self_intersections(coarse_uv, topology.boundary_loops(faces)):
+        record["reason"] = "coarse map overlaps itself"
+        return uv, record
+    # Refinement rescales its start to the surface's area, so the coarse
+    # map's scale does not matter.
+    prolonged = extender(coarse_uv)
     before = int(np.count_nonzero(normalize.signed_areas(uv, mesh.faces) <= 0))
     after = int(np.count_nonzero(normalize.signed_areas(prolonged, mesh.faces) <= 0))
     record.update(inverted_direct=before, inverted_prolonged=after)
@@ -276,8 +276,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     if refine != "none" and extender is not None:
         coarse_detail = None if progress is None else (
             lambda text: progress("coarse", 0.5, text))
-        uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender, refine,
-                                loops, coarse_detail)
+        uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender, loops,
+                                coarse_detail)
     detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
     uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv,
                             mode=refine, progress=detail)

@@ -34,6 +34,9 @@ from .metrics import boundary_self_intersections
 log = logging.getLogger("hlle_uv")
 
 REFINE_MODES = ("isometric", "untangle", "none")
+#: Internal mode for the coarse level of the pipeline: untangle, then
+#: minimize the symmetric Dirichlet energy (see hlle_uv.pipeline).
+COARSE_MODE = "symmetric"
 
 
 @dataclass(frozen=True)
@@ -195,6 +198,23 @@ def stretch_energy(uv, ref):
     c = w * (q - s * frob * inv_det2 / det)
     grad = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
     return s * q, grad
+
+
+def symmetric_dirichlet_energy(uv, ref):
+    """Area-weighted mean of ``‖J‖² + ‖J⁻¹‖²`` (4 at an isometry), and its gradient."""
+    j00, j01, j10, j11 = _jacobian(uv, ref)
+    det = _det(j00, j01, j10, j11)
+    weighted = ref.area > 0
+    if np.any(det[weighted] <= 0):
+        return np.inf, None
+    w = ref.area / ref.total_area
+    det = np.where(weighted, det, 1.0)
+    frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
+    inv_d2 = 1.0 / (det * det)
+    a = w * 2.0 * (1.0 + inv_d2)
+    c = w * (-2.0 * frob * inv_d2 / det)
+    grad = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
+    return float(np.dot(w, frob * (1.0 + inv_d2))), grad
 
 
 def max_safe_step(uv, direction, ref):
@@ -393,6 +413,34 @@ def _isotropic_hessian_eigensystem(jac, f_a, f_d, f_ad, f_dd):
     eigenvectors = np.stack([cos * c_hat + sin * a_hat, cos * a_hat - sin * c_hat, c_perp, a_perp],
                             axis=2)
     return eigenvalues, eigenvectors
+
+
+def _symmetric_blocks(uv, ref):
+    """Projected Newton blocks of :func:`symmetric_dirichlet_energy`."""
+    j = _jacobian(uv, ref)
+    jac = np.stack(j, axis=1)
+    a = np.einsum("mi,mi->m", jac, jac)
+    d = np.where(ref.area > 0, _det(*j), 1.0)
+    w = ref.area / ref.total_area
+    inv_d = 1.0 / d
+    inv_d2 = inv_d * inv_d
+    values, vectors = _isotropic_hessian_eigensystem(
+        jac, 1.0 + inv_d2, -2.0 * a * inv_d2 * inv_d, -2.0 * inv_d2 * inv_d, 6.0 * a * inv_d2 * inv_d2)
+    return _corner_blocks(values, vectors, w, ref)
+
+
+def _corner_blocks(values, vectors, w, ref):
+    """Clip the eigenvalues, weight, and map the u-u and v-v parts to corners."""
+    values = np.maximum(values, 0.0) * w[:, None]
+    b00, b01, b10, b11 = ref.inverse_edges
+    grad = np.stack([np.stack([-b00 - b10, b00, b10], axis=1),
+                     np.stack([-b01 - b11, b01, b11], axis=1)], axis=1)
+    blocks = []
+    for rows in (slice(0, 2), slice(2, 4)):
+        part = vectors[:, rows, :]
+        block = np.einsum("mik,mk,mjk->mij", part, values, part)
+        blocks.append(np.einsum("mai,mab,mbj->mij", grad, block, grad, optimize=True))
+    return np.stack(blocks)
 
 
 def _stretch_blocks(uv, ref):
@@ -594,7 +642,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     uv : (n, 2) float64
     report : RefineReport
     """
-    if mode not in REFINE_MODES:
+    if mode not in REFINE_MODES + (COARSE_MODE,):
         raise ValueError(f"unknown refine mode {mode!r}")
     if mode == "none":
         return uv, RefineReport(mode, 0, 0, _flip_free(uv, faces, None))
@@ -643,6 +691,12 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             rounds += more_rounds
             iterations += its
     flip_free = _flip_free(x, faces, ref)
+    if mode == "symmetric" and flip_free:
+        x, _, its = _lbfgs(lambda z: symmetric_dirichlet_energy(z, ref), x, precondition,
+                           max_iter=max_iter, safe_step=lambda z, d: max_safe_step(z, d, ref),
+                           reweight=lambda z: precondition.reweight_blocks(_symmetric_blocks(z, ref)))
+        iterations += its
+        flip_free = _flip_free(x, faces, ref)
     if mode == "isometric" and flip_free:
         fun = lambda z: stretch_energy(z, ref)  # noqa: E731
         safe = lambda z, d: max_safe_step(z, d, ref)  # noqa: E731
