@@ -156,3 +156,51 @@ def cell_normals(vertices, faces, sample):
     normals[bad] = topology.vertex_normals(vertices, faces)[sample.vertices[bad]]
     length[bad] = 1.0
     return normals / length[:, None]
+
+
+def dual_triangles(faces, sample):
+    """The sample's coarse triangulation: one triangle per Voronoi corner.
+
+    Every mesh face whose three corners lie in three different cells marks
+    a point where those cells meet; its triple of samples, oriented like
+    that face, is a coarse triangle (duplicates dropped).  For a sampling
+    that resolves the surface this is the geodesic Delaunay triangulation,
+    a manifold with the mesh's holes; :func:`is_clean_surface` tells.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    sample : Sample
+
+    Returns
+    -------
+    (k, 3) int64
+        Indices into ``sample.vertices``.
+    """
+    corners = sample.cell[np.asarray(faces)]
+    distinct = ((corners[:, 0] != corners[:, 1]) & (corners[:, 1] != corners[:, 2])
+                & (corners[:, 0] != corners[:, 2]))
+    triples = corners[distinct]
+    _, first = np.unique(np.sort(triples, axis=1), axis=0, return_index=True)
+    return triples[np.sort(first)].astype(np.int64)
+
+
+def is_clean_surface(faces, n_vertices, n_loops):
+    """Whether coarse faces form a consistently oriented manifold surface.
+
+    Every vertex used, every edge in one or two faces, every vertex one
+    fan, one orientation throughout, one piece, and ``n_loops`` boundary
+    loops (the fine mesh's holes, none lost or added).
+    """
+    if len(faces) == 0 or len(np.unique(faces)) != n_vertices:
+        return False
+    _, counts, _ = topology.edge_counts(faces)
+    if counts.max() > 2 or len(topology.nonmanifold_vertices(faces, n_vertices)):
+        return False
+    flips = topology.orientation_flips(faces)
+    if flips is None or np.any(flips):
+        return False
+    if topology.connected_components(faces, n_vertices)[0] != 1:
+        return False
+    return len(topology.boundary_loops(faces)) == n_loops
+
