@@ -137,3 +137,32 @@ def test_sample_cells_follow_the_surface():
     # Neighbours are as close in the flat domain as in space: no shortcuts.
     assert np.all(flat <= space * 1.05 + 1e-12)
     assert topology.connected_components(faces, len(vertices))[0] == 1
+
+
+def test_coarse_triangulation_is_the_surface_with_its_holes():
+    from hlle_uv import sampling
+
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=3000)
+    sample = sampling.geodesic_sample(vertices, faces, n_samples=600)
+    coarse = sampling.dual_triangles(faces, sample)
+    loops = topology.boundary_loops(faces)
+    assert sampling.is_clean_surface(coarse, sample.n_samples, len(loops))
+    # Same topology: 7 holes plus the outer loop, Euler characteristic 2 - 8.
+    edges, _, _ = topology.edge_counts(coarse)
+    assert sample.n_samples - len(edges) + len(coarse) == 1 - 7
+    # Oriented like the mesh: the coarse normals agree with the fine ones.
+    fine = topology.vertex_normals(vertices, faces)[sample.vertices]
+    p = vertices[sample.vertices][coarse]
+    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    assert np.all(np.einsum("ij,ij->i", normal, fine[coarse[:, 0]]) > 0)
+    # A mesh with one coarse face missing is not clean (a hole appears).
+    assert not sampling.is_clean_surface(coarse[1:], sample.n_samples, len(loops))
+
+
+def test_coarse_warm_start_is_reported():
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=3000)
+    result = hlle_uv.unwrap(vertices, faces, samples=600)
+    coarse = result.metrics["refine"]["coarse"]
+    assert coarse["vertices"] == result.metrics["n_samples"]
+    assert isinstance(coarse["used"], bool) and (coarse["used"] or coarse["reason"])
+    assert hlle_uv.unwrap(vertices, faces, samples=600, refine="none").metrics["refine"]["coarse"] is None

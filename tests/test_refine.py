@@ -124,6 +124,30 @@ def test_stretch_blocks_are_the_projected_newton_hessian(strip):
         np.testing.assert_allclose(dense @ out[:, k], g[:, k], rtol=1e-6, atol=1e-8 * np.abs(g).max())
 
 
+def test_symmetric_dirichlet_energy_and_blocks(strip):
+    vertices, faces, truth = strip
+    ref = refine.reference_shapes(vertices, faces)
+    assert refine.symmetric_dirichlet_energy(truth, ref)[0] == pytest.approx(4.0, rel=1e-7)
+    rng = np.random.default_rng(6)
+    x = truth @ np.array([[1.2, 0.3], [-0.1, 0.9]]) + 0.003 * rng.normal(size=truth.shape)
+    numeric, analytic = _finite_difference(lambda z: refine.symmetric_dirichlet_energy(z, ref), x, rng)
+    assert analytic == pytest.approx(numeric, rel=1e-5)
+    assert refine.symmetric_dirichlet_energy(x * [-1.0, 1.0], ref)[0] == np.inf
+    # Blocks: per-triangle Hessian of ‖J‖² + ‖J‖²/det², eigenvalues clipped.
+    j = np.stack(refine._jacobian(x, ref), axis=1)
+    a, d = np.einsum("mi,mi->m", j, j), j[:, 0] * j[:, 3] - j[:, 1] * j[:, 2]
+    hess = _hessian_of_isotropic(j, 1 + 1 / d**2, -2 * a / d**3, -2 / d**3, 6 * a / d**4)
+    lam, vec = np.linalg.eigh(hess)
+    w = ref.area / ref.total_area
+    hess = np.einsum("mij,mj,mkj->mik", vec, np.maximum(lam, 0) * w[:, None], vec)
+    b00, b01, b10, b11 = ref.inverse_edges
+    grad = np.stack([np.stack([-b00 - b10, b00, b10], 1), np.stack([-b01 - b11, b01, b11], 1)], 1)
+    blocks = refine._symmetric_blocks(x, ref)
+    for k, rows in enumerate((slice(0, 2), slice(2, 4))):
+        expected = np.einsum("mai,mab,mbj->mij", grad, hess[:, rows, rows], grad)
+        np.testing.assert_allclose(blocks[k], expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
+
+
 def test_laplacian_preconditioner_keeps_pinned_vertices(strip):
     vertices, faces, _ = strip
     ref = refine.reference_shapes(vertices, faces)
@@ -162,7 +186,7 @@ def test_refine_none_keeps_the_hlle_map(strip):
     vertices, faces, _ = strip
     raw = hlle_uv.unwrap(vertices, faces, refine="none")
     assert raw.metrics["refine"] == {"mode": "none", "flip_free": True, "untangle_rounds": 0,
-                                     "iterations": 0}
+                                     "iterations": 0, "coarse": None}
 
 
 SCANS = ["woody.obj", "maxplanck_2k.obj", "spothead.obj"]
