@@ -274,10 +274,17 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     uv = stages.run("normalize", _metric_layout, mesh, coords)
     coarse = None
     if refine != "none" and extender is not None:
-        coarse_detail = None if progress is None else (
-            lambda text: progress("coarse", 0.5, text))
-        uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender, loops,
-                                coarse_detail)
+        if np.any(normalize.signed_areas(uv, mesh.faces) <= 0):
+            coarse_detail = None if progress is None else (
+                lambda text: progress("coarse", 0.5, text))
+            uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender, loops,
+                                    coarse_detail)
+        else:
+            coarse = {"vertices": int(sample.n_samples), "used": False,
+                      "reason": "direct start is flip-free"}
+    # The extension's factorization is the largest allocation so far; the
+    # refinement that follows does not need it.
+    extender = None
     detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
     uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv,
                             mode=refine, progress=detail)
