@@ -277,8 +277,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         if np.any(normalize.signed_areas(uv, mesh.faces) <= 0):
             coarse_detail = None if progress is None else (
                 lambda text: progress("coarse", 0.5, text))
-            uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender, loops,
-                                    coarse_detail)
+            coarse_uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender,
+                                           loops, coarse_detail)
         else:
             coarse = {"vertices": int(sample.n_samples), "used": False,
                       "reason": "direct start is flip-free"}
@@ -286,8 +286,19 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     # refinement that follows does not need it.
     extender = None
     detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
+    direct = uv
+    if coarse is not None and coarse["used"]:
+        uv = coarse_uv
     uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv,
                             mode=refine, progress=detail)
+    if coarse is not None and coarse["used"] and not report.flip_free:
+        # The warm start is only a start: when refinement cannot finish from
+        # it, the direct start gets its turn, so the warm start never costs
+        # a flip-free result.
+        log.info("refinement from the coarse warm start is not flip-free; retrying from HLLE")
+        coarse.update(used=False, reason="refinement from it was not flip-free")
+        uv, report = stages.run("refine_direct", refinement.refine, mesh.vertices, mesh.faces,
+                                direct, mode=refine, progress=detail)
     uv, scale = stages.run("place", _place, uv, margin=margin)
     measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
                           boundary_loops=loops)
