@@ -182,39 +182,49 @@ def stretch_energy(uv, ref):
     energy : float
     gradient : (n, 2) float64 or None
     """
-    j00, j01, j10, j11 = _jacobian(uv, ref)
-    det = _det(j00, j01, j10, j11)
-    weighted = ref.area > 0
-    if np.any(det[weighted] <= 0):
+    positive = _positive_jacobian(uv, ref)
+    if positive is None:
         return np.inf, None
-    w = ref.area / ref.total_area
-    det = np.where(weighted, det, 1.0)
-    frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
+    jac, det, frob, w = positive
     inv_det2 = 1.0 / (det * det)
     q = 0.5 * float(np.dot(w, frob * inv_det2))
     s = float(np.dot(w, det))
     # dF/dJ = w [q cof(J) + s/2 (2J/det² - 2‖J‖² cof(J)/det³)]
-    a = w * s * inv_det2
-    c = w * (q - s * frob * inv_det2 / det)
-    grad = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
-    return s * q, grad
+    return s * q, _isotropic_gradient(ref, jac, w * s * inv_det2,
+                                      w * (q - s * frob * inv_det2 / det))
 
 
 def symmetric_dirichlet_energy(uv, ref):
     """Area-weighted mean of ``‖J‖² + ‖J⁻¹‖²`` (4 at an isometry), and its gradient."""
-    j00, j01, j10, j11 = _jacobian(uv, ref)
-    det = _det(j00, j01, j10, j11)
+    positive = _positive_jacobian(uv, ref)
+    if positive is None:
+        return np.inf, None
+    jac, det, frob, w = positive
+    inv_d2 = 1.0 / (det * det)
+    return float(np.dot(w, frob * (1.0 + inv_d2))), _isotropic_gradient(
+        ref, jac, w * 2.0 * (1.0 + inv_d2), w * (-2.0 * frob * inv_d2 / det))
+
+
+def _positive_jacobian(uv, ref):
+    """``(J entries, det, ‖J‖², weights)``, or None if a weighted triangle is not positive.
+
+    Zero-area reference triangles get ``det = 1`` so that nothing divides by
+    zero; their weight is zero.
+    """
+    jac = _jacobian(uv, ref)
+    det = _det(*jac)
     weighted = ref.area > 0
     if np.any(det[weighted] <= 0):
-        return np.inf, None
-    w = ref.area / ref.total_area
-    det = np.where(weighted, det, 1.0)
+        return None
+    j00, j01, j10, j11 = jac
     frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
-    inv_d2 = 1.0 / (det * det)
-    a = w * 2.0 * (1.0 + inv_d2)
-    c = w * (-2.0 * frob * inv_d2 / det)
-    grad = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
-    return float(np.dot(w, frob * (1.0 + inv_d2))), grad
+    return jac, np.where(weighted, det, 1.0), frob, ref.area / ref.total_area
+
+
+def _isotropic_gradient(ref, jac, a, c):
+    """Vertex gradient of an energy whose ``dF/dJ = a J + c cof(J)`` per triangle."""
+    j00, j01, j10, j11 = jac
+    return _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
 
 
 def max_safe_step(uv, direction, ref):
@@ -432,9 +442,10 @@ def _symmetric_blocks(uv, ref):
 def _corner_blocks(values, vectors, w, ref):
     """Clip the eigenvalues, weight, and map the u-u and v-v parts to corners."""
     values = np.maximum(values, 0.0) * w[:, None]
+    # dJ/d(corner values) for one coordinate: row c of J from corners 0, 1, 2.
     b00, b01, b10, b11 = ref.inverse_edges
     grad = np.stack([np.stack([-b00 - b10, b00, b10], axis=1),
-                     np.stack([-b01 - b11, b01, b11], axis=1)], axis=1)
+                     np.stack([-b01 - b11, b01, b11], axis=1)], axis=1)  # (m, 2, 3)
     blocks = []
     for rows in (slice(0, 2), slice(2, 4)):
         part = vectors[:, rows, :]
@@ -468,17 +479,7 @@ def _stretch_blocks(uv, ref):
     inv_d2 = inv_d * inv_d
     values, vectors = _isotropic_hessian_eigensystem(
         jac, 0.5 * inv_d2, mu - a * inv_d2 * inv_d, -inv_d2 * inv_d, 3.0 * a * inv_d2 * inv_d2)
-    values = np.maximum(values, 0.0) * w[:, None]
-    # dJ/d(corner values) for one coordinate: row c of J from corners 0, 1, 2.
-    b00, b01, b10, b11 = ref.inverse_edges
-    grad = np.stack([np.stack([-b00 - b10, b00, b10], axis=1),
-                     np.stack([-b01 - b11, b01, b11], axis=1)], axis=1)  # (m, 2, 3)
-    blocks = []
-    for rows in (slice(0, 2), slice(2, 4)):
-        part = vectors[:, rows, :]
-        block = np.einsum("mik,mk,mjk->mij", part, values, part)
-        blocks.append(np.einsum("mai,mab,mbj->mij", grad, block, grad, optimize=True))
-    return np.stack(blocks)
+    return _corner_blocks(values, vectors, w, ref)
 
 
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
