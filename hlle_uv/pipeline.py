@@ -4,8 +4,12 @@
 2. sample    a well-spread vertex subset with geodesic neighbourhoods
 3. hlle      Hessian energy of the sample and its null space
 4. extend    the sample's UVs carried to every vertex by the full Hessian
-5. normalize metric-correct linear map, orientation, box, unit square
-6. metrics   distortion of the final map
+5. normalize metric-correct linear map and orientation
+6. coarse    (sampled, folded starts) refine the sample's coarse triangulation
+             and prolong it: a warm start for the next stage
+7. refine    untangle, then minimize stretch (hlle_uv.refine)
+8. place     best box, unit square with a margin
+9. metrics   distortion of the final map
 
 Each stage takes and returns small explicit data (arrays and frozen
 records); timings per stage go into the result.
