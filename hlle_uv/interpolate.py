@@ -16,8 +16,12 @@ import scipy.sparse.linalg as spla
 from .errors import SolverError
 
 
-def hessian_extension(h, fixed, fixed_uv):
+def hessian_extender(h, fixed):
     """Minimize ``tr(Uᵀ H U)`` over the free vertices, the fixed ones held.
+
+    The factorization is done once; the returned function solves for any
+    values of the fixed vertices (the HLLE coordinates, then the coarse
+    warm start).
 
     Parameters
     ----------
@@ -25,17 +29,6 @@ def hessian_extension(h, fixed, fixed_uv):
         Full-resolution Hessian energy (:func:`hlle_uv.hessian.hessian_energy`).
     fixed : (s,) int
         Vertices whose UVs are known.
-    fixed_uv : (s, 2) float
-
-    Returns
-    -------
-    (n, 2) float64
-    """
-    return hessian_extender(h, fixed)(fixed_uv)
-
-
-def hessian_extender(h, fixed):
-    """:func:`hessian_extension` for one ``fixed`` set, factorized once.
 
     Returns
     -------

@@ -158,7 +158,8 @@ def _coarse_start(mesh, sample, uv, extender, loops, progress):
     every vertex by the same Hessian extension as the HLLE coordinates.
     It replaces the direct start only when it is flip-free without
     boundary overlaps and the prolonged map has fewer inverted triangles
-    and no more boundary crossings than the direct start.
+    and no more boundary crossings than the direct start.  A direct start
+    without inverted triangles is kept as it is, before any coarse work.
 
     Returns
     -------
@@ -166,6 +167,10 @@ def _coarse_start(mesh, sample, uv, extender, loops, progress):
     record : dict
         For the metrics: coarse size, whether it was used, and why not.
     """
+    before = int(np.count_nonzero(normalize.signed_areas(uv, mesh.faces) <= 0))
+    if before == 0:
+        return uv, {"vertices": int(sample.n_samples), "used": False,
+                    "reason": "direct start is flip-free"}
     faces = sampling.dual_triangles(mesh.faces, sample)
     record = {"vertices": int(sample.n_samples), "faces": int(len(faces)), "used": False}
     if not sampling.is_clean_surface(faces, sample.n_samples, len(loops)):
@@ -184,7 +189,6 @@ def _coarse_start(mesh, sample, uv, extender, loops, progress):
     # Refinement rescales its start to the surface's area, so the coarse
     # map's scale does not matter.
     prolonged = extender(coarse_uv)
-    before = int(np.count_nonzero(normalize.signed_areas(uv, mesh.faces) <= 0))
     after = int(np.count_nonzero(normalize.signed_areas(prolonged, mesh.faces) <= 0))
     record.update(inverted_direct=before, inverted_prolonged=after)
     if after >= before:
@@ -193,8 +197,8 @@ def _coarse_start(mesh, sample, uv, extender, loops, progress):
     # Near the boundary the extension extrapolates; where that makes the
     # boundary cross itself and the direct start did not, untangling the
     # crossing would cost more than the warm start saves.
-    crossing = metrics.boundary_self_intersections
-    if crossing(prolonged, loops) > crossing(uv, loops):
+    if (metrics.boundary_self_intersections(prolonged, loops)
+            > metrics.boundary_self_intersections(uv, loops)):
         record["reason"] = "prolonged map has more boundary crossings"
         return uv, record
     record["used"] = True
@@ -278,14 +282,10 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     uv = stages.run("normalize", _metric_layout, mesh, coords)
     coarse = None
     if refine != "none" and extender is not None:
-        if np.any(normalize.signed_areas(uv, mesh.faces) <= 0):
-            coarse_detail = None if progress is None else (
-                lambda text: progress("coarse", 0.5, text))
-            coarse_uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender,
-                                           loops, coarse_detail)
-        else:
-            coarse = {"vertices": int(sample.n_samples), "used": False,
-                      "reason": "direct start is flip-free"}
+        coarse_detail = None if progress is None else (
+            lambda text: progress("coarse", 0.5, text))
+        coarse_uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender,
+                                       loops, coarse_detail)
     # The extension's factorization is the largest allocation so far; the
     # refinement that follows does not need it.
     extender = None
