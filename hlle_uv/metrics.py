@@ -225,10 +225,6 @@ def boundary_self_intersections(uv, boundary_loops):
     Pairs of edges sharing a vertex index are not tested (they always touch).
     Touching counts as intersecting (closed segments).
 
-    A uniform grid of cells about one typical edge long is the broad phase;
-    each candidate pair is tested once, in the cell holding the lower-left
-    corner of the overlap of the two bounding boxes.
-
     Parameters
     ----------
     uv : (n, 2) float
@@ -240,11 +236,35 @@ def boundary_self_intersections(uv, boundary_loops):
     -------
     int
     """
+    return len(boundary_crossings(uv, boundary_loops)[0])
+
+
+def boundary_crossings(uv, boundary_loops):
+    """The pairs of boundary edges that intersect in UV.
+
+    A uniform grid of cells about one typical edge long is the broad phase;
+    each candidate pair is tested once, in the cell holding the lower-left
+    corner of the overlap of the two bounding boxes.
+
+    Parameters
+    ----------
+    uv : (n, 2) float
+    boundary_loops : list of (k,) int arrays
+
+    Returns
+    -------
+    pairs : (c, 2) int64
+        Rows of ``edges`` that cross, lower row first.
+    edges : (e, 2) int64
+        The boundary edges as vertex pairs, loop after loop, each loop's
+        edge ``k`` joining its vertices ``k`` and ``k + 1``.
+    """
     uv = np.asarray(uv, dtype=np.float64)
     loops = [np.asarray(lp, dtype=np.int64).reshape(-1) for lp in boundary_loops]
     loops = [lp for lp in loops if len(lp) >= 2]
+    none = np.zeros((0, 2), dtype=np.int64)
     if not loops:
-        return 0
+        return none, none
     ea = np.concatenate(loops)
     eb = np.concatenate([np.roll(lp, -1) for lp in loops])
     # A two-vertex "loop" would give the same edge twice.
@@ -252,9 +272,10 @@ def boundary_self_intersections(uv, boundary_loops):
     first = np.concatenate([np.arange(len(lp)) == 0 for lp in loops])
     keep = ~two | first
     ea, eb = ea[keep], eb[keep]
+    edges = np.stack([ea, eb], axis=1)
     n_edges = len(ea)
     if n_edges < 2:
-        return 0
+        return none, edges
 
     pa, pb = uv[ea], uv[eb]
     lo = np.minimum(pa, pb)
@@ -297,7 +318,7 @@ def boundary_self_intersections(uv, boundary_loops):
     group_end = np.repeat(start + size, size)
     after = group_end - np.arange(len(key)) - 1
     cum = np.cumsum(after)
-    count = 0
+    found = []
     pos = 0
     while pos < len(key):
         # Chunk of entries whose pairs fit the budget (at least one entry).
@@ -322,5 +343,7 @@ def boundary_self_intersections(uv, boundary_loops):
         ok &= (ea[i] != ea[j]) & (ea[i] != eb[j]) & (eb[i] != ea[j]) & (eb[i] != eb[j])
         i, j = i[ok], j[ok]
         if len(i):
-            count += int(np.count_nonzero(_segments_intersect(pa[i], pb[i], pa[j], pb[j])))
-    return count
+            hit = _segments_intersect(pa[i], pb[i], pa[j], pb[j])
+            found.append(np.stack([np.minimum(i[hit], j[hit]), np.maximum(i[hit], j[hit])], axis=1))
+    pairs = np.concatenate(found).astype(np.int64) if found else none
+    return pairs, edges

@@ -34,6 +34,9 @@ log = logging.getLogger("hlle_uv")
 #: default; larger ones through a sample of DEFAULT_SAMPLES vertices.
 FULL_RESOLUTION_LIMIT = 12_000
 DEFAULT_SAMPLES = 4_000
+#: A folded full-resolution map of at least this many vertices is
+#: refined from a coarse warm start of DEFAULT_SAMPLES vertices.
+WARM_START_MIN_VERTICES = 3 * DEFAULT_SAMPLES // 2
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,7 @@ def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,
 
 
 def _flatten_sample(mesh, sample, normals, boundary, seed):
+    """HLLE on the sample: its flat coordinates, eigenvalues and Hessian energy."""
     if sample.n_samples == mesh.n_vertices:
         adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
         h, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary)
@@ -133,7 +137,8 @@ def _flatten_sample(mesh, sample, normals, boundary, seed):
         h, _ = _hessian_of(mesh.vertices[sample.vertices], sample.adjacency,
                                normals[sample.vertices], coarse_boundary, degree=3, unbend=True,
                                min_size=tolerances.MIN_CUBIC_NEIGHBOURHOOD)
-    return hessian.flat_coordinates(h, seed=seed)
+    coords, evals = hessian.flat_coordinates(h, seed=seed)
+    return coords, evals, h
 
 
 def _metric_layout(mesh, coords):
@@ -176,14 +181,22 @@ def _coarse_start(mesh, sample, uv, extender, loops, progress):
     if not sampling.is_clean_surface(faces, sample.n_samples, len(loops)):
         record["reason"] = "coarse triangulation is not a clean surface"
         return uv, record
-    coarse_uv, report = refinement.refine(mesh.vertices[sample.vertices], faces,
-                                          uv[sample.vertices], mode=refinement.COARSE_MODE,
-                                          progress=progress)
-    record.update(iterations=report.iterations, flip_free=report.flip_free)
+    # Coarse holes are a few samples across and, untangled freely, squeeze
+    # into each other; sealed, a positive coarse map keeps them apart.
+    coarse_loops = topology.boundary_loops(faces)
+    sealed_vertices, sealed_faces, sealed = topology.seal_holes(
+        mesh.vertices[sample.vertices], faces, coarse_loops)
+    start = uv[sample.vertices]
+    start = np.vstack([start] + [start[coarse_loops[k]].mean(axis=0)[None] for k in sealed])
+    coarse_uv, report = refinement.refine(sealed_vertices, sealed_faces, start,
+                                          mode=refinement.COARSE_MODE, progress=progress)
+    coarse_uv = coarse_uv[:sample.n_samples]
+    record.update(iterations=report.iterations, flip_free=report.flip_free,
+                  sealed_holes=len(sealed))
     if not report.flip_free:
         record["reason"] = "coarse refinement is not flip-free"
         return uv, record
-    if metrics.boundary_self_intersections(coarse_uv, topology.boundary_loops(faces)):
+    if metrics.boundary_self_intersections(coarse_uv, coarse_loops):
         record["reason"] = "coarse map overlaps itself"
         return uv, record
     # Refinement rescales its start to the surface's area, so the coarse
@@ -269,9 +282,10 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     boundary[topology.boundary_edges(mesh.faces)[:, 0]] = True
     sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
                         n_samples=n_samples)
-    coords, evals = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
+    coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
     loops = topology.boundary_loops(mesh.faces)
     extender = None
+    coarse_sample = sample
     if sample.n_samples < mesh.n_vertices:
         def extend():
             adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
@@ -280,12 +294,21 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
             return prolong, prolong(coords)
         extender, coords = stages.run("extend", extend)
     uv = stages.run("normalize", _metric_layout, mesh, coords)
+    if (refine != "none" and extender is None and mesh.n_vertices >= WARM_START_MIN_VERTICES
+            and np.any(normalize.signed_areas(uv, mesh.faces) <= 0)):
+        # A folded full-resolution map gets the same coarse warm start as a
+        # sampled one: a sample of it, prolonged by the Hessian HLLE used.
+        def warm_level():
+            level = sampling.geodesic_sample(mesh.vertices, mesh.faces, n_samples=DEFAULT_SAMPLES)
+            return level, interpolate.hessian_extender(h, level.vertices)
+        coarse_sample, extender = stages.run("coarse_level", warm_level)
+    h = None
     coarse = None
     if refine != "none" and extender is not None:
         coarse_detail = None if progress is None else (
             lambda text: progress("coarse", 0.5, text))
-        coarse_uv, coarse = stages.run("coarse", _coarse_start, mesh, sample, uv, extender,
-                                       loops, coarse_detail)
+        coarse_uv, coarse = stages.run("coarse", _coarse_start, mesh, coarse_sample, uv,
+                                       extender, loops, coarse_detail)
     # The extension's factorization is the largest allocation so far; the
     # refinement that follows does not need it.
     extender = None

@@ -29,7 +29,7 @@ import qdldl
 
 from . import tolerances, topology
 from .errors import SolverError
-from .metrics import boundary_self_intersections
+from .metrics import boundary_crossings, boundary_self_intersections
 
 log = logging.getLogger("hlle_uv")
 
@@ -493,8 +493,10 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     fraction ``tol`` over the last ``window`` iterations, when ``done(x)``
     (checked every few iterations) says so, or after ``max_iter``.
     ``guard(x_new)`` may veto a step that passed the sufficient-decrease
-    test (the boundary-crossing check); a vetoed step is halved like a
-    rejected one.  ``reweight(x)`` refactorizes the preconditioner for
+    test (the boundary-crossing check) by returning the vertices at fault
+    instead of None: they are held still for this step, up to
+    ``GUARD_HOLDS`` times, and then (or if none are named) the step is
+    halved like a rejected one.  ``reweight(x)`` refactorizes the preconditioner for
     the iterate ``x`` every ``refresh`` iterations.  ``tick(iteration, f)``
     is called after every step (progress reports).  ``lower_bound`` is a
     value the energy cannot go below: once the energy is within the
@@ -554,13 +556,26 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         if safe_step is not None:
             step = min(step, 0.8 * safe_step(x, d))
         accepted = False
+        holds = 0
         for _ in range(40):
             x_new = x + step * d
             f_new, g_new = fun(x_new)
-            if np.isfinite(f_new) and f_new <= f + 1e-4 * step * slope and (
-                    guard is None or guard(x_new)):
-                accepted = True
-                break
+            if np.isfinite(f_new) and f_new <= f + 1e-4 * step * slope:
+                offending = None if guard is None else guard(x_new)
+                if offending is None:
+                    accepted = True
+                    break
+                if len(offending) and holds < tolerances.GUARD_HOLDS:
+                    # Two stretches of boundary pressed together: shrinking
+                    # the step only moves the contact closer, so the
+                    # vertices of the offending edges sit this step out.
+                    holds += 1
+                    d = d.copy()
+                    d[offending] = 0.0
+                    slope = _dot(g, d)
+                    if not slope < 0:
+                        break
+                    continue
             step *= 0.5
         if not accepted:
             break
@@ -576,7 +591,11 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         trail.append(f)
         if tick is not None:
             tick(it, f)
-        if len(trail) > window and trail[-window - 1] - f <= tol * abs(f):
+        # With a known lower bound the stall test measures progress against
+        # what is left to gain, f - bound, so it means the same near an
+        # isometry (f - 1 small) as far from one.
+        scale = abs(f) if lower_bound is None else f - lower_bound
+        if len(trail) > window and trail[-window - 1] - f <= tol * scale:
             break
         if near_bound(f):
             break
@@ -665,32 +684,34 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         state = {"allowed": allowed}
 
         def guard(z):
-            count = boundary_self_intersections(z, loops)
-            if count > state["allowed"]:
-                return False
-            state["allowed"] = count
-            return True
+            pairs, edges = boundary_crossings(z, loops)
+            if len(pairs) > state["allowed"]:
+                return np.unique(edges[pairs.ravel()])
+            state["allowed"] = len(pairs)
+            return None
 
         return guard
     if not _flip_free(x, faces, ref):
         # No crossing guard here: unfolding a fold moves boundary across
-        # boundary on the way, so the guard would freeze it.
-        # The local result is kept only when it is flip-free without boundary
-        # crossings: held vertices cannot move out of the way of a crossing,
-        # which a global untangle usually resolves.  A start that already
-        # has crossings therefore goes global at once.
-        local = None
-        if boundary_self_intersections(x, loops) == 0:
-            local, rounds, its = _untangle_locally(vertices, faces, x, ref, max_iter=max_iter)
+        # boundary on the way, so the guard would freeze it.  The local
+        # result is kept only when it is flip-free and, after kink removal,
+        # without boundary crossings: held vertices cannot move out of the
+        # way of other crossings, which a global untangle usually resolves.
+        local, rounds, its = _untangle_locally(vertices, faces, x, ref, max_iter=max_iter)
+        iterations += its
+        if _flip_free(local, faces, ref):
+            local, its = _remove_kinks(vertices, faces, local, ref, loops, max_iter=max_iter)
             iterations += its
-        if (local is not None and _flip_free(local, faces, ref)
-                and boundary_self_intersections(local, loops) == 0):
+        if _flip_free(local, faces, ref) and boundary_self_intersections(local, loops) == 0:
             x = local
         else:
             x, more_rounds, its = _untangle(x, ref, precondition, max_iter=max_iter,
                                             progress=progress)
             rounds += more_rounds
             iterations += its
+            if _flip_free(x, faces, ref):
+                x, its = _remove_kinks(vertices, faces, x, ref, loops, max_iter=max_iter)
+                iterations += its
     flip_free = _flip_free(x, faces, ref)
     if mode == "symmetric" and flip_free:
         x, _, its = _lbfgs(lambda z: symmetric_dirichlet_energy(z, ref), x, precondition,
@@ -708,7 +729,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         x, _, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
                            reweight=lambda z: precondition.reweight_blocks(_stretch_blocks(z, ref)),
                            guard=no_new_crossings(boundary_self_intersections(x, loops)),
-                           tick=tick, lower_bound=1.0,
+                           tick=tick, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE,
                            bound_gap=tolerances.STRETCH_ISOMETRY_GAP)
         iterations += its
         flip_free = _flip_free(x, faces, ref)
@@ -742,13 +763,14 @@ def _min_det(uv, ref):
     return float(_det(*_jacobian(uv, ref))[ref.area > 0].min())
 
 
-def _untangle_locally(vertices, faces, x, ref, *, max_iter):
+def _untangle_locally(vertices, faces, x, ref, *, max_iter, held=None):
     """Untangle only around the inverted triangles, the rest held in place.
 
     Folds in a fine scan are usually local (a nostril, an eyelid); solving
     on a few rings around them costs a fraction of the whole mesh.  The
     region grows while folds remain; if they cover too much of the mesh the
-    caller untangles globally.
+    caller untangles globally.  ``held`` (n,) bool marks vertices that stay
+    where they are even inside the region.
 
     Returns
     -------
@@ -776,6 +798,8 @@ def _untangle_locally(vertices, faces, x, ref, *, max_iter):
         index[used] = np.arange(len(used))
         sub_faces = index[faces[touching]]
         pinned = ~region[used]
+        if held is not None:
+            pinned |= held[used]
         sub_ref = reference_shapes(vertices[used], sub_faces)
         pre = _Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned)
         # A region too small for its folds cannot become positive with its
@@ -794,6 +818,97 @@ def _untangle_locally(vertices, faces, x, ref, *, max_iter):
         if not bad.any():
             break
     return x, rounds, iterations
+
+
+def _kinks(x, loops):
+    """Boundary vertices on short detours that cross their own loop.
+
+    A free boundary that was folded often comes out of untangling with a
+    kink: a few boundary edges loop out and back across the loop, every
+    triangle positive but the loop no longer simple.  For each crossing of
+    two edges of one loop, the shorter of the two chains between them is
+    the detour, if it is at most ``KINK_MAX_FRACTION`` of the loop.
+
+    Returns
+    -------
+    list of (k,) int64 arrays
+        Runs of consecutive loop vertices (the detours, merged where they
+        overlap), each with its two neighbours on the loop at the ends:
+        ``run[0]`` and ``run[-1]`` stay, the vertices between are the kink.
+    """
+    pairs, edges = boundary_crossings(x, loops)
+    if not len(pairs):
+        return []
+    where = {}
+    for k, loop in enumerate(loops):
+        for p, v in enumerate(loop.tolist()):
+            where[v] = (k, p)
+    marked = [np.zeros(len(loop), dtype=bool) for loop in loops]
+    for a, b in pairs.tolist():
+        (la, i), (lb, j) = where[int(edges[a, 0])], where[int(edges[b, 0])]
+        if la != lb:
+            continue
+        m = len(loops[la])
+        i, j = min(i, j), max(i, j)
+        # Edges i and j cross: vertices i+1..j go one way round, j+1..i+m the other.
+        first, count = (i + 1, j - i) if j - i <= m - (j - i) else (j + 1, m - (j - i))
+        if count <= tolerances.KINK_MAX_FRACTION * m:
+            marked[la][np.arange(first, first + count) % m] = True
+    runs = []
+    for loop, mark in zip(loops, marked):
+        if not mark.any() or mark.all():
+            continue
+        # Rotate so the loop starts outside every run, then split into runs.
+        shift = int(np.argmin(mark))
+        mark, loop = np.roll(mark, -shift), np.roll(loop, -shift)
+        edges_of_runs = np.flatnonzero(np.diff(np.r_[mark, False].astype(np.int8)))
+        for start, stop in zip(edges_of_runs[::2], edges_of_runs[1::2]):
+            runs.append(loop[np.arange(start, stop + 2) % len(loop)])
+    return runs
+
+
+def _remove_kinks(vertices, faces, x, ref, loops, *, max_iter):
+    """Straighten boundary kinks (see :func:`_kinks`) and untangle around them.
+
+    Each kink's vertices are put on the segment between its two ends,
+    spaced by their 3D edge lengths, and held there while the triangles
+    that straightening inverted are untangled locally.  A round is kept
+    only when it leaves the map flip-free with fewer boundary crossings.
+
+    Returns
+    -------
+    x : (n, 2) float64
+    iterations : int
+    """
+    iterations = 0
+    crossings = boundary_self_intersections(x, loops)
+    for _ in range(tolerances.KINK_ROUNDS):
+        runs = _kinks(x, loops) if crossings else []
+        if not runs:
+            break
+        y = x.copy()
+        held = np.zeros(len(x), dtype=bool)
+        for run in runs:
+            steps = np.linalg.norm(np.diff(vertices[run], axis=0), axis=1)
+            t = np.cumsum(steps)[:-1] / max(float(steps.sum()), 1e-300)
+            y[run[1:-1]] = y[run[0]] + t[:, None] * (y[run[-1]] - y[run[0]])
+            held[run[1:-1]] = True
+        # A triangle with all three corners on one segment is degenerate and
+        # would stay so if they were all held: its held corners go free.
+        on_segment = np.zeros(len(x), dtype=bool)
+        for run in runs:
+            on_segment[run] = True
+        flat = np.all(on_segment[faces], axis=1)
+        held[faces[flat].ravel()] = False
+        if not _flip_free(y, faces, ref):
+            y, _, its = _untangle_locally(vertices, faces, y, ref, max_iter=max_iter, held=held)
+            iterations += its
+        after = boundary_self_intersections(y, loops)
+        log.debug("kink removal: %d kinks, %d -> %d boundary crossings", len(runs), crossings, after)
+        if not (_flip_free(y, faces, ref) and after < crossings):
+            break
+        x, crossings = y, after
+    return x, iterations
 
 
 def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinned=None,

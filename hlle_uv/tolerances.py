@@ -49,6 +49,10 @@ FLIP_FREE_MIN_DET = 1e-8
 REFINE_WINDOW = 20
 REFINE_WINDOW_DECREASE = 3e-3
 UNTANGLE_WINDOW_DECREASE = 1e-5
+#: The stretch stage measures its progress against what is left above its
+#: lower bound: it stops when REFINE_WINDOW iterations removed less than
+#: this fraction of ``stretch_l2² - 1``.
+STRETCH_WINDOW_DECREASE = 0.05
 
 #: The stretch stage also stops once stretch_l2² is within this fraction of
 #: its lower bound 1 (an isometry): an exact flattening has nothing left to
@@ -59,6 +63,9 @@ STRETCH_ISOMETRY_GAP = 1e-5
 #: Refinement refactorizes its preconditioner with current per-triangle
 #: stiffness every REFINE_REFRESH iterations, clamped to this ratio.
 REFINE_REFRESH = 10
+#: Times per step the crossing guard may hold the vertices of offending
+#: boundary edges still before the step is shortened instead.
+GUARD_HOLDS = 5
 REFINE_MAX_STIFFNESS = 1e4
 
 #: Untangling first works on a few rings around the inverted triangles
@@ -68,3 +75,9 @@ LOCAL_UNTANGLE_RINGS = (2, 4, 8)
 #: Iterations per ε-round and rounds of one local attempt.
 LOCAL_UNTANGLE_MAX_ITER = 300
 LOCAL_UNTANGLE_MAX_ROUNDS = 6
+
+#: A boundary detour that crosses its own loop is straightened when it is
+#: at most this fraction of the loop (longer ones are not kinks); at most
+#: KINK_ROUNDS rounds of straightening per refinement.
+KINK_MAX_FRACTION = 0.25
+KINK_ROUNDS = 3

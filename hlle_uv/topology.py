@@ -99,6 +99,51 @@ def boundary_loops(faces):
     return loops
 
 
+def seal_holes(vertices, faces, loops):
+    """Close every boundary loop but the longest with a fan of triangles.
+
+    Each sealed loop gets one new vertex at the centroid of its vertices,
+    joined to every loop edge by a triangle oriented like the faces (loops
+    run along their faces' half-edges, see :func:`boundary_loops`).  A map
+    of the sealed surface that keeps every triangle positive cannot let a
+    hole cross itself or another hole.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    loops : list of (k,) int arrays
+        From :func:`boundary_loops`.
+
+    Returns
+    -------
+    vertices : (n + h, 3) float64
+        The input vertices, then one centroid per sealed loop.
+    faces : (m + f, 3) int64
+        The input faces, then the fans.
+    sealed : list of int
+        Indices into ``loops`` of the sealed loops, in the order of the
+        new vertices.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if len(loops) < 2:
+        return vertices, faces, []
+    lengths = [np.linalg.norm(vertices[lp] - vertices[np.roll(lp, -1)], axis=1).sum()
+               for lp in loops]
+    keep = int(np.argmax(lengths))
+    centres, fans, sealed = [], [], []
+    for k, loop in enumerate(loops):
+        if k == keep:
+            continue
+        sealed.append(k)
+        centre = len(vertices) + len(centres)
+        centres.append(vertices[loop].mean(axis=0))
+        # Loop edge a -> b is a face's half-edge, so the fan uses b -> a.
+        fans.append(np.stack([np.roll(loop, -1), loop, np.full(len(loop), centre)], axis=1))
+    return np.vstack([vertices, centres]), np.vstack([faces] + fans), sealed
+
+
 def boundary_is_manifold(faces):
     """True when every boundary vertex has one outgoing boundary half-edge."""
     bedges = boundary_edges(faces)

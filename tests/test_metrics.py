@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from hlle_uv import topology
+from hlle_uv import metrics, topology
 from hlle_uv.metrics import (
     boundary_self_intersections,
     distortion_metrics,
@@ -360,3 +360,14 @@ def test_many_boundary_edges_fast():
     uv[k:] += [0.8, 0.0]
     n = boundary_self_intersections(uv, loops)
     assert n > 0 and n % 2 == 0
+
+
+def test_boundary_crossings_names_the_crossing_edges():
+    # A bow-tie: edges 0-1 and 2-3 cross, the other pairs share vertices.
+    uv = np.array([[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    pairs, edges = metrics.boundary_crossings(uv, [np.arange(4)])
+    assert edges.tolist() == [[0, 1], [1, 2], [2, 3], [3, 0]]
+    assert pairs.tolist() == [[0, 2]]
+    assert metrics.boundary_self_intersections(uv, [np.arange(4)]) == 1
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    assert metrics.boundary_crossings(square, [np.arange(4)])[0].shape == (0, 2)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import hlle_uv
-from hlle_uv import normalize, synthetic, topology
+from hlle_uv import io, normalize, synthetic, topology
 from hlle_uv.errors import InputError, UsageError
 
 GROUND_TRUTH = [
@@ -166,3 +166,32 @@ def test_coarse_warm_start_is_reported():
     assert coarse["vertices"] == result.metrics["n_samples"]
     assert isinstance(coarse["used"], bool) and (coarse["used"] or coarse["reason"])
     assert hlle_uv.unwrap(vertices, faces, samples=600, refine="none").metrics["refine"]["coarse"] is None
+
+
+def test_sealed_holes_leave_only_the_outer_loop():
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=3000)
+    loops = topology.boundary_loops(faces)
+    sealed_vertices, sealed_faces, sealed = topology.seal_holes(vertices, faces, loops)
+    assert len(sealed) == len(loops) - 1 == 7
+    assert len(sealed_vertices) == len(vertices) + 7
+    assert np.array_equal(sealed_faces[:len(faces)], faces)
+    remaining = topology.boundary_loops(sealed_faces)
+    assert len(remaining) == 1
+    # The longest loop (the strip's outline) is the one left open.
+    outline = max(loops, key=lambda lp: np.linalg.norm(
+        vertices[lp] - vertices[np.roll(lp, -1)], axis=1).sum())
+    assert sorted(remaining[0].tolist()) == sorted(outline.tolist())
+    # Oriented like the faces, one piece, a disk: χ = 1.
+    assert topology.orientation_consistent(sealed_faces)
+    edges, _, _ = topology.edge_counts(sealed_faces)
+    assert len(sealed_vertices) - len(edges) + len(sealed_faces) == 1
+
+
+def test_full_resolution_folded_scan_gets_a_warm_start(shared_meshes):
+    mesh = io.load_mesh(shared_meshes / "open" / "lion_relief.off")
+    result = hlle_uv.unwrap(mesh.vertices, mesh.faces)
+    m = result.metrics
+    assert m["n_samples"] == m["n_vertices"]
+    coarse = m["refine"]["coarse"]
+    assert coarse["vertices"] < m["n_vertices"] and coarse["used"]
+    assert m["flipped"] == 0 and m["boundary_intersections"] == 0

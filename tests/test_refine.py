@@ -214,3 +214,59 @@ def test_stretch_stage_stops_at_an_isometry(strip):
     uv, report = refine.refine(vertices, faces, truth * [1.1, 1.0], mode="isometric")
     assert report.iterations > 0
     assert metrics.distortion_metrics(vertices, faces, uv)["stretch_l2"] < 1.0 + 5e-4
+
+
+def _kinked_strip():
+    """The exact flattening of a strip with a bow-tie kink in its bottom edge."""
+    vertices, faces, truth = synthetic.strip(n=600)
+    loop = topology.boundary_loops(faces)[0]
+    x = truth.copy()
+    ymin = x[:, 1].min()
+    bottom = [i for i, v in enumerate(loop) if abs(x[v, 1] - ymin) < 1e-9]
+    k = bottom[len(bottom) // 2]
+    a, b, c, d = loop[k:k + 4]
+    h = np.linalg.norm(x[d] - x[a])
+    # b and c swap sides below the edge: edges a-b and c-d cross.
+    x[b] = [x[d, 0] + 0.2 * h, ymin - 0.5 * h]
+    x[c] = [x[a, 0] - 0.2 * h, ymin - 0.5 * h]
+    return vertices, faces, x, (a, b, c, d)
+
+
+def test_kinks_are_found_and_straightened(monkeypatch):
+    vertices, faces, x, chain = _kinked_strip()
+    loops = topology.boundary_loops(faces)
+    assert metrics.boundary_self_intersections(x, loops) == 1
+    runs = refine._kinks(x, loops)
+    assert len(runs) == 1 and list(runs[0]) == list(chain)
+    uv, report = refine.refine(vertices, faces, x, mode="isometric")
+    m = metrics.distortion_metrics(vertices, faces, uv, boundary_loops=loops)
+    assert report.flip_free and m["boundary_intersections"] == 0 and m["flipped"] == 0
+    assert m["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
+    # Untangling alone leaves the kink: the straightening is what removes it.
+    monkeypatch.setattr(refine.tolerances, "KINK_ROUNDS", 0)
+    uv, report = refine.refine(vertices, faces, x, mode="untangle")
+    assert report.flip_free and metrics.boundary_self_intersections(uv, loops) == 1
+
+
+def test_crossing_guard_holds_the_vertices_at_fault():
+    """A step that would push boundary through boundary is taken without them."""
+    x0 = np.array([[0.0, 0.5], [0.5, 0.5], [1.0, 0.5], [3.0, 0.5]])
+    target = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0]])
+
+    def fun(z):
+        return float(np.sum((z - target) ** 2)), 2 * (z - target)
+
+    class Identity:
+        def solve(self, g):
+            return g.copy()
+
+    def guard(z):
+        # Vertex 3 may not move at all (it would cross something).
+        return np.array([3]) if np.any(z[3] != x0[3]) else None
+
+    x, f, its = refine._lbfgs(fun, x0, Identity(), max_iter=50, guard=guard)
+    assert np.allclose(x[:3], target[:3], atol=1e-4) and np.array_equal(x[3], x0[3])
+    # Without naming the vertex the guard can only shorten steps: no progress.
+    x, f, its = refine._lbfgs(fun, x0, Identity(), max_iter=50,
+                              guard=lambda z: np.zeros(0, dtype=int) if np.any(z[3] != x0[3]) else None)
+    assert np.array_equal(x, x0)
