@@ -703,6 +703,15 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             local, its = _remove_kinks(vertices, faces, local, ref, loops, max_iter=max_iter)
             iterations += its
         if _flip_free(local, faces, ref) and boundary_self_intersections(local, loops) == 0:
+            if mode == "isometric":
+                moved = np.any(local != x, axis=1)
+                adjacency = topology.vertex_adjacency(faces, len(x)).astype(bool)
+                for _ in range(tolerances.LOCAL_RELAX_RINGS):
+                    moved |= adjacency @ moved
+                if moved.mean() <= 0.5:
+                    local, its = _relax_locally(vertices, faces, local, moved, loops,
+                                                max_iter=tolerances.LOCAL_UNTANGLE_MAX_ITER)
+                    iterations += its
             x = local
         else:
             x, more_rounds, its = _untangle(x, ref, precondition, max_iter=max_iter,
@@ -763,6 +772,71 @@ def _min_det(uv, ref):
     return float(_det(*_jacobian(uv, ref))[ref.area > 0].min())
 
 
+def _submesh(faces, region):
+    """The faces touching a vertex region, reindexed.
+
+    Returns
+    -------
+    used : (k,) int64
+        Mesh vertices of those faces; sub-mesh vertex ``i`` is ``used[i]``.
+    sub_faces : (f, 3) int64
+    pinned : (k,) bool
+        Vertices outside the region (the rim, held in place).
+    """
+    touching = np.any(region[faces], axis=1)
+    used = np.unique(faces[touching])
+    index = np.full(len(region), -1, dtype=np.int64)
+    index[used] = np.arange(len(used))
+    return used, index[faces[touching]], ~region[used]
+
+
+def _relax_locally(vertices, faces, x, region, loops, *, max_iter):
+    """Reduce stretch in a vertex region only, its rim held, crossings guarded.
+
+    A local untangle stops as soon as its triangles are positive, so it
+    leaves some nearly flat; their stretch (``1/det²``) would otherwise
+    dominate the first iterations of the global stage, each costing the
+    whole mesh.
+
+    Returns
+    -------
+    x : (n, 2) float64
+    iterations : int
+    """
+    used, sub_faces, pinned = _submesh(faces, region)
+    if pinned.all():
+        return x, 0
+    sub_ref = reference_shapes(vertices[used], sub_faces)
+    pre = _Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned)
+    free = (~pinned).astype(float)[:, None]
+    base = x.copy()
+    state = {"allowed": boundary_self_intersections(x, loops)}
+
+    def fun(z):
+        energy, grad = stretch_energy(z, sub_ref)
+        return energy, (None if grad is None else grad * free)
+
+    def guard(z):
+        full = base.copy()
+        full[used] = z
+        pairs, edges = boundary_crossings(full, loops)
+        if len(pairs) > state["allowed"]:
+            index = np.full(len(x), -1, dtype=np.int64)
+            index[used] = np.arange(len(used))
+            at_fault = index[np.unique(edges[pairs.ravel()])]
+            return at_fault[at_fault >= 0]
+        state["allowed"] = len(pairs)
+        return None
+
+    sub_x, _, its = _lbfgs(fun, x[used], pre, max_iter=max_iter,
+                           safe_step=lambda z, d: max_safe_step(z, d, sub_ref),
+                           reweight=lambda z: pre.reweight_blocks(_stretch_blocks(z, sub_ref)),
+                           guard=guard, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE)
+    out = x.copy()
+    out[used] = sub_x
+    return out, its
+
+
 def _untangle_locally(vertices, faces, x, ref, *, max_iter, held=None):
     """Untangle only around the inverted triangles, the rest held in place.
 
@@ -784,20 +858,18 @@ def _untangle_locally(vertices, faces, x, ref, *, max_iter, held=None):
         return x, 0, 0
     adjacency = topology.vertex_adjacency(faces, n).astype(bool)
     rounds = iterations = 0
+    region = np.zeros(n, dtype=bool)
+    done_rings = 0
     for rings in tolerances.LOCAL_UNTANGLE_RINGS:
-        region = np.zeros(n, dtype=bool)
+        # A region that could not untangle its folds grows as a whole: what
+        # blocks them is often its rim, not the folds' own neighbourhood.
         region[faces[bad].ravel()] = True
-        for _ in range(rings):
+        for _ in range(rings - done_rings):
             region |= (adjacency @ region)
+        done_rings = rings
         if region.mean() > 0.5:
             break
-        # Faces touching the region; their outside corners are pinned.
-        touching = np.any(region[faces], axis=1)
-        used = np.unique(faces[touching])
-        index = np.full(n, -1, dtype=np.int64)
-        index[used] = np.arange(len(used))
-        sub_faces = index[faces[touching]]
-        pinned = ~region[used]
+        used, sub_faces, pinned = _submesh(faces, region)
         if held is not None:
             pinned |= held[used]
         sub_ref = reference_shapes(vertices[used], sub_faces)

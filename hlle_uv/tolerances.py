@@ -74,10 +74,13 @@ LOCAL_UNTANGLE_MAX_FRACTION = 0.2
 LOCAL_UNTANGLE_RINGS = (2, 4, 8)
 #: Iterations per ε-round and rounds of one local attempt.
 LOCAL_UNTANGLE_MAX_ITER = 300
-LOCAL_UNTANGLE_MAX_ROUNDS = 6
+LOCAL_UNTANGLE_MAX_ROUNDS = 3
+#: After a local untangle, stretch is first reduced on the vertices it
+#: moved plus this many rings (see hlle_uv.refine._relax_locally).
+LOCAL_RELAX_RINGS = 2
 
 #: A boundary detour that crosses its own loop is straightened when it is
 #: at most this fraction of the loop (longer ones are not kinks); at most
 #: KINK_ROUNDS rounds of straightening per refinement.
-KINK_MAX_FRACTION = 0.25
+KINK_MAX_FRACTION = 0.5
 KINK_ROUNDS = 3
