@@ -49,7 +49,8 @@ class Neighbourhoods:
 
 
 def ring_neighbourhoods(adjacency, *, needs_growth=None, boundary=None,
-                        min_size=tolerances.MIN_NEIGHBOURHOOD, max_rings=4):
+                        min_size=tolerances.MIN_NEIGHBOURHOOD, max_rings=4, points=None,
+                        fill=None):
     """Each point plus its 1-ring, grown ring by ring where it is too poor.
 
     Parameters
@@ -69,6 +70,15 @@ def ring_neighbourhoods(adjacency, *, needs_growth=None, boundary=None,
     min_size : int
     max_rings : int
         Growth stops after this many rings even if still poor.
+    points : (n, 3) float, optional
+    fill : int, optional
+        With ``points``: an interior point that grows only because its
+        1-ring is too small (a low-valence vertex) gets the points of its
+        next ring nearest to it, up to ``fill`` points in all, instead of
+        the whole ring.  A valence-5 vertex then has 9 points instead of
+        about 20, which keeps the Hessian's stencil compact on irregular
+        meshes (face_26k: 44% of its vertices have valence 5).
+
 
     Returns
     -------
@@ -97,6 +107,11 @@ def ring_neighbourhoods(adjacency, *, needs_growth=None, boundary=None,
         # one-ring operator gives the next ring of just those points.
         grown = (hood[small] @ step).tocsr()
         grown.sort_indices()
+        if fill is not None and points is not None and len(candidates) == n:
+            trim = sizes[small] < min_size
+            if boundary is not None:
+                trim &= ~boundary[small]
+            grown = _nearest_of_ring(grown, hood[small], small, points, np.where(trim, fill, n))
         sizes = sizes.copy()
         sizes[small] = np.diff(grown.indptr)
         indptr = np.concatenate([[0], np.cumsum(sizes)])
@@ -143,6 +158,40 @@ def fit_conditioning(points, hoods, rows, *, normals=None):
         y = _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
         sv = np.linalg.svd(y, compute_uv=False)
         out[sel] = sv[:, -1] / sv[:, 0]
+    return out
+
+
+def _nearest_of_ring(grown, previous, centres, points, target):
+    """Keep each grown row's previous points plus its nearest new ones, ``target`` in all.
+
+    Parameters
+    ----------
+    grown, previous : (k, n) sparse bool, CSR with sorted indices
+        Neighbourhoods after and before growing by a ring.
+    centres : (k,) int
+        The point each row belongs to.
+    points : (n, 3) float
+    target : (k,) int
+        Points to keep per row (at least the previous ones are kept).
+
+    Returns
+    -------
+    (k, n) sparse bool CSR with sorted indices
+    """
+    k, n = grown.shape
+    counts = np.diff(grown.indptr)
+    rows = np.repeat(np.arange(k), counts)
+    cols = grown.indices.astype(np.int64)
+    old_keys = np.repeat(np.arange(k), np.diff(previous.indptr)) * n + previous.indices
+    is_old = np.isin(rows * n + cols, old_keys)
+    dist = np.linalg.norm(points[cols] - points[centres[rows]], axis=1)
+    # Row-major, previous points first, then the new ones by distance.
+    order = np.lexsort((np.where(is_old, -1.0, dist), rows))
+    rank = np.arange(len(order)) - np.repeat(grown.indptr[:-1], counts)
+    keep_count = np.maximum(target, np.diff(previous.indptr))
+    keep = order[rank < keep_count[rows]]
+    out = sp.csr_matrix((np.ones(len(keep), dtype=bool), (rows[keep], cols[keep])), shape=(k, n))
+    out.sort_indices()
     return out
 
 

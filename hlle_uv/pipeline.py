@@ -111,14 +111,14 @@ class _Stages:
 
 
 def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,
-                min_size=tolerances.MIN_NEIGHBOURHOOD):
+                min_size=tolerances.MIN_NEIGHBOURHOOD, fill=None):
     """Hessian energy with neighbourhoods grown where a fit is unstable."""
 
     def poor(hoods, rows):
         return hessian.fit_conditioning(points, hoods, rows, normals=normals) < tolerances.MIN_FIT_CONDITIONING
 
     hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
-                                        min_size=min_size)
+                                        min_size=min_size, points=points, fill=fill)
     return hessian.hessian_energy(points, hoods, normals=normals, degree=degree, unbend=unbend), hoods
 
 
@@ -289,7 +289,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     if sample.n_samples < mesh.n_vertices:
         def extend():
             adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
-            h_full, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary)
+            h_full, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary,
+                                    fill=tolerances.LOW_VALENCE_FILL)
             prolong = interpolate.hessian_extender(h_full, sample.vertices)
             return prolong, prolong(coords)
         extender, coords = stages.run("extend", extend)

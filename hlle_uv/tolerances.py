@@ -12,6 +12,11 @@ DEGENERATE_UV_RELATIVE = 1e-12
 #: has 6 monomials; one more point makes it over-determined.
 MIN_NEIGHBOURHOOD = 7
 
+#: A low-valence interior vertex of the full-resolution extension grows its
+#: 1-ring by the nearest points of its 2-ring up to this many points (a
+#: whole 2-ring is about 20; see hlle_uv.hessian.ring_neighbourhoods).
+LOW_VALENCE_FILL = 9
+
 #: Relative shift used for the shift-invert eigensolve of H (H is PSD and
 #: singular, so the shift sits just below zero).
 EIGEN_SHIFT_RELATIVE = 1e-9
