@@ -74,3 +74,35 @@ def test_neighbourhoods_contain_centre_and_grow_at_boundary():
     one_ring = (sp.csr_matrix(adjacency) + sp.identity(len(vertices))).tocsr()
     grown = hoods.sizes[boundary] > np.diff(one_ring.indptr)[boundary]
     assert grown.all()
+
+
+def test_low_valence_vertices_take_their_nearest_second_ring():
+    vertices, faces, xy = _planar_patch(n=400, seed=4)
+    n = len(vertices)
+    adjacency = topology.vertex_adjacency(faces, n)
+    mask = np.zeros(n, dtype=bool)
+    mask[np.unique(topology.boundary_edges(faces))] = True
+    full = hessian.ring_neighbourhoods(adjacency, min_size=7, boundary=mask)
+    filled = hessian.ring_neighbourhoods(adjacency, min_size=7, boundary=mask,
+                                         points=vertices, fill=9)
+    one_ring = (sp.csr_matrix(adjacency, dtype=bool) + sp.identity(n, dtype=bool)).tocsr()
+    ring_sizes = np.diff(one_ring.indptr)
+    low = (ring_sizes < 7) & ~mask
+    assert low.sum() > 10
+    for i in np.flatnonzero(low):
+        row = filled.indices[filled.indptr[i]:filled.indptr[i + 1]]
+        ring = one_ring.indices[one_ring.indptr[i]:one_ring.indptr[i + 1]]
+        second = full.indices[full.indptr[i]:full.indptr[i + 1]]
+        assert len(row) == 9 and set(ring) <= set(row) and set(row) <= set(second)
+        # The added points are the second ring's nearest to the centre.
+        added = np.setdiff1d(row, ring)
+        rest = np.setdiff1d(second, row)
+        d = np.linalg.norm(vertices - vertices[i], axis=1)
+        assert d[added].max() <= d[rest].min()
+    # Boundary vertices and regular ones are as without fill.
+    other = ~low
+    assert np.array_equal(filled.sizes[other], full.sizes[other])
+    # Still an exact null space for affine functions.
+    h = hessian.hessian_energy(vertices, filled)
+    for f in (np.ones(n), xy[:, 0], 2 * xy[:, 0] - 3 * xy[:, 1] + 5):
+        assert np.abs(h @ f).max() <= 1e-9 * abs(h).max() * np.abs(f).max()
