@@ -735,13 +735,14 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             if progress is not None and it % 10 == 0:
                 progress(f"reducing stretch, iteration {it}, stretch_l2 {np.sqrt(f):.4f}")
 
-        x, _, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
+        x, energy, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
                            reweight=lambda z: precondition.reweight_blocks(_stretch_blocks(z, ref)),
                            guard=no_new_crossings(boundary_self_intersections(x, loops)),
                            tick=tick, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE,
                            bound_gap=tolerances.STRETCH_ISOMETRY_GAP)
         iterations += its
         flip_free = _flip_free(x, faces, ref)
+        log.debug("stretch stage: %d iterations, stretch_l2 %.4f", its, np.sqrt(energy))
     return x, RefineReport(mode, rounds, iterations, flip_free)
 
 
@@ -834,6 +835,7 @@ def _relax_locally(vertices, faces, x, region, loops, *, max_iter):
                            guard=guard, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE)
     out = x.copy()
     out[used] = sub_x
+    log.debug("local stretch relaxation: %d free vertices, %d iterations", int((~pinned).sum()), its)
     return out, its
 
 
