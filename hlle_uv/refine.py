@@ -442,16 +442,27 @@ def _symmetric_blocks(uv, ref):
 def _corner_blocks(values, vectors, w, ref):
     """Clip the eigenvalues, weight, and map the u-u and v-v parts to corners."""
     values = np.maximum(values, 0.0) * w[:, None]
-    # dJ/d(corner values) for one coordinate: row c of J from corners 0, 1, 2.
+    # dJ/d(corner values) for one coordinate: row c of J from corners 0, 1, 2,
+    # G = [[g00, g01, g02], [g10, g11, g12]].
     b00, b01, b10, b11 = ref.inverse_edges
-    grad = np.stack([np.stack([-b00 - b10, b00, b10], axis=1),
-                     np.stack([-b01 - b11, b01, b11], axis=1)], axis=1)  # (m, 2, 3)
-    blocks = []
-    for rows in (slice(0, 2), slice(2, 4)):
-        part = vectors[:, rows, :]
-        block = np.einsum("mik,mk,mjk->mij", part, values, part)
-        blocks.append(np.einsum("mai,mab,mbj->mij", grad, block, grad, optimize=True))
-    return np.stack(blocks)
+    g = ((-b00 - b10, b00, b10), (-b01 - b11, b01, b11))
+    # Corner-major storage, so that every entry is written contiguously; the
+    # (2, m, 3, 3) result is a view.
+    blocks = np.empty((2, 3, 3, len(w)))
+    # Elementwise over triangles: einsum over (m, 2, 4) stacks cost ten
+    # times as much, and this runs at every preconditioner refresh.
+    for k, rows in enumerate(((0, 1), (2, 3))):
+        p0, p1 = vectors[:, rows[0], :], vectors[:, rows[1], :]
+        h00 = np.einsum("mk,mk,mk->m", p0, values, p0)
+        h01 = np.einsum("mk,mk,mk->m", p0, values, p1)
+        h11 = np.einsum("mk,mk,mk->m", p1, values, p1)
+        # (Gᵀ H G)_ij = g0i (h00 g0j + h01 g1j) + g1i (h01 g0j + h11 g1j)
+        for j in range(3):
+            left0 = h00 * g[0][j] + h01 * g[1][j]
+            left1 = h01 * g[0][j] + h11 * g[1][j]
+            for i in range(j, 3):
+                blocks[k, i, j] = blocks[k, j, i] = g[0][i] * left0 + g[1][i] * left1
+    return blocks.transpose(0, 3, 1, 2)
 
 
 def _stretch_blocks(uv, ref):
