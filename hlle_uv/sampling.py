@@ -57,6 +57,36 @@ def _voxel_representatives(points, candidates, spacing):
     return candidates[order[first]]
 
 
+def _voxel_spacing(points, guess, n_samples):
+    """Voxel size whose representatives number about ``n_samples``.
+
+    Voxel counts fall as the size grows; a few bisection steps on its log,
+    from ``guess``, hit the requested count within 1% (or come as close as
+    24 steps get).
+
+    Returns
+    -------
+    spacing : float
+    count : int
+        The number of representatives at exactly that spacing.
+    """
+    everything = np.arange(len(points))
+    lo, hi = guess / 4, guess * 4
+    for _ in range(24):
+        mid = np.sqrt(lo * hi)
+        count = len(_voxel_representatives(points, everything, mid))
+        if abs(count - n_samples) <= max(1, n_samples // 100):
+            break
+        if count > n_samples:
+            lo = mid
+        else:
+            hi = mid
+    # The spacing that was counted, not the midpoint of the narrowed bounds:
+    # when the first guess hit, that midpoint was half of it and the sample
+    # twice as large (8,342 of camelhead's vertices for 4,000 asked).
+    return mid, count
+
+
 def geodesic_sample(vertices, faces, *, n_samples, graph=None, max_rounds=8):
     """Pick about ``n_samples`` well-spread vertices and their Voronoi cells.
 
@@ -89,20 +119,7 @@ def geodesic_sample(vertices, faces, *, n_samples, graph=None, max_rounds=8):
     lo = vertices.min(axis=0)
     pts = vertices - lo
     area = float(topology.face_areas(vertices, faces).sum())
-    spacing = np.sqrt(area / n_samples)
-    # Voxel counts fall as spacing grows; a few bisection steps on the log
-    # of the spacing hit the requested count closely.
-    lo_s, hi_s = spacing / 4, spacing * 4
-    for _ in range(24):
-        mid = np.sqrt(lo_s * hi_s)
-        count = len(_voxel_representatives(pts, everything, mid))
-        if count > n_samples:
-            lo_s = mid
-        else:
-            hi_s = mid
-        if abs(count - n_samples) <= max(1, n_samples // 100):
-            break
-    spacing = np.sqrt(lo_s * hi_s)
+    spacing, _ = _voxel_spacing(pts, np.sqrt(area / n_samples), n_samples)
     samples = np.sort(_voxel_representatives(pts, everything, spacing))
     for _ in range(max_rounds):
         dist, _, source = csgraph.dijkstra(

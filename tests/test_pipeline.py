@@ -195,3 +195,22 @@ def test_full_resolution_folded_scan_gets_a_warm_start(shared_meshes):
     coarse = m["refine"]["coarse"]
     assert coarse["vertices"] < m["n_vertices"] and coarse["used"]
     assert m["flipped"] == 0 and m["boundary_intersections"] == 0
+
+
+def test_voxel_spacing_is_the_counted_one():
+    """The sampler keeps the spacing it counted (it once returned the midpoint
+    of the narrowed bisection bounds: half of it when the first guess hit)."""
+    from hlle_uv import sampling
+
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
+    area = topology.face_areas(vertices, faces).sum()
+    pts = vertices - vertices.min(axis=0)
+    for wanted in (300, 1000, 2500):
+        spacing, count = sampling._voxel_spacing(pts, np.sqrt(area / wanted), wanted)
+        assert count == len(sampling._voxel_representatives(pts, np.arange(len(pts)), spacing))
+        # Voxel counts move in steps (26 at 300 here), so 1% is not always reachable.
+        assert abs(count - wanted) <= 0.1 * wanted
+    # A first guess that hits is kept as it is.
+    exact = float(np.sqrt(area / 1000))
+    count = len(sampling._voxel_representatives(pts, np.arange(len(pts)), exact))
+    assert sampling._voxel_spacing(pts, exact, count) == (exact, count)
