@@ -5,8 +5,10 @@
 3. hlle      Hessian energy of the sample and its null space
 4. extend    the sample's UVs carried to every vertex by the full Hessian
 5. normalize metric-correct linear map and orientation
-6. coarse    (sampled, folded starts) refine the sample's coarse triangulation
-             and prolong it: a warm start for the next stage
+6. coarse    (folded starts) refine the sample's coarse triangulation, its
+             holes sealed, and prolong it: a warm start for the next stage
+             (a folded full-resolution map of WARM_START_MIN_VERTICES or
+             more first takes a sample of its own: coarse_level)
 7. refine    untangle, then minimize stretch (hlle_uv.refine)
 8. place     best box, unit square with a margin
 9. metrics   distortion of the final map
