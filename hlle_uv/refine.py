@@ -732,6 +732,11 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             if _flip_free(x, faces, ref):
                 x, its = _remove_kinks(vertices, faces, x, ref, loops, max_iter=max_iter)
                 iterations += its
+    elif boundary_self_intersections(x, loops):
+        # A flip-free start can still overlap itself: a prolonged warm start
+        # whose coarse map was simple.
+        x, its = _remove_kinks(vertices, faces, x, ref, loops, max_iter=max_iter)
+        iterations += its
     flip_free = _flip_free(x, faces, ref)
     if mode == "symmetric" and flip_free:
         x, _, its = _lbfgs(lambda z: symmetric_dirichlet_energy(z, ref), x, precondition,

@@ -243,9 +243,15 @@ def test_kinks_are_found_and_straightened(monkeypatch):
     assert report.flip_free and m["boundary_intersections"] == 0 and m["flipped"] == 0
     assert m["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
     # Untangling alone leaves the kink: the straightening is what removes it.
-    monkeypatch.setattr(refine.tolerances, "KINK_ROUNDS", 0)
-    uv, report = refine.refine(vertices, faces, x, mode="untangle")
-    assert report.flip_free and metrics.boundary_self_intersections(uv, loops) == 1
+    with monkeypatch.context() as patch:
+        patch.setattr(refine.tolerances, "KINK_ROUNDS", 0)
+        kinked, report = refine.refine(vertices, faces, x, mode="untangle")
+    assert report.flip_free and metrics.boundary_self_intersections(kinked, loops) == 1
+    # A start that is flip-free but kinked (a prolonged warm start can be)
+    # has its kink removed too, though nothing needs untangling.
+    uv, report = refine.refine(vertices, faces, kinked, mode="isometric")
+    assert report.untangle_rounds == 0 and report.flip_free
+    assert metrics.boundary_self_intersections(uv, loops) == 0
 
 
 def test_crossing_guard_holds_the_vertices_at_fault():
