@@ -715,14 +715,8 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             iterations += its
         if _flip_free(local, faces, ref) and boundary_self_intersections(local, loops) == 0:
             if mode == "isometric":
-                moved = np.any(local != x, axis=1)
-                adjacency = topology.vertex_adjacency(faces, len(x)).astype(bool)
-                for _ in range(tolerances.LOCAL_RELAX_RINGS):
-                    moved |= adjacency @ moved
-                if moved.mean() <= 0.5:
-                    local, its = _relax_locally(vertices, faces, local, moved, loops,
-                                                max_iter=tolerances.LOCAL_UNTANGLE_MAX_ITER)
-                    iterations += its
+                local, its = _relax_moved(vertices, faces, x, local, loops)
+                iterations += its
             x = local
         else:
             x, more_rounds, its = _untangle(x, ref, precondition, max_iter=max_iter,
@@ -735,8 +729,12 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     elif boundary_self_intersections(x, loops):
         # A flip-free start can still overlap itself: a prolonged warm start
         # whose coarse map was simple.
-        x, its = _remove_kinks(vertices, faces, x, ref, loops, max_iter=max_iter)
+        straight, its = _remove_kinks(vertices, faces, x, ref, loops, max_iter=max_iter)
         iterations += its
+        if mode == "isometric" and straight is not x:
+            straight, its = _relax_moved(vertices, faces, x, straight, loops)
+            iterations += its
+        x = straight
     flip_free = _flip_free(x, faces, ref)
     if mode == "symmetric" and flip_free:
         x, _, its = _lbfgs(lambda z: symmetric_dirichlet_energy(z, ref), x, precondition,
@@ -805,6 +803,22 @@ def _submesh(faces, region):
     index = np.full(len(region), -1, dtype=np.int64)
     index[used] = np.arange(len(used))
     return used, index[faces[touching]], ~region[used]
+
+
+def _relax_moved(vertices, faces, before, after, loops):
+    """:func:`_relax_locally` on the vertices a local step moved, plus a few rings.
+
+    Returns ``(x, iterations)``; ``after`` as it is when the step moved more
+    than half the mesh (the global stage is then no dearer).
+    """
+    moved = np.any(after != before, axis=1)
+    adjacency = topology.vertex_adjacency(faces, len(after)).astype(bool)
+    for _ in range(tolerances.LOCAL_RELAX_RINGS):
+        moved |= adjacency @ moved
+    if not moved.any() or moved.mean() > 0.5:
+        return after, 0
+    return _relax_locally(vertices, faces, after, moved, loops,
+                          max_iter=tolerances.LOCAL_UNTANGLE_MAX_ITER)
 
 
 def _relax_locally(vertices, faces, x, region, loops, *, max_iter):
