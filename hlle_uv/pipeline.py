@@ -344,7 +344,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         repairs=list(mesh.repairs),
         refine={"mode": report.mode, "flip_free": report.flip_free,
                 "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
-                "coarse": coarse},
+                "conformal_polish": report.conformal_polish, "coarse": coarse},
         options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed)},
         seconds=dict(stages.seconds, total=round(time.perf_counter() - start, 4)),
     )

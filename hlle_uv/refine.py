@@ -289,6 +289,9 @@ class _Preconditioner:
         # Obtuse and needle triangles give negative or huge weights; clamp
         # so the matrix stays an M-matrix and well conditioned.
         self.cot = np.clip(cot, 1e-2, 1e2)
+        # Unclamped, the Laplacian is exactly the Dirichlet energy's Hessian
+        # (still positive semi-definite), which the ARAP polish needs.
+        self.exact_cot = cot
         # Entry k of a face's off-diagonal triple joins corners k+1 and k+2
         # (the edge opposite corner k); the keys are upper-triangle (row <
         # column), then the diagonal.
@@ -318,9 +321,13 @@ class _Preconditioner:
         self._solvers = [None, None]
         self._per_coordinate = False
 
-    def reweight(self, stiffness):
-        """Refactorize the Laplacian with per-triangle stiffness factors, (m,)."""
-        w = (0.5 * self.cot * stiffness[:, None]).T.ravel()  # edge-major, as the keys
+    def reweight(self, stiffness, *, exact=False):
+        """Refactorize the Laplacian with per-triangle stiffness factors, (m,).
+
+        ``exact`` uses the unclamped cotangent weights.
+        """
+        cot = self.exact_cot if exact else self.cot
+        w = (0.5 * cot * stiffness[:, None]).T.ravel()  # edge-major, as the keys
         degree = np.bincount(self._edge_lo, weights=w, minlength=self.n)
         degree += np.bincount(self._edge_hi, weights=w, minlength=self.n)
         self._factorize(0, -w, degree)
@@ -641,12 +648,16 @@ class RefineReport:
         L-BFGS iterations over both stages.
     flip_free : bool
         Whether the final map has no inverted or degenerate triangle.
+    conformal_polish : bool
+        Whether the nearly isometric map was replaced by its conformal
+        polish (see :func:`_conformal_polish`).
     """
 
     mode: str
     untangle_rounds: int
     iterations: int
     flip_free: bool
+    conformal_polish: bool = False
 
 
 def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_MAX_ITER,
@@ -736,6 +747,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             iterations += its
         x = straight
     flip_free = _flip_free(x, faces, ref)
+    polished = False
     if mode == "symmetric" and flip_free:
         x, _, its = _lbfgs(lambda z: symmetric_dirichlet_energy(z, ref), x, precondition,
                            max_iter=max_iter, safe_step=lambda z, d: max_safe_step(z, d, ref),
@@ -757,7 +769,68 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         iterations += its
         flip_free = _flip_free(x, faces, ref)
         log.debug("stretch stage: %d iterations, stretch_l2 %.4f", its, np.sqrt(energy))
-    return x, RefineReport(mode, rounds, iterations, flip_free)
+        if flip_free and loops and energy - 1.0 <= tolerances.CONFORMAL_POLISH_BELOW:
+            x, polished = _conformal_polish(x, ref, precondition, loops, energy)
+    return x, RefineReport(mode, rounds, iterations, flip_free, polished)
+
+
+def _conformal_polish(x, ref, precondition, loops, energy):
+    """The least-squares conformal map pinned at two far boundary vertices of ``x``.
+
+    For a map already within ``CONFORMAL_POLISH_BELOW`` of an isometry.
+    L-BFGS gets within 1e-5 of an isometry quickly but crawls after that;
+    on the developable maze the map kept area errors of 1.6e-4 (L-BFGS on
+    the ARAP energy, tried too, still 1e-5 after 100 iterations).  The
+    conformal energy is quadratic, and on a developable surface its
+    minimizer with two vertices held where the nearly isometric map has
+    them is that isometry, exact up to the pins' rounding: one sparse
+    solve.  The result is kept only if it is flip-free with lower stretch
+    and no more boundary crossings, so on a surface that is not developable
+    the refined map stays.
+
+    Returns
+    -------
+    x : (n, 2) float64
+    used : bool
+    """
+    n = len(x)
+    loop = max(loops, key=len)
+    # Two boundary vertices far apart: the farthest from the first, and back.
+    a = loop[int(np.argmax(np.linalg.norm(x[loop] - x[loop[0]], axis=1)))]
+    b = loop[int(np.argmax(np.linalg.norm(x[loop] - x[a], axis=1)))]
+    cot = precondition.exact_cot
+    faces = ref.faces
+    # Conformal energy = Dirichlet(u) + Dirichlet(v) - signed UV area; the
+    # area is a sum over boundary edges, ½(u_i v_j - u_j v_i) per edge i -> j.
+    i = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
+    j = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
+    wgt = 0.5 * cot.T.ravel()
+    lap = sp.coo_matrix((np.concatenate([-wgt, -wgt, wgt, wgt]),
+                         (np.concatenate([i, j, i, j]), np.concatenate([j, i, i, j]))),
+                        shape=(n, n)).tocsr()
+    edges = topology.boundary_edges(faces)
+    area = sp.coo_matrix((np.full(len(edges), 0.5), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    coupling = (area - area.T).tocsr()
+    # ½ Dirichlet = ½ uᵀLu + ½ vᵀLv and area = uᵀCv with C antisymmetric,
+    # so the energy is ½ [u; v]ᵀ [L, -C; -Cᵀ, L] [u; v], and -Cᵀ = C.
+    system = sp.bmat([[lap, -coupling], [coupling, lap]], format="csr")
+    fixed = np.array([a, b, a + n, b + n])
+    free = np.ones(2 * n, dtype=bool)
+    free[fixed] = False
+    values = np.concatenate([x[:, 0], x[:, 1]])
+    rhs = -(system[free][:, fixed] @ values[fixed])
+    try:
+        solver = qdldl.Solver(sp.triu(system[free][:, free]).tocsc(), upper=True)
+        values[free] = solver.solve(rhs)
+    except ValueError:
+        return x, False
+    y = values.reshape(2, n).T
+    polished, _ = stretch_energy(y, ref)
+    ok = (np.isfinite(polished) and polished < energy and _flip_free(y, faces, ref)
+          and boundary_self_intersections(y, loops) <= boundary_self_intersections(x, loops))
+    log.debug("conformal polish: stretch_l2 %.10f -> %.10f, %s", np.sqrt(energy),
+              np.sqrt(polished), "kept" if ok else "not kept")
+    return (y, True) if ok else (x, False)
 
 
 def _clamped(h, ref):

@@ -89,3 +89,8 @@ LOCAL_RELAX_RINGS = 2
 #: KINK_ROUNDS rounds of straightening per refinement.
 KINK_MAX_FRACTION = 0.5
 KINK_ROUNDS = 3
+
+#: A stretch stage that ends with stretch_l2² within this of 1 (a nearly
+#: developable surface) is polished by one conformal solve, see
+#: hlle_uv.refine._conformal_polish.
+CONFORMAL_POLISH_BELOW = 1e-4

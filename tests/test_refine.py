@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import hlle_uv
-from hlle_uv import io, metrics, refine, synthetic, topology
+from hlle_uv import io, metrics, refine, synthetic, tolerances, topology
 
 
 
@@ -186,7 +186,7 @@ def test_refine_none_keeps_the_hlle_map(strip):
     vertices, faces, _ = strip
     raw = hlle_uv.unwrap(vertices, faces, refine="none")
     assert raw.metrics["refine"] == {"mode": "none", "flip_free": True, "untangle_rounds": 0,
-                                     "iterations": 0, "coarse": None}
+                                     "iterations": 0, "conformal_polish": False, "coarse": None}
 
 
 SCANS = ["woody.obj", "maxplanck_2k.obj", "spothead.obj"]
@@ -276,3 +276,31 @@ def test_crossing_guard_holds_the_vertices_at_fault():
     x, f, its = refine._lbfgs(fun, x0, Identity(), max_iter=50,
                               guard=lambda z: np.zeros(0, dtype=int) if np.any(z[3] != x0[3]) else None)
     assert np.array_equal(x, x0)
+
+
+def test_conformal_polish_makes_a_developable_map_exact():
+    """Nearly isometric on a developable surface: one conformal solve finishes it."""
+    _, faces, truth = synthetic.bent_strip_with_holes(n=1500)
+    # A tilted plane: exactly developable (the bent strip is only up to its chords).
+    rot, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
+    vertices = np.c_[truth, np.zeros(len(truth))] @ rot.T
+    # The exact flattening with small smooth noise: within 1e-4 of an isometry.
+    start = truth + 2e-3 * np.sin(3 * truth[:, ::-1]) * truth.std()
+    loops = topology.boundary_loops(faces)
+    before = metrics.distortion_metrics(vertices, faces, start, boundary_loops=loops)
+    assert 1 + 1e-7 < before["stretch_l2"] ** 2 < 1 + tolerances.CONFORMAL_POLISH_BELOW
+    uv, report = refine.refine(vertices, faces, start)
+    after = metrics.distortion_metrics(vertices, faces, uv, boundary_loops=loops)
+    assert report.conformal_polish and report.flip_free
+    assert after["stretch_l2"] - 1 < 1e-12 and after["area"] < 1e-7 < before["area"]
+    assert after["boundary_intersections"] == 0
+
+
+def test_conformal_polish_is_not_kept_where_it_stretches_more():
+    vertices, faces, _ = synthetic.wave_sheet_with_holes(n=1500)
+    uv, report = refine.refine(vertices, faces, hlle_uv.unwrap(vertices, faces, refine="none").uv)
+    ref = refine.reference_shapes(vertices, faces)
+    energy, _ = refine.stretch_energy(uv, ref)
+    pre = refine._Preconditioner(vertices, faces, ref)
+    out, used = refine._conformal_polish(uv, ref, pre, topology.boundary_loops(faces), energy)
+    assert not used and out is uv
