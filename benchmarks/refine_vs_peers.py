@@ -7,6 +7,7 @@ table to docs/benchmarks.md (section "Refinement") and the raw numbers to
 benchmarks/results/refine.json.
 
     python benchmarks/refine_vs_peers.py [--repeat 3] [--only NAME ...] [--transforms]
+                                         [--results FILE.json] [--no-docs]
 
 ``--transforms`` also maps rigidly moved, 1e-3 / 1e3 scaled and vertex-
 shuffled copies and reports their flip/overlap counts.
@@ -78,6 +79,10 @@ def main():
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--only", nargs="*", default=None)
     parser.add_argument("--transforms", action="store_true")
+    parser.add_argument("--results", default="refine.json",
+                        help="file name under benchmarks/results/ for the raw numbers")
+    parser.add_argument("--no-docs", action="store_true",
+                        help="leave docs/benchmarks.md alone (a partial or extra run)")
     args = parser.parse_args()
     paths = sorted(p for p in MESHES.iterdir() if p.suffix in {".obj", ".off", ".ply"})
     if args.only:
@@ -122,8 +127,14 @@ def main():
                   f"{s['ours'] / s['slim']:.2f}", flush=True)
     out = HERE / "results"
     out.mkdir(exist_ok=True)
-    (out / "refine.json").write_text(json.dumps(rows, indent=2, default=float) + "\n")
-    write_markdown(rows, args)
+    (out / args.results).write_text(json.dumps(rows, indent=2, default=float) + "\n")
+    if not args.no_docs:
+        write_markdown(rows, args)
+
+
+def _small(value):
+    """Three decimals, or two significant digits below 0.001 (0.000 hides which is lower)."""
+    return f"{value:.3f}" if value >= 1e-3 else f"{value:.1e}"
 
 
 def write_markdown(rows, args):
@@ -148,7 +159,7 @@ def write_markdown(rows, args):
             f"| {r['mesh']} | {r['vertices']:,} | {s['ours']:.2f} | {s['slim']:.2f} | "
             f"{s['ours'] / s['slim']:.2f} | {r['ours']['stretch_l2']:.4f} | "
             f"{r['slim']['stretch_l2']:.4f} | {r['lscm']['stretch_l2']:.3f} | "
-            f"{r['ours']['area']:.3f} | {r['lscm']['area']:.3f} | {r['ours']['flipped']} | "
+            f"{_small(r['ours']['area'])} | {_small(r['lscm']['area'])} | {r['ours']['flipped']} | "
             f"{r['ours']['boundary_intersections']} | {r['ours']['overlap']:.2e} |")
     if any("transforms" in r for r in rows):
         lines += ["", "Transformed copies (flipped / degenerate / boundary crossings):", "",
