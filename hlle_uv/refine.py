@@ -290,7 +290,7 @@ class _Preconditioner:
         # so the matrix stays an M-matrix and well conditioned.
         self.cot = np.clip(cot, 1e-2, 1e2)
         # Unclamped, the Laplacian is exactly the Dirichlet energy's Hessian
-        # (still positive semi-definite), which the ARAP polish needs.
+        # (still positive semi-definite), which the conformal polish needs.
         self.exact_cot = cot
         # Entry k of a face's off-diagonal triple joins corners k+1 and k+2
         # (the edge opposite corner k); the keys are upper-triangle (row <
