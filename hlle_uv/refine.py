@@ -16,6 +16,11 @@ Both are minimized by L-BFGS whose initial inverse Hessian is a Laplacian
 solve (a Sobolev preconditioner), which makes the step count nearly
 independent of mesh size.  The boundary is free throughout: no vertex is
 pinned, no cut is made, and the map stays one chart with all its holes.
+
+Boundary crossings (a locally injective map that overlaps itself) are kept
+out by straightening boundary kinks after untangling and by a guard on the
+stretch stage's steps.  A map that ends within 1e-4 of an isometry gets a
+conformal polish, exact on a developable surface.  See docs/algorithm.md §5.
 """
 
 from __future__ import annotations
