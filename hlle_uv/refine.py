@@ -296,7 +296,7 @@ class _Preconditioner:
         self.cot = np.clip(cot, 1e-2, 1e2)
         # Unclamped, the Laplacian is exactly the Dirichlet energy's Hessian
         # (still positive semi-definite), which the conformal polish needs.
-        self.exact_cot = cot
+        self._exact_cot = cot
         # Entry k of a face's off-diagonal triple joins corners k+1 and k+2
         # (the edge opposite corner k); the keys are upper-triangle (row <
         # column), then the diagonal.
@@ -326,13 +326,17 @@ class _Preconditioner:
         self._solvers = [None, None]
         self._per_coordinate = False
 
-    def reweight(self, stiffness, *, exact=False):
-        """Refactorize the Laplacian with per-triangle stiffness factors, (m,).
+    def exact_laplacian(self):
+        """The unclamped cotangent Laplacian, (n, n) CSR: Dirichlet energy = ½ uᵀLu."""
+        w = 0.5 * self._exact_cot.T.ravel()  # edge-major, as the keys
+        lo, hi = self._edge_lo, self._edge_hi
+        return sp.coo_matrix((np.concatenate([-w, -w, w, w]),
+                              (np.concatenate([lo, hi, lo, hi]), np.concatenate([hi, lo, lo, hi]))),
+                             shape=(self.n, self.n)).tocsr()
 
-        ``exact`` uses the unclamped cotangent weights.
-        """
-        cot = self.exact_cot if exact else self.cot
-        w = (0.5 * cot * stiffness[:, None]).T.ravel()  # edge-major, as the keys
+    def reweight(self, stiffness):
+        """Refactorize the Laplacian with per-triangle stiffness factors, (m,)."""
+        w = (0.5 * self.cot * stiffness[:, None]).T.ravel()  # edge-major, as the keys
         degree = np.bincount(self._edge_lo, weights=w, minlength=self.n)
         degree += np.bincount(self._edge_hi, weights=w, minlength=self.n)
         self._factorize(0, -w, degree)
@@ -703,21 +707,6 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     iterations = 0
     rounds = 0
 
-    def no_new_crossings(allowed):
-        # A free boundary may run into itself: a locally injective map that
-        # overlaps globally.  Steps that add boundary crossings are vetoed,
-        # and the allowance ratchets down as crossings disappear, so a
-        # crossing once resolved never comes back.
-        state = {"allowed": allowed}
-
-        def guard(z):
-            pairs, edges = boundary_crossings(z, loops)
-            if len(pairs) > state["allowed"]:
-                return np.unique(edges[pairs.ravel()])
-            state["allowed"] = len(pairs)
-            return None
-
-        return guard
     if not _flip_free(x, faces, ref):
         # No crossing guard here: unfolding a fold moves boundary across
         # boundary on the way, so the guard would freeze it.  The local
@@ -768,7 +757,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
 
         x, energy, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
                            reweight=lambda z: precondition.reweight_blocks(_stretch_blocks(z, ref)),
-                           guard=no_new_crossings(boundary_self_intersections(x, loops)),
+                           guard=_crossing_guard(x, loops),
                            tick=tick, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE,
                            bound_gap=tolerances.STRETCH_ISOMETRY_GAP)
         iterations += its
@@ -803,16 +792,10 @@ def _conformal_polish(x, ref, precondition, loops, energy):
     # Two boundary vertices far apart: the farthest from the first, and back.
     a = loop[int(np.argmax(np.linalg.norm(x[loop] - x[loop[0]], axis=1)))]
     b = loop[int(np.argmax(np.linalg.norm(x[loop] - x[a], axis=1)))]
-    cot = precondition.exact_cot
     faces = ref.faces
     # Conformal energy = Dirichlet(u) + Dirichlet(v) - signed UV area; the
     # area is a sum over boundary edges, ½(u_i v_j - u_j v_i) per edge i -> j.
-    i = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    j = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
-    wgt = 0.5 * cot.T.ravel()
-    lap = sp.coo_matrix((np.concatenate([-wgt, -wgt, wgt, wgt]),
-                         (np.concatenate([i, j, i, j]), np.concatenate([j, i, i, j]))),
-                        shape=(n, n)).tocsr()
+    lap = precondition.exact_laplacian()
     edges = topology.boundary_edges(faces)
     area = sp.coo_matrix((np.full(len(edges), 0.5), (edges[:, 0], edges[:, 1])), shape=(n, n))
     coupling = (area - area.T).tocsr()
@@ -883,6 +866,41 @@ def _submesh(faces, region):
     return used, index[faces[touching]], ~region[used]
 
 
+def _crossing_guard(x, loops, *, used=None):
+    """A step guard for :func:`_lbfgs` against new boundary crossings.
+
+    A free boundary may run into itself: a locally injective map that
+    overlaps globally.  Steps that add crossings to those of ``x`` are
+    vetoed, naming the vertices of the offending edges, and the allowance
+    ratchets down as crossings disappear, so a crossing once resolved never
+    comes back.  With ``used``, the minimization moves only those vertices
+    of ``x`` (a sub-mesh); the guard puts them into ``x`` to count, and
+    names offending vertices by their sub-mesh index.
+    """
+    state = {"allowed": boundary_self_intersections(x, loops)}
+    if used is not None:
+        base = x.copy()
+        index = np.full(len(x), -1, dtype=np.int64)
+        index[used] = np.arange(len(used))
+
+    def guard(z):
+        if used is not None:
+            full = base.copy()
+            full[used] = z
+            z = full
+        pairs, edges = boundary_crossings(z, loops)
+        if len(pairs) <= state["allowed"]:
+            state["allowed"] = len(pairs)
+            return None
+        at_fault = np.unique(edges[pairs.ravel()])
+        if used is None:
+            return at_fault
+        at_fault = index[at_fault]
+        return at_fault[at_fault >= 0]
+
+    return guard
+
+
 def _relax_moved(vertices, faces, before, after, loops):
     """:func:`_relax_locally` on the vertices a local step moved, plus a few rings.
 
@@ -918,29 +936,16 @@ def _relax_locally(vertices, faces, x, region, loops, *, max_iter):
     sub_ref = reference_shapes(vertices[used], sub_faces)
     pre = _Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned)
     free = (~pinned).astype(float)[:, None]
-    base = x.copy()
-    state = {"allowed": boundary_self_intersections(x, loops)}
 
     def fun(z):
         energy, grad = stretch_energy(z, sub_ref)
         return energy, (None if grad is None else grad * free)
 
-    def guard(z):
-        full = base.copy()
-        full[used] = z
-        pairs, edges = boundary_crossings(full, loops)
-        if len(pairs) > state["allowed"]:
-            index = np.full(len(x), -1, dtype=np.int64)
-            index[used] = np.arange(len(used))
-            at_fault = index[np.unique(edges[pairs.ravel()])]
-            return at_fault[at_fault >= 0]
-        state["allowed"] = len(pairs)
-        return None
-
     sub_x, _, its = _lbfgs(fun, x[used], pre, max_iter=max_iter,
                            safe_step=lambda z, d: max_safe_step(z, d, sub_ref),
                            reweight=lambda z: pre.reweight_blocks(_stretch_blocks(z, sub_ref)),
-                           guard=guard, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE)
+                           guard=_crossing_guard(x, loops, used=used), lower_bound=1.0,
+                           tol=tolerances.STRETCH_WINDOW_DECREASE)
     out = x.copy()
     out[used] = sub_x
     log.debug("local stretch relaxation: %d free vertices, %d iterations", int((~pinned).sum()), its)
@@ -1021,15 +1026,19 @@ def _kinks(x, loops):
     pairs, edges = boundary_crossings(x, loops)
     if not len(pairs):
         return []
-    where = {}
+    # Loop and position of every boundary vertex (a boundary vertex is on
+    # one loop, once).
+    n = int(max(int(loop.max()) for loop in loops)) + 1
+    loop_of = np.full(n, -1, dtype=np.int64)
+    position = np.full(n, -1, dtype=np.int64)
     for k, loop in enumerate(loops):
-        for p, v in enumerate(loop.tolist()):
-            where[v] = (k, p)
+        loop_of[loop] = k
+        position[loop] = np.arange(len(loop))
+    starts = edges[pairs, 0]  # (c, 2): first vertex of each crossing edge
+    same = loop_of[starts[:, 0]] == loop_of[starts[:, 1]]
     marked = [np.zeros(len(loop), dtype=bool) for loop in loops]
-    for a, b in pairs.tolist():
-        (la, i), (lb, j) = where[int(edges[a, 0])], where[int(edges[b, 0])]
-        if la != lb:
-            continue
+    for (va, vb) in starts[same].tolist():
+        la, i, j = int(loop_of[va]), int(position[va]), int(position[vb])
         m = len(loops[la])
         i, j = min(i, j), max(i, j)
         # Edges i and j cross: vertices i+1..j go one way round, j+1..i+m the other.
@@ -1070,16 +1079,15 @@ def _remove_kinks(vertices, faces, x, ref, loops, *, max_iter):
             break
         y = x.copy()
         held = np.zeros(len(x), dtype=bool)
+        on_segment = np.zeros(len(x), dtype=bool)
         for run in runs:
             steps = np.linalg.norm(np.diff(vertices[run], axis=0), axis=1)
             t = np.cumsum(steps)[:-1] / max(float(steps.sum()), 1e-300)
             y[run[1:-1]] = y[run[0]] + t[:, None] * (y[run[-1]] - y[run[0]])
             held[run[1:-1]] = True
+            on_segment[run] = True
         # A triangle with all three corners on one segment is degenerate and
         # would stay so if they were all held: its held corners go free.
-        on_segment = np.zeros(len(x), dtype=bool)
-        for run in runs:
-            on_segment[run] = True
         flat = np.all(on_segment[faces], axis=1)
         held[faces[flat].ravel()] = False
         if not _flip_free(y, faces, ref):
