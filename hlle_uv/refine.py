@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 import qdldl
 
 from . import tolerances, topology
@@ -848,6 +849,51 @@ def _min_det(uv, ref):
     return float(_det(*_jacobian(uv, ref))[ref.area > 0].min())
 
 
+def _tutte_fill(x, faces, pinned):
+    """Free vertices at the uniform-weight average of their neighbours, the pinned ones held.
+
+    Tutte's embedding: with a convex rim it is injective; with the rims met
+    in practice it still undoes most of the deep interior folds a prolongation can leave (camelhead's
+    warm start had triangles inverted to 25 times their area; a region
+    holding them untangles in 120 iterations from this fill and not in 900
+    from the fold).  Free vertices on the mesh boundary are averaged too,
+    which pulls a boundary loop-de-loop straight; the caller keeps the fill
+    only when it lowers the foldover-free energy (:func:`_better_start`).
+
+    Parameters
+    ----------
+    x : (k, 2) float
+    faces : (f, 3) int
+    pinned : (k,) bool
+
+    Returns
+    -------
+    (k, 2) float64
+    """
+    n = len(x)
+    free = np.flatnonzero(~pinned)
+    fixed = np.flatnonzero(pinned)
+    if not len(free) or not len(fixed):
+        return x
+    adjacency = topology.vertex_adjacency(faces, n).astype(np.float64)
+    laplacian = (sp.diags(np.asarray(adjacency.sum(axis=1)).ravel()) - adjacency).tocsr()
+    rows = laplacian[free]
+    out = np.array(x, dtype=np.float64)
+    try:
+        out[free] = sp.linalg.splu(rows[:, free].tocsc()).solve(-(rows[:, fixed] @ out[fixed]))
+    except RuntimeError:  # a free part without a pinned vertex: singular
+        return x
+    return out
+
+
+def _better_start(current, candidate, ref):
+    """The start with the lower foldover-free energy at the first ε of :func:`_untangle`."""
+    eps = 0.2 * tolerances.UNTANGLE_AREA_WEIGHT
+    if untangle_energy(candidate, ref, eps)[0] < untangle_energy(current, ref, eps)[0]:
+        return candidate
+    return current
+
+
 def _submesh(faces, region):
     """The faces touching a vertex region, reindexed.
 
@@ -988,10 +1034,11 @@ def _untangle_locally(vertices, faces, x, ref, *, max_iter, held=None):
         if held is not None:
             pinned |= held[used]
         sub_ref = reference_shapes(vertices[used], sub_faces)
+        start = _better_start(x[used], _tutte_fill(x[used], sub_faces, pinned), sub_ref)
         pre = _Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned)
         # A region too small for its folds cannot become positive with its
         # rim held: bounded rounds give up on it quickly, for a wider one.
-        sub_x, r, its = _untangle(x[used], sub_ref, pre, pinned=pinned,
+        sub_x, r, its = _untangle(start, sub_ref, pre, pinned=pinned,
                                   max_iter=min(max_iter, tolerances.LOCAL_UNTANGLE_MAX_ITER),
                                   max_rounds=tolerances.LOCAL_UNTANGLE_MAX_ROUNDS)
         rounds += r

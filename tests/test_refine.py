@@ -243,8 +243,11 @@ def test_kinks_are_found_and_straightened(monkeypatch):
     assert report.flip_free and m["boundary_intersections"] == 0 and m["flipped"] == 0
     assert m["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
     # Untangling alone leaves the kink: the straightening is what removes it.
+    # (The Tutte fill of a local untangle averages the two boundary vertices
+    # back as well, so it is off here.)
     with monkeypatch.context() as patch:
         patch.setattr(refine.tolerances, "KINK_ROUNDS", 0)
+        patch.setattr(refine, "_tutte_fill", lambda x, faces, pinned: x)
         kinked, report = refine.refine(vertices, faces, x, mode="untangle")
     assert report.flip_free and metrics.boundary_self_intersections(kinked, loops) == 1
     # A start that is flip-free but kinked (a prolonged warm start can be)
@@ -252,6 +255,41 @@ def test_kinks_are_found_and_straightened(monkeypatch):
     uv, report = refine.refine(vertices, faces, kinked, mode="isometric")
     assert report.untangle_rounds == 0 and report.flip_free
     assert metrics.boundary_self_intersections(uv, loops) == 0
+
+
+def _interior_fold():
+    """A strip's exact flattening with an interior patch mirrored and doubled in size."""
+    vertices, faces, truth = synthetic.strip(n=600)
+    centre = truth.mean(axis=0)
+    distance = np.linalg.norm(truth - centre, axis=1)
+    patch = distance < np.sort(distance)[25]
+    x = truth.copy()
+    x[patch] = centre + 2.0 * (truth[patch] - centre) * [1.0, -1.0]
+    return vertices, faces, truth, x, patch
+
+
+def test_tutte_fill_undoes_an_interior_fold():
+    vertices, faces, truth, x, patch = _interior_fold()
+    ref = refine.reference_shapes(vertices, faces)
+    assert np.count_nonzero(refine._det(*refine._jacobian(x, ref)) <= 0) > 10
+    adjacency = topology.vertex_adjacency(faces, len(x)).astype(bool)
+    region = patch | (adjacency @ patch)
+    used, sub_faces, pinned = refine._submesh(faces, region)
+    sub_ref = refine.reference_shapes(vertices[used], sub_faces)
+    filled = refine._tutte_fill(x[used], sub_faces, pinned)
+    # The rim (held) is where it was; the fill keeps it and lies inside it.
+    np.testing.assert_array_equal(filled[pinned], x[used][pinned])
+    # The rim is a convex-ish ring of the exact flattening: Tutte's theorem
+    # makes the fill an embedding.
+    assert np.all(refine._det(*refine._jacobian(filled, sub_ref)) > 0)
+    # The lower-energy start is chosen, in either argument order.
+    assert refine._better_start(x[used], filled, sub_ref) is filled
+    assert refine._better_start(filled, x[used], sub_ref) is filled
+    # And the whole refinement comes out flip-free and isometric.
+    uv, report = refine.refine(vertices, faces, x, mode="isometric")
+    m = metrics.distortion_metrics(vertices, faces, uv)
+    assert report.flip_free and m["flipped"] == 0
+    assert m["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
 
 
 def test_crossing_guard_holds_the_vertices_at_fault():
