@@ -4,6 +4,8 @@
 2. sample    a well-spread vertex subset with geodesic neighbourhoods
 3. hlle      Hessian energy of the sample and its null space
 4. extend    the sample's UVs carried to every vertex by the full Hessian
+             (its energy and factorization are built during stage 3, on a
+             second thread; the stage's time is what is left after HLLE)
 5. normalize metric-correct linear map and orientation
 6. coarse    (folded starts) refine the sample's coarse triangulation, its
              holes sealed, and prolong it: a warm start for the next stage
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -141,6 +144,14 @@ def _flatten_sample(mesh, sample, normals, boundary, seed):
                                min_size=tolerances.MIN_CUBIC_NEIGHBOURHOOD)
     coords, evals = hessian.flat_coordinates(h, seed=seed)
     return coords, evals, h
+
+
+def _extension(mesh, sample, normals, boundary):
+    """The full-resolution Hessian extension from the sample (factorized)."""
+    adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
+    h_full, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary,
+                            fill=tolerances.LOW_VALENCE_FILL)
+    return interpolate.hessian_extender(h_full, sample.vertices)
 
 
 def _metric_layout(mesh, coords):
@@ -284,18 +295,23 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     boundary[topology.boundary_edges(mesh.faces)[:, 0]] = True
     sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
                         n_samples=n_samples)
-    coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
-    loops = topology.boundary_loops(mesh.faces)
     extender = None
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        # The extension's energy and factorization depend on the sample
+        # only, not on its flat coordinates: they are built on a second
+        # core while HLLE runs (both release the GIL in their heavy parts,
+        # and each is deterministic on its own).
+        setup = None
+        if sample.n_samples < mesh.n_vertices:
+            setup = pool.submit(_extension, mesh, sample, normals, boundary)
+        coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
+        if setup is not None:
+            def extend():
+                prolong = setup.result()
+                return prolong, prolong(coords)
+            extender, coords = stages.run("extend", extend)
+    loops = topology.boundary_loops(mesh.faces)
     coarse_sample = sample
-    if sample.n_samples < mesh.n_vertices:
-        def extend():
-            adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
-            h_full, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary,
-                                    fill=tolerances.LOW_VALENCE_FILL)
-            prolong = interpolate.hessian_extender(h_full, sample.vertices)
-            return prolong, prolong(coords)
-        extender, coords = stages.run("extend", extend)
     uv = stages.run("normalize", _metric_layout, mesh, coords)
     if (refine != "none" and extender is None and mesh.n_vertices >= WARM_START_MIN_VERTICES
             and np.any(normalize.signed_areas(uv, mesh.faces) <= 0)):

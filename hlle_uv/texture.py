@@ -141,9 +141,17 @@ def checker_texture(*, squares: int = 8, size: int = 1024) -> Texture:
     dark = (cell_v[:, None] + cell_u[None, :]) % 2 == 0
     light_rgb = np.array([225.0, 225.0, 220.0])
     dark_rgb = np.array([40.0, 62.0, 120.0])
-    rgb = np.where(dark[..., None], dark_rgb, light_rgb)
-    rgb[..., 0] += 30.0 * (u[None, :] - 0.5)
-    rgb[..., 1] += 30.0 * (v[:, None] - 0.5)
-    pixels = np.clip(np.rint(rgb), 0, 255).astype(np.uint8)
+    # Red varies along u only and green along v only: each channel is one of
+    # two precomputed rows (or columns), picked by the square's colour,
+    # which costs a few milliseconds instead of float images of 24 MB.
+    def channel(shade):
+        return np.clip(np.rint(shade), 0, 255).astype(np.uint8)
+
+    pixels = np.empty((size, size, 3), dtype=np.uint8)
+    pixels[..., 0] = np.where(dark, channel(dark_rgb[0] + 30.0 * (u - 0.5))[None, :],
+                              channel(light_rgb[0] + 30.0 * (u - 0.5))[None, :])
+    pixels[..., 1] = np.where(dark, channel(dark_rgb[1] + 30.0 * (v - 0.5))[:, None],
+                              channel(light_rgb[1] + 30.0 * (v - 0.5))[:, None])
+    pixels[..., 2] = np.where(dark, channel(dark_rgb[2]), channel(light_rgb[2]))
     data = _png(Image.fromarray(pixels, mode="RGB"))
     return Texture(data=data, mime="image/png", suffix=".png", width=size, height=size)
