@@ -374,21 +374,25 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     n = len(points)
     sizes = hoods.sizes
     rows, cols, vals = [], [], []
+    n_rows = 0
     for size in np.unique(sizes):
         centres = np.flatnonzero(sizes == size)
         idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
         deg = degree if size >= 11 else 2
         est = local_hessian_estimators(points, centres, idx, normals=normals, degree=deg,
                                        unbend=unbend)
-        block = np.einsum("gri,grj->gij", est, est)
-        rows.append(np.repeat(idx, size, axis=1).ravel())
-        cols.append(np.tile(idx, (1, size)).ravel())
-        vals.append(block.ravel())
-    h = sp.coo_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-        shape=(n, n),
-    ).tocsr()
-    h.sum_duplicates()
+        # One sparse row per Hessian component of each neighbourhood.
+        g = len(centres)
+        rows.append(n_rows + np.repeat(np.arange(3 * g), size))
+        cols.append(np.repeat(idx, 3, axis=0).ravel())
+        vals.append(est.reshape(3 * g, size).ravel())
+        n_rows += 3 * g
+    # H = AᵀA for the stacked estimators A: a sparse product sums the
+    # overlapping blocks in half the time of deduplicating k² triplets per
+    # neighbourhood.
+    a = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(n_rows, n))
+    h = a.T.tocsr() @ a
     # Symmetrize exactly so the eigensolver sees a symmetric matrix.
     return ((h + h.T) * 0.5).tocsr()
 

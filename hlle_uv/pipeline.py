@@ -37,7 +37,11 @@ log = logging.getLogger("hlle_uv")
 
 #: Meshes up to this many vertices are flattened at full resolution by
 #: default; larger ones through a sample of DEFAULT_SAMPLES vertices.
-FULL_RESOLUTION_LIMIT = 12_000
+#: Above it, a sample is the cheaper way to the same map: when the full
+#: resolution HLLE map folds, it is replaced by a sampled warm start anyway
+#: (camelhead, 11k vertices: 1.7 s at full resolution, 1.4 s sampled), and
+#: on a developable surface the extension is as exact as HLLE itself.
+FULL_RESOLUTION_LIMIT = 6_000
 DEFAULT_SAMPLES = 4_000
 #: A folded full-resolution map of at least this many vertices is
 #: refined from a coarse warm start of DEFAULT_SAMPLES vertices.

@@ -189,7 +189,7 @@ def test_sealed_holes_leave_only_the_outer_loop():
 
 def test_full_resolution_folded_scan_gets_a_warm_start(shared_meshes):
     mesh = io.load_mesh(shared_meshes / "open" / "lion_relief.off")
-    result = hlle_uv.unwrap(mesh.vertices, mesh.faces)
+    result = hlle_uv.unwrap(mesh.vertices, mesh.faces, samples="all")
     m = result.metrics
     assert m["n_samples"] == m["n_vertices"]
     coarse = m["refine"]["coarse"]
