@@ -9,6 +9,9 @@ benchmarks/results/refine.json.
     python benchmarks/refine_vs_peers.py [--repeat 3] [--only NAME ...] [--transforms]
                                          [--results FILE.json] [--no-docs]
 
+Before the first mesh, every contender runs once, untimed, on a small
+synthetic mesh (see ``warm_up``).
+
 ``--transforms`` also maps rigidly moved, 1e-3 / 1e3 scaled and vertex-
 shuffled copies and reports their flip/overlap counts.
 """
@@ -53,6 +56,23 @@ def ours(path, out_dir):
     return result, time.perf_counter() - start
 
 
+def warm_up(out_dir):
+    """One untimed run of every contender on a small synthetic mesh.
+
+    Imports are outside the timings already; this also keeps first-call
+    costs (lazily loaded modules, first factorizations) out of the first
+    mesh's time, which otherwise depends on the alphabetical order.
+    """
+    from hlle_uv import synthetic
+
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=2000)
+    result = unwrap(vertices, faces)
+    io.write_textured(out_dir / "warm_up.glb", result.mesh.vertices, result.mesh.faces,
+                      result.uv, texture.checker_texture())
+    uv, _ = peers.lscm(result.mesh.vertices, result.mesh.faces)
+    peers.slim(result.mesh.vertices, result.mesh.faces, uv)
+
+
 def peer_metrics(vertices, faces, uv):
     m = metrics.distortion_metrics(vertices, faces, uv,
                                    boundary_loops=topology.boundary_loops(faces))
@@ -89,6 +109,7 @@ def main():
         paths = [p for p in paths if p.stem in args.only or p.name in args.only]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        warm_up(Path(tmp))
         for path in paths:
             ours_t, lscm_t, slim_t = [], [], []
             for _ in range(args.repeat):

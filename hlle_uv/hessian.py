@@ -156,8 +156,13 @@ def fit_conditioning(points, hoods, rows, *, normals=None):
         centres = rows[sel]
         idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
         y = _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
-        sv = np.linalg.svd(y, compute_uv=False)
-        out[sel] = sv[:, -1] / sv[:, 0]
+        # Singular values of Y from the eigenvalues of the 6×6 YᵀY: a third
+        # cheaper than stacked SVDs of the k×6 matrices, and the ratios of
+        # interest (down to MIN_FIT_CONDITIONING) are far above the round-off
+        # that squaring brings in.
+        gram = np.einsum("gki,gkj->gij", y, y)
+        ev = np.linalg.eigvalsh(gram)
+        out[sel] = np.sqrt(np.maximum(ev[:, 0], 0.0) / np.maximum(ev[:, -1], 1e-300))
     return out
 
 
