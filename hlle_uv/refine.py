@@ -575,6 +575,40 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
 
     if near_bound(f):
         return x, f, 0
+    def line_search(x, f, g, d, slope, step):
+        """Backtracking from ``step`` (None: 1% of the layout's extent)."""
+        if step is None:
+            step = min(1.0, 1.0 / max(np.abs(d).max(), 1e-300) * 1e-2 * _extent(x))
+        if safe_step is not None:
+            step = min(step, 0.8 * safe_step(x, d))
+        holds = 0
+        for _ in range(40):
+            x_new = x + step * d
+            f_new, g_new = fun(x_new)
+            if np.isfinite(f_new) and f_new <= f + 1e-4 * step * slope:
+                offending = None if guard is None else guard(x_new)
+                if offending is None:
+                    return True, x_new, f_new, g_new
+                if len(offending) and holds < tolerances.GUARD_HOLDS:
+                    # Two stretches of boundary pressed together: shrinking
+                    # the step only moves the contact closer, so the
+                    # vertices of the offending edges sit this step out
+                    # (unless what is left of the step is not downhill).
+                    held = d.copy()
+                    held[offending] = 0.0
+                    if not _dot(g, held) < 0:
+                        # What the preconditioned step does elsewhere may be
+                        # uphill on its own: steepest descent is not.
+                        held = -g * (np.abs(d).max() / max(np.abs(g).max(), 1e-300))
+                        held[offending] = 0.0
+                    held_slope = _dot(g, held)
+                    if held_slope < 0:
+                        holds += 1
+                        d, slope = held, held_slope
+                        continue
+            step *= 0.5
+        return False, None, None, None
+
     # One preconditioner solve per iteration: h = P⁻¹g is kept for the
     # current iterate and P⁻¹y = h_new - h for every stored pair, so the
     # two-loop recursion gets P⁻¹q by linearity instead of a second solve.
@@ -613,32 +647,15 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
             history = []
             d = -h
             slope = _dot(g, d)
-        step = 1.0 if history else min(1.0, 1.0 / max(np.abs(d).max(), 1e-300) * 1e-2 * _extent(x))
-        if safe_step is not None:
-            step = min(step, 0.8 * safe_step(x, d))
-        accepted = False
-        holds = 0
-        for _ in range(40):
-            x_new = x + step * d
-            f_new, g_new = fun(x_new)
-            if np.isfinite(f_new) and f_new <= f + 1e-4 * step * slope:
-                offending = None if guard is None else guard(x_new)
-                if offending is None:
-                    accepted = True
-                    break
-                if len(offending) and holds < tolerances.GUARD_HOLDS:
-                    # Two stretches of boundary pressed together: shrinking
-                    # the step only moves the contact closer, so the
-                    # vertices of the offending edges sit this step out.
-                    holds += 1
-                    d = d.copy()
-                    d[offending] = 0.0
-                    slope = _dot(g, d)
-                    if not slope < 0:
-                        break
-                    continue
-            step *= 0.5
+        accepted, x_new, f_new, g_new = line_search(x, f, g, d, slope, 1.0 if history else None)
+        if not accepted and history:
+            # The quasi-Newton direction found no acceptable step (most often
+            # the crossing guard vetoing it): once more along -P⁻¹g.
+            history = []
+            d = -h
+            accepted, x_new, f_new, g_new = line_search(x, f, g, d, _dot(g, d), None)
         if not accepted:
+            log.debug("refinement line search failed at iteration %d", it)
             break
         h_new = precondition.solve(g_new)
         s_vec, y_vec = x_new - x, g_new - g
@@ -1176,9 +1193,62 @@ def _remove_kinks(vertices, faces, x, ref, loops, *, max_iter):
         after = boundary_self_intersections(y, loops)
         log.debug("kink removal: %d kinks, %d -> %d boundary crossings", len(runs), crossings, after)
         if not (_flip_free(y, faces, ref) and after < crossings):
-            break
+            # A hole twisted into a figure eight has no detour to straighten:
+            # sealed with a fan, it must untwist for the fan to be positive.
+            holes = _twisted_holes(vertices, x, loops)
+            if not holes:
+                break
+            y, its = _untangle_sealed(vertices, faces, x, loops, holes, max_iter=max_iter)
+            iterations += its
+            after = boundary_self_intersections(y, loops)
+            log.debug("sealed untangle: %d holes, %d -> %d boundary crossings", len(holes),
+                      crossings, after)
+            if not (_flip_free(y, faces, ref) and after < crossings):
+                break
         x, crossings = y, after
     return x, iterations
+
+
+def _twisted_holes(vertices, x, loops):
+    """Loops that cross themselves in UV, the longest loop in 3D (the outer one) excepted."""
+    if len(loops) < 2:
+        return []
+    pairs, edges = boundary_crossings(x, loops)
+    if not len(pairs):
+        return []
+    loop_of_edge = np.concatenate([np.full(len(loop), k) for k, loop in enumerate(loops)])
+    if len(loop_of_edge) != len(edges):  # two-vertex loops: no twist to undo
+        return []
+    a, b = loop_of_edge[pairs[:, 0]], loop_of_edge[pairs[:, 1]]
+    lengths = [np.linalg.norm(vertices[lp] - vertices[np.roll(lp, -1)], axis=1).sum() for lp in loops]
+    outer = int(np.argmax(lengths))
+    return sorted({int(k) for k in a[a == b]} - {outer})
+
+
+def _untangle_sealed(vertices, faces, x, loops, holes, *, max_iter):
+    """Untangle locally with the given holes sealed by fans (see topology.seal_holes).
+
+    Each fan's centre starts at its loop's UV centroid; a twisted loop then
+    leaves fan triangles inverted, and untangling them untwists the loop.
+
+    Returns
+    -------
+    x : (n, 2) float64
+    iterations : int
+    """
+    n = len(vertices)
+    fans, centres, starts = [], [], []
+    for j, k in enumerate(holes):
+        loop = loops[k]
+        fans.append(np.stack([np.roll(loop, -1), loop, np.full(len(loop), n + j)], axis=1))
+        centres.append(vertices[loop].mean(axis=0))
+        starts.append(x[loop].mean(axis=0))
+    sealed_vertices = np.vstack([vertices, centres])
+    sealed_faces = np.vstack([faces] + fans)
+    sealed_ref = reference_shapes(sealed_vertices, sealed_faces)
+    y, _, its = _untangle_locally(sealed_vertices, sealed_faces, np.vstack([x, starts]), sealed_ref,
+                                  max_iter=max_iter)
+    return y[:n], its
 
 
 def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinned=None,

@@ -292,6 +292,52 @@ def test_tutte_fill_undoes_an_interior_fold():
     assert m["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
 
 
+def _twisted_hole(seed=0):
+    """A flat strip with holes, half of one hole's loop turned 180° about its centre."""
+    vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500, seed=seed)
+    loops = topology.boundary_loops(faces)
+    lengths = [np.linalg.norm(vertices[lp] - vertices[np.roll(lp, -1)], axis=1).sum()
+               for lp in loops]
+    outer = int(np.argmax(lengths))
+    hole = next(k for k in range(len(loops)) if k != outer)
+    x = truth.copy()
+    half = loops[hole][: len(loops[hole]) // 2]
+    centre = x[loops[hole]].mean(axis=0)
+    x[half] = centre - (x[half] - centre)
+    return vertices, faces, truth, x, loops, hole, outer
+
+
+def test_twisted_holes_are_found_but_not_the_outer_loop():
+    vertices, faces, truth, x, loops, hole, outer = _twisted_hole()
+    assert refine._twisted_holes(vertices, truth, loops) == []
+    assert refine._twisted_holes(vertices, x, loops) == [hole]
+    # The outer loop crossing itself is not a hole to seal.
+    y = truth.copy()
+    half = loops[outer][: len(loops[outer]) // 2]
+    centre = y[loops[outer]].mean(axis=0)
+    y[half] = centre - (y[half] - centre)
+    assert metrics.boundary_self_intersections(y, loops) > 0
+    assert outer not in refine._twisted_holes(vertices, y, loops)
+
+
+def test_sealed_untangle_untwists_a_hole():
+    vertices, faces, truth, x, loops, hole, outer = _twisted_hole()
+    ref = refine.reference_shapes(vertices, faces)
+    assert metrics.boundary_self_intersections(x, loops) > 0
+    y, iterations = refine._untangle_sealed(vertices, faces, x, loops, [hole], max_iter=1000)
+    assert y.shape == x.shape and iterations > 0
+    assert refine._flip_free(y, faces, ref)
+    assert metrics.boundary_self_intersections(y, loops) == 0
+
+
+def test_bunny_comes_out_injective(shared_meshes):
+    """Nearly closed, five small holes: the hardest single-chart case here."""
+    mesh = io.load_mesh(shared_meshes / "open" / "bunny_5holes.obj")
+    m = hlle_uv.unwrap(mesh.vertices, mesh.faces).metrics
+    assert m["flipped"] == 0 and m["degenerate"] == 0 and m["boundary_intersections"] == 0
+    assert m["refine"]["flip_free"]
+
+
 def test_crossing_guard_holds_the_vertices_at_fault():
     """A step that would push boundary through boundary is taken without them."""
     x0 = np.array([[0.0, 0.5], [0.5, 0.5], [1.0, 0.5], [3.0, 0.5]])
