@@ -605,8 +605,19 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
                     if held_slope < 0:
                         holds += 1
                         d, slope = held, held_slope
+                        # The shortened direction has a flip-free bound of its own.
+                        if safe_step is not None:
+                            step = min(step, 0.8 * safe_step(x, d))
                         continue
-            step *= 0.5
+            if np.isfinite(f_new) and f_new > f:
+                # Backtrack to the minimizer of the quadratic through f, the
+                # slope and f_new (kept within a tenth and a half of the
+                # step): fewer trials than halving where the barrier bends
+                # the energy up sharply.
+                fit = -slope * step * step / (2.0 * (f_new - f - slope * step))
+                step = min(max(fit, 0.1 * step), 0.5 * step)
+            else:
+                step *= 0.5
         return False, None, None, None
 
     # One preconditioner solve per iteration: h = P⁻¹g is kept for the
