@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import qdldl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -434,17 +435,23 @@ def flat_coordinates(h, *, seed=0):
             evals, evecs = np.linalg.eigh(h.toarray())
             evals, evecs = evals[:3], evecs[:, :3]
         else:
-            # eigsh's own shift-invert factorization orders columns by
-            # COLAMD; H - σI is symmetric, and a symmetric minimum-degree
-            # ordering factorizes it 3.6 times faster (4,000 samples of
-            # face_17k: 0.27 s against 0.074 s) with 30% less fill.
-            lu = spla.splu(sp.csc_matrix(h - shift * sp.identity(n, format="csc")),
-                           permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True})
-            inverse = spla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
+            # eigsh's own shift-invert factorization is an LU with COLAMD
+            # ordering; H - σI is symmetric positive definite (σ < 0), and an
+            # LDLᵀ factorization with approximate minimum degree (QDLDL)
+            # takes a fraction of that (4,000 samples of beetle_20k: 0.055 s,
+            # against 0.079 s for SuperLU with a symmetric ordering and
+            # about 0.27 s for eigsh's own).
+            shifted = sp.triu(h - shift * sp.identity(n, format="csc"), format="csc")
+            ldl = qdldl.Solver(shifted, upper=True)
+
+            def solve(b):
+                return ldl.solve(np.ascontiguousarray(b, dtype=np.float64).ravel())
+
+            inverse = spla.LinearOperator((n, n), matvec=solve, dtype=np.float64)
             evals, evecs = spla.eigsh(
                 h, k=3, sigma=shift, which="LM", v0=v0, tol=tolerances.EIGEN_TOL, OPinv=inverse,
             )
-    except (RuntimeError, spla.ArpackError, spla.ArpackNoConvergence) as exc:
+    except (RuntimeError, ValueError, spla.ArpackError, spla.ArpackNoConvergence) as exc:
         raise SolverError(f"HLLE eigensolve failed: {exc}") from exc
     order = np.argsort(evals)
     evals, evecs = evals[order], evecs[:, order]
