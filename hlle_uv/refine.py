@@ -419,93 +419,104 @@ class _Preconditioner:
 
 
 _HALF_ROOT = np.sqrt(0.5)
-#: Orthonormal basis of 2×2 matrices as vectors ``(j00, j01, j10, j11)``:
-#: two similarities (eigenvalue +1 of the Hessian of ``det J``), then two
-#: reflections times a scale (eigenvalue -1).
-_SIMILARITY_BASIS = np.array([[_HALF_ROOT, 0.0, 0.0, _HALF_ROOT], [0.0, _HALF_ROOT, -_HALF_ROOT, 0.0],
-                              [_HALF_ROOT, 0.0, 0.0, -_HALF_ROOT], [0.0, _HALF_ROOT, _HALF_ROOT, 0.0]])
 
 
-def _isotropic_hessian_eigensystem(jac, f_a, f_d, f_ad, f_dd):
-    """Eigenpairs of the Hessian in ``J`` of ``f(a = ‖J‖², d = det J)``.
+def _projected_coordinate_blocks(jac, f_a, f_d, f_ad, f_dd, w):
+    """u-u and v-v parts of the Hessian in ``J`` of ``f(a = ‖J‖², d = det J)``, clipped.
 
     Closed form, no per-triangle ``eigh``: split ``J = C + A`` into its
     similarity part ``C`` and its reflection part ``A``.  ``∇a = 2(C + A)``
     and ``∇d = C - A``, so the rank-two terms of the Hessian live in the
     plane of ``C`` and ``A``, where they form a 2×2 matrix; on the two
-    directions orthogonal to it the Hessian is ``2 f_a ± f_d``.
+    directions orthogonal to it the Hessian is ``2 f_a ± f_d``.  Negative
+    eigenvalues are clipped to zero.  Each eigenvector's u part (``j00,
+    j01``) and v part (``j10, j11``) is a multiple of a unit vector at the
+    angle of ``C`` or ``A`` (or at right angles to it), so the two 2×2
+    blocks are formed elementwise, without (m, 4, 4) arrays: a refresh of
+    the preconditioner is its most frequent caller.
 
     Parameters
     ----------
-    jac : (m, 4) float
+    jac : tuple of four (m,) arrays
         ``(j00, j01, j10, j11)`` per triangle.
     f_a, f_d, f_ad, f_dd : (m,) float
-        Derivatives of ``f`` (``f_aa`` is zero for the stretch energy).
+        Derivatives of ``f`` (``f_aa`` is zero for the energies here).
+    w : (m,) float
+        Triangle weights, applied to the clipped eigenvalues.
 
     Returns
     -------
-    eigenvalues : (m, 4) float64
-    eigenvectors : (m, 4, 4) float64
-        ``eigenvectors[:, :, k]`` belongs to ``eigenvalues[:, k]``.
+    uu, vv : tuple of three (m,) arrays
+        ``(h00, h01, h11)`` of each symmetric 2×2 block.
     """
-    coord = jac @ _SIMILARITY_BASIS.T
-    basis = _SIMILARITY_BASIS
+    j00, j01, j10, j11 = jac
+    # Coordinates in the orthonormal basis of 2×2 matrices, as vectors
+    # (j00, j01, j10, j11): two similarities (1, 0, 0, 1)/√2, (0, 1, -1, 0)/√2
+    # (eigenvalue +1 of the Hessian of det J), two reflections (1, 0, 0, -1)/√2,
+    # (0, 1, 1, 0)/√2 (eigenvalue -1).
+    s0, s1 = _HALF_ROOT * (j00 + j11), _HALF_ROOT * (j01 - j10)
+    r0, r1 = _HALF_ROOT * (j00 - j11), _HALF_ROOT * (j01 + j10)
 
-    def unit_pair(x, y, first, second):
+    def unit(x, y):
         norm = np.hypot(x, y)
         safe = np.where(norm > 0, norm, 1.0)
-        cos = np.where(norm > 0, x / safe, 1.0)
-        sin = np.where(norm > 0, y / safe, 0.0)
-        along = cos[:, None] * first + sin[:, None] * second
-        across = -sin[:, None] * first + cos[:, None] * second
-        return norm, along, across
+        return norm, np.where(norm > 0, x / safe, 1.0), np.where(norm > 0, y / safe, 0.0)
 
-    c, c_hat, c_perp = unit_pair(coord[:, 0], coord[:, 1], basis[0], basis[1])
-    r, a_hat, a_perp = unit_pair(coord[:, 2], coord[:, 3], basis[2], basis[3])
+    c, cos_c, sin_c = unit(s0, s1)
+    r, cos_a, sin_a = unit(r0, r1)
     m11 = 2 * f_a + f_d + (4 * f_ad + f_dd) * c * c
     m22 = 2 * f_a - f_d + (f_dd - 4 * f_ad) * r * r
     m12 = -f_dd * c * r
     mean, half_gap = 0.5 * (m11 + m22), 0.5 * (m11 - m22)
     radius = np.hypot(half_gap, m12)
     angle = 0.5 * np.arctan2(m12, half_gap)
-    cos, sin = np.cos(angle)[:, None], np.sin(angle)[:, None]
-    eigenvalues = np.stack([mean + radius, mean - radius, 2 * f_a + f_d, 2 * f_a - f_d], axis=1)
-    eigenvectors = np.stack([cos * c_hat + sin * a_hat, cos * a_hat - sin * c_hat, c_perp, a_perp],
-                            axis=2)
-    return eigenvalues, eigenvectors
+    cos_t, sin_t = np.cos(angle), np.sin(angle)
+    # Clipped, weighted, and halved: every u or v part has length 1/√2.
+    lam = [0.5 * w * np.maximum(v, 0.0)
+           for v in (mean + radius, mean - radius, 2 * f_a + f_d, 2 * f_a - f_d)]
+
+    def block(parts):
+        h00 = sum(k * x * x for k, (x, _) in zip(lam, parts))
+        h01 = sum(k * x * y for k, (x, y) in zip(lam, parts))
+        h11 = sum(k * y * y for k, (_, y) in zip(lam, parts))
+        return h00, h01, h11
+
+    # u parts: e(C) and e(A) for the similarity and reflection directions,
+    # their right-angle turns for the perpendicular ones.
+    uu = block([(cos_t * cos_c + sin_t * cos_a, cos_t * sin_c + sin_t * sin_a),
+                (cos_t * cos_a - sin_t * cos_c, cos_t * sin_a - sin_t * sin_c),
+                (-sin_c, cos_c), (-sin_a, cos_a)])
+    # v parts: e(C) turned left for the similarity direction, e(A) turned
+    # right for the reflection one.
+    vv = block([(sin_t * sin_a - cos_t * sin_c, cos_t * cos_c - sin_t * cos_a),
+                (cos_t * sin_a + sin_t * sin_c, -cos_t * cos_a - sin_t * cos_c),
+                (-cos_c, -sin_c), (cos_a, sin_a)])
+    return uu, vv
 
 
 def _symmetric_blocks(uv, ref):
     """Projected Newton blocks of :func:`symmetric_dirichlet_energy`."""
     j = _jacobian(uv, ref)
-    jac = np.stack(j, axis=1)
-    a = np.einsum("mi,mi->m", jac, jac)
+    a = j[0] * j[0] + j[1] * j[1] + j[2] * j[2] + j[3] * j[3]
     d = np.where(ref.area > 0, _det(*j), 1.0)
     w = ref.area / ref.total_area
     inv_d = 1.0 / d
     inv_d2 = inv_d * inv_d
-    values, vectors = _isotropic_hessian_eigensystem(
-        jac, 1.0 + inv_d2, -2.0 * a * inv_d2 * inv_d, -2.0 * inv_d2 * inv_d, 6.0 * a * inv_d2 * inv_d2)
-    return _corner_blocks(values, vectors, w, ref)
+    return _corner_blocks(*_projected_coordinate_blocks(
+        j, 1.0 + inv_d2, -2.0 * a * inv_d2 * inv_d, -2.0 * inv_d2 * inv_d, 6.0 * a * inv_d2 * inv_d2, w),
+        ref)
 
 
-def _corner_blocks(values, vectors, w, ref):
-    """Clip the eigenvalues, weight, and map the u-u and v-v parts to corners."""
-    values = np.maximum(values, 0.0) * w[:, None]
+def _corner_blocks(uu, vv, ref):
+    """Map the u-u and v-v blocks in ``J`` to the triangle's corners, (2, m, 3, 3)."""
     # dJ/d(corner values) for one coordinate: row c of J from corners 0, 1, 2,
     # G = [[g00, g01, g02], [g10, g11, g12]].
     b00, b01, b10, b11 = ref.inverse_edges
     g = ((-b00 - b10, b00, b10), (-b01 - b11, b01, b11))
     # Corner-major storage, so that every entry is written contiguously; the
     # (2, m, 3, 3) result is a view.
-    blocks = np.empty((2, 3, 3, len(w)))
-    # Elementwise over triangles: einsum over (m, 2, 4) stacks cost ten
-    # times as much, and this runs at every preconditioner refresh.
-    for k, rows in enumerate(((0, 1), (2, 3))):
-        p0, p1 = vectors[:, rows[0], :], vectors[:, rows[1], :]
-        h00 = np.einsum("mk,mk,mk->m", p0, values, p0)
-        h01 = np.einsum("mk,mk,mk->m", p0, values, p1)
-        h11 = np.einsum("mk,mk,mk->m", p1, values, p1)
+    blocks = np.empty((2, 3, 3, len(b00)))
+    for k, (h00, h01, h11) in enumerate((uu, vv)):
         # (Gᵀ H G)_ij = g0i (h00 g0j + h01 g1j) + g1i (h01 g0j + h11 g1j)
         for j in range(3):
             left0 = h00 * g[0][j] + h01 * g[1][j]
@@ -530,17 +541,16 @@ def _stretch_blocks(uv, ref):
     (2, m, 3, 3) float64
     """
     j = _jacobian(uv, ref)
-    jac = np.stack(j, axis=1)
-    a = np.einsum("mi,mi->m", jac, jac)
+    a = j[0] * j[0] + j[1] * j[1] + j[2] * j[2] + j[3] * j[3]
     d = np.where(ref.area > 0, _det(*j), 1.0)
     w = ref.area / ref.total_area
     q = 0.5 * float(np.dot(w, a / (d * d)))
     mu = q / max(float(np.dot(w, d)), 1e-300)
     inv_d = 1.0 / d
     inv_d2 = inv_d * inv_d
-    values, vectors = _isotropic_hessian_eigensystem(
-        jac, 0.5 * inv_d2, mu - a * inv_d2 * inv_d, -inv_d2 * inv_d, 3.0 * a * inv_d2 * inv_d2)
-    return _corner_blocks(values, vectors, w, ref)
+    return _corner_blocks(*_projected_coordinate_blocks(
+        j, 0.5 * inv_d2, mu - a * inv_d2 * inv_d, -inv_d2 * inv_d, 3.0 * a * inv_d2 * inv_d2, w),
+        ref)
 
 
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,

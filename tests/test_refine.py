@@ -76,18 +76,22 @@ def _hessian_of_isotropic(jac, f_a, f_d, f_ad, f_dd):
             + f_dd[:, None, None] * outer(grad_d, grad_d))
 
 
-def test_closed_form_eigensystem_matches_eigh():
+def test_closed_form_projected_blocks_match_eigh():
     rng = np.random.default_rng(3)
     jac = rng.normal(size=(500, 4))
     # Pure similarities, pure reflections and zero: the degenerate bases.
     jac[0], jac[1], jac[2] = [1.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0, -1.0], 0.0
     derivs = rng.normal(size=(4, 500))
-    hess = _hessian_of_isotropic(jac, *derivs)
-    values, vectors = refine._isotropic_hessian_eigensystem(jac, *derivs)
-    rebuilt = np.einsum("mij,mj,mkj->mik", vectors, values, vectors)
-    assert np.abs(rebuilt - hess).max() < 1e-10 * np.abs(hess).max()
-    assert np.abs(np.einsum("mji,mjk->mik", vectors, vectors) - np.eye(4)).max() < 1e-12
-    np.testing.assert_allclose(np.sort(values, axis=1), np.linalg.eigvalsh(hess), atol=1e-10)
+    w = rng.uniform(0.1, 1.0, 500)
+    lam, vec = np.linalg.eigh(_hessian_of_isotropic(jac, *derivs))
+    clipped = np.einsum("mij,mj,mkj->mik", vec, np.maximum(lam, 0.0) * w[:, None], vec)
+    uu, vv = refine._projected_coordinate_blocks(tuple(jac.T), *derivs, w)
+    scale = np.abs(clipped).max()
+    for block, rows in ((uu, (0, 1)), (vv, (2, 3))):
+        expected = (clipped[:, rows[0], rows[0]], clipped[:, rows[0], rows[1]],
+                    clipped[:, rows[1], rows[1]])
+        for got, want in zip(block, expected):
+            assert np.abs(got - want).max() < 1e-10 * scale
 
 
 def test_stretch_blocks_are_the_projected_newton_hessian(strip):
