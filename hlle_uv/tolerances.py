@@ -56,8 +56,10 @@ REFINE_WINDOW_DECREASE = 3e-3
 UNTANGLE_WINDOW_DECREASE = 1e-5
 #: The stretch stage measures its progress against what is left above its
 #: lower bound: it stops when REFINE_WINDOW iterations removed less than
-#: this fraction of ``stretch_l2² - 1``.
-STRETCH_WINDOW_DECREASE = 0.05
+#: this fraction of ``stretch_l2² - 1``.  Measured on the scans: 0.05 runs
+#: camelhead's stage 86 iterations to stretch_l2 1.250, 0.1 stops it near
+#: 45 at 1.27-1.32 (SLIM: 1.398); the other scans change by under 0.2%.
+STRETCH_WINDOW_DECREASE = 0.1
 
 #: The stretch stage also stops once stretch_l2² is within this fraction of
 #: its lower bound 1 (an isometry): an exact flattening has nothing left to

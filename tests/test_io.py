@@ -127,6 +127,25 @@ def test_ply_and_off(tmp_path):
         assert mesh.repairs == ()
 
 
+def test_off_fast_path_matches_trimesh(tmp_path, monkeypatch):
+    """Plain triangle OFF is read by numpy; anything else still goes to trimesh."""
+    v, f = grid()
+    body = "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in v.tolist())
+    tris = "".join("3 " + " ".join(map(str, t)) + "\n" for t in f.tolist())
+    (tmp_path / "t.off").write_text(f"OFF\n{len(v)} {len(f)} 0\n" + body + tris)
+    fast = hio.load_mesh(tmp_path / "t.off")
+    with monkeypatch.context() as patch:
+        patch.setattr(hio, "_parse_off_triangles", lambda words: None)
+        slow = hio.load_mesh(tmp_path / "t.off")
+    np.testing.assert_array_equal(fast.vertices, slow.vertices)
+    np.testing.assert_array_equal(fast.faces, slow.faces)
+    # A quad (and with it the whole file) goes to trimesh, which splits it.
+    quads = "4 0 1 4 3\n" + "".join("3 " + " ".join(map(str, t)) + "\n" for t in f[2:].tolist())
+    (tmp_path / "q.off").write_text(f"OFF\n{len(v)} {len(f) - 1} 0\n" + body + quads)
+    assert hio._parse_off_triangles(hio._check_off_header((tmp_path / "q.off").read_bytes())) is None
+    assert len(hio.load_mesh(tmp_path / "q.off").faces) == len(f)
+
+
 def test_stl_vertices_are_merged(tmp_path):
     v, f = grid()
     tri = v[f].astype("<f4")
@@ -203,7 +222,7 @@ BAD_INPUTS = {
     "negative-index-obj": ("b.obj", _obj_text().replace("f 1 2 5", "f -20 2 5").encode(), "out of range"),
     "bad-index-ply": ("b.ply", ply_ascii(GRID_V, np.where(GRID_F == 4, 40, GRID_F)), "vertex indices outside 0..8"),
     "negative-index-ply": ("b.ply", ply_ascii(GRID_V, np.where(GRID_F == 4, -1, GRID_F)), "vertex indices outside"),
-    "bad-index-off": ("b.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n", "outside the range"),
+    "bad-index-off": ("b.off", b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n", "outside 0..2"),
     "malformed-obj": ("m.obj", b"v 0 0 zero\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "malformed vertex line"),
     "malformed-face-obj": ("m.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n", "malformed face line"),
     "truncated-glb": ("t.glb", b"glTF" + struct.pack("<II", 2, 10_000) + b"\0" * 20, "truncated GLB"),
