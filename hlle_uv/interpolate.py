@@ -12,16 +12,21 @@ from __future__ import annotations
 import numpy as np
 import qdldl
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
+from . import tolerances
 from .errors import SolverError
 
 
-def hessian_extender(h, fixed):
+def hessian_extender(h, fixed, *, nearest=None):
     """Minimize ``tr(Uᵀ H U)`` over the free vertices, the fixed ones held.
 
-    The factorization is done once; the returned function solves for any
-    values of the fixed vertices (the HLLE coordinates, then the coarse
-    warm start).
+    Up to ``tolerances.DIRECT_EXTENSION_LIMIT`` free vertices ``H_ff`` is
+    factorized once and every call is a pair of triangular solves.  Above
+    it, a factorization's fill grows faster than the mesh (Igea, 123k free
+    vertices: 13.5 s), while conjugate gradients with a Jacobi
+    preconditioner converge in a few hundred iterations (1.7 s there),
+    because every free vertex is within a Voronoi cell of a fixed one.
 
     Parameters
     ----------
@@ -29,6 +34,9 @@ def hessian_extender(h, fixed):
         Full-resolution Hessian energy (:func:`hlle_uv.hessian.hessian_energy`).
     fixed : (s,) int
         Vertices whose UVs are known.
+    nearest : (n,) int, optional
+        For each vertex, the position in ``fixed`` of the fixed vertex
+        nearest to it; the iterative solve starts from that one's value.
 
     Returns
     -------
@@ -41,30 +49,50 @@ def hessian_extender(h, fixed):
     h = sp.csr_matrix(h)
     rows = h[free]
     coupling = rows[:, ~free]
-    ldl = None
-    if free.any():
+    h_ff = rows[:, free]
+    order = np.argsort(fixed)
+    solve = None
+    if not free.any():
+        pass
+    elif free.sum() <= tolerances.DIRECT_EXTENSION_LIMIT:
         # H_ff is symmetric positive definite once the sample pins the
         # affine null space: an LDLᵀ factorization (QDLDL, approximate
         # minimum degree) of its upper triangle, 25% faster than SuperLU's
         # LU with a symmetric ordering (beetle_20k: 0.12 -> 0.09 s).
-        upper = sp.triu(rows[:, free], format="csc")
         try:
-            ldl = qdldl.Solver(upper, upper=True)
+            ldl = qdldl.Solver(sp.triu(h_ff, format="csc"), upper=True)
         except ValueError as exc:
             raise SolverError(f"UV interpolation failed: {exc}") from exc
-    order = np.argsort(fixed)
+
+        def solve(rhs, fixed_uv):
+            return np.column_stack([ldl.solve(np.ascontiguousarray(rhs[:, k]))
+                                    for k in range(rhs.shape[1])])
+    else:
+        diagonal = h_ff.diagonal()
+        if np.any(diagonal <= 0):
+            raise SolverError("UV interpolation failed: a free vertex has no Hessian energy")
+        jacobi = spla.LinearOperator(h_ff.shape, matvec=lambda v: v / diagonal, dtype=np.float64)
+        start_of = None if nearest is None else np.asarray(nearest)[free]
+
+        def solve(rhs, fixed_uv):
+            out = np.empty_like(rhs)
+            for k in range(rhs.shape[1]):
+                start = None if start_of is None else np.asarray(fixed_uv)[start_of, k]
+                out[:, k], info = spla.cg(h_ff, rhs[:, k], x0=start, M=jacobi,
+                                          rtol=tolerances.EXTENSION_CG_TOL,
+                                          maxiter=tolerances.EXTENSION_CG_MAX_ITER)
+                if info != 0:
+                    raise SolverError(f"UV interpolation did not converge in {info} iterations")
+            return out
 
     def extend(fixed_uv):
         uv = np.zeros((n, 2))
         uv[fixed] = fixed_uv
-        if ldl is not None:
+        if solve is not None:
             # ~free lists the fixed vertices in index order.
-            rhs = -(coupling @ np.asarray(fixed_uv)[order])
-            uv[free] = np.column_stack([ldl.solve(np.ascontiguousarray(rhs[:, k]))
-                                        for k in range(rhs.shape[1])])
+            uv[free] = solve(-(coupling @ np.asarray(fixed_uv)[order]), fixed_uv)
         if not np.all(np.isfinite(uv)):
             raise SolverError("UV interpolation produced non-finite values")
         return uv
 
     return extend
-

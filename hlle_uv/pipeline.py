@@ -155,7 +155,7 @@ def _extension(mesh, sample, normals, boundary):
     adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
     h_full, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary,
                             fill=tolerances.LOW_VALENCE_FILL)
-    return interpolate.hessian_extender(h_full, sample.vertices)
+    return interpolate.hessian_extender(h_full, sample.vertices, nearest=sample.cell)
 
 
 def _metric_layout(mesh, coords):
@@ -323,7 +323,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         # sampled one: a sample of it, prolonged by the Hessian HLLE used.
         def warm_level():
             level = sampling.geodesic_sample(mesh.vertices, mesh.faces, n_samples=DEFAULT_SAMPLES)
-            return level, interpolate.hessian_extender(h, level.vertices)
+            return level, interpolate.hessian_extender(h, level.vertices, nearest=level.cell)
         coarse_sample, extender = stages.run("coarse_level", warm_level)
     h = None
     coarse = None

@@ -17,6 +17,14 @@ MIN_NEIGHBOURHOOD = 7
 #: whole 2-ring is about 20; see hlle_uv.hessian.ring_neighbourhoods).
 LOW_VALENCE_FILL = 9
 
+#: The Hessian extension to the full mesh factorizes its system up to this
+#: many free vertices and solves it by Jacobi-preconditioned conjugate
+#: gradients above (see hlle_uv.interpolate.hessian_extender), to this
+#: relative residual, in at most this many iterations.
+DIRECT_EXTENSION_LIMIT = 50_000
+EXTENSION_CG_TOL = 1e-10
+EXTENSION_CG_MAX_ITER = 20_000
+
 #: Relative shift used for the shift-invert eigensolve of H (H is PSD and
 #: singular, so the shift sits just below zero).
 EIGEN_SHIFT_RELATIVE = 1e-9

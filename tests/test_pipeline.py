@@ -44,6 +44,29 @@ def test_developable_ground_truth_recovered(developable, samples, refine):
     assert m["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
 
 
+def test_iterative_extension_matches_the_factorized_one(developable, monkeypatch):
+    """Above DIRECT_EXTENSION_LIMIT the extension is solved by CG: same minimizer."""
+    from hlle_uv import interpolate, sampling, tolerances
+
+    vertices, faces, truth = developable
+    sample = sampling.geodesic_sample(vertices, faces, n_samples=400)
+    mesh = hlle_uv.mesh.Mesh(vertices, faces)
+    normals = topology.vertex_normals(vertices, faces)
+    boundary = np.zeros(len(vertices), dtype=bool)
+    boundary[topology.boundary_edges(faces)[:, 0]] = True
+    from hlle_uv import pipeline
+
+    direct = pipeline._extension(mesh, sample, normals, boundary)
+    monkeypatch.setattr(tolerances, "DIRECT_EXTENSION_LIMIT", 0)
+    iterative = pipeline._extension(mesh, sample, normals, boundary)
+    known = truth[sample.vertices]
+    a, b = direct(known), iterative(known)
+    scale = np.abs(truth).max()
+    assert np.abs(a - b).max() <= 1e-6 * scale
+    # Both carry the exact flattening of the sample to the whole surface.
+    assert _rms_to_truth(b, truth, vertices) <= 1e-3
+
+
 def test_multi_hole_surface_stays_one_chart():
     vertices, faces, _ = synthetic.bent_strip_with_holes()
     result = hlle_uv.unwrap(vertices, faces)
