@@ -12,14 +12,16 @@ Refinement keeps the HLLE layout as the starting point and has two steps:
    metric squared, with a line search that never lets a triangle reach a
    zero determinant.
 
-Both are minimized by L-BFGS whose initial inverse Hessian is a Laplacian
-solve (a Sobolev preconditioner), which makes the step count nearly
-independent of mesh size.  The boundary is free throughout: no vertex is
+Both are minimized by L-BFGS whose initial inverse Hessian is a sparse
+solve: a stiffness-weighted Laplacian for untangling, the u-u and v-v
+blocks of the projected Newton Hessian for stretch.  The boundary is free throughout: no vertex is
 pinned, no cut is made, and the map stays one chart with all its holes.
 
-Boundary crossings (a locally injective map that overlaps itself) are kept
-out by straightening boundary kinks after untangling and by a guard on the
-stretch stage's steps.  A map that ends within 1e-4 of an isometry gets a
+Untangling works locally first, from a Tutte fill of each region when that
+lowers its energy.  Boundary crossings (a locally injective map that
+overlaps itself) are kept out by straightening boundary kinks after
+untangling, by sealing and untangling a hole twisted into a figure eight,
+and by a guard on the stretch stage's steps.  A map that ends within 1e-4 of an isometry gets a
 conformal polish, exact on a developable surface.  See docs/algorithm.md §5.
 """
 
@@ -695,6 +697,15 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         # isometry (f - 1 small) as far from one.
         scale = abs(f) if lower_bound is None else f - lower_bound
         if len(trail) > window and trail[-window - 1] - f <= tol * scale:
+            break
+        # Near the bound, the same rate over half the window: a stage that
+        # has converged there (a near-isometric start: 10 iterations on the
+        # 100k wave sheet) stops without waiting out a window of nothing.
+        # Farther from it, plateaus of a few iterations are common
+        # (camelhead) and only the whole window decides.
+        half = window // 2
+        if (lower_bound is not None and scale <= tolerances.NEAR_ISOMETRY_EXCESS
+                and len(trail) > half and trail[-half - 1] - f <= 0.5 * tol * scale):
             break
         if near_bound(f):
             break

@@ -22,7 +22,11 @@ LOW_VALENCE_FILL = 9
 #: gradients above (see hlle_uv.interpolate.hessian_extender), to this
 #: relative residual, in at most this many iterations.
 DIRECT_EXTENSION_LIMIT = 50_000
-EXTENSION_CG_TOL = 1e-10
+#: On Igea, 1e-8 leaves the prolonged coordinates within 8e-7 of the exact
+#: minimizer (of their extent) in 383 iterations for both, 1e-10 within
+#: 5e-9 in 523, and 1e-6 within 9e-5 (a tenth of a million-vertex mesh's
+#: edge) in 236.
+EXTENSION_CG_TOL = 1e-8
 EXTENSION_CG_MAX_ITER = 20_000
 
 #: Relative shift used for the shift-invert eigensolve of H (H is PSD and
@@ -68,6 +72,10 @@ UNTANGLE_WINDOW_DECREASE = 1e-5
 #: camelhead's stage 86 iterations to stretch_l2 1.250, 0.1 stops it near
 #: 45 at 1.27-1.32 (SLIM: 1.398); the other scans change by under 0.2%.
 STRETCH_WINDOW_DECREASE = 0.1
+
+#: Within this of its bound (stretch_l2² - 1, stretch_l2 below about 1.005)
+#: the stretch stage also applies its stall test to half the window.
+NEAR_ISOMETRY_EXCESS = 0.01
 
 #: The stretch stage also stops once stretch_l2² is within this fraction of
 #: its lower bound 1 (an isometry): an exact flattening has nothing left to
