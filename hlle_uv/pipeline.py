@@ -43,6 +43,11 @@ log = logging.getLogger("hlle_uv")
 #: on a developable surface the extension is as exact as HLLE itself.
 FULL_RESOLUTION_LIMIT = 6_000
 DEFAULT_SAMPLES = 4_000
+#: Above 64 × DEFAULT_SAMPLES vertices the automatic sample grows with the
+#: mesh, one sample per this many vertices: the extension's conjugate
+#: gradients slow down with the size of the Voronoi cells (a million-vertex
+#: sheet: 132 s for 4,000 samples, cells of 250 vertices; 32 s for 16,000).
+VERTICES_PER_SAMPLE = 64
 #: A folded full-resolution map of at least this many vertices is
 #: refined from a coarse warm start of DEFAULT_SAMPLES vertices.
 WARM_START_MIN_VERTICES = 3 * DEFAULT_SAMPLES // 2
@@ -88,7 +93,9 @@ def resolve_samples(samples, n_vertices):
     int
     """
     if samples in (None, "auto"):
-        return n_vertices if n_vertices <= FULL_RESOLUTION_LIMIT else DEFAULT_SAMPLES
+        if n_vertices <= FULL_RESOLUTION_LIMIT:
+            return n_vertices
+        return max(DEFAULT_SAMPLES, n_vertices // VERTICES_PER_SAMPLE)
     if samples == "all":
         return n_vertices
     try:
@@ -251,7 +258,9 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     faces : (m, 3) int
     samples : int, "all" or "auto"
         How many vertices HLLE runs on; the others are interpolated.
-        ``"auto"`` uses every vertex up to ``FULL_RESOLUTION_LIMIT``.
+        ``"auto"`` uses every vertex up to ``FULL_RESOLUTION_LIMIT``, then
+        ``DEFAULT_SAMPLES``, and one in ``VERTICES_PER_SAMPLE`` beyond
+        256,000 vertices.
     refine : {"isometric", "untangle", "none"}
         ``"isometric"`` (default) untangles the HLLE map and then minimizes
         its geometric stretch; ``"untangle"`` stops once it is flip-free;
