@@ -838,8 +838,13 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             if progress is not None and it % 10 == 0:
                 progress(f"reducing stretch, iteration {it}, stretch_l2 {np.sqrt(f):.4f}")
 
+        # Near an isometry the map, and with it the projected Newton
+        # Hessian, barely changes over the stage: fewer refreshes (each is
+        # two factorizations, seconds at a million vertices).
+        near = fun(x)[0] - 1.0 <= tolerances.NEAR_ISOMETRY_EXCESS
         x, energy, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
                            reweight=lambda z: precondition.reweight_blocks(_stretch_blocks(z, ref)),
+                           refresh=(3 if near else 1) * tolerances.REFINE_REFRESH,
                            guard=_crossing_guard(x, loops),
                            tick=tick, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE,
                            bound_gap=tolerances.STRETCH_ISOMETRY_GAP)

@@ -57,6 +57,18 @@ def _voxel_representatives(points, candidates, spacing):
     return candidates[order[first]]
 
 
+def _voxel_count(points, spacing):
+    """How many voxels of size ``spacing`` hold a point (what
+    :func:`_voxel_representatives` would return, without sorting)."""
+    cells = np.floor(points / spacing).astype(np.int64)
+    cells -= cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    if float(np.prod(extent.astype(np.float64))) < 2.0 ** 62:
+        keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
+        return int(len(np.unique(keys)))
+    return int(len(np.unique(cells, axis=0)))
+
+
 def _voxel_spacing(points, guess, n_samples):
     """Voxel size whose representatives number about ``n_samples``.
 
@@ -70,11 +82,10 @@ def _voxel_spacing(points, guess, n_samples):
     count : int
         The number of representatives at exactly that spacing.
     """
-    everything = np.arange(len(points))
     lo, hi = guess / 4, guess * 4
     for _ in range(24):
         mid = np.sqrt(lo * hi)
-        count = len(_voxel_representatives(points, everything, mid))
+        count = _voxel_count(points, mid)
         if abs(count - n_samples) <= max(1, n_samples // 100):
             break
         if count > n_samples:

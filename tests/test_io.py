@@ -127,6 +127,20 @@ def test_ply_and_off(tmp_path):
         assert mesh.repairs == ()
 
 
+def test_plain_obj_fast_path_matches_the_general_parser():
+    v, f = grid()
+    text = "# a comment\n" + "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in v.tolist())
+    text += "".join("f " + " ".join(str(i + 1) for i in t) + "\n" for t in f.tolist())
+    fast = hio._parse_obj_plain(text.encode())
+    general = hio._parse_obj(text.encode())
+    np.testing.assert_array_equal(fast[0], general[0])
+    np.testing.assert_array_equal(fast[1], general[1])
+    # Anything beyond plain v / f lines goes to the general parser.
+    for other in (text.replace("f 1 ", "f -25 "), "o sheet\n" + text, text.replace("\nf ", "\nf 1/1 ", 1),
+                  text + "v 0 0 0\n", text.replace("f 1 2", "f 1 99")):
+        assert hio._parse_obj_plain(other.encode()) is None
+
+
 def test_off_fast_path_matches_trimesh(tmp_path, monkeypatch):
     """Plain triangle OFF is read by numpy; anything else still goes to trimesh."""
     v, f = grid()
