@@ -161,7 +161,7 @@ def fit_conditioning(points, hoods, rows, *, normals=None):
         # cheaper than stacked SVDs of the k×6 matrices, and the ratios of
         # interest (down to MIN_FIT_CONDITIONING) are far above the round-off
         # that squaring brings in.
-        gram = np.matmul(np.swapaxes(y, 1, 2), y)  # 5x faster than einsum here
+        gram = np.einsum("gki,gkj->gij", y, y)
         ev = np.linalg.eigvalsh(gram)
         out[sel] = np.sqrt(np.maximum(ev[:, 0], 0.0) / np.maximum(ev[:, -1], 1e-300))
     return out
@@ -232,7 +232,7 @@ def _tangent_coordinates(points, centres, idx, normals, unbend=False):
         t = np.einsum("gkd,gcd->gkc", rel, frame)
     else:
         frame = tangent_frames(normals[centres])
-        t = np.matmul(rel, np.swapaxes(frame, 1, 2))
+        t = np.einsum("gkd,gcd->gkc", rel, frame)
         if unbend:
             t = _unbend(t, np.einsum("gkd,gd->gk", rel, normals[centres]))
     # Scale-free fit: the Hessian estimate must not depend on mesh units.
