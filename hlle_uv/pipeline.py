@@ -4,8 +4,8 @@
 2. sample    a well-spread vertex subset with geodesic neighbourhoods
 3. hlle      Hessian energy of the sample and its null space
 4. extend    the sample's UVs carried to every vertex by the full Hessian
-             (its energy and factorization are built during stage 3, on a
-             second thread; the stage's time is what is left after HLLE)
+             (its energy and factorization are built during stages 2 and 3,
+             on a second thread; the stage's time is what is left after HLLE)
 5. normalize metric-correct linear map and orientation
 6. coarse    (folded starts) refine the sample's coarse triangulation, its
              holes sealed, and prolong it: a warm start for the next stage
@@ -157,12 +157,18 @@ def _flatten_sample(mesh, sample, normals, boundary, seed):
     return coords, evals, h
 
 
-def _extension(mesh, sample, normals, boundary):
-    """The full-resolution Hessian extension from the sample (factorized)."""
+def _full_hessian(mesh, normals, boundary):
+    """The full-resolution Hessian energy of the extension."""
     adjacency = topology.vertex_adjacency(mesh.faces, mesh.n_vertices)
     h_full, _ = _hessian_of(mesh.vertices, adjacency, normals, boundary,
                             fill=tolerances.LOW_VALENCE_FILL)
-    return interpolate.hessian_extender(h_full, sample.vertices, nearest=sample.cell)
+    return h_full
+
+
+def _extension(mesh, sample, normals, boundary):
+    """The full-resolution Hessian extension from the sample (factorized)."""
+    return interpolate.hessian_extender(_full_hessian(mesh, normals, boundary), sample.vertices,
+                                        nearest=sample.cell)
 
 
 def _metric_layout(mesh, coords):
@@ -306,17 +312,23 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     normals = topology.vertex_normals(mesh.vertices, mesh.faces)
     boundary = np.zeros(mesh.n_vertices, dtype=bool)
     boundary[topology.boundary_edges(mesh.faces)[:, 0]] = True
-    sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
-                        n_samples=n_samples)
     extender = None
     with ThreadPoolExecutor(max_workers=1) as pool:
-        # The extension's energy and factorization depend on the sample
-        # only, not on its flat coordinates: they are built on a second
-        # core while HLLE runs (both release the GIL in their heavy parts,
-        # and each is deterministic on its own).
-        setup = None
+        # The full-resolution Hessian depends on the mesh only and its
+        # factorization on the sample only, not on the flat coordinates:
+        # both are built on a second core while the sample and HLLE are
+        # computed (the heavy parts release the GIL, and each result is
+        # deterministic on its own).
+        energy = setup = None
+        if n_samples < mesh.n_vertices:
+            energy = pool.submit(_full_hessian, mesh, normals, boundary)
+        sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
+                            n_samples=n_samples)
         if sample.n_samples < mesh.n_vertices:
-            setup = pool.submit(_extension, mesh, sample, normals, boundary)
+            if energy is None:
+                energy = pool.submit(_full_hessian, mesh, normals, boundary)
+            setup = pool.submit(lambda: interpolate.hessian_extender(
+                energy.result(), sample.vertices, nearest=sample.cell))
         coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
         if setup is not None:
             def extend():
