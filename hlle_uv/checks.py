@@ -197,7 +197,8 @@ def check_open_surface(mesh: Mesh) -> Mesh:
             "hlle-uv needs one connected surface"
         )
 
-    _, counts, _ = topology.edge_counts(faces)
+    edges = topology.edge_counts(faces)
+    counts = edges[1]
     n_nonmanifold = int((counts > 2).sum())
     if n_nonmanifold:
         raise InputError(
@@ -205,7 +206,7 @@ def check_open_surface(mesh: Mesh) -> Mesh:
             "(shared by more than two faces)"
         )
 
-    bowties = topology.nonmanifold_vertices(faces, n)
+    bowties = topology.nonmanifold_vertices(faces, n, edges=edges)
     if len(bowties):
         raise InputError(
             f"{count_words(len(bowties), 'non-manifold vertex', 'non-manifold vertices')}"
@@ -216,7 +217,7 @@ def check_open_surface(mesh: Mesh) -> Mesh:
         raise InputError("no boundary: hlle-uv flattens open surfaces")
 
     flip = topology.orientation_flips(
-        faces, weights=topology.face_areas(vertices, faces)
+        faces, weights=topology.face_areas(vertices, faces), edges=edges
     )
     if flip is None:
         raise InputError(

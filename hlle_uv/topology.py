@@ -236,7 +236,7 @@ def face_areas(vertices, faces):
     return 0.5 * np.linalg.norm(face_normals(vertices, faces), axis=1)
 
 
-def nonmanifold_vertices(faces, n_vertices):
+def nonmanifold_vertices(faces, n_vertices, *, edges=None):
     """Vertices whose incident faces do not form one edge-connected fan.
 
     A bowtie vertex (two fans touching at a point) is flagged, including a
@@ -247,6 +247,8 @@ def nonmanifold_vertices(faces, n_vertices):
     ----------
     faces : (m, 3) int
     n_vertices : int
+    edges : tuple, optional
+        :func:`edge_counts` of ``faces``, if the caller has it already.
 
     Returns
     -------
@@ -257,7 +259,7 @@ def nonmanifold_vertices(faces, n_vertices):
     m = len(faces)
     if m == 0:
         return np.zeros(0, dtype=np.int64)
-    _, counts, inverse = edge_counts(faces)
+    _, counts, inverse = edge_counts(faces) if edges is None else edges
     # Corner ids f*3 + k; half-edge j*m + f starts at corner (f, j) and ends
     # at corner (f, (j+1) % 3) -- the layout of directed_edges.
     h = np.arange(3 * m)
@@ -283,7 +285,7 @@ def nonmanifold_vertices(faces, n_vertices):
     return np.flatnonzero(fans_per_vertex > 1).astype(np.int64)
 
 
-def orientation_flips(faces, *, weights=None):
+def orientation_flips(faces, *, weights=None, edges=None):
     """Faces to flip for a consistent orientation, or None if impossible.
 
     Propagates orientation over the face-adjacency graph (faces sharing an
@@ -297,6 +299,8 @@ def orientation_flips(faces, *, weights=None):
     faces : (m, 3) int
     weights : (m,) float, optional
         Vote of each face for its original orientation (default: 1).
+    edges : tuple, optional
+        :func:`edge_counts` of ``faces``, if the caller has it already.
 
     Returns
     -------
@@ -310,7 +314,7 @@ def orientation_flips(faces, *, weights=None):
         return np.zeros(0, dtype=bool)
     weights = np.ones(m) if weights is None else np.asarray(weights, float)
     half = directed_edges(faces)
-    _, counts, inverse = edge_counts(faces)
+    _, counts, inverse = edge_counts(faces) if edges is None else edges
     interior = np.flatnonzero(counts[inverse] == 2)
     order = interior[np.argsort(inverse[interior], kind="stable")]
     h1, h2 = order[0::2], order[1::2]
