@@ -51,10 +51,8 @@ def hessian_extender(h, fixed, *, nearest=None):
     coupling = rows[:, ~free]
     h_ff = rows[:, free]
     order = np.argsort(fixed)
-    solve = None
-    if not free.any():
-        pass
-    elif free.sum() <= tolerances.DIRECT_EXTENSION_LIMIT:
+    solve = None  # nothing to solve when every vertex is fixed
+    if free.any() and free.sum() <= tolerances.DIRECT_EXTENSION_LIMIT:
         # H_ff is symmetric positive definite once the sample pins the
         # affine null space: an LDLᵀ factorization (QDLDL, approximate
         # minimum degree) of its upper triangle, 25% faster than SuperLU's
@@ -67,7 +65,7 @@ def hessian_extender(h, fixed, *, nearest=None):
         def solve(rhs, fixed_uv):
             return np.column_stack([ldl.solve(np.ascontiguousarray(rhs[:, k]))
                                     for k in range(rhs.shape[1])])
-    else:
+    elif free.any():
         diagonal = h_ff.diagonal()
         if np.any(diagonal <= 0):
             raise SolverError("UV interpolation failed: a free vertex has no Hessian energy")
