@@ -1257,9 +1257,7 @@ def _twisted_holes(vertices, x, loops):
     if len(loop_of_edge) != len(edges):  # two-vertex loops: no twist to undo
         return []
     a, b = loop_of_edge[pairs[:, 0]], loop_of_edge[pairs[:, 1]]
-    lengths = [np.linalg.norm(vertices[lp] - vertices[np.roll(lp, -1)], axis=1).sum() for lp in loops]
-    outer = int(np.argmax(lengths))
-    return sorted({int(k) for k in a[a == b]} - {outer})
+    return sorted({int(k) for k in a[a == b]} - {topology.outer_loop(vertices, loops)})
 
 
 def _untangle_sealed(vertices, faces, x, loops, holes, *, max_iter):
@@ -1274,14 +1272,8 @@ def _untangle_sealed(vertices, faces, x, loops, holes, *, max_iter):
     iterations : int
     """
     n = len(vertices)
-    fans, centres, starts = [], [], []
-    for j, k in enumerate(holes):
-        loop = loops[k]
-        fans.append(np.stack([np.roll(loop, -1), loop, np.full(len(loop), n + j)], axis=1))
-        centres.append(vertices[loop].mean(axis=0))
-        starts.append(x[loop].mean(axis=0))
-    sealed_vertices = np.vstack([vertices, centres])
-    sealed_faces = np.vstack([faces] + fans)
+    sealed_vertices, sealed_faces, _ = topology.seal_holes(vertices, faces, loops, which=holes)
+    starts = [x[loops[k]].mean(axis=0) for k in holes]
     sealed_ref = reference_shapes(sealed_vertices, sealed_faces)
     y, _, its = _untangle_locally(sealed_vertices, sealed_faces, np.vstack([x, starts]), sealed_ref,
                                   max_iter=max_iter)

@@ -99,8 +99,26 @@ def boundary_loops(faces):
     return loops
 
 
-def seal_holes(vertices, faces, loops):
-    """Close every boundary loop but the longest with a fan of triangles.
+def outer_loop(vertices, loops):
+    """Index of the longest boundary loop in 3D: the outer boundary of a surface with holes.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    loops : list of (k,) int arrays
+        From :func:`boundary_loops`; at least one.
+
+    Returns
+    -------
+    int
+    """
+    lengths = [np.linalg.norm(vertices[lp] - vertices[np.roll(lp, -1)], axis=1).sum()
+               for lp in loops]
+    return int(np.argmax(lengths))
+
+
+def seal_holes(vertices, faces, loops, *, which=None):
+    """Close boundary loops with fans of triangles: by default every loop but the outer one.
 
     Each sealed loop gets one new vertex at the centroid of its vertices,
     joined to every loop edge by a triangle oriented like the faces (loops
@@ -114,6 +132,9 @@ def seal_holes(vertices, faces, loops):
     faces : (m, 3) int
     loops : list of (k,) int arrays
         From :func:`boundary_loops`.
+    which : sequence of int, optional
+        Indices into ``loops`` of the loops to seal, in this order; default
+        all but :func:`outer_loop` (none when there is a single loop).
 
     Returns
     -------
@@ -127,16 +148,17 @@ def seal_holes(vertices, faces, loops):
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    if len(loops) < 2:
+    if which is None:
+        if len(loops) < 2:
+            return vertices, faces, []
+        keep = outer_loop(vertices, loops)
+        which = [k for k in range(len(loops)) if k != keep]
+    sealed = [int(k) for k in which]
+    if not sealed:
         return vertices, faces, []
-    lengths = [np.linalg.norm(vertices[lp] - vertices[np.roll(lp, -1)], axis=1).sum()
-               for lp in loops]
-    keep = int(np.argmax(lengths))
-    centres, fans, sealed = [], [], []
-    for k, loop in enumerate(loops):
-        if k == keep:
-            continue
-        sealed.append(k)
+    centres, fans = [], []
+    for k in sealed:
+        loop = loops[k]
         centre = len(vertices) + len(centres)
         centres.append(vertices[loop].mean(axis=0))
         # Loop edge a -> b is a face's half-edge, so the fan uses b -> a.
