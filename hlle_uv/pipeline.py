@@ -165,10 +165,16 @@ def _full_hessian(mesh, normals, boundary):
     return h_full
 
 
+def _extender(h, mesh, sample, normals):
+    """The extension of the sample's UVs by the full-resolution Hessian ``h``."""
+    guess = interpolate.affine_guess(mesh.vertices, normals, sample.vertices, sample.cell,
+                                     sample.adjacency)
+    return interpolate.hessian_extender(h, sample.vertices, guess=guess)
+
+
 def _extension(mesh, sample, normals, boundary):
-    """The full-resolution Hessian extension from the sample (factorized)."""
-    return interpolate.hessian_extender(_full_hessian(mesh, normals, boundary), sample.vertices,
-                                        nearest=sample.cell)
+    """The full-resolution Hessian extension from the sample."""
+    return _extender(_full_hessian(mesh, normals, boundary), mesh, sample, normals)
 
 
 def _metric_layout(mesh, coords):
@@ -327,8 +333,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         if sample.n_samples < mesh.n_vertices:
             if energy is None:
                 energy = pool.submit(_full_hessian, mesh, normals, boundary)
-            setup = pool.submit(lambda: interpolate.hessian_extender(
-                energy.result(), sample.vertices, nearest=sample.cell))
+            setup = pool.submit(lambda: _extender(energy.result(), mesh, sample, normals))
         coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
         if setup is not None:
             def extend():
@@ -344,7 +349,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         # sampled one: a sample of it, prolonged by the Hessian HLLE used.
         def warm_level():
             level = sampling.geodesic_sample(mesh.vertices, mesh.faces, n_samples=DEFAULT_SAMPLES)
-            return level, interpolate.hessian_extender(h, level.vertices, nearest=level.cell)
+            return level, _extender(h, mesh, level, normals)
         coarse_sample, extender = stages.run("coarse_level", warm_level)
     h = None
     coarse = None

@@ -22,11 +22,12 @@ LOW_VALENCE_FILL = 9
 #: gradients above (see hlle_uv.interpolate.hessian_extender), to this
 #: relative residual, in at most this many iterations.
 DIRECT_EXTENSION_LIMIT = 50_000
-#: On Igea, 1e-8 leaves the prolonged coordinates within 8e-7 of the exact
-#: minimizer (of their extent) in 383 iterations for both, 1e-10 within
-#: 5e-9 in 523, and 1e-6 within 9e-5 (a tenth of a million-vertex mesh's
-#: edge) in 236.
-EXTENSION_CG_TOL = 1e-8
+#: The solve starts from hlle_uv.interpolate.affine_guess, already within
+#: 2e-4 of the minimizer (of the extent) on a million-vertex sheet; 1e-6
+#: brings that to 2e-5 (a fiftieth of an edge there) in 80 iterations per
+#: coordinate, 1e-7 to 1e-5 in 170.  The refinement that follows moves
+#: every vertex far more than that.
+EXTENSION_CG_TOL = 1e-6
 EXTENSION_CG_MAX_ITER = 20_000
 
 #: Relative shift used for the shift-invert eigensolve of H (H is PSD and

@@ -62,7 +62,12 @@ def test_iterative_extension_matches_the_factorized_one(developable, monkeypatch
     known = truth[sample.vertices]
     a, b = direct(known), iterative(known)
     scale = np.abs(truth).max()
-    assert np.abs(a - b).max() <= 1e-6 * scale
+    # The default residual tolerance stops short of the minimizer by a
+    # small fraction of an edge; a tight one reaches it.
+    edge = np.median(np.linalg.norm(vertices[faces[:, 1]] - vertices[faces[:, 0]], axis=1))
+    assert np.abs(a - b).max() <= 0.05 * edge
+    monkeypatch.setattr(tolerances, "EXTENSION_CG_TOL", 1e-11)
+    assert np.abs(a - iterative(known)).max() <= 1e-6 * scale
     # Both carry the exact flattening of the sample to the whole surface.
     assert _rms_to_truth(b, truth, vertices) <= 1e-3
 
