@@ -300,6 +300,14 @@ class _Preconditioner:
     boundary leaves undetermined.  The pattern never changes, so each
     LDLᵀ factorization (QDLDL, approximate minimum degree ordering) is
     analysed once and a reweighting only recomputes its numbers.
+
+    From ``tolerances.MULTIGRID_MIN_VERTICES`` vertices (free ones, no
+    pinned vertex) a factorization's fill outgrows the mesh, and a solve is
+    one V-cycle of smoothed aggregation multigrid (pyamg) instead: a fixed
+    symmetric positive definite operator, which is all L-BFGS asks of its
+    initial Hessian.  The aggregates and prolongators of the first matrix
+    are kept for every later one (the other coordinate, each refresh), so
+    a reweighting costs two sparse triple products per level.
     """
 
     def __init__(self, vertices, faces, ref, pinned=None):
@@ -346,6 +354,20 @@ class _Preconditioner:
         # to its own energy, so a factorization here would be thrown away.
         self._solvers = [None, None]
         self._per_coordinate = False
+        self._multigrid = pinned is None and n >= tolerances.MULTIGRID_MIN_VERTICES
+        if self._multigrid:
+            # The full symmetric matrix in CSR, entry by entry from the upper
+            # triangle's data: row-major keys of both triangles.
+            upper_rows, upper_cols = self._indices, np.repeat(np.arange(n), np.diff(self._indptr))
+            strict = np.flatnonzero(upper_rows != upper_cols)
+            source = np.concatenate([np.arange(len(upper_rows)), strict])
+            full_rows = np.concatenate([upper_rows, upper_cols[strict]])
+            full_cols = np.concatenate([upper_cols, upper_rows[strict]])
+            order = np.argsort(full_rows * n + full_cols, kind="stable")
+            self._full_source = source[order]
+            self._full_indices = full_cols[order].astype(np.int32)
+            self._full_indptr = np.searchsorted(full_rows[order], np.arange(n + 1)).astype(np.int32)
+            self._prolongators = None
 
     def exact_laplacian(self):
         """The unclamped cotangent Laplacian, (n, n) CSR: Dirichlet energy = ½ uᵀLu."""
@@ -379,11 +401,16 @@ class _Preconditioner:
                                minlength=self.n)
             self._factorize(k, off, diag)
 
-        # The two factorizations are independent and QDLDL releases the
-        # GIL: the v one runs on a second core (each is deterministic).
-        other = _worker().submit(factorize, 1)
-        factorize(0)
-        other.result()
+        if self._multigrid:
+            # pyamg holds the GIL: a second thread would only wait.
+            factorize(0)
+            factorize(1)
+        else:
+            # The two factorizations are independent and QDLDL releases the
+            # GIL: the v one runs on a second core (each is deterministic).
+            other = _worker().submit(factorize, 1)
+            factorize(0)
+            other.result()
         self._per_coordinate = True
 
     def _factorize(self, k, off, diag):
@@ -392,6 +419,9 @@ class _Preconditioner:
         if self.pinned is not None:
             data[self._off_pinned] = 0.0
             data[self._diag_slot[self.pinned]] = 1.0
+        if self._multigrid:
+            self._solvers[k] = self._multigrid_cycle(data)
+            return
         upper = sp.csc_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
         try:
             if self._solvers[k] is None:
@@ -400,6 +430,37 @@ class _Preconditioner:
                 self._solvers[k].update(upper, upper=True)
         except ValueError as exc:
             raise SolverError(f"refinement preconditioner factorization failed: {exc}") from exc
+
+    def _multigrid_cycle(self, upper_data):
+        """One smoothed-aggregation V-cycle for the matrix with this upper triangle."""
+        import pyamg
+        from pyamg.multilevel import MultilevelSolver
+        from pyamg.relaxation.smoothing import change_smoothers
+
+        matrix = sp.csr_array((upper_data[self._full_source], self._full_indices,
+                               self._full_indptr), shape=(self.n, self.n))
+        smoother = ("gauss_seidel", {"sweep": "symmetric", "iterations": 1})
+        try:
+            if self._prolongators is None:
+                hierarchy = pyamg.smoothed_aggregation_solver(
+                    matrix, symmetry="symmetric", max_coarse=tolerances.MULTIGRID_MAX_COARSE,
+                    presmoother=smoother, postsmoother=smoother)
+                self._prolongators = [level.P for level in hierarchy.levels[:-1]]
+            else:
+                levels = []
+                for prolongator in self._prolongators:
+                    level = MultilevelSolver.Level()
+                    level.A, level.P, level.R = matrix, prolongator, prolongator.T.tocsr()
+                    levels.append(level)
+                    matrix = sp.csr_array(level.R @ matrix @ prolongator)
+                levels.append(MultilevelSolver.Level())
+                levels[-1].A = matrix
+                hierarchy = MultilevelSolver(levels, coarse_solver="pinv")
+                change_smoothers(hierarchy, smoother, smoother)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise SolverError(f"refinement preconditioner setup failed: {exc}") from exc
+        cycle = hierarchy.aspreconditioner(cycle="V")
+        return _Cycle(cycle)
 
     def solve(self, g):
         if self._solvers[0] is None:
@@ -410,7 +471,7 @@ class _Preconditioner:
             solver = self._solvers[k if self._per_coordinate else 0]
             out[:, k] = solver.solve(np.ascontiguousarray(g[:, k]))
 
-        if g.shape[1] == 2 and self.n >= PARALLEL_SOLVE_MIN:
+        if g.shape[1] == 2 and self.n >= PARALLEL_SOLVE_MIN and not self._multigrid:
             other = _worker().submit(solve, 1)
             solve(0)
             other.result()
@@ -418,6 +479,16 @@ class _Preconditioner:
             for k in range(g.shape[1]):
                 solve(k)
         return out
+
+
+class _Cycle:
+    """A multigrid cycle with the ``solve(b)`` of a factorization."""
+
+    def __init__(self, operator):
+        self._operator = operator
+
+    def solve(self, b):
+        return self._operator.matvec(b)
 
 
 _HALF_ROOT = np.sqrt(0.5)

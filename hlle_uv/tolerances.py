@@ -87,10 +87,15 @@ STRETCH_ISOMETRY_GAP = 1e-5
 #: Refinement refactorizes its preconditioner with current per-triangle
 #: stiffness every REFINE_REFRESH iterations, clamped to this ratio.
 REFINE_REFRESH = 10
+REFINE_MAX_STIFFNESS = 1e4
+#: From this many vertices the refinement's preconditioner is a multigrid
+#: cycle, not a factorization (see hlle_uv.refine._Preconditioner), whose
+#: coarsest level has at most this many unknowns.
+MULTIGRID_MIN_VERTICES = 100_000
+MULTIGRID_MAX_COARSE = 500
 #: Times per step the crossing guard may hold the vertices of offending
 #: boundary edges still before the step is shortened instead.
 GUARD_HOLDS = 5
-REFINE_MAX_STIFFNESS = 1e4
 
 #: Untangling first works on a few rings around the inverted triangles
 #: (these ring counts, in turn) when they are at most this fraction of all.

@@ -165,6 +165,56 @@ def test_laplacian_preconditioner_keeps_pinned_vertices(strip):
     assert np.all(out[pinned] == 0.0) and np.abs(out[~pinned]).max() > 0
 
 
+def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, monkeypatch):
+    """Above MULTIGRID_MIN_VERTICES a solve is one V-cycle: SPD, like the factorization."""
+    vertices, faces, truth = strip
+    ref = refine.reference_shapes(vertices, faces)
+    rng = np.random.default_rng(3)
+    x = truth + 0.01 * rng.normal(size=truth.shape)
+    blocks = refine._stretch_blocks(x, ref)
+    exact = refine._Preconditioner(vertices, faces, ref)
+    exact.reweight_blocks(blocks)
+    monkeypatch.setattr(tolerances, "MULTIGRID_MIN_VERTICES", 0)
+    monkeypatch.setattr(tolerances, "MULTIGRID_MAX_COARSE", 50)
+    cycle = refine._Preconditioner(vertices, faces, ref)
+    assert cycle._multigrid
+    cycle.reweight_blocks(blocks)
+    a, b = rng.normal(size=(2, len(vertices), 2))
+    pa, pb = cycle.solve(a), cycle.solve(b)
+    assert np.sum(a * pb) == pytest.approx(np.sum(b * pa), rel=1e-9)
+    assert np.sum(a * pa) > 0
+    # An approximate inverse of the same matrix: close to the exact solve
+    # in its own norm, and much closer than no preconditioner at all.
+    qa = exact.solve(a)
+    cosine = np.sum(pa * qa, axis=0) / np.linalg.norm(pa, axis=0) / np.linalg.norm(qa, axis=0)
+    plain = np.sum(a * qa, axis=0) / np.linalg.norm(a, axis=0) / np.linalg.norm(qa, axis=0)
+    assert np.all(cosine > 0.9) and np.all(cosine > plain + 0.2)
+    # A refresh reuses the first hierarchy's aggregates: same shapes, new numbers.
+    coarse = [p.shape for p in cycle._prolongators]
+    cycle.reweight_blocks(refine._stretch_blocks(truth, ref))
+    assert [p.shape for p in cycle._prolongators] == coarse
+    assert not np.allclose(cycle.solve(a), pa)
+
+
+def test_refinement_with_the_multigrid_preconditioner_reaches_the_same_map(monkeypatch):
+    vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
+    # A smooth, flip-free warp of the exact flattening: stretch to remove.
+    extent = truth.max(axis=0) - truth.min(axis=0)
+    start = truth + 0.08 * extent * np.sin(np.pi * truth[:, ::-1] / extent)
+    loops = topology.boundary_loops(faces)
+    assert metrics.distortion_metrics(vertices, faces, start, boundary_loops=loops)["stretch_l2"] > 1.01
+    direct, _ = refine.refine(vertices, faces, start)
+    monkeypatch.setattr(tolerances, "MULTIGRID_MIN_VERTICES", 0)
+    monkeypatch.setattr(tolerances, "MULTIGRID_MAX_COARSE", 50)
+    cycled, report = refine.refine(vertices, faces, start)
+    a = metrics.distortion_metrics(vertices, faces, direct, boundary_loops=loops)
+    b = metrics.distortion_metrics(vertices, faces, cycled, boundary_loops=loops)
+    assert report.iterations > 0
+    assert report.flip_free and b["flipped"] == 0 and b["boundary_intersections"] == 0
+    assert b["stretch_l2"] == pytest.approx(a["stretch_l2"], abs=1e-4)
+    assert b["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
+
+
 def test_untangles_a_folded_map_with_free_boundary():
     vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
     # Fold a patch of the exact flattening, touching the outer boundary,
