@@ -11,7 +11,9 @@
              holes sealed, and prolong it: a warm start for the next stage
              (a folded full-resolution map of WARM_START_MIN_VERTICES or
              more first takes a sample of its own: coarse_level)
-7. refine    untangle, then minimize stretch (hlle_uv.refine)
+7. refine    untangle, then minimize stretch (hlle_uv.refine; its reference
+             shapes and preconditioner pattern are built on the second
+             thread during stages 4 to 6)
 8. place     best box, unit square with a margin
 9. metrics   distortion of the final map
 
@@ -260,6 +262,70 @@ def _place(uv, *, margin):
     return normalize.fit_unit_square(uv, margin=margin)
 
 
+def _map(mesh, stages, pool, n_samples, normals, boundary, refine, seed, progress):
+    """Stages 2-7 of :func:`unwrap`; ``pool`` is a one-thread executor for the second core."""
+    extender = None
+    # The full-resolution Hessian depends on the mesh only and its
+    # factorization on the sample only, not on the flat coordinates:
+    # both are built on the second core while the sample and HLLE are
+    # computed.  The refinement's reference shapes and preconditioner
+    # pattern come next, while the extension is solved.
+    energy = setup = prepared = None
+    if n_samples < mesh.n_vertices:
+        energy = pool.submit(_full_hessian, mesh, normals, boundary)
+    sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
+                        n_samples=n_samples)
+    if sample.n_samples < mesh.n_vertices:
+        if energy is None:
+            energy = pool.submit(_full_hessian, mesh, normals, boundary)
+        setup = pool.submit(lambda: _extender(energy.result(), mesh, sample, normals))
+    if refine != "none":
+        prepared = pool.submit(refinement.prepare, mesh.vertices, mesh.faces)
+    coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
+    if setup is not None:
+        def extend():
+            prolong = setup.result()
+            return prolong, prolong(coords)
+        extender, coords = stages.run("extend", extend)
+    loops = topology.boundary_loops(mesh.faces)
+    coarse_sample = sample
+    uv = stages.run("normalize", _metric_layout, mesh, coords)
+    if (refine != "none" and extender is None and mesh.n_vertices >= WARM_START_MIN_VERTICES
+            and np.any(normalize.signed_areas(uv, mesh.faces) <= 0)):
+        # A folded full-resolution map gets the same coarse warm start as a
+        # sampled one: a sample of it, prolonged by the Hessian HLLE used.
+        def warm_level():
+            level = sampling.geodesic_sample(mesh.vertices, mesh.faces, n_samples=DEFAULT_SAMPLES)
+            return level, _extender(h, mesh, level, normals)
+        coarse_sample, extender = stages.run("coarse_level", warm_level)
+    h = None
+    coarse = None
+    if refine != "none" and extender is not None:
+        coarse_detail = None if progress is None else (
+            lambda text: progress("coarse", 0.5, text))
+        coarse_uv, coarse = stages.run("coarse", _coarse_start, mesh, coarse_sample, uv,
+                                       extender, loops, coarse_detail)
+    # The extension's factorization is the largest allocation so far; the
+    # refinement that follows does not need it.
+    extender = None
+    detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
+    direct = uv
+    if coarse is not None and coarse["used"]:
+        uv = coarse_uv
+    uv, report = stages.run("refine", lambda: refinement.refine(
+        mesh.vertices, mesh.faces, uv, mode=refine, progress=detail,
+        prepared=None if prepared is None else prepared.result()))
+    if coarse is not None and coarse["used"] and not report.flip_free:
+        # The warm start is only a start: when refinement cannot finish from
+        # it, the direct start gets its turn, so the warm start never costs
+        # a flip-free result.
+        log.info("refinement from the coarse warm start is not flip-free; retrying from HLLE")
+        coarse.update(used=False, reason="refinement from it was not flip-free")
+        uv, report = stages.run("refine_direct", refinement.refine, mesh.vertices, mesh.faces,
+                                direct, mode=refine, progress=detail)
+    return uv, report, sample, evals, loops, coarse
+
+
 def unwrap(vertices, faces, *, samples="auto", refine="isometric",
            margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None):
     """Flatten an open triangle mesh into the unit texture square.
@@ -318,63 +384,15 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     normals = topology.vertex_normals(mesh.vertices, mesh.faces)
     boundary = np.zeros(mesh.n_vertices, dtype=bool)
     boundary[topology.boundary_edges(mesh.faces)[:, 0]] = True
-    extender = None
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        # The full-resolution Hessian depends on the mesh only and its
-        # factorization on the sample only, not on the flat coordinates:
-        # both are built on a second core while the sample and HLLE are
-        # computed (the heavy parts release the GIL, and each result is
-        # deterministic on its own).
-        energy = setup = None
-        if n_samples < mesh.n_vertices:
-            energy = pool.submit(_full_hessian, mesh, normals, boundary)
-        sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
-                            n_samples=n_samples)
-        if sample.n_samples < mesh.n_vertices:
-            if energy is None:
-                energy = pool.submit(_full_hessian, mesh, normals, boundary)
-            setup = pool.submit(lambda: _extender(energy.result(), mesh, sample, normals))
-        coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
-        if setup is not None:
-            def extend():
-                prolong = setup.result()
-                return prolong, prolong(coords)
-            extender, coords = stages.run("extend", extend)
-    loops = topology.boundary_loops(mesh.faces)
-    coarse_sample = sample
-    uv = stages.run("normalize", _metric_layout, mesh, coords)
-    if (refine != "none" and extender is None and mesh.n_vertices >= WARM_START_MIN_VERTICES
-            and np.any(normalize.signed_areas(uv, mesh.faces) <= 0)):
-        # A folded full-resolution map gets the same coarse warm start as a
-        # sampled one: a sample of it, prolonged by the Hessian HLLE used.
-        def warm_level():
-            level = sampling.geodesic_sample(mesh.vertices, mesh.faces, n_samples=DEFAULT_SAMPLES)
-            return level, _extender(h, mesh, level, normals)
-        coarse_sample, extender = stages.run("coarse_level", warm_level)
-    h = None
-    coarse = None
-    if refine != "none" and extender is not None:
-        coarse_detail = None if progress is None else (
-            lambda text: progress("coarse", 0.5, text))
-        coarse_uv, coarse = stages.run("coarse", _coarse_start, mesh, coarse_sample, uv,
-                                       extender, loops, coarse_detail)
-    # The extension's factorization is the largest allocation so far; the
-    # refinement that follows does not need it.
-    extender = None
-    detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
-    direct = uv
-    if coarse is not None and coarse["used"]:
-        uv = coarse_uv
-    uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv,
-                            mode=refine, progress=detail)
-    if coarse is not None and coarse["used"] and not report.flip_free:
-        # The warm start is only a start: when refinement cannot finish from
-        # it, the direct start gets its turn, so the warm start never costs
-        # a flip-free result.
-        log.info("refinement from the coarse warm start is not flip-free; retrying from HLLE")
-        coarse.update(used=False, reason="refinement from it was not flip-free")
-        uv, report = stages.run("refine_direct", refinement.refine, mesh.vertices, mesh.faces,
-                                direct, mode=refine, progress=detail)
+    # The second core: work that depends on the mesh only runs on it ahead
+    # of the main thread, which needs it later (each result is
+    # deterministic on its own; the heavy parts release the GIL).
+    pool = ThreadPoolExecutor(max_workers=1)
+    try:
+        uv, report, sample, evals, loops, coarse = _map(
+            mesh, stages, pool, n_samples, normals, boundary, refine, seed, progress)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
     uv, scale = stages.run("place", _place, uv, margin=margin)
     measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
                           boundary_loops=loops)

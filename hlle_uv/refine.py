@@ -823,8 +823,41 @@ class RefineReport:
     conformal_polish: bool = False
 
 
+@dataclass(frozen=True)
+class Prepared:
+    """What refinement needs of the mesh alone, so it can be built ahead.
+
+    Attributes
+    ----------
+    ref : Reference
+    precondition : _Preconditioner
+        Analysed, not yet factorized.
+    loops : list of (k,) int64
+        Boundary loops.
+    """
+
+    ref: Reference
+    precondition: "_Preconditioner"
+    loops: list
+
+
+def prepare(vertices, faces):
+    """The reference shapes, preconditioner pattern and boundary loops of a mesh.
+
+    They depend on the mesh only, not on the start layout, so the pipeline
+    builds them on a second core while the start is computed (a million
+    vertices: about 6 s).
+
+    Returns
+    -------
+    Prepared
+    """
+    ref = reference_shapes(vertices, faces)
+    return Prepared(ref, _Preconditioner(vertices, faces, ref), topology.boundary_loops(faces))
+
+
 def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_MAX_ITER,
-           progress=None):
+           progress=None, prepared=None):
     """Refine a layout into a flip-free (and, by default, low-stretch) map.
 
     Parameters
@@ -841,6 +874,9 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     progress : callable, optional
         ``progress(text)`` is called every few iterations with a short
         description of where refinement is (for a progress line).
+    prepared : Prepared, optional
+        :func:`prepare` of this mesh, unused by any other refinement (the
+        preconditioner keeps its factorizations); built here if not given.
 
     Returns
     -------
@@ -851,13 +887,13 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         raise ValueError(f"unknown refine mode {mode!r}")
     if mode == "none":
         return uv, RefineReport(mode, 0, 0, _flip_free(uv, faces, None))
-    ref = reference_shapes(vertices, faces)
+    if prepared is None:
+        prepared = prepare(vertices, faces)
+    ref, precondition, loops = prepared.ref, prepared.precondition, prepared.loops
     # The energies compare UV triangles with 3D ones: match total areas.
     jac = _jacobian(uv, ref)
     uv_area = float(np.dot(ref.area, np.abs(_det(*jac))))
     x = (uv - uv.mean(axis=0)) * np.sqrt(ref.total_area / max(uv_area, 1e-300))
-    precondition = _Preconditioner(vertices, faces, ref)
-    loops = topology.boundary_loops(faces)
     iterations = 0
     rounds = 0
 
