@@ -442,8 +442,12 @@ class _Preconditioner:
         smoother = ("gauss_seidel", {"sweep": "symmetric", "iterations": 1})
         try:
             if self._prolongators is None:
+                # 'local' weighting of the prolongation smoother: the default
+                # estimates a spectral radius from an unseeded random vector,
+                # and runs would differ.
                 hierarchy = pyamg.smoothed_aggregation_solver(
                     matrix, symmetry="symmetric", max_coarse=tolerances.MULTIGRID_MAX_COARSE,
+                    smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
                     presmoother=smoother, postsmoother=smoother)
                 self._prolongators = [level.P for level in hierarchy.levels[:-1]]
             else:

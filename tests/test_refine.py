@@ -189,6 +189,10 @@ def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, mon
     cosine = np.sum(pa * qa, axis=0) / np.linalg.norm(pa, axis=0) / np.linalg.norm(qa, axis=0)
     plain = np.sum(a * qa, axis=0) / np.linalg.norm(a, axis=0) / np.linalg.norm(qa, axis=0)
     assert np.all(cosine > 0.9) and np.all(cosine > plain + 0.2)
+    # Deterministic: a second hierarchy of the same matrix solves bit for bit alike.
+    again = refine._Preconditioner(vertices, faces, ref)
+    again.reweight_blocks(blocks)
+    assert np.array_equal(again.solve(a), pa)
     # A refresh reuses the first hierarchy's aggregates: same shapes, new numbers.
     coarse = [p.shape for p in cycle._prolongators]
     cycle.reweight_blocks(refine._stretch_blocks(truth, ref))
