@@ -37,6 +37,63 @@ def _fewer_than_three_positions(points):
     return not np.any(differs & np.any(points != second, axis=1))
 
 
+def _fewer_than_three_referenced(vertices, faces):
+    """True when the vertices used by ``faces`` hold at most two positions.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    """
+    corners = faces.reshape(-1)
+    # Three distinct positions among the first corners settle it for the
+    # whole mesh, which spares gathering 3m points in the usual case.
+    head = corners[:3 * 1024]
+    if len(head) < len(corners) and not _fewer_than_three_positions(vertices[head]):
+        return False
+    return _fewer_than_three_positions(vertices[corners])
+
+
+def _duplicate_faces(faces, n_vertices):
+    """Faces with the same vertex set as an earlier face.
+
+    Parameters
+    ----------
+    faces : (m, 3) int64
+    n_vertices : int
+        Bound on the indices (all < ``n_vertices``).
+
+    Returns
+    -------
+    (m,) bool
+        True for every copy but the first (lowest index) of each vertex set.
+    """
+    key = np.sort(faces, axis=1)
+    if n_vertices >= 2**21:
+        # The packed key below would overflow int64.  A lexsort plus a
+        # neighbour comparison is much faster than np.unique(axis=0); the
+        # stable sort keeps the first occurrence.
+        order = np.lexsort(key.T[::-1])
+        same = np.all(key[order[1:]] == key[order[:-1]], axis=1)
+        dup = np.zeros(len(faces), dtype=bool)
+        dup[order[1:][same]] = True
+        return dup
+    # One int64 per sorted triple, ordered like the triples: a single
+    # quicksort is several times faster than a three-key lexsort.  It is not
+    # stable, so the first copy is found as the lowest index of each run.
+    n = np.int64(n_vertices)
+    code = (key[:, 0] * n + key[:, 1]) * n + key[:, 2]
+    order = np.argsort(code)
+    sorted_code = code[order]
+    same = sorted_code[1:] == sorted_code[:-1]
+    dup = np.zeros(len(faces), dtype=bool)
+    if same.any():
+        starts = np.flatnonzero(np.concatenate([[True], ~same]))
+        dup[:] = True
+        dup[np.minimum.reduceat(order, starts)] = False
+    return dup
+
+
 def validate_arrays(vertices, faces):
     """Check shapes, finiteness and index range of raw arrays.
 
@@ -112,6 +169,20 @@ def clean(mesh: Mesh) -> Mesh:
     Mesh
         A new mesh (the input is returned as is when nothing changed).
     """
+    return _clean(mesh)[0]
+
+
+def _clean(mesh: Mesh):
+    """:func:`clean`, also returning the area of each kept face.
+
+    Returns
+    -------
+    mesh : Mesh
+        As :func:`clean`.
+    area : (m',) float64
+        :func:`hlle_uv.topology.face_areas` of the kept faces (removing
+        vertices does not move the others, so it need not be recomputed).
+    """
     vertices, faces = mesh.vertices, mesh.faces
     notes = list(mesh.repairs)
 
@@ -120,19 +191,15 @@ def clean(mesh: Mesh) -> Mesh:
     zero = area <= ZERO_AREA_RELATIVE * area.mean()
     if zero.any():
         faces = faces[~zero]
+        area = area[~zero]
         notes.append(f"removed {count_words(int(zero.sum()), 'zero-area face')}")
 
     if len(faces):
-        key = np.sort(faces, axis=1)
-        # A lexsort plus a neighbour comparison is much faster than
-        # np.unique(axis=0); the stable sort keeps the first occurrence.
-        order = np.lexsort(key.T[::-1])
-        same = np.all(key[order[1:]] == key[order[:-1]], axis=1)
-        dup = np.zeros(len(faces), dtype=bool)
-        dup[order[1:][same]] = True
+        dup = _duplicate_faces(faces, len(vertices))
         n_dup = int(dup.sum())
         if n_dup:
             faces = faces[~dup]
+            area = area[~dup]
             notes.append(f"removed {count_words(n_dup, 'duplicate face')}")
 
     used = np.zeros(len(vertices), dtype=bool)
@@ -147,13 +214,13 @@ def clean(mesh: Mesh) -> Mesh:
         )
 
     if len(notes) == len(mesh.repairs):
-        return mesh
+        return mesh, area
     return replace(
         mesh,
         vertices=np.ascontiguousarray(vertices, dtype=np.float64),
         faces=np.ascontiguousarray(faces, dtype=np.int64),
         repairs=tuple(notes),
-    )
+    ), area
 
 
 def check_open_surface(mesh: Mesh) -> Mesh:
@@ -182,9 +249,9 @@ def check_open_surface(mesh: Mesh) -> Mesh:
         or vertices; no boundary (closed surface); non-orientable surface.
     """
     vertices, faces = validate_arrays(mesh.vertices, mesh.faces)
-    if _fewer_than_three_positions(vertices[faces.reshape(-1)]):
+    if _fewer_than_three_referenced(vertices, faces):
         raise InputError("the mesh has fewer than 3 distinct vertices")
-    mesh = clean(replace(mesh, vertices=vertices, faces=faces))
+    mesh, area = _clean(replace(mesh, vertices=vertices, faces=faces))
     vertices, faces = mesh.vertices, mesh.faces
     if len(faces) == 0:
         raise InputError("the mesh has no faces left after removing zero-area faces")
@@ -216,9 +283,7 @@ def check_open_surface(mesh: Mesh) -> Mesh:
     if not np.any(counts == 1):
         raise InputError("no boundary: hlle-uv flattens open surfaces")
 
-    flip = topology.orientation_flips(
-        faces, weights=topology.face_areas(vertices, faces), edges=edges
-    )
+    flip = topology.orientation_flips(faces, weights=area, edges=edges)
     if flip is None:
         raise InputError(
             "the surface is not orientable (like a Moebius strip); "

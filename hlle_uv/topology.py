@@ -43,15 +43,26 @@ def edge_counts(faces):
         Index into ``edges`` of each half-edge of :func:`directed_edges`.
     """
     half = directed_edges(faces)
-    key = np.sort(half, axis=1)
+    lo = np.minimum(half[:, 0], half[:, 1])
+    hi = np.maximum(half[:, 0], half[:, 1])
     # One int64 key per half-edge: np.unique(axis=0) sorts rows as
     # structured records, several times slower.
-    base = np.int64(key.max() + 1) if len(key) else np.int64(1)
-    flat, inverse, counts = np.unique(
-        key[:, 0] * base + key[:, 1], return_inverse=True, return_counts=True
-    )
+    base = np.int64(hi.max() + 1) if len(hi) else np.int64(1)
+    key = lo * base + hi
+    # np.unique(return_inverse=True, return_counts=True) spelled out: its
+    # bookkeeping costs more than the sort itself on millions of keys, and
+    # the result (sorted unique keys, first-index inverse) is the same.
+    order = np.argsort(key)
+    sorted_key = key[order]
+    first = np.empty(len(key), dtype=bool)
+    first[:1] = True
+    np.not_equal(sorted_key[1:], sorted_key[:-1], out=first[1:])
+    flat = sorted_key[first]
+    inverse = np.empty(len(key), dtype=np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    counts = np.diff(np.append(np.flatnonzero(first), len(key)))
     edges = np.stack([flat // base, flat % base], axis=1)
-    return edges, counts, inverse.reshape(-1)
+    return edges, counts, inverse
 
 
 def boundary_edges(faces):
@@ -226,9 +237,18 @@ def connected_components(faces, n_vertices):
     labels : (n,) int
         Component of each vertex (unreferenced vertices get their own).
     """
-    return csgraph.connected_components(
-        vertex_adjacency(faces, n_vertices), directed=False
+    faces = np.asarray(faces, dtype=np.int64)
+    # Two edges per face (0-1, 1-2) connect its three vertices just as well
+    # as the full adjacency, at a third of the graph.  scipy numbers the
+    # undirected components by their lowest vertex, so the labels depend
+    # only on the partition and match the adjacency's exactly.
+    rows = np.concatenate([faces[:, 0], faces[:, 1]])
+    cols = np.concatenate([faces[:, 1], faces[:, 2]])
+    graph = sp.coo_matrix(
+        (np.ones(len(rows), dtype=np.int8), (rows, cols)),
+        shape=(n_vertices, n_vertices),
     )
+    return csgraph.connected_components(graph, directed=False)
 
 
 def orientation_consistent(faces):
@@ -258,6 +278,25 @@ def face_areas(vertices, faces):
     return 0.5 * np.linalg.norm(face_normals(vertices, faces), axis=1)
 
 
+def _interior_pairs(counts, inverse):
+    """The two half-edges of every edge that has exactly two faces.
+
+    Parameters
+    ----------
+    counts, inverse
+        From :func:`edge_counts`.
+
+    Returns
+    -------
+    h1, h2 : (k,) int64
+        Half-edge indices (``h1 < h2``), one pair per such edge, in edge
+        order.
+    """
+    interior = np.flatnonzero(counts[inverse] == 2)
+    order = interior[np.argsort(inverse[interior], kind="stable")]
+    return order[0::2], order[1::2]
+
+
 def nonmanifold_vertices(faces, n_vertices, *, edges=None):
     """Vertices whose incident faces do not form one edge-connected fan.
 
@@ -282,28 +321,40 @@ def nonmanifold_vertices(faces, n_vertices, *, edges=None):
     if m == 0:
         return np.zeros(0, dtype=np.int64)
     _, counts, inverse = edge_counts(faces) if edges is None else edges
+    h1, h2 = _interior_pairs(counts, inverse)
     # Corner ids f*3 + k; half-edge j*m + f starts at corner (f, j) and ends
     # at corner (f, (j+1) % 3) -- the layout of directed_edges.
-    h = np.arange(3 * m)
-    f_of, j_of = h % m, h // m
-    start = f_of * 3 + j_of
-    end = f_of * 3 + (j_of + 1) % 3
-    interior = np.flatnonzero(counts[inverse] == 2)
-    order = interior[np.argsort(inverse[interior], kind="stable")]
-    h1, h2 = order[0::2], order[1::2]
+    j1, f1 = np.divmod(h1, m)
+    j2, f2 = np.divmod(h2, m)
+    start1, start2 = f1 * 3 + j1, f2 * 3 + j2
+    end1 = np.where(j1 == 2, start1 - 2, start1 + 1)
+    end2 = np.where(j2 == 2, start2 - 2, start2 + 1)
     corner_vertex = faces.reshape(-1)
     # The two half-edges of an edge share both end vertices; link the
-    # corners that sit on the same vertex, whichever the orientation.
-    a = np.concatenate([start[h1], start[h1], end[h1], end[h1]])
-    b = np.concatenate([start[h2], end[h2], start[h2], end[h2]])
-    keep = corner_vertex[a] == corner_vertex[b]
-    a, b = a[keep], b[keep]
+    # corners that sit on the same vertex, whichever the orientation: start
+    # to start and end to end when they run the same way, crosswise
+    # otherwise.  Only a degenerate edge (a, a) also links the other two
+    # pairs; testing all four pairs for every edge costs twice the gathers.
+    same = corner_vertex[start1] == corner_vertex[start2]
+    to_start1 = np.where(same, start2, end2)
+    to_end1 = np.where(same, end2, start2)
+    a = [start1, end1]
+    b = [to_start1, to_end1]
+    degenerate = corner_vertex[start1] == corner_vertex[end1]
+    if degenerate.any():
+        a += [start1[degenerate], end1[degenerate]]
+        b += [to_end1[degenerate], to_start1[degenerate]]
+    a, b = np.concatenate(a), np.concatenate(b)
     graph = sp.coo_matrix(
         (np.ones(len(a), dtype=np.int8), (a, b)), shape=(3 * m, 3 * m)
     )
-    _, labels = csgraph.connected_components(graph, directed=False)
-    fans = np.unique(corner_vertex * np.int64(3 * m) + labels)
-    fans_per_vertex = np.bincount(fans // (3 * m), minlength=n_vertices)
+    n_fans, labels = csgraph.connected_components(graph, directed=False)
+    # Links only join corners on the same vertex, so every fan lies at one
+    # vertex: one corner per fan gives its vertex (np.unique over
+    # (vertex, label) pairs took longer than the components).
+    fan_vertex = np.zeros(n_fans, dtype=np.int64)
+    fan_vertex[labels] = corner_vertex
+    fans_per_vertex = np.bincount(fan_vertex, minlength=n_vertices)
     return np.flatnonzero(fans_per_vertex > 1).astype(np.int64)
 
 
@@ -335,14 +386,14 @@ def orientation_flips(faces, *, weights=None, edges=None):
     if m == 0:
         return np.zeros(0, dtype=bool)
     weights = np.ones(m) if weights is None else np.asarray(weights, float)
-    half = directed_edges(faces)
     _, counts, inverse = edge_counts(faces) if edges is None else edges
-    interior = np.flatnonzero(counts[inverse] == 2)
-    order = interior[np.argsort(inverse[interior], kind="stable")]
-    h1, h2 = order[0::2], order[1::2]
+    h1, h2 = _interior_pairs(counts, inverse)
     f1, f2 = h1 % m, h2 % m
+    # Half-edge j*m + f starts at faces[f, j] (see directed_edges), so the
+    # column-major corners give the start vertices without building them.
+    start_vertex = faces.T.reshape(-1)
     # Same direction along the shared edge means the two faces disagree.
-    parity = (half[h1, 0] == half[h2, 0]).astype(np.int8)
+    parity = (start_vertex[h1] == start_vertex[h2]).astype(np.int8)
 
     # A virtual root (node m) linked to one face of every patch makes a
     # single BFS cover all patches.

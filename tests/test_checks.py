@@ -270,3 +270,100 @@ def test_shared_messy_meshes(path):
 def test_no_shared_meshes_means_empty_lists(shared_meshes):
     # With the folder present, both kinds must be populated.
     assert shared_mesh_files("closed") and shared_mesh_files("messy")
+
+
+# ------------------------------------------- fast paths against references
+
+
+def _messy_faces(n=9, seed=0):
+    """Grid faces, shuffled, with reversed duplicates, degenerate faces
+    (also pairs sharing an edge (a, a)) and two vertices glued into bowties."""
+    v, f = grid(n)
+    rng = np.random.default_rng(seed)
+    f = f.copy()
+    f[f == len(v) - 1] = 0  # a corner glued onto the opposite corner
+    f[f == n * (n // 2) + n // 2] = 1  # an interior vertex onto a boundary one
+    extra = [f[::5][:, ::-1], f[:4][:, [0, 0, 1]], f[:4][:, [0, 0, 2]], f[5:7][:, [1, 2, 1]]]
+    faces = np.concatenate([f] + extra)
+    return v, faces[rng.permutation(len(faces))]
+
+
+def test_edge_counts_matches_unique():
+    _, f = _messy_faces()
+    edges, counts, inverse = topology.edge_counts(f)
+    key = np.sort(topology.directed_edges(f), axis=1)
+    ref, ref_inverse, ref_counts = np.unique(
+        key, axis=0, return_inverse=True, return_counts=True
+    )
+    np.testing.assert_array_equal(edges, ref)
+    np.testing.assert_array_equal(counts, ref_counts)
+    np.testing.assert_array_equal(inverse, ref_inverse.reshape(-1))
+    assert edges.dtype == counts.dtype == inverse.dtype == np.int64
+
+
+def test_connected_components_labels_match_full_adjacency():
+    from scipy.sparse import csgraph
+
+    v, f = grid(4)
+    faces = np.concatenate([f + 16, f])  # component of vertex 0 found second
+    n = 40  # 8 unreferenced vertices, one component each
+    ref = csgraph.connected_components(topology.vertex_adjacency(faces, n), directed=False)
+    got = topology.connected_components(faces, n)
+    assert got[0] == ref[0] == 10
+    np.testing.assert_array_equal(got[1], ref[1])
+    assert got[1].dtype == ref[1].dtype
+
+
+def _nonmanifold_reference(faces, n_vertices):
+    """Components of the corner graph, every pair of half-edge ends tested."""
+    import scipy.sparse as sp
+    from scipy.sparse import csgraph
+
+    faces = np.asarray(faces, dtype=np.int64)
+    m = len(faces)
+    _, counts, inverse = topology.edge_counts(faces)
+    h = np.arange(3 * m)
+    f_of, j_of = h % m, h // m
+    start, end = f_of * 3 + j_of, f_of * 3 + (j_of + 1) % 3
+    interior = np.flatnonzero(counts[inverse] == 2)
+    order = interior[np.argsort(inverse[interior], kind="stable")]
+    h1, h2 = order[0::2], order[1::2]
+    cv = faces.reshape(-1)
+    a = np.concatenate([start[h1], start[h1], end[h1], end[h1]])
+    b = np.concatenate([start[h2], end[h2], start[h2], end[h2]])
+    keep = cv[a] == cv[b]
+    graph = sp.coo_matrix((np.ones(keep.sum()), (a[keep], b[keep])), shape=(3 * m, 3 * m))
+    _, labels = csgraph.connected_components(graph, directed=False)
+    fans = np.unique(cv * np.int64(3 * m) + labels)
+    return np.flatnonzero(np.bincount(fans // (3 * m), minlength=n_vertices) > 1)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_nonmanifold_vertices_matches_reference(seed):
+    v, f = _messy_faces(seed=seed)
+    got = topology.nonmanifold_vertices(f, len(v))
+    ref = _nonmanifold_reference(f, len(v))
+    assert len(ref) >= 2
+    np.testing.assert_array_equal(got, ref)
+    assert got.dtype == np.int64
+
+
+def test_duplicate_faces_fast_and_lexsort_paths_agree():
+    from hlle_uv.checks import _duplicate_faces
+
+    _, f = _messy_faces()
+    fast = _duplicate_faces(f, 81)
+    # An index bound of 2**21 or more takes the lexsort path.
+    np.testing.assert_array_equal(fast, _duplicate_faces(f, 2**21))
+    key = np.sort(f, axis=1)
+    _, first = np.unique(key, axis=0, return_index=True)
+    np.testing.assert_array_equal(~fast, np.isin(np.arange(len(f)), first))
+
+
+def test_fewer_than_three_distinct_vertices_beyond_the_first_faces():
+    # Thousands of faces on two positions, then one face that adds a third.
+    v = np.array([[0, 0, 0], [1, 1, 1], [0, 0, 0], [2, 0, 0.0]])
+    f = np.tile([[0, 1, 2]], (5000, 1))
+    refuse(v, f, "fewer than 3 distinct vertices")
+    out = check_open_surface(Mesh(v, np.concatenate([f, [[0, 1, 3]]])))
+    assert out.n_faces == 1  # the rest had zero area
