@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import re
 import struct
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -70,7 +71,9 @@ def _read_input(path) -> tuple[Path, bytes]:
         data = path.read_bytes()
     except OSError as exc:
         raise InputError(f"cannot read file: {exc.strerror or _one_line(exc)}") from exc
-    if not data.strip():
+    # isspace() stops at the first other byte, strip() would copy the file;
+    # both know the same six whitespace bytes.
+    if not data or data.isspace():
         raise InputError("empty file")
     return path, data
 
@@ -151,18 +154,100 @@ def _resolve_obj_index(raw, line, before, total, what):
     return idx
 
 
+# The bytes of a plain OBJ: the two keywords, the characters of decimal
+# numbers and the whitespace bytes.split() splits on.  Every whitespace byte
+# is below b"!" and every other one above it; b"v" and b"f" are the only
+# ones above b"e".
+_PLAIN_BYTES = b"vf0123456789+-.eE \t\n\r\x0b\x0c"
+# What float() and int() accept beyond that (1_000, nan, inf, Infinity in
+# any case): a file with any other byte is not plain.
+_PLAIN_WORD_EXTRA = b"_nNaAiIFtTyY"
+
+
 def _parse_obj_plain(data: bytes):
     """Vertices and faces of an OBJ made only of ``v x y z`` and ``f a b c`` lines, or None.
 
-    The common export of a scan, read with one split and two conversions:
-    four times faster than the general parser (a 300k-vertex sheet: 0.5 s
-    against 2.2 s).  Anything else (normals, texture coordinates, polygons,
+    The common export of a scan, read without a Python object per number:
+    the 1M-vertex sheet in 0.6 s against 1.9 s for one ``bytes.split`` and
+    two conversions (which itself was four times faster than the general
+    parser).  Anything else (normals, texture coordinates, polygons,
     groups, relative or out-of-range indices, vertices after faces) returns
     None for :func:`_parse_obj`, which also words the errors.
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+        0-based.
     """
     if b"/" in data or b"\\" in data:
         return None
-    words = re.sub(rb"(?m)^[ \t]*#[^\n]*", b"", data).split()
+    if b"#" in data:
+        data = re.sub(rb"(?m)^[ \t]*#[^\n]*", b"", data)
+    other = data.translate(None, _PLAIN_BYTES)
+    if other:
+        if other.translate(None, _PLAIN_WORD_EXTRA):
+            return None  # e.g. o, g, s, usemtl, vn: words no number can hold
+        return _parse_obj_plain_words(data)
+    return _parse_obj_plain_bytes(data)
+
+
+def _parse_obj_plain_bytes(data: bytes):
+    """:func:`_parse_obj_plain` of comment-free ``data`` made of ``_PLAIN_BYTES``.
+
+    The word structure is checked on the byte array and the numbers are
+    converted by ``np.fromstring``, whose strtod/strtoll give the same
+    values as float()/int() for the words that pass here; whatever it
+    cannot read completely goes to :func:`_parse_obj_plain_words`.
+    """
+    arr = np.frombuffer(data, dtype=np.uint8)
+    in_word = arr > 32
+    first = in_word.copy()
+    first[1:] &= ~in_word[:-1]
+    tags = np.flatnonzero(arr > ord("e"))
+    n_tags = len(tags)
+    if not n_tags or np.count_nonzero(first) != 4 * n_tags:
+        return None
+    # Each keyword is a one-byte word followed by exactly three others, and
+    # the words add up, so every fourth word is a keyword, as the split
+    # reading requires.
+    after = tags + 1
+    if not first[tags].all() or (after[-1] < len(arr) and in_word[after[-1]]):
+        return None
+    if in_word[after[:-1]].any():
+        return None
+    if not np.all(np.add.reduceat(first, tags, dtype=np.int32) == 4):
+        return None
+    n_v = int(np.count_nonzero(arr[tags] == ord("v")))
+    if n_v == 0 or n_v == n_tags or not np.all(arr[tags[:n_v]] == ord("v")):
+        return None
+    split = int(tags[n_v])
+    blank = bytes.maketrans(b"vf", b"  ")
+    try:
+        # numpy < 2.3 only warns when it stops at a word it cannot read.
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", DeprecationWarning)
+            vertices = np.fromstring(data[:split].translate(blank), dtype=np.float64, sep=" ")
+            faces = np.fromstring(data[split:].translate(blank), dtype=np.int64, sep=" ")
+    except (ValueError, DeprecationWarning):
+        return _parse_obj_plain_words(data)
+    if len(vertices) != 3 * n_v or len(faces) != 3 * (n_tags - n_v):
+        return _parse_obj_plain_words(data)
+    vertices = vertices.reshape(n_v, 3)
+    faces = faces.reshape(-1, 3)
+    # strtoll saturates where int() overflows: both end up out of range.
+    if faces.min() < 1 or faces.max() > n_v:
+        return None
+    return vertices, faces - 1
+
+
+def _parse_obj_plain_words(data: bytes):
+    """:func:`_parse_obj_plain` of comment-free ``data`` by ``bytes.split``.
+
+    Reads the spellings ``np.fromstring`` does not take (``1_000``,
+    ``nan``, ``inf``) exactly as float() and int() do.
+    """
+    words = data.split()
     if not words or len(words) % 4:
         return None
     tags = words[0::4]
@@ -590,27 +675,69 @@ def load_uv_mesh(path):
 # ------------------------------------------------------------------ writing
 
 
-def _glb_bytes(vertices, faces, uv, texture) -> bytes:
-    """A complete binary glTF 2.0 file (deterministic bytes)."""
-    pos = np.ascontiguousarray(vertices, dtype="<f4")
-    tex = np.asarray(uv, dtype=np.float64).copy()
-    # glTF puts the texture origin top-left: v points down.
-    tex[:, 1] = 1.0 - tex[:, 1]
-    tex = np.ascontiguousarray(tex, dtype="<f4")
-    idx = np.ascontiguousarray(faces, dtype="<u4").reshape(-1)
+def _column_bounds(points):
+    """``points.min(axis=0), points.max(axis=0)``, fifteen times faster.
 
-    blobs = [idx.tobytes(), pos.tobytes(), tex.tobytes(), bytes(texture.data)]
-    views, chunks, offset = [], [], 0
+    Parameters
+    ----------
+    points : (n, k) float
+
+    Returns
+    -------
+    low, high : (k,) float
+    """
+    # A reduction along axis 0 of a C-ordered (n, 3) array steps through
+    # memory three items at a time; the columns, once contiguous, are
+    # reduced with SIMD.
+    columns = np.ascontiguousarray(points.T)
+    low, high = columns.min(axis=1), columns.max(axis=1)
+    # min and max only differ between reduction orders in the sign of a
+    # zero bound, when -0.0 and 0.0 both occur in its column.
+    for k in np.flatnonzero((low == 0) | (high == 0)):
+        zeros = np.signbit(columns[k][columns[k] == 0])
+        if zeros.any() and not zeros.all():
+            return points.min(axis=0), points.max(axis=0)
+    return low, high
+
+
+def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
+    """A complete binary glTF 2.0 file (deterministic bytes).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+        Indices in 0..n-1.
+    uv : (n, 2) float64
+        OBJ convention (v up).
+    texture : hlle_uv.texture.Texture
+
+    Returns
+    -------
+    bytearray
+        The file.  Its layout is known before any array is converted, so
+        each array is cast straight into its place in the file: one copy
+        instead of four (astype, tobytes, padding, two joins), which on a
+        million vertices takes 0.04 s instead of 0.13 s.
+    """
+    n, m = len(vertices), len(faces)
+    uv = np.asarray(uv, dtype=np.float64)
+    image = bytes(texture.data)
+    # The bounds below are those of the float32 data, not of the float64
+    # input (rounding could turn a -0.0 minimum into 0.0 or back).
+    pos = np.asarray(vertices, dtype="<f4")
+    low, high = _column_bounds(pos)
+    sizes = [4 * 3 * m, 4 * 3 * n, 4 * 2 * n, len(image)]
+    views, starts, offset = [], [], 0
     targets = [34963, 34962, 34962, None]  # ELEMENT_ARRAY_BUFFER, ARRAY_BUFFER
-    for blob, target in zip(blobs, targets):
-        view = {"buffer": 0, "byteOffset": offset, "byteLength": len(blob)}
+    for size, target in zip(sizes, targets):
+        view = {"buffer": 0, "byteOffset": offset, "byteLength": size}
         if target is not None:
             view["target"] = target
         views.append(view)
-        pad = (-len(blob)) % 4
-        chunks.append(blob + b"\x00" * pad)
-        offset += len(blob) + pad
-    binary = b"".join(chunks)
+        starts.append(offset)
+        offset += size + (-size) % 4
+    binary_length = offset
 
     gltf = {
         "asset": {"version": "2.0", "generator": "hlle-uv"},
@@ -641,29 +768,45 @@ def _glb_bytes(vertices, faces, uv, texture) -> bytes:
             "wrapS": 33071, "wrapT": 33071,  # CLAMP_TO_EDGE
         }],
         "accessors": [
-            {"bufferView": 0, "componentType": 5125, "count": int(idx.size),
+            # faces are in 0..n-1, so their bounds are those of the uint32 data.
+            {"bufferView": 0, "componentType": 5125, "count": 3 * m,
              "type": "SCALAR",
-             "min": [int(idx.min())], "max": [int(idx.max())]},
-            {"bufferView": 1, "componentType": 5126, "count": int(len(pos)),
+             "min": [int(faces.min())], "max": [int(faces.max())]},
+            {"bufferView": 1, "componentType": 5126, "count": int(n),
              "type": "VEC3",
              # The spec requires POSITION bounds; float32 values are exact
              # in JSON's float64 repr, so they match the data bit for bit.
-             "min": [float(x) for x in pos.min(axis=0)],
-             "max": [float(x) for x in pos.max(axis=0)]},
-            {"bufferView": 2, "componentType": 5126, "count": int(len(tex)),
+             "min": [float(x) for x in low],
+             "max": [float(x) for x in high]},
+            {"bufferView": 2, "componentType": 5126, "count": int(n),
              "type": "VEC2"},
         ],
         "bufferViews": views,
-        "buffers": [{"byteLength": len(binary)}],
+        "buffers": [{"byteLength": binary_length}],
     }
     text = json.dumps(gltf, separators=(",", ":"), allow_nan=False).encode("utf-8")
     text += b" " * ((-len(text)) % 4)
-    total = 12 + 8 + len(text) + 8 + len(binary)
-    return b"".join([
-        struct.pack("<4sII", b"glTF", 2, total),
-        struct.pack("<I4s", len(text), b"JSON"), text,
-        struct.pack("<I4s", len(binary), b"BIN\x00"), binary,
-    ])
+    head = 12 + 8 + len(text) + 8
+    # Zero-filled, so the padding needs no writing.
+    out = bytearray(head + binary_length)
+    struct.pack_into("<4sII", out, 0, b"glTF", 2, len(out))
+    struct.pack_into("<I4s", out, 12, len(text), b"JSON")
+    out[20:20 + len(text)] = text
+    struct.pack_into("<I4s", out, head - 8, binary_length, b"BIN\x00")
+    binary = np.frombuffer(out, dtype=np.uint8)[head:]
+
+    def place(k, dtype, shape):
+        return binary[starts[k]:starts[k] + sizes[k]].view(dtype).reshape(shape)
+
+    place(0, "<u4", (m, 3))[...] = faces
+    place(1, "<f4", (n, 3))[...] = pos
+    tex = place(2, "<f4", (n, 2))
+    tex[:, 0] = uv[:, 0]
+    # glTF puts the texture origin top-left: v points down.  1 - v is taken
+    # in float64 and then rounded to float32, like the float64 copy it was.
+    np.subtract(1.0, uv[:, 1], out=tex[:, 1], casting="same_kind")
+    place(3, np.uint8, sizes[3])[...] = np.frombuffer(image, dtype=np.uint8)
+    return out
 
 
 def _obj_files(stem: str, vertices, faces, uv, texture) -> dict[str, bytes]:

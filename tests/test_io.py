@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import struct
 import subprocess
@@ -141,6 +142,89 @@ def test_plain_obj_fast_path_matches_the_general_parser():
         assert hio._parse_obj_plain(other.encode()) is None
 
 
+# Plain-looking OBJ text the byte-level reading must treat exactly like
+# bytes.split() + float() / int(): odd spellings, odd whitespace and word
+# structures that only look like v / f lines.
+PLAIN_OBJ_VARIANTS = [
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3",  # no final newline
+    b"\n\n  v\t0 0 0\r\nv 1\x0b0 0\r\nv 0 1\x0c0\r\n\tf 1 2 3\r\n\n",
+    b"v +1 -0 .5\nv 5. 1e-3 1E+2\nv -.25e1 1e400 1e-400\nf 1 2 3\nf +3 2 01\n",
+    b"v 0 0 0 v 1 0 0\nv 0 1 0 f 1 2 3\n",  # words in fours across lines
+    b"v 1_0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"v nan 0 0\nv inf 0 -Infinity\nv 0 1 0\nf 1 2 3\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1_0 2 3\n",
+    b"v 0 0\nv 1 0 0 0\nv 0 1 0\nf 1 2 3\n",  # misaligned, right word count
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\nf 1 2 3 1\n",
+    b"v1 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"v 0 0 0v\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"vf 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3.0\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3e0\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 99999999999999999999\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 -3\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nv 0 0 1\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\n",
+    b"f 1 2 3\n",
+    b"v 1.2.3 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"v 1-2 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"v - 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"v e 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"v 0 0 0 # inline\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"# head\n  # indented\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n#",
+    b"o sheet\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\x1c\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\x00\n",
+    b" \n\t",
+]
+
+
+def _plain_by_words(data):
+    """The reference reading of :func:`hio._parse_obj_plain`, word by word."""
+    if b"/" in data or b"\\" in data:
+        return None
+    return hio._parse_obj_plain_words(re.sub(rb"(?m)^[ \t]*#[^\n]*", b"", data))
+
+
+def _same_result(a, b):
+    if a is None or b is None:
+        return a is None and b is None
+    return all(x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+               for x, y in zip(a, b))
+
+
+@pytest.mark.parametrize("data", PLAIN_OBJ_VARIANTS)
+def test_plain_obj_bytes_match_the_word_reading(data):
+    assert _same_result(hio._parse_obj_plain(data), _plain_by_words(data))
+
+
+def test_plain_obj_mutations_match_the_word_reading():
+    """Random edits of a plain file: same arrays (bit for bit) or both None."""
+    rng = np.random.default_rng(7)
+    v, f = grid(4)
+    base = "".join(f"v {x!r} {y:.4g} {z!r}\n" for x, y, z in (v - 0.5).tolist())
+    base += "".join("f " + " ".join(str(i + 1) for i in t) + "\n" for t in f.tolist())
+    base = base.encode()
+    pieces = [b" ", b"\t", b"\n", b"\r\n", b"v", b"f", b"0", b"1", b"-", b"+", b".", b"e",
+              b"E", b"_", b"nan", b"inf", b"#", b"\x0b", b"99999999999999999999", b"16",
+              b"1.5", b"x", b"v 1 2 3\n", b"f 1 2 3\n", b"f 1 2\n", b"1e400"]
+    accepted = 0
+    for _ in range(1500):
+        data = bytearray(base)
+        for _ in range(rng.integers(1, 4)):
+            i = int(rng.integers(len(data) + 1))
+            if rng.random() < 0.5:
+                data[i:i] = pieces[rng.integers(len(pieces))]
+            else:
+                data[i:i + int(rng.integers(1, 4))] = b""
+        data = bytes(data)
+        fast = hio._parse_obj_plain(data)
+        assert _same_result(fast, _plain_by_words(data)), data
+        accepted += fast is not None
+    assert accepted > 100
+
+
 def test_off_fast_path_matches_trimesh(tmp_path, monkeypatch):
     """Plain triangle OFF is read by numpy; anything else still goes to trimesh."""
     v, f = grid()
@@ -207,6 +291,7 @@ BAD_INPUTS = {
     "no-ext": ("noext", b"1 2 3\n", r"^unknown mesh format '\(none\)'"),
     "empty-obj": ("e.obj", b"", "^empty file$"),
     "blank-ply": ("e.ply", b"  \n\n", "^empty file$"),
+    "blank-obj": ("e.obj", b" \t\r\n\x0b\x0c", "^empty file$"),
     "garbage-obj": ("g.obj", bytes(range(256)) * 3, "binary data"),
     "garbage-ply": ("g.ply", bytes(range(256)) * 3, "not a PLY file"),
     "garbage-off": ("g.off", b"hello world\n1 2 3\n", "not an OFF file"),
@@ -356,6 +441,19 @@ def test_glb_layout(tmp_path, small_texture):
     assert image["mimeType"] == "image/png"
     view = gltf["bufferViews"][image["bufferView"]]
     assert binary[view["byteOffset"]:view["byteOffset"] + view["byteLength"]] == small_texture.data
+
+
+def test_glb_bounds_keep_the_sign_of_zero():
+    """POSITION min/max are those of the float32 data, -0.0 included."""
+    rng = np.random.default_rng(5)
+    cases = [rng.normal(size=(1000, 3)), np.abs(rng.normal(size=(50, 3))),
+             np.array([[0.0, -0.0, 1.0], [-0.0, 0.0, -1.0], [1.0, 0.0, -0.0]] * 40),
+             np.array([[-0.0, -0.0, 0.0]] * 7), np.array([[1e-50, -1e-50, 2.0]] * 3)]
+    for points in cases:
+        points = points.astype("<f4")
+        low, high = hio._column_bounds(points)
+        for got, want in ((low, points.min(axis=0)), (high, points.max(axis=0))):
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
 
 
 def test_obj_layout(tmp_path):
