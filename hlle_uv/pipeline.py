@@ -12,8 +12,9 @@
              (a folded full-resolution map of WARM_START_MIN_VERTICES or
              more first takes a sample of its own: coarse_level)
 7. refine    untangle, then minimize stretch (hlle_uv.refine; its reference
-             shapes and preconditioner pattern are built on the second
-             thread during stages 4 to 6)
+             shapes and preconditioner pattern, stage "prepare", are built
+             between stages 3 and 4, while the extension's energy is still
+             being built on the second thread)
 8. place     best box, unit square with a margin
 9. metrics   distortion of the final map
 
@@ -268,8 +269,7 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, refine, seed, progres
     # The full-resolution Hessian depends on the mesh only and its
     # factorization on the sample only, not on the flat coordinates:
     # both are built on the second core while the sample and HLLE are
-    # computed.  The refinement's reference shapes and preconditioner
-    # pattern come next, while the extension is solved.
+    # computed.
     energy = setup = prepared = None
     if n_samples < mesh.n_vertices:
         energy = pool.submit(_full_hessian, mesh, normals, boundary)
@@ -279,9 +279,13 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, refine, seed, progres
         if energy is None:
             energy = pool.submit(_full_hessian, mesh, normals, boundary)
         setup = pool.submit(lambda: _extender(energy.result(), mesh, sample, normals))
-    if refine != "none":
-        prepared = pool.submit(refinement.prepare, mesh.vertices, mesh.faces)
     coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
+    if refine != "none":
+        # What refinement needs of the mesh alone, built while the second
+        # core finishes the extension's energy: on big meshes that outlasts
+        # the sample and HLLE by seconds (a million vertices: about 6 s
+        # each), on small ones this costs milliseconds.
+        prepared = stages.run("prepare", refinement.prepare, mesh.vertices, mesh.faces)
     if setup is not None:
         def extend():
             prolong = setup.result()
@@ -314,7 +318,7 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, refine, seed, progres
         uv = coarse_uv
     uv, report = stages.run("refine", lambda: refinement.refine(
         mesh.vertices, mesh.faces, uv, mode=refine, progress=detail,
-        prepared=None if prepared is None else prepared.result()))
+        prepared=prepared))
     if coarse is not None and coarse["used"] and not report.flip_free:
         # The warm start is only a start: when refinement cannot finish from
         # it, the direct start gets its turn, so the warm start never costs

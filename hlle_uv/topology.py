@@ -439,9 +439,12 @@ def vertex_normals(vertices, faces):
     """
     fn = face_normals(vertices, faces)
     n = len(vertices)
-    normals = np.zeros((n, 3))
-    for corner in range(3):
-        np.add.at(normals, faces[:, corner], fn)
+    # One bincount per axis over the corners in column order adds the same
+    # terms in the same order as np.add.at corner by corner (bit for bit),
+    # several times faster.
+    corners = np.asarray(faces).T.reshape(-1)
+    normals = np.stack([np.bincount(corners, weights=np.tile(fn[:, k], 3), minlength=n)
+                        for k in range(3)], axis=1)
     length = np.linalg.norm(normals, axis=1)
     bad = length == 0
     normals[bad] = (0.0, 0.0, 1.0)
