@@ -303,7 +303,7 @@ class _Preconditioner:
 
     From ``tolerances.MULTIGRID_MIN_VERTICES`` vertices (free ones, no
     pinned vertex) a factorization's fill outgrows the mesh, and a solve is
-    one V-cycle of smoothed aggregation multigrid (pyamg) instead: a fixed
+    one W-cycle of smoothed aggregation multigrid (pyamg) instead: a fixed
     symmetric positive definite operator, which is all L-BFGS asks of its
     initial Hessian.  The aggregates and prolongators of the first matrix
     are kept for every later one (the other coordinate, each refresh), so
@@ -432,7 +432,7 @@ class _Preconditioner:
             raise SolverError(f"refinement preconditioner factorization failed: {exc}") from exc
 
     def _multigrid_cycle(self, upper_data):
-        """One smoothed-aggregation V-cycle for the matrix with this upper triangle."""
+        """One smoothed-aggregation W-cycle for the matrix with this upper triangle."""
         import pyamg
         from pyamg.multilevel import MultilevelSolver
         from pyamg.relaxation.smoothing import change_smoothers
@@ -463,7 +463,7 @@ class _Preconditioner:
                 change_smoothers(hierarchy, smoother, smoother)
         except (ValueError, np.linalg.LinAlgError) as exc:
             raise SolverError(f"refinement preconditioner setup failed: {exc}") from exc
-        cycle = hierarchy.aspreconditioner(cycle="V")
+        cycle = hierarchy.aspreconditioner(cycle="W")
         return _Cycle(cycle)
 
     def solve(self, g):

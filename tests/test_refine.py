@@ -166,7 +166,7 @@ def test_laplacian_preconditioner_keeps_pinned_vertices(strip):
 
 
 def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, monkeypatch):
-    """Above MULTIGRID_MIN_VERTICES a solve is one V-cycle: SPD, like the factorization."""
+    """Above MULTIGRID_MIN_VERTICES a solve is one W-cycle: SPD, like the factorization."""
     vertices, faces, truth = strip
     ref = refine.reference_shapes(vertices, faces)
     rng = np.random.default_rng(3)
