@@ -12,6 +12,7 @@ JSON, writes ``benchmarks/results/scale.json``, a section "Scale" of
 ``docs/benchmarks.md`` and the log-log plot ``docs/images/scale.png``.
 
     python benchmarks/scale.py [--sizes 10000 100000 1000000] [--repeat 3] [--timeout 900]
+    python benchmarks/scale.py --render --repeat 3   # docs and plot again from the last results
 
 A run that exceeds ``--timeout`` seconds is killed and reported as such.
 """
@@ -79,7 +80,14 @@ def main():
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--timeout", type=float, default=900.0)
     parser.add_argument("--no-lscm", action="store_true", help="skip the libigl reference")
+    parser.add_argument("--render", action="store_true",
+                        help="only rewrite the docs section and plot from results/scale.json")
     args = parser.parse_args()
+    if args.render:
+        rows = json.loads((HERE / "results" / "scale.json").read_text())
+        plot(rows, REPO / "docs" / "images" / "scale.png")
+        write_markdown(rows, args)
+        return
 
     from hlle_uv import synthetic
 
@@ -185,7 +193,8 @@ def write_markdown(rows, args):
         t, lt = median(r["ours"], 0), median(r["lscm"], 0)
         ratio = "—" if t is None or lt is None else f"{t / lt:.2f}"
         q = r["quality"] or {}
-        order = ("check", "sample", "hlle", "extend", "normalize", "refine", "place", "metrics")
+        order = ("check", "sample", "hlle", "prepare", "extend", "normalize", "coarse", "refine",
+                 "place", "metrics")
         stages = ", ".join(f"{k} {r['stages'][k]:.2f}" for k in order if k in (r["stages"] or {}))
         lines.append(f"| {r['vertices']:,} | {fmt(t)} | {fmt(median(r['ours'], 1), 0)} | {fmt(lt)} | "
                      f"{fmt(median(r['lscm'], 1), 0)} | {ratio} | {q.get('flipped', '—')} | "
