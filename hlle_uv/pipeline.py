@@ -180,9 +180,8 @@ def _extension(mesh, sample, normals, boundary):
     return _extender(_full_hessian(mesh, normals, boundary), mesh, sample, normals)
 
 
-def _metric_layout(mesh, coords):
+def _metric_layout(mesh, coords, edges):
     """Metric-correct linear map, counter-clockwise where the faces are."""
-    edges, _, _ = topology.edge_counts(mesh.faces)
     linear = normalize.isometric_linear_fit(coords, mesh.vertices, edges, mesh.faces)
     areas = topology.face_areas(mesh.vertices, mesh.faces)
     return normalize.orient_counter_clockwise(coords @ linear, mesh.faces, areas)
@@ -263,7 +262,7 @@ def _place(uv, *, margin):
     return normalize.fit_unit_square(uv, margin=margin)
 
 
-def _map(mesh, stages, pool, n_samples, normals, boundary, refine, seed, progress):
+def _map(mesh, stages, pool, n_samples, normals, boundary, edges, loops, refine, seed, progress):
     """Stages 2-7 of :func:`unwrap`; ``pool`` is a one-thread executor for the second core."""
     extender = None
     # The full-resolution Hessian depends on the mesh only and its
@@ -273,8 +272,9 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, refine, seed, progres
     energy = setup = prepared = None
     if n_samples < mesh.n_vertices:
         energy = pool.submit(_full_hessian, mesh, normals, boundary)
-    sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
-                        n_samples=n_samples)
+    sample = stages.run("sample", lambda: sampling.geodesic_sample(
+        mesh.vertices, mesh.faces, n_samples=n_samples,
+        graph=topology.edge_length_graph(mesh.vertices, mesh.faces, edges=edges)))
     if sample.n_samples < mesh.n_vertices:
         if energy is None:
             energy = pool.submit(_full_hessian, mesh, normals, boundary)
@@ -285,15 +285,15 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, refine, seed, progres
         # core finishes the extension's energy: on big meshes that outlasts
         # the sample and HLLE by seconds (a million vertices: about 6 s
         # each), on small ones this costs milliseconds.
-        prepared = stages.run("prepare", refinement.prepare, mesh.vertices, mesh.faces)
+        prepared = stages.run("prepare", refinement.prepare, mesh.vertices, mesh.faces,
+                              loops=loops)
     if setup is not None:
         def extend():
             prolong = setup.result()
             return prolong, prolong(coords)
         extender, coords = stages.run("extend", extend)
-    loops = topology.boundary_loops(mesh.faces)
     coarse_sample = sample
-    uv = stages.run("normalize", _metric_layout, mesh, coords)
+    uv = stages.run("normalize", _metric_layout, mesh, coords, edges[0])
     if (refine != "none" and extender is None and mesh.n_vertices >= WARM_START_MIN_VERTICES
             and np.any(normalize.signed_areas(uv, mesh.faces) <= 0)):
         # A folded full-resolution map gets the same coarse warm start as a
@@ -327,7 +327,7 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, refine, seed, progres
         coarse.update(used=False, reason="refinement from it was not flip-free")
         uv, report = stages.run("refine_direct", refinement.refine, mesh.vertices, mesh.faces,
                                 direct, mode=refine, progress=detail)
-    return uv, report, sample, evals, loops, coarse
+    return uv, report, sample, evals, coarse
 
 
 def unwrap(vertices, faces, *, samples="auto", refine="isometric",
@@ -386,15 +386,18 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     n_samples = resolve_samples(samples, mesh.n_vertices)
 
     normals = topology.vertex_normals(mesh.vertices, mesh.faces)
+    # Edges and boundary once for every stage (a million vertices: 0.6 s each time).
+    edges = topology.edge_counts(mesh.faces)
     boundary = np.zeros(mesh.n_vertices, dtype=bool)
-    boundary[topology.boundary_edges(mesh.faces)[:, 0]] = True
+    boundary[topology.boundary_edges(mesh.faces, edges=edges)[:, 0]] = True
+    loops = topology.boundary_loops(mesh.faces, edges=edges)
     # The second core: work that depends on the mesh only runs on it ahead
     # of the main thread, which needs it later (each result is
     # deterministic on its own; the heavy parts release the GIL).
     pool = ThreadPoolExecutor(max_workers=1)
     try:
-        uv, report, sample, evals, loops, coarse = _map(
-            mesh, stages, pool, n_samples, normals, boundary, refine, seed, progress)
+        uv, report, sample, evals, coarse = _map(
+            mesh, stages, pool, n_samples, normals, boundary, edges, loops, refine, seed, progress)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
     uv, scale = stages.run("place", _place, uv, margin=margin)

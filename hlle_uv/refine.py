@@ -845,19 +845,28 @@ class Prepared:
     loops: list
 
 
-def prepare(vertices, faces):
+def prepare(vertices, faces, *, loops=None):
     """The reference shapes, preconditioner pattern and boundary loops of a mesh.
 
     They depend on the mesh only, not on the start layout, so the pipeline
-    builds them on a second core while the start is computed (a million
-    vertices: about 6 s).
+    builds them while its second core is busy with the extension's energy
+    (a million vertices: about 5 s).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    loops : list of (k,) int64, optional
+        ``topology.boundary_loops(faces)``, if the caller has them already.
 
     Returns
     -------
     Prepared
     """
     ref = reference_shapes(vertices, faces)
-    return Prepared(ref, _Preconditioner(vertices, faces, ref), topology.boundary_loops(faces))
+    if loops is None:
+        loops = topology.boundary_loops(faces)
+    return Prepared(ref, _Preconditioner(vertices, faces, ref), loops)
 
 
 def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_MAX_ITER,

@@ -65,8 +65,14 @@ def edge_counts(faces):
     return edges, counts, inverse
 
 
-def boundary_edges(faces):
+def boundary_edges(faces, *, edges=None):
     """Directed boundary half-edges (used by exactly one face).
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    edges : tuple, optional
+        :func:`edge_counts` of ``faces``, if the caller has it already.
 
     Returns
     -------
@@ -74,21 +80,27 @@ def boundary_edges(faces):
         Half-edges in the orientation of their face.
     """
     half = directed_edges(faces)
-    _, counts, inverse = edge_counts(faces)
+    _, counts, inverse = edge_counts(faces) if edges is None else edges
     return half[counts[inverse] == 1]
 
 
-def boundary_loops(faces):
+def boundary_loops(faces, *, edges=None):
     """Boundary loops as vertex sequences.
 
     Assumes a manifold boundary (each boundary vertex has exactly one
     outgoing boundary half-edge); call :func:`boundary_is_manifold` first.
 
+    Parameters
+    ----------
+    faces : (m, 3) int
+    edges : tuple, optional
+        :func:`edge_counts` of ``faces``, if the caller has it already.
+
     Returns
     -------
     list of (k,) int64 arrays
     """
-    bedges = boundary_edges(faces)
+    bedges = boundary_edges(faces, edges=edges)
     if len(bedges) == 0:
         return []
     nxt = dict(zip(bedges[:, 0].tolist(), bedges[:, 1].tolist()))
@@ -206,14 +218,21 @@ def vertex_adjacency(faces, n_vertices):
     return adj
 
 
-def edge_length_graph(vertices, faces):
+def edge_length_graph(vertices, faces, *, edges=None):
     """Edge graph weighted by 3D edge length, for geodesic distances.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    edges : tuple, optional
+        :func:`edge_counts` of ``faces``, if the caller has it already.
 
     Returns
     -------
     (n, n) scipy.sparse.csr_matrix of float64
     """
-    edges, _, _ = edge_counts(faces)
+    edges, _, _ = edge_counts(faces) if edges is None else edges
     length = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
     # Coincident vertices (duplicate positions) must stay connected: a zero
     # weight would read as "no edge" in a sparse graph.
