@@ -305,9 +305,10 @@ class _Preconditioner:
     pinned vertex) a factorization's fill outgrows the mesh, and a solve is
     one W-cycle of smoothed aggregation multigrid (pyamg) instead: a fixed
     symmetric positive definite operator, which is all L-BFGS asks of its
-    initial Hessian.  The aggregates and prolongators of the first matrix
-    are kept for every later one (the other coordinate, each refresh), so
-    a reweighting costs two sparse triple products per level.
+    initial Hessian.  The aggregates and prolongators come from the
+    clamped cotangent Laplacian (:meth:`plan_multigrid`) and serve every
+    later matrix (both coordinates, each refresh), so a reweighting costs
+    two sparse triple products per level.
     """
 
     def __init__(self, vertices, faces, ref, pinned=None):
@@ -332,24 +333,27 @@ class _Preconditioner:
         i = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
         j = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
         self._edge_lo, self._edge_hi = np.minimum(i, j), np.maximum(i, j)
-        keys = np.concatenate([self._edge_lo * n + self._edge_hi,
+        # Column-major keys (column = the larger index) sort straight into
+        # the CSC order of the upper triangle: by column, then row.
+        keys = np.concatenate([self._edge_hi * n + self._edge_lo,
                                np.arange(n, dtype=np.int64) * (n + 1)])
-        unique, slot = np.unique(keys, return_inverse=True)
-        rows, cols = np.divmod(unique, n)
-        # CSC of the upper triangle orders entries by column, then row.
-        order = np.lexsort((rows, cols))
-        position = np.empty_like(order)
-        position[order] = np.arange(len(order))
-        slot = position[slot]
-        self._indices = rows[order]
-        self._indptr = np.searchsorted(cols[order], np.arange(n + 1))
+        order = np.argsort(keys)
+        sorted_keys = keys[order]
+        first = np.empty(len(keys), dtype=bool)
+        first[:1] = True
+        np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=first[1:])
+        slot = np.empty(len(keys), dtype=np.int64)
+        slot[order] = np.cumsum(first) - 1
+        cols, rows = np.divmod(sorted_keys[first], n)
+        self._indices = rows
+        self._indptr = np.searchsorted(cols, np.arange(n + 1))
         self._edge_slot = slot[:3 * len(faces)]
         self._diag_slot = slot[3 * len(faces):]
         self.pinned = pinned
         if pinned is not None:
             # Entries touching a pinned vertex: zero off the diagonal, one on
             # it, so a solve leaves pinned vertices where they are.
-            self._off_pinned = pinned[rows[order]] | pinned[cols[order]]
+            self._off_pinned = pinned[rows] | pinned[cols]
         # Factorized on first use: every minimization starts by reweighting
         # to its own energy, so a factorization here would be thrown away.
         self._solvers = [None, None]
@@ -357,16 +361,16 @@ class _Preconditioner:
         self._multigrid = pinned is None and n >= tolerances.MULTIGRID_MIN_VERTICES
         if self._multigrid:
             # The full symmetric matrix in CSR, entry by entry from the upper
-            # triangle's data: row-major keys of both triangles.
-            upper_rows, upper_cols = self._indices, np.repeat(np.arange(n), np.diff(self._indptr))
-            strict = np.flatnonzero(upper_rows != upper_cols)
-            source = np.concatenate([np.arange(len(upper_rows)), strict])
-            full_rows = np.concatenate([upper_rows, upper_cols[strict]])
-            full_cols = np.concatenate([upper_cols, upper_rows[strict]])
-            order = np.argsort(full_rows * n + full_cols, kind="stable")
-            self._full_source = source[order]
-            self._full_indices = full_cols[order].astype(np.int32)
-            self._full_indptr = np.searchsorted(full_rows[order], np.arange(n + 1)).astype(np.int32)
+            # triangle's data: scipy's conversions carry each entry's
+            # position (exact in float64) into canonical CSR order.
+            position = np.arange(1, len(rows) + 1, dtype=np.float64)
+            upper = sp.csc_matrix((position, rows, self._indptr), shape=(n, n))
+            strict = sp.triu(upper, k=1, format="csr")
+            full = (upper.tocsr() + strict.T.tocsr()).tocsr()
+            full.sort_indices()
+            self._full_source = full.data.astype(np.int64) - 1
+            self._full_indices = full.indices.astype(np.int32)
+            self._full_indptr = full.indptr.astype(np.int32)
             self._prolongators = None
 
     def exact_laplacian(self):
@@ -413,12 +417,52 @@ class _Preconditioner:
             other.result()
         self._per_coordinate = True
 
-    def _factorize(self, k, off, diag):
+    def _upper_data(self, off, diag):
+        """Values of the upper triangle (the pattern's order) from edge and diagonal terms."""
         data = np.bincount(self._edge_slot, weights=off, minlength=len(self._indices))
         data[self._diag_slot] += diag + 1e-6 * max(float(diag.mean()), 1e-300)
         if self.pinned is not None:
             data[self._off_pinned] = 0.0
             data[self._diag_slot[self.pinned]] = 1.0
+        return data
+
+    def plan_multigrid(self):
+        """Multigrid aggregates from the mesh alone, before any reweighting.
+
+        The prolongators of every later cycle come from the clamped
+        cotangent Laplacian (the energies' Hessian near an isometry), so
+        the costly part of the multigrid setup (3 s at a million vertices)
+        can run before the start layout exists.  Does nothing below
+        ``MULTIGRID_MIN_VERTICES``.
+        """
+        if not self._multigrid or self._prolongators is not None:
+            return
+        w = 0.5 * self.cot.T.ravel()  # edge-major, as the keys
+        degree = np.bincount(self._edge_lo, weights=w, minlength=self.n)
+        degree += np.bincount(self._edge_hi, weights=w, minlength=self.n)
+        self._prolongators = self._aggregate(self._full_matrix(self._upper_data(-w, degree)))
+
+    def _full_matrix(self, upper_data):
+        return sp.csr_array((upper_data[self._full_source], self._full_indices,
+                             self._full_indptr), shape=(self.n, self.n))
+
+    def _aggregate(self, matrix):
+        """Smoothed-aggregation prolongators (CSR, finest first) for ``matrix``."""
+        import pyamg
+
+        try:
+            # 'local' weighting of the prolongation smoother: the default
+            # estimates a spectral radius from an unseeded random vector,
+            # and runs would differ.
+            hierarchy = pyamg.smoothed_aggregation_solver(
+                matrix, symmetry="symmetric", max_coarse=tolerances.MULTIGRID_MAX_COARSE,
+                smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}))
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise SolverError(f"refinement preconditioner setup failed: {exc}") from exc
+        return [sp.csr_array(level.P) for level in hierarchy.levels[:-1]]
+
+    def _factorize(self, k, off, diag):
+        data = self._upper_data(off, diag)
         if self._multigrid:
             self._solvers[k] = self._multigrid_cycle(data)
             return
@@ -432,39 +476,32 @@ class _Preconditioner:
             raise SolverError(f"refinement preconditioner factorization failed: {exc}") from exc
 
     def _multigrid_cycle(self, upper_data):
-        """One smoothed-aggregation W-cycle for the matrix with this upper triangle."""
-        import pyamg
+        """One smoothed-aggregation W-cycle for the matrix with this upper triangle.
+
+        Galerkin coarse levels through the planned prolongators (see
+        :meth:`plan_multigrid`; planned here on the first matrix if not yet).
+        """
         from pyamg.multilevel import MultilevelSolver
         from pyamg.relaxation.smoothing import change_smoothers
 
-        matrix = sp.csr_array((upper_data[self._full_source], self._full_indices,
-                               self._full_indptr), shape=(self.n, self.n))
+        matrix = self._full_matrix(upper_data)
+        if self._prolongators is None:
+            self._prolongators = self._aggregate(matrix)
         smoother = ("gauss_seidel", {"sweep": "symmetric", "iterations": 1})
         try:
-            if self._prolongators is None:
-                # 'local' weighting of the prolongation smoother: the default
-                # estimates a spectral radius from an unseeded random vector,
-                # and runs would differ.
-                hierarchy = pyamg.smoothed_aggregation_solver(
-                    matrix, symmetry="symmetric", max_coarse=tolerances.MULTIGRID_MAX_COARSE,
-                    smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}),
-                    presmoother=smoother, postsmoother=smoother)
-                self._prolongators = [level.P for level in hierarchy.levels[:-1]]
-            else:
-                levels = []
-                for prolongator in self._prolongators:
-                    level = MultilevelSolver.Level()
-                    level.A, level.P, level.R = matrix, prolongator, prolongator.T.tocsr()
-                    levels.append(level)
-                    matrix = sp.csr_array(level.R @ matrix @ prolongator)
-                levels.append(MultilevelSolver.Level())
-                levels[-1].A = matrix
-                hierarchy = MultilevelSolver(levels, coarse_solver="pinv")
-                change_smoothers(hierarchy, smoother, smoother)
+            levels = []
+            for prolongator in self._prolongators:
+                level = MultilevelSolver.Level()
+                level.A, level.P, level.R = matrix, prolongator, prolongator.T.tocsr()
+                levels.append(level)
+                matrix = sp.csr_array(level.R @ matrix @ prolongator)
+            levels.append(MultilevelSolver.Level())
+            levels[-1].A = matrix
+            hierarchy = MultilevelSolver(levels, coarse_solver="pinv")
+            change_smoothers(hierarchy, smoother, smoother)
         except (ValueError, np.linalg.LinAlgError) as exc:
             raise SolverError(f"refinement preconditioner setup failed: {exc}") from exc
-        cycle = hierarchy.aspreconditioner(cycle="W")
-        return _Cycle(cycle)
+        return _Cycle(hierarchy.aspreconditioner(cycle="W"))
 
     def solve(self, g):
         if self._solvers[0] is None:
@@ -835,7 +872,7 @@ class Prepared:
     ----------
     ref : Reference
     precondition : _Preconditioner
-        Analysed, not yet factorized.
+        Analysed (multigrid aggregates planned), not yet factorized.
     loops : list of (k,) int64
         Boundary loops.
     """
@@ -866,7 +903,9 @@ def prepare(vertices, faces, *, loops=None):
     ref = reference_shapes(vertices, faces)
     if loops is None:
         loops = topology.boundary_loops(faces)
-    return Prepared(ref, _Preconditioner(vertices, faces, ref), loops)
+    precondition = _Preconditioner(vertices, faces, ref)
+    precondition.plan_multigrid()
+    return Prepared(ref, precondition, loops)
 
 
 def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_MAX_ITER,
