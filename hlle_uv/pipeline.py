@@ -309,9 +309,10 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, edges, loops, refine,
             lambda text: progress("coarse", 0.5, text))
         coarse_uv, coarse = stages.run("coarse", _coarse_start, mesh, coarse_sample, uv,
                                        extender, loops, coarse_detail)
-    # The extension's factorization is the largest allocation so far; the
-    # refinement that follows does not need it.
-    extender = None
+    # The extension (its energy, factorization or matrix slices) is the
+    # largest allocation so far; the refinement that follows does not need
+    # it, and the futures would keep it alive.
+    extender = energy = setup = None
     detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
     direct = uv
     if coarse is not None and coarse["used"]:
