@@ -219,6 +219,23 @@ def test_refinement_with_the_multigrid_preconditioner_reaches_the_same_map(monke
     assert b["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
 
 
+@pytest.mark.parametrize("multigrid", [False, True])
+def test_prepared_refinement_is_the_same_as_a_fresh_one(monkeypatch, multigrid):
+    """The pipeline builds refine.prepare ahead; the map must not depend on that."""
+    if multigrid:
+        monkeypatch.setattr(tolerances, "MULTIGRID_MIN_VERTICES", 0)
+        monkeypatch.setattr(tolerances, "MULTIGRID_MAX_COARSE", 50)
+    vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
+    extent = truth.max(axis=0) - truth.min(axis=0)
+    start = truth + 0.08 * extent * np.sin(np.pi * truth[:, ::-1] / extent)
+    fresh, fresh_report = refine.refine(vertices, faces, start)
+    prepared = refine.prepare(vertices, faces, loops=topology.boundary_loops(faces))
+    assert prepared.precondition._multigrid == multigrid
+    ahead, ahead_report = refine.refine(vertices, faces, start, prepared=prepared)
+    assert fresh_report == ahead_report and fresh_report.iterations > 0
+    assert np.array_equal(fresh, ahead)
+
+
 def test_untangles_a_folded_map_with_free_boundary():
     vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
     # Fold a patch of the exact flattening, touching the outer boundary,
