@@ -49,17 +49,32 @@ def _configure_logging(verbose, quiet):
 
 
 class _Progress:
-    """Stage names on one updating stderr line, only on a terminal."""
+    """Stage, share of stages done and elapsed seconds on one updating stderr line.
+
+    Only on a terminal.  The share counts stages in the order of
+    ``pipeline.STAGES`` between loading and writing; stages that do not
+    run on an input are passed over.
+    """
 
     def __init__(self, enabled):
         self.enabled = enabled
         self._shown = False
+        self._start = None
 
     def __call__(self, stage, fraction, detail=None):
         if not self.enabled:
             return
+        from .pipeline import STAGES
+
+        order = ("load",) + STAGES + ("write",)
+        if self._start is None:
+            self._start = time.perf_counter()
+        position = order.index(stage) if stage in order else len(order) - 1
+        percent = 100.0 * (position + min(max(fraction, 0.0), 1.0)) / len(order)
         state = " done" if fraction >= 1.0 else (f": {detail}" if detail else " ...")
-        click.echo(f"\r\033[Khlle-uv: {stage}{state}", err=True, nl=False)
+        elapsed = time.perf_counter() - self._start
+        click.echo(f"\r\033[Khlle-uv: [{percent:3.0f}% {elapsed:5.1f} s] {stage}{state}",
+                   err=True, nl=False)
         self._shown = True
 
     def close(self):
@@ -268,6 +283,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
             raise
     else:
         image = texture.checker_texture(squares=checker, size=texture_size)
+    progress("load", 0.0)
     mesh = io.load_mesh(input_path)
     result = unwrap(mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin,
                     seed=seed, name=Path(input_path).name, repairs=mesh.repairs,
@@ -275,6 +291,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     # Reported only once the mesh is accepted, so a refusal stays one line.
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
+    progress("write", 0.0)
     written = io.write_textured(out, result.mesh.vertices, result.mesh.faces, result.uv, image)
     m = result.metrics
     if pictures and (pictures.get("uv_plot_path") or pictures.get("preview_path")):

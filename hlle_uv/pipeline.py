@@ -38,6 +38,12 @@ from .mesh import Mesh
 
 log = logging.getLogger("hlle_uv")
 
+#: Every stage name of :func:`unwrap`, in the order they run (all but
+#: check, place and metrics are skipped on some inputs), for progress
+#: displays and the ``seconds`` of the metrics.
+STAGES = ("check", "sample", "hlle", "prepare", "extend", "normalize", "coarse_level", "coarse",
+          "refine", "refine_direct", "place", "metrics")
+
 #: Meshes up to this many vertices are flattened at full resolution by
 #: default; larger ones through a sample of DEFAULT_SAMPLES vertices.
 #: Above it, a sample is the cheaper way to the same map: when the full

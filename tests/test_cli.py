@@ -137,3 +137,27 @@ def test_reference_defective_meshes(runner, tmp_path, path):
         assert result.exit_code == EXIT_INPUT
         assert len(result.stderr.strip().splitlines()) == 1
         assert not out.exists()
+
+
+def test_progress_line_names_the_stage_with_a_rising_share(capsys, tmp_path):
+    """On a terminal: stage, share of stages done and elapsed seconds, one line."""
+    from hlle_uv import cli, pipeline
+
+    progress = cli._Progress(enabled=True)
+    shares = []
+    for stage in ("load",) + pipeline.STAGES + ("write",):
+        progress(stage, 0.0)
+        progress(stage, 0.5, "working")
+        progress(stage, 1.0)
+    progress.close()
+    err = capsys.readouterr().err
+    for update in err.split("\r")[1:-1]:
+        text = update.removeprefix("\033[K")
+        assert text.startswith("hlle-uv: [") and "%" in text and " s] " in text
+        shares.append(float(text[len("hlle-uv: ["):text.index("%")]))
+    assert shares == sorted(shares) and shares[0] == 0 and shares[-1] == 100
+    assert "refine: working" in err
+    # Off the terminal (or under -q) nothing is written.
+    quiet = cli._Progress(enabled=False)
+    quiet("refine", 0.5, "working")
+    assert capsys.readouterr().err == ""

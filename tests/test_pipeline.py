@@ -242,3 +242,15 @@ def test_voxel_spacing_is_the_counted_one():
     exact = float(np.sqrt(area / 1000))
     count = len(sampling._voxel_representatives(pts, np.arange(len(pts)), exact))
     assert sampling._voxel_spacing(pts, exact, count) == (exact, count)
+
+
+def test_stage_seconds_follow_the_declared_stage_order():
+    from hlle_uv import pipeline
+
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=1500)
+    for samples in ("all", 400):
+        seconds = hlle_uv.unwrap(vertices, faces, samples=samples).metrics["seconds"]
+        names = [k for k in seconds if k != "total"]
+        assert set(names) <= set(pipeline.STAGES)
+        assert names == sorted(names, key=pipeline.STAGES.index)
+        assert {"check", "hlle", "prepare", "refine", "place", "metrics"} <= set(names)
