@@ -379,8 +379,7 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     """
     n = len(points)
     sizes = hoods.sizes
-    rows, cols, vals = [], [], []
-    n_rows = 0
+    lengths, cols, vals = [], [], []
     for size in np.unique(sizes):
         centres = np.flatnonzero(sizes == size)
         idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
@@ -389,18 +388,25 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
                                        unbend=unbend)
         # One sparse row per Hessian component of each neighbourhood.
         g = len(centres)
-        rows.append(n_rows + np.repeat(np.arange(3 * g), size))
+        lengths.append(np.full(3 * g, size))
         cols.append(np.repeat(idx, 3, axis=0).ravel())
         vals.append(est.reshape(3 * g, size).ravel())
-        n_rows += 3 * g
     # H = AᵀA for the stacked estimators A: a sparse product sums the
     # overlapping blocks in half the time of deduplicating k² triplets per
-    # neighbourhood.
-    a = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(n_rows, n))
+    # neighbourhood.  A's rows come in order, so its CSR arrays are the
+    # stacked ones themselves (no row indices, no conversion: at a million
+    # vertices that was half a gigabyte of temporaries).
+    lengths = np.concatenate(lengths)
+    indptr = np.zeros(len(lengths) + 1, dtype=np.int64)
+    np.cumsum(lengths, out=indptr[1:])
+    a = sp.csr_matrix((np.concatenate(vals), np.concatenate(cols), indptr),
+                      shape=(len(lengths), n))
     h = a.T.tocsr() @ a
+    del a
     # Symmetrize exactly so the eigensolver sees a symmetric matrix.
-    return ((h + h.T) * 0.5).tocsr()
+    h = h + h.T
+    h.data *= 0.5
+    return h.tocsr()
 
 
 def flat_coordinates(h, *, seed=0):

@@ -114,6 +114,7 @@ def hessian_extender(h, fixed, *, guess=None):
     rows = h[free]
     coupling = rows[:, ~free]
     h_ff = rows[:, free]
+    del rows  # a copy of nearly all of h: not kept while the solves run
     order = np.argsort(fixed)
     solve = None  # nothing to solve when every vertex is fixed
     if free.any() and free.sum() <= tolerances.DIRECT_EXTENSION_LIMIT:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import logging
 import time
+import queue
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -181,6 +182,23 @@ def _extender(h, mesh, sample, normals):
     return interpolate.hessian_extender(h, sample.vertices, guess=guess)
 
 
+def _extension_setup(mesh, normals, boundary, sampled):
+    """The extension, built as soon as the mesh allows: its energy first, then,
+    once the queue ``sampled`` hands over the sample, its factorization.
+
+    The full-resolution Hessian is a local here, so it is freed as soon as
+    the extension has taken what it needs of it (at a million vertices,
+    0.2 GB while the extension is solved and refinement prepared).
+    Returns None when the sample has every vertex or sampling failed (None
+    in the queue).
+    """
+    h = _full_hessian(mesh, normals, boundary)
+    sample = sampled.get()
+    if sample is None or sample.n_samples == mesh.n_vertices:
+        return None
+    return _extender(h, mesh, sample, normals)
+
+
 def _extension(mesh, sample, normals, boundary):
     """The full-resolution Hessian extension from the sample."""
     return _extender(_full_hessian(mesh, normals, boundary), mesh, sample, normals)
@@ -275,16 +293,18 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, edges, loops, refine,
     # factorization on the sample only, not on the flat coordinates:
     # both are built on the second core while the sample and HLLE are
     # computed.
-    energy = setup = prepared = None
+    setup = prepared = None
     if n_samples < mesh.n_vertices:
-        energy = pool.submit(_full_hessian, mesh, normals, boundary)
-    sample = stages.run("sample", lambda: sampling.geodesic_sample(
-        mesh.vertices, mesh.faces, n_samples=n_samples,
-        graph=topology.edge_length_graph(mesh.vertices, mesh.faces, edges=edges)))
-    if sample.n_samples < mesh.n_vertices:
-        if energy is None:
-            energy = pool.submit(_full_hessian, mesh, normals, boundary)
-        setup = pool.submit(lambda: _extender(energy.result(), mesh, sample, normals))
+        sampled = queue.SimpleQueue()
+        setup = pool.submit(_extension_setup, mesh, normals, boundary, sampled)
+    sample = None
+    try:
+        sample = stages.run("sample", lambda: sampling.geodesic_sample(
+            mesh.vertices, mesh.faces, n_samples=n_samples,
+            graph=topology.edge_length_graph(mesh.vertices, mesh.faces, edges=edges)))
+    finally:
+        if setup is not None:
+            sampled.put(sample)  # None if sampling failed: the second core stops waiting
     coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
     if refine != "none":
         # What refinement needs of the mesh alone, built while the second
@@ -293,7 +313,7 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, edges, loops, refine,
         # each), on small ones this costs milliseconds.
         prepared = stages.run("prepare", refinement.prepare, mesh.vertices, mesh.faces,
                               loops=loops)
-    if setup is not None:
+    if setup is not None and sample.n_samples < mesh.n_vertices:
         def extend():
             prolong = setup.result()
             return prolong, prolong(coords)
@@ -318,7 +338,7 @@ def _map(mesh, stages, pool, n_samples, normals, boundary, edges, loops, refine,
     # The extension (its energy, factorization or matrix slices) is the
     # largest allocation so far; the refinement that follows does not need
     # it, and the futures would keep it alive.
-    extender = energy = setup = None
+    extender = setup = None
     detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
     direct = uv
     if coarse is not None and coarse["used"]:
