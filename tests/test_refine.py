@@ -236,7 +236,11 @@ def test_prepared_refinement_is_the_same_as_a_fresh_one(monkeypatch, multigrid):
     assert np.array_equal(fresh, ahead)
 
 
-def test_untangles_a_folded_map_with_free_boundary():
+@pytest.mark.parametrize("multigrid", [False, True])
+def test_untangles_a_folded_map_with_free_boundary(monkeypatch, multigrid):
+    if multigrid:
+        monkeypatch.setattr(tolerances, "MULTIGRID_MIN_VERTICES", 0)
+        monkeypatch.setattr(tolerances, "MULTIGRID_MAX_COARSE", 50)
     vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
     # Fold a patch of the exact flattening, touching the outer boundary,
     # over onto its neighbours: mirror it across a line through its centre.
