@@ -28,8 +28,6 @@ conformal polish, exact on a developable surface.  See docs/algorithm.md §5.
 from __future__ import annotations
 
 import logging
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +36,7 @@ import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 import qdldl
 
 from . import tolerances, topology
+from .threads import second_core
 from .errors import SolverError
 from .metrics import boundary_crossings, boundary_self_intersections
 
@@ -265,20 +264,10 @@ def max_safe_step(uv, direction, ref):
     return float(roots.min()) if len(roots) else np.inf
 
 
-_WORKER = None
 #: From this many vertices the two coordinates' solves run concurrently
 #: (measured: 1.31 -> 0.86 ms at 11k vertices; below 5k the thread hand-off
 #: costs more than it saves).
 PARALLEL_SOLVE_MIN = 5000
-
-
-def _worker():
-    """One background thread for work that overlaps the main thread's."""
-    global _WORKER
-    # A forked child inherits the executor but not its thread.
-    if _WORKER is None or _WORKER[0] != os.getpid():
-        _WORKER = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="hlle_uv"))
-    return _WORKER[1]
 
 
 class _Preconditioner:
@@ -412,7 +401,7 @@ class _Preconditioner:
         else:
             # The two factorizations are independent and QDLDL releases the
             # GIL: the v one runs on a second core (each is deterministic).
-            other = _worker().submit(factorize, 1)
+            other = second_core().submit(factorize, 1)
             factorize(0)
             other.result()
         self._per_coordinate = True
@@ -513,7 +502,7 @@ class _Preconditioner:
             out[:, k] = solver.solve(np.ascontiguousarray(g[:, k]))
 
         if g.shape[1] == 2 and self.n >= PARALLEL_SOLVE_MIN and not self._multigrid:
-            other = _worker().submit(solve, 1)
+            other = second_core().submit(solve, 1)
             solve(0)
             other.result()
         else:
