@@ -165,6 +165,19 @@ def test_laplacian_preconditioner_keeps_pinned_vertices(strip):
     assert np.all(out[pinned] == 0.0) and np.abs(out[~pinned]).max() > 0
 
 
+def _force_multigrid(monkeypatch):
+    """The multigrid preconditioner on a small mesh (a few coarse levels)."""
+    monkeypatch.setattr(tolerances, "MULTIGRID_MIN_VERTICES", 0)
+    monkeypatch.setattr(tolerances, "MULTIGRID_MAX_COARSE", 50)
+
+
+def _warped_strip():
+    """A smooth, flip-free warp of a developable strip's exact flattening: stretch to remove."""
+    vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
+    extent = truth.max(axis=0) - truth.min(axis=0)
+    return vertices, faces, truth + 0.08 * extent * np.sin(np.pi * truth[:, ::-1] / extent)
+
+
 def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, monkeypatch):
     """Above MULTIGRID_MIN_VERTICES a solve is one W-cycle: SPD, like the factorization."""
     vertices, faces, truth = strip
@@ -174,8 +187,7 @@ def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, mon
     blocks = refine._stretch_blocks(x, ref)
     exact = refine._Preconditioner(vertices, faces, ref)
     exact.reweight_blocks(blocks)
-    monkeypatch.setattr(tolerances, "MULTIGRID_MIN_VERTICES", 0)
-    monkeypatch.setattr(tolerances, "MULTIGRID_MAX_COARSE", 50)
+    _force_multigrid(monkeypatch)
     cycle = refine._Preconditioner(vertices, faces, ref)
     assert cycle._multigrid
     cycle.reweight_blocks(blocks)
@@ -201,15 +213,11 @@ def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, mon
 
 
 def test_refinement_with_the_multigrid_preconditioner_reaches_the_same_map(monkeypatch):
-    vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
-    # A smooth, flip-free warp of the exact flattening: stretch to remove.
-    extent = truth.max(axis=0) - truth.min(axis=0)
-    start = truth + 0.08 * extent * np.sin(np.pi * truth[:, ::-1] / extent)
+    vertices, faces, start = _warped_strip()
     loops = topology.boundary_loops(faces)
     assert metrics.distortion_metrics(vertices, faces, start, boundary_loops=loops)["stretch_l2"] > 1.01
     direct, _ = refine.refine(vertices, faces, start)
-    monkeypatch.setattr(tolerances, "MULTIGRID_MIN_VERTICES", 0)
-    monkeypatch.setattr(tolerances, "MULTIGRID_MAX_COARSE", 50)
+    _force_multigrid(monkeypatch)
     cycled, report = refine.refine(vertices, faces, start)
     a = metrics.distortion_metrics(vertices, faces, direct, boundary_loops=loops)
     b = metrics.distortion_metrics(vertices, faces, cycled, boundary_loops=loops)
@@ -223,11 +231,8 @@ def test_refinement_with_the_multigrid_preconditioner_reaches_the_same_map(monke
 def test_prepared_refinement_is_the_same_as_a_fresh_one(monkeypatch, multigrid):
     """The pipeline builds refine.prepare ahead; the map must not depend on that."""
     if multigrid:
-        monkeypatch.setattr(tolerances, "MULTIGRID_MIN_VERTICES", 0)
-        monkeypatch.setattr(tolerances, "MULTIGRID_MAX_COARSE", 50)
-    vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
-    extent = truth.max(axis=0) - truth.min(axis=0)
-    start = truth + 0.08 * extent * np.sin(np.pi * truth[:, ::-1] / extent)
+        _force_multigrid(monkeypatch)
+    vertices, faces, start = _warped_strip()
     fresh, fresh_report = refine.refine(vertices, faces, start)
     prepared = refine.prepare(vertices, faces, loops=topology.boundary_loops(faces))
     assert prepared.precondition._multigrid == multigrid
@@ -239,8 +244,7 @@ def test_prepared_refinement_is_the_same_as_a_fresh_one(monkeypatch, multigrid):
 @pytest.mark.parametrize("multigrid", [False, True])
 def test_untangles_a_folded_map_with_free_boundary(monkeypatch, multigrid):
     if multigrid:
-        monkeypatch.setattr(tolerances, "MULTIGRID_MIN_VERTICES", 0)
-        monkeypatch.setattr(tolerances, "MULTIGRID_MAX_COARSE", 50)
+        _force_multigrid(monkeypatch)
     vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
     # Fold a patch of the exact flattening, touching the outer boundary,
     # over onto its neighbours: mirror it across a line through its centre.
