@@ -675,31 +675,6 @@ def load_uv_mesh(path):
 # ------------------------------------------------------------------ writing
 
 
-def _column_bounds(points):
-    """``points.min(axis=0), points.max(axis=0)``, fifteen times faster.
-
-    Parameters
-    ----------
-    points : (n, k) float
-
-    Returns
-    -------
-    low, high : (k,) float
-    """
-    # A reduction along axis 0 of a C-ordered (n, 3) array steps through
-    # memory three items at a time; the columns, once contiguous, are
-    # reduced with SIMD.
-    columns = np.ascontiguousarray(points.T)
-    low, high = columns.min(axis=1), columns.max(axis=1)
-    # min and max only differ between reduction orders in the sign of a
-    # zero bound, when -0.0 and 0.0 both occur in its column.
-    for k in np.flatnonzero((low == 0) | (high == 0)):
-        zeros = np.signbit(columns[k][columns[k] == 0])
-        if zeros.any() and not zeros.all():
-            return points.min(axis=0), points.max(axis=0)
-    return low, high
-
-
 def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
     """A complete binary glTF 2.0 file (deterministic bytes).
 
@@ -726,7 +701,6 @@ def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
     # The bounds below are those of the float32 data, not of the float64
     # input (rounding could turn a -0.0 minimum into 0.0 or back).
     pos = np.asarray(vertices, dtype="<f4")
-    low, high = _column_bounds(pos)
     sizes = [4 * 3 * m, 4 * 3 * n, 4 * 2 * n, len(image)]
     views, starts, offset = [], [], 0
     targets = [34963, 34962, 34962, None]  # ELEMENT_ARRAY_BUFFER, ARRAY_BUFFER
@@ -776,8 +750,8 @@ def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
              "type": "VEC3",
              # The spec requires POSITION bounds; float32 values are exact
              # in JSON's float64 repr, so they match the data bit for bit.
-             "min": [float(x) for x in low],
-             "max": [float(x) for x in high]},
+             "min": [float(x) for x in pos.min(axis=0)],
+             "max": [float(x) for x in pos.max(axis=0)]},
             {"bufferView": 2, "componentType": 5126, "count": int(n),
              "type": "VEC2"},
         ],

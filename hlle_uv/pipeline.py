@@ -27,7 +27,6 @@ from __future__ import annotations
 import logging
 import time
 import queue
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +35,7 @@ from . import __version__, checks, hessian, interpolate, metrics, normalize, sam
 from . import refine as refinement
 from .errors import UsageError
 from .mesh import Mesh
+from .threads import second_core
 
 log = logging.getLogger("hlle_uv")
 
@@ -286,17 +286,18 @@ def _place(uv, *, margin):
     return normalize.fit_unit_square(uv, margin=margin)
 
 
-def _map(mesh, stages, pool, n_samples, normals, boundary, edges, loops, refine, seed, progress):
-    """Stages 2-7 of :func:`unwrap`; ``pool`` is a one-thread executor for the second core."""
+def _map(mesh, stages, n_samples, normals, boundary, edges, loops, refine, seed, progress):
+    """Stages 2-7 of :func:`unwrap`."""
     extender = None
     # The full-resolution Hessian depends on the mesh only and its
     # factorization on the sample only, not on the flat coordinates:
     # both are built on the second core while the sample and HLLE are
-    # computed.
+    # computed (each result is deterministic on its own; the heavy parts
+    # release the GIL).
     setup = prepared = None
     if n_samples < mesh.n_vertices:
         sampled = queue.SimpleQueue()
-        setup = pool.submit(_extension_setup, mesh, normals, boundary, sampled)
+        setup = second_core().submit(_extension_setup, mesh, normals, boundary, sampled)
     sample = None
     try:
         sample = stages.run("sample", lambda: sampling.geodesic_sample(
@@ -418,15 +419,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     boundary = np.zeros(mesh.n_vertices, dtype=bool)
     boundary[topology.boundary_edges(mesh.faces, edges=edges)[:, 0]] = True
     loops = topology.boundary_loops(mesh.faces, edges=edges)
-    # The second core: work that depends on the mesh only runs on it ahead
-    # of the main thread, which needs it later (each result is
-    # deterministic on its own; the heavy parts release the GIL).
-    pool = ThreadPoolExecutor(max_workers=1)
-    try:
-        uv, report, sample, evals, coarse = _map(
-            mesh, stages, pool, n_samples, normals, boundary, edges, loops, refine, seed, progress)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    uv, report, sample, evals, coarse = _map(
+        mesh, stages, n_samples, normals, boundary, edges, loops, refine, seed, progress)
     uv, scale = stages.run("place", _place, uv, margin=margin)
     measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
                           boundary_loops=loops)

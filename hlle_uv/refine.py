@@ -264,12 +264,6 @@ def max_safe_step(uv, direction, ref):
     return float(roots.min()) if len(roots) else np.inf
 
 
-#: From this many vertices the two coordinates' solves run concurrently
-#: (measured: 1.31 -> 0.86 ms at 11k vertices; below 5k the thread hand-off
-#: costs more than it saves).
-PARALLEL_SOLVE_MIN = 5000
-
-
 class _Preconditioner:
     """Sparse SPD solves shaped like the distortion energies' Hessian.
 
@@ -326,14 +320,8 @@ class _Preconditioner:
         # the CSC order of the upper triangle: by column, then row.
         keys = np.concatenate([self._edge_hi * n + self._edge_lo,
                                np.arange(n, dtype=np.int64) * (n + 1)])
-        order = np.argsort(keys)
-        sorted_keys = keys[order]
-        first = np.empty(len(keys), dtype=bool)
-        first[:1] = True
-        np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=first[1:])
-        slot = np.empty(len(keys), dtype=np.int64)
-        slot[order] = np.cumsum(first) - 1
-        cols, rows = np.divmod(sorted_keys[first], n)
+        unique, slot, _ = topology.unique_keys(keys)
+        cols, rows = np.divmod(unique, n)
         self._indices = rows
         self._indptr = np.searchsorted(cols, np.arange(n + 1))
         self._edge_slot = slot[:3 * len(faces)]
@@ -501,7 +489,7 @@ class _Preconditioner:
             solver = self._solvers[k if self._per_coordinate else 0]
             out[:, k] = solver.solve(np.ascontiguousarray(g[:, k]))
 
-        if g.shape[1] == 2 and self.n >= PARALLEL_SOLVE_MIN and not self._multigrid:
+        if g.shape[1] == 2 and self.n >= tolerances.PARALLEL_SOLVE_MIN and not self._multigrid:
             other = second_core().submit(solve, 1)
             solve(0)
             other.result()
@@ -671,7 +659,8 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     instead of None: they are held still for this step, up to
     ``GUARD_HOLDS`` times, and then (or if none are named) the step is
     halved like a rejected one.  ``reweight(x)`` refactorizes the preconditioner for
-    the iterate ``x`` every ``refresh`` iterations.  ``tick(iteration, f)``
+    the iterate ``x`` every ``refresh`` iterations (or every ``refresh(f0)``,
+    given the start's energy ``f0``).  ``tick(iteration, f)``
     is called after every step (progress reports).  ``lower_bound`` is a
     value the energy cannot go below: once the energy is within the
     fraction ``bound_gap`` of it, the loop stops, before the first
@@ -688,6 +677,9 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
 
     if near_bound(f):
         return x, f, 0
+    if callable(refresh):
+        refresh = refresh(f)
+
     def line_search(x, f, g, d, slope, step):
         """Backtracking from ``step`` (None: 1% of the layout's extent)."""
         if step is None:
@@ -986,13 +978,17 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             if progress is not None and it % 10 == 0:
                 progress(f"reducing stretch, iteration {it}, stretch_l2 {np.sqrt(f):.4f}")
 
-        # Near an isometry the map, and with it the projected Newton
-        # Hessian, barely changes over the stage: fewer refreshes (each is
-        # two factorizations, seconds at a million vertices).
-        near = fun(x)[0] - 1.0 <= tolerances.NEAR_ISOMETRY_EXCESS
+        def refresh(f0):
+            # Near an isometry the map, and with it the projected Newton
+            # Hessian, barely changes over the stage: fewer refreshes (each
+            # is two factorizations or hierarchies, seconds at a million
+            # vertices).
+            near = f0 - 1.0 <= tolerances.NEAR_ISOMETRY_EXCESS
+            return (3 if near else 1) * tolerances.REFINE_REFRESH
+
         x, energy, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
                            reweight=lambda z: precondition.reweight_blocks(_stretch_blocks(z, ref)),
-                           refresh=(3 if near else 1) * tolerances.REFINE_REFRESH,
+                           refresh=refresh,
                            guard=_crossing_guard(x, loops),
                            tick=tick, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE,
                            bound_gap=tolerances.STRETCH_ISOMETRY_GAP)

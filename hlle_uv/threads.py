@@ -1,9 +1,12 @@
-"""The background thread the numerical stages share for their second coordinate.
+"""The one background thread of hlle-uv's stages: the second core.
 
-Refinement factorizes and solves its u and v systems, and the extension
-runs its two conjugate-gradient solves, one on the calling thread and one
-here.  Each result is computed by one thread alone, so it does not depend
-on timing.  Work submitted here must not itself wait on this thread.
+The pipeline builds the extension's energy and factorization here while the
+main thread samples and runs HLLE; refinement factorizes and solves its u
+and v systems, and the extension runs its two conjugate-gradient solves,
+one on the calling thread and one here.  Each result is computed by one
+thread alone, so it does not depend on timing.  Work submitted here must
+not itself wait on this thread (the extension's setup waits only for the
+sample, which the main thread hands over before it waits on anything here).
 """
 
 from __future__ import annotations

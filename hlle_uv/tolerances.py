@@ -93,6 +93,10 @@ REFINE_MAX_STIFFNESS = 1e4
 #: coarsest level has at most this many unknowns.
 MULTIGRID_MIN_VERTICES = 100_000
 MULTIGRID_MAX_COARSE = 500
+#: From this many vertices the refinement's two coordinates are solved
+#: concurrently (measured: 1.31 -> 0.86 ms at 11k vertices; below 5k the
+#: thread hand-off costs more than it saves).
+PARALLEL_SOLVE_MIN = 5000
 #: Times per step the crossing guard may hold the vertices of offending
 #: boundary edges still before the step is shortened instead.
 GUARD_HOLDS = 5

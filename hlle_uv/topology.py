@@ -48,21 +48,38 @@ def edge_counts(faces):
     # One int64 key per half-edge: np.unique(axis=0) sorts rows as
     # structured records, several times slower.
     base = np.int64(hi.max() + 1) if len(hi) else np.int64(1)
-    key = lo * base + hi
-    # np.unique(return_inverse=True, return_counts=True) spelled out: its
-    # bookkeeping costs more than the sort itself on millions of keys, and
-    # the result (sorted unique keys, first-index inverse) is the same.
-    order = np.argsort(key)
-    sorted_key = key[order]
-    first = np.empty(len(key), dtype=bool)
-    first[:1] = True
-    np.not_equal(sorted_key[1:], sorted_key[:-1], out=first[1:])
-    flat = sorted_key[first]
-    inverse = np.empty(len(key), dtype=np.int64)
-    inverse[order] = np.cumsum(first) - 1
-    counts = np.diff(np.append(np.flatnonzero(first), len(key)))
+    flat, inverse, counts = unique_keys(lo * base + hi)
     edges = np.stack([flat // base, flat % base], axis=1)
     return edges, counts, inverse
+
+
+def unique_keys(keys):
+    """``np.unique(keys, return_inverse=True, return_counts=True)`` for int64 keys, faster.
+
+    Its bookkeeping costs more than the sort itself on millions of keys;
+    spelled out, one sort and a neighbour comparison give the same arrays.
+
+    Parameters
+    ----------
+    keys : (k,) int64
+
+    Returns
+    -------
+    unique : (u,) int64
+        Sorted distinct keys.
+    inverse : (k,) int64
+        ``unique[inverse] == keys``.
+    counts : (u,) int64
+    """
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    first = np.empty(len(keys), dtype=bool)
+    first[:1] = True
+    np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=first[1:])
+    inverse = np.empty(len(keys), dtype=np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    counts = np.diff(np.append(np.flatnonzero(first), len(keys)))
+    return sorted_keys[first], inverse, counts
 
 
 def boundary_edges(faces, *, edges=None):

@@ -443,17 +443,20 @@ def test_glb_layout(tmp_path, small_texture):
     assert binary[view["byteOffset"]:view["byteOffset"] + view["byteLength"]] == small_texture.data
 
 
-def test_glb_bounds_keep_the_sign_of_zero():
+def test_glb_bounds_keep_the_sign_of_zero(small_texture):
     """POSITION min/max are those of the float32 data, -0.0 included."""
     rng = np.random.default_rng(5)
     cases = [rng.normal(size=(1000, 3)), np.abs(rng.normal(size=(50, 3))),
              np.array([[0.0, -0.0, 1.0], [-0.0, 0.0, -1.0], [1.0, 0.0, -0.0]] * 40),
              np.array([[-0.0, -0.0, 0.0]] * 7), np.array([[1e-50, -1e-50, 2.0]] * 3)]
     for points in cases:
+        faces = np.zeros((1, 3), dtype=np.int64)
+        data = bytes(hio._glb_bytes(points, faces, np.zeros((len(points), 2)), small_texture))
+        length = struct.unpack_from("<I", data, 12)[0]
+        accessor = json.loads(data[20:20 + length])["accessors"][1]
         points = points.astype("<f4")
-        low, high = hio._column_bounds(points)
-        for got, want in ((low, points.min(axis=0)), (high, points.max(axis=0))):
-            assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
+        for got, want in ((accessor["min"], points.min(axis=0)), (accessor["max"], points.max(axis=0))):
+            assert np.array(got, dtype="<f4").tobytes() == want.tobytes()
 
 
 def test_obj_layout(tmp_path):
