@@ -791,14 +791,15 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         scale = abs(f) if lower_bound is None else f - lower_bound
         if len(trail) > window and trail[-window - 1] - f <= tol * scale:
             break
-        # Near the bound, the same rate over half the window: a stage that
-        # has converged there (a near-isometric start: 10 iterations on the
-        # 100k wave sheet) stops without waiting out a window of nothing.
-        # Farther from it, plateaus of a few iterations are common
-        # (camelhead) and only the whole window decides.
-        half = window // 2
+        # Near the bound, the same rate over a short window: a stage that
+        # has converged there (a near-isometric start: the 300k wave sheet
+        # removes 60% of its excess in 6 iterations and 2% in the next 10)
+        # stops without waiting out a window of nothing.  Farther from it,
+        # plateaus of a few iterations are common (camelhead) and only the
+        # whole window decides.
+        short = tolerances.NEAR_ISOMETRY_WINDOW
         if (lower_bound is not None and scale <= tolerances.NEAR_ISOMETRY_EXCESS
-                and len(trail) > half and trail[-half - 1] - f <= 0.5 * tol * scale):
+                and len(trail) > short and trail[-short - 1] - f <= tol * scale * short / window):
             break
         if near_bound(f):
             break

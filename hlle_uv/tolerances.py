@@ -75,8 +75,10 @@ UNTANGLE_WINDOW_DECREASE = 1e-5
 STRETCH_WINDOW_DECREASE = 0.1
 
 #: Within this of its bound (stretch_l2² - 1, stretch_l2 below about 1.005)
-#: the stretch stage also applies its stall test to half the window.
+#: the stretch stage also applies its stall test, at the same rate per
+#: iteration, to the last NEAR_ISOMETRY_WINDOW iterations.
 NEAR_ISOMETRY_EXCESS = 0.01
+NEAR_ISOMETRY_WINDOW = 3
 
 #: The stretch stage also stops once stretch_l2² is within this fraction of
 #: its lower bound 1 (an isometry): an exact flattening has nothing left to
