@@ -25,6 +25,10 @@ import scipy.sparse.linalg as spla
 from . import tolerances
 from .errors import SolverError
 
+#: Neighbourhoods per stacked SVD/QR batch: large enough that numpy's
+#: per-call overhead vanishes, small enough for the cache.
+_CHUNK = 16_384
+
 
 @dataclass(frozen=True)
 class Neighbourhoods:
@@ -153,18 +157,24 @@ def fit_conditioning(points, hoods, rows, *, normals=None):
     out = np.empty(len(rows))
     sizes = hoods.sizes[rows]
     for size in np.unique(sizes):
-        sel = np.flatnonzero(sizes == size)
-        centres = rows[sel]
-        idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
-        y = _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
-        # Singular values of Y from the eigenvalues of the 6×6 YᵀY: a third
-        # cheaper than stacked SVDs of the k×6 matrices, and the ratios of
-        # interest (down to MIN_FIT_CONDITIONING) are far above the round-off
-        # that squaring brings in.
-        gram = np.einsum("gki,gkj->gij", y, y)
-        ev = np.linalg.eigvalsh(gram)
-        out[sel] = np.sqrt(np.maximum(ev[:, 0], 0.0) / np.maximum(ev[:, -1], 1e-300))
+        every = np.flatnonzero(sizes == size)
+        for first in range(0, len(every), _CHUNK):
+            sel = every[first:first + _CHUNK]
+            out[sel] = _conditioning(points, rows[sel], size, hoods, normals)
     return out
+
+
+def _conditioning(points, centres, size, hoods, normals):
+    """:func:`fit_conditioning` of neighbourhoods of one size."""
+    idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
+    y = _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
+    # Singular values of Y from the eigenvalues of the 6×6 YᵀY: a third
+    # cheaper than stacked SVDs of the k×6 matrices, and the ratios of
+    # interest (down to MIN_FIT_CONDITIONING) are far above the round-off
+    # that squaring brings in.
+    gram = np.einsum("gki,gkj->gij", y, y)
+    ev = np.linalg.eigvalsh(gram)
+    return np.sqrt(np.maximum(ev[:, 0], 0.0) / np.maximum(ev[:, -1], 1e-300))
 
 
 def _nearest_of_ring(grown, previous, centres, points, target):
@@ -379,34 +389,60 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     """
     n = len(points)
     sizes = hoods.sizes
-    lengths, cols, vals = [], [], []
-    for size in np.unique(sizes):
-        centres = np.flatnonzero(sizes == size)
-        idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
-        deg = degree if size >= 11 else 2
-        est = local_hessian_estimators(points, centres, idx, normals=normals, degree=deg,
-                                       unbend=unbend)
-        # One sparse row per Hessian component of each neighbourhood.
-        g = len(centres)
-        lengths.append(np.full(3 * g, size))
-        cols.append(np.repeat(idx, 3, axis=0).ravel())
-        vals.append(est.reshape(3 * g, size).ravel())
-    # H = AᵀA for the stacked estimators A: a sparse product sums the
-    # overlapping blocks in half the time of deduplicating k² triplets per
-    # neighbourhood.  A's rows come in order, so its CSR arrays are the
-    # stacked ones themselves (no row indices, no conversion: at a million
-    # vertices that was half a gigabyte of temporaries).
-    lengths = np.concatenate(lengths)
-    indptr = np.zeros(len(lengths) + 1, dtype=np.int64)
+    # One sparse row of A per Hessian component of each neighbourhood,
+    # neighbourhoods by size and in order within a size: A's CSR arrays are
+    # filled in place, a chunk of neighbourhoods at a time, so the stacked
+    # SVD/QR temporaries stay a few megabytes (whole, a million vertices
+    # took 1.6 GB to build a 0.2 GB matrix).
+    order = np.argsort(sizes, kind="stable")
+    lengths = np.repeat(sizes[order], 3)
+    total = int(lengths.sum())
+    index = np.int32 if max(n, total) < np.iinfo(np.int32).max else np.int64
+    indptr = np.zeros(len(lengths) + 1, dtype=index)
     np.cumsum(lengths, out=indptr[1:])
-    a = sp.csr_matrix((np.concatenate(vals), np.concatenate(cols), indptr),
-                      shape=(len(lengths), n))
+    vals = np.empty(total)
+    cols = np.empty(total, dtype=index)
+    at = 0
+    for size in np.unique(sizes):
+        deg = degree if size >= 11 else 2
+        every = np.flatnonzero(sizes == size)
+        for first in range(0, len(every), _CHUNK):
+            centres = every[first:first + _CHUNK]
+            idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
+            est = local_hessian_estimators(points, centres, idx, normals=normals, degree=deg,
+                                           unbend=unbend)
+            block = slice(at, at + est.size)
+            vals[block].reshape(est.shape)[...] = est
+            cols[block].reshape(est.shape)[...] = idx[:, None, :]
+            at += est.size
+    # H = AᵀA: a sparse product sums the overlapping blocks in half the time
+    # of deduplicating k² triplets per neighbourhood.  It is symmetric to
+    # the bit: entries (i, j) and (j, i) add the same products A_ki A_kj in
+    # the same order of k (Aᵀ's rows are sorted), so it needs no
+    # symmetrization.
+    a = sp.csr_matrix((vals, cols, indptr), shape=(len(lengths), n))
+    del vals, cols
     h = a.T.tocsr() @ a
     del a
-    # Symmetrize exactly so the eigensolver sees a symmetric matrix.
-    h = h + h.T
-    h.data *= 0.5
-    return h.tocsr()
+    # The product lists each row's columns last-seen first; they are put in
+    # first-seen order, the order of the (H + Hᵀ) / 2 this once was, so that
+    # every later matrix-vector product rounds as before (what the
+    # eigensolver, the extension's CG and so every map depend on).
+    _reverse_rows(h)
+    return h
+
+
+def _reverse_rows(matrix):
+    """Reverse the order of the entries within each row of a CSR matrix, in place."""
+    counts = np.diff(matrix.indptr)
+    rows = np.repeat(np.arange(len(counts), dtype=matrix.indptr.dtype), counts)
+    mirror = matrix.indptr[rows]
+    mirror += matrix.indptr[rows + 1]
+    del rows
+    mirror -= np.arange(1, matrix.nnz + 1, dtype=mirror.dtype)
+    matrix.indices = matrix.indices[mirror]
+    matrix.data = matrix.data[mirror]
+    matrix.has_sorted_indices = False
 
 
 def flat_coordinates(h, *, seed=0):
