@@ -297,40 +297,40 @@ class _Preconditioner:
     def __init__(self, vertices, faces, ref, pinned=None):
         self.n = n = len(vertices)
         self.faces = faces
-        v = vertices[faces]
-        cot = np.empty((len(faces), 3))
-        for k in range(3):
-            a = v[:, (k + 1) % 3] - v[:, k]
-            b = v[:, (k + 2) % 3] - v[:, k]
-            cross = np.linalg.norm(np.cross(a, b), axis=1)
-            cot[:, k] = np.einsum("ij,ij->i", a, b) / np.maximum(cross, 1e-300)
+        self._vertices = vertices
         # Obtuse and needle triangles give negative or huge weights; clamp
         # so the matrix stays an M-matrix and well conditioned.
-        self.cot = np.clip(cot, 1e-2, 1e2)
-        # Unclamped, the Laplacian is exactly the Dirichlet energy's Hessian
-        # (still positive semi-definite), which the conformal polish needs.
-        self._exact_cot = cot
+        self.cot = np.clip(_cotangents(vertices, faces), 1e-2, 1e2)
         # Entry k of a face's off-diagonal triple joins corners k+1 and k+2
         # (the edge opposite corner k); the keys are upper-triangle (row <
-        # column), then the diagonal.
+        # column), then the diagonal.  The index arrays are kept as int32
+        # where that holds them (a million vertices: 0.2 GB less).
+        index = np.int32 if 3 * len(faces) + n < np.iinfo(np.int32).max else np.int64
         i = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
         j = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
-        self._edge_lo, self._edge_hi = np.minimum(i, j), np.maximum(i, j)
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        del i, j
         # Column-major keys (column = the larger index) sort straight into
         # the CSC order of the upper triangle: by column, then row.
-        keys = np.concatenate([self._edge_hi * n + self._edge_lo,
+        keys = np.concatenate([hi.astype(np.int64) * n + lo,
                                np.arange(n, dtype=np.int64) * (n + 1)])
+        self._edge_lo, self._edge_hi = lo.astype(index), hi.astype(index)
+        del lo, hi
         unique, slot, _ = topology.unique_keys(keys)
+        del keys
         cols, rows = np.divmod(unique, n)
-        self._indices = rows
-        self._indptr = np.searchsorted(cols, np.arange(n + 1))
-        self._edge_slot = slot[:3 * len(faces)]
-        self._diag_slot = slot[3 * len(faces):]
+        del unique
+        self._indices = rows.astype(index)
+        self._indptr = np.searchsorted(cols, np.arange(n + 1)).astype(index)
         self.pinned = pinned
         if pinned is not None:
             # Entries touching a pinned vertex: zero off the diagonal, one on
             # it, so a solve leaves pinned vertices where they are.
             self._off_pinned = pinned[rows] | pinned[cols]
+        del cols, rows
+        self._edge_slot = slot[:3 * len(faces)].astype(index)
+        self._diag_slot = slot[3 * len(faces):].astype(index)
+        del slot
         # Factorized on first use: every minimization starts by reweighting
         # to its own energy, so a factorization here would be thrown away.
         self._solvers = [None, None]
@@ -340,19 +340,21 @@ class _Preconditioner:
             # The full symmetric matrix in CSR, entry by entry from the upper
             # triangle's data: scipy's conversions carry each entry's
             # position (exact in float64) into canonical CSR order.
-            position = np.arange(1, len(rows) + 1, dtype=np.float64)
-            upper = sp.csc_matrix((position, rows, self._indptr), shape=(n, n))
+            position = np.arange(1, len(self._indices) + 1, dtype=np.float64)
+            upper = sp.csc_matrix((position, self._indices, self._indptr), shape=(n, n))
             strict = sp.triu(upper, k=1, format="csr")
             full = (upper.tocsr() + strict.T.tocsr()).tocsr()
             full.sort_indices()
-            self._full_source = full.data.astype(np.int64) - 1
+            self._full_source = (full.data - 1).astype(index)
             self._full_indices = full.indices.astype(np.int32)
             self._full_indptr = full.indptr.astype(np.int32)
             self._prolongators = None
 
     def exact_laplacian(self):
         """The unclamped cotangent Laplacian, (n, n) CSR: Dirichlet energy = ½ uᵀLu."""
-        w = 0.5 * self._exact_cot.T.ravel()  # edge-major, as the keys
+        # Unclamped, the Laplacian is exactly the Dirichlet energy's Hessian
+        # (still positive semi-definite), which the conformal polish needs.
+        w = 0.5 * _cotangents(self._vertices, self.faces).T.ravel()  # edge-major, as the keys
         lo, hi = self._edge_lo, self._edge_hi
         return sp.coo_matrix((np.concatenate([-w, -w, w, w]),
                               (np.concatenate([lo, hi, lo, hi]), np.concatenate([hi, lo, lo, hi]))),
@@ -497,6 +499,18 @@ class _Preconditioner:
             for k in range(g.shape[1]):
                 solve(k)
         return out
+
+
+def _cotangents(vertices, faces):
+    """Cotangent of every face's angle at each corner, (m, 3)."""
+    v = vertices[faces]
+    cot = np.empty((len(faces), 3))
+    for k in range(3):
+        a = v[:, (k + 1) % 3] - v[:, k]
+        b = v[:, (k + 2) % 3] - v[:, k]
+        cross = np.linalg.norm(np.cross(a, b), axis=1)
+        cot[:, k] = np.einsum("ij,ij->i", a, b) / np.maximum(cross, 1e-300)
+    return cot
 
 
 class _Cycle:
