@@ -106,3 +106,26 @@ def test_low_valence_vertices_take_their_nearest_second_ring():
     h = hessian.hessian_energy(vertices, filled)
     for f in (np.ones(n), xy[:, 0], 2 * xy[:, 0] - 3 * xy[:, 1] + 5):
         assert np.abs(h @ f).max() <= 1e-9 * abs(h).max() * np.abs(f).max()
+
+
+@pytest.mark.parametrize("degree", [2, 3])
+def test_energy_is_symmetric_to_the_bit_and_independent_of_chunking(monkeypatch, degree):
+    # H = AᵀA needs no symmetrization only because the product adds the
+    # same terms in the same order for (i, j) and (j, i); and the stacked
+    # fits must not depend on how the neighbourhoods are batched.
+    vertices, faces, _ = _planar_patch(n=600, seed=3)
+    vertices = vertices + 0.05 * np.sin(3 * vertices[:, [1, 2, 0]])  # curved, irregular
+    adjacency = topology.vertex_adjacency(faces, len(vertices))
+    normals = topology.vertex_normals(vertices, faces)
+    hoods = hessian.ring_neighbourhoods(adjacency, min_size=12 if degree == 3 else 7)
+    h = hessian.hessian_energy(vertices, hoods, normals=normals, degree=degree)
+    assert (h != h.T).nnz == 0
+    monkeypatch.setattr(hessian, "_CHUNK", 5)
+    small = hessian.hessian_energy(vertices, hoods, normals=normals, degree=degree)
+    for name in ("indptr", "indices", "data"):
+        assert np.array_equal(getattr(h, name), getattr(small, name))
+    monkeypatch.undo()
+    rows = np.arange(len(vertices))
+    full = hessian.fit_conditioning(vertices, hoods, rows, normals=normals)
+    monkeypatch.setattr(hessian, "_CHUNK", 5)
+    assert np.array_equal(full, hessian.fit_conditioning(vertices, hoods, rows, normals=normals))
