@@ -226,6 +226,14 @@ def _clean(mesh: Mesh):
 def check_open_surface(mesh: Mesh) -> Mesh:
     """Refuse what hlle-uv cannot flatten; repair face orientation.
 
+    See :func:`checked_surface`, which also returns the edges it found.
+    """
+    return checked_surface(mesh)[0]
+
+
+def checked_surface(mesh: Mesh):
+    """Refuse what hlle-uv cannot flatten; repair face orientation.
+
     Checks run cheap-first: array sanity, distinct vertices, cleaning,
     connected components, non-manifold edges, non-manifold (bowtie)
     vertices, boundary, orientability.
@@ -237,9 +245,12 @@ def check_open_surface(mesh: Mesh) -> Mesh:
 
     Returns
     -------
-    Mesh
+    mesh : Mesh
         A new, clean, consistently oriented mesh: vertices (n, 3) float64,
         faces (m, 3) int64, ``repairs`` extended with what was changed.
+    edges : tuple or None
+        :func:`hlle_uv.topology.edge_counts` of the returned faces, or None
+        when faces were re-oriented (its half-edge index would be stale).
 
     Raises
     ------
@@ -299,4 +310,5 @@ def check_open_surface(mesh: Mesh) -> Mesh:
             repairs=mesh.repairs
             + (f"re-oriented {count_words(n_flip, 'face')} for consistent orientation",),
         )
-    return mesh
+        edges = None
+    return mesh, edges

@@ -410,12 +410,14 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     start = time.perf_counter()
     stages = _Stages(progress)
     mesh = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))
-    mesh = stages.run("check", checks.check_open_surface, mesh)
+    mesh, edges = stages.run("check", checks.checked_surface, mesh)
     n_samples = resolve_samples(samples, mesh.n_vertices)
 
     normals = topology.vertex_normals(mesh.vertices, mesh.faces)
-    # Edges and boundary once for every stage (a million vertices: 0.6 s each time).
-    edges = topology.edge_counts(mesh.faces)
+    # Edges and boundary once for every stage (a million vertices: 0.6 s
+    # each time); the check's own edges unless it re-oriented faces.
+    if edges is None:
+        edges = topology.edge_counts(mesh.faces)
     boundary = np.zeros(mesh.n_vertices, dtype=bool)
     boundary[topology.boundary_edges(mesh.faces, edges=edges)[:, 0]] = True
     loops = topology.boundary_loops(mesh.faces, edges=edges)
