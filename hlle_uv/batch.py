@@ -25,6 +25,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .allocator import keep_freed_memory
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -249,6 +250,8 @@ def _init_worker():
     # process group); a worker stops when the parent terminates it.
     global _POOL_WORKER
     _POOL_WORKER = True
+    # A worker is a process of hlle-uv's own, like the command's.
+    keep_freed_memory()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _interrupted)
 
