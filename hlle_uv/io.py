@@ -216,7 +216,9 @@ def _parse_obj_plain_bytes(data: bytes):
         return None
     if in_word[after[:-1]].any():
         return None
-    if not np.all(np.add.reduceat(first, tags, dtype=np.int32) == 4):
+    # Four words per keyword: every fourth word starts at a keyword (a
+    # segmented count, np.add.reduceat, took 1.7 s at a million vertices).
+    if not np.array_equal(np.flatnonzero(first)[0::4], tags):
         return None
     n_v = int(np.count_nonzero(arr[tags] == ord("v")))
     if n_v == 0 or n_v == n_tags or not np.all(arr[tags[:n_v]] == ord("v")):
