@@ -78,7 +78,7 @@ STRETCH_WINDOW_DECREASE = 0.1
 #: the stretch stage also applies its stall test, at the same rate per
 #: iteration, to the last NEAR_ISOMETRY_WINDOW iterations.
 NEAR_ISOMETRY_EXCESS = 0.01
-NEAR_ISOMETRY_WINDOW = 3
+NEAR_ISOMETRY_WINDOW = 4
 
 #: The stretch stage also stops once stretch_l2² is within this fraction of
 #: its lower bound 1 (an isometry): an exact flattening has nothing left to

@@ -471,3 +471,15 @@ def test_conformal_polish_is_not_kept_where_it_stretches_more():
     pre = refine._Preconditioner(vertices, faces, ref)
     out, used = refine._conformal_polish(uv, ref, pre, topology.boundary_loops(faces), energy)
     assert not used and out is uv
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e3])
+def test_developable_maze_is_flattened_to_an_isometry_at_any_scale(shared_meshes, scale):
+    # The stretch stage's short stall test near the bound must not stop a
+    # developable map on a plateau just short of the conformal polish: with
+    # a 3-iteration window the 1e3 copy ended at stretch_l2 1.00005.
+    mesh = io.load_mesh(shared_meshes / "open" / "maze.obj")
+    result = hlle_uv.unwrap(mesh.vertices * scale, mesh.faces)
+    assert result.metrics["flipped"] == 0
+    assert result.metrics["refine"]["conformal_polish"]
+    assert result.metrics["stretch_l2"] < 1.0 + 1e-9
