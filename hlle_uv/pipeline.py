@@ -380,7 +380,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         Free border of the unit square on each side, in ``[0, 0.5)``.
     seed : int
         Seeds the eigensolver's start vector; results are deterministic
-        for a given seed.
+        for a given seed and BLAS thread count (the command line uses one
+        BLAS thread; see README).
     name : str
         Used in messages and metrics.
     repairs : sequence of str
