@@ -155,13 +155,20 @@ def fit_conditioning(points, hoods, rows, *, normals=None):
     (r,) float64
     """
     out = np.empty(len(rows))
-    sizes = hoods.sizes[rows]
+    for size, sel in _batches(hoods.sizes[rows]):
+        out[sel] = _conditioning(points, rows[sel], size, hoods, normals)
+    return out
+
+
+def _batches(sizes):
+    """``(size, positions)`` of equal-size neighbourhoods, at most ``_CHUNK`` at a time.
+
+    By increasing size, and in order within a size.
+    """
     for size in np.unique(sizes):
         every = np.flatnonzero(sizes == size)
         for first in range(0, len(every), _CHUNK):
-            sel = every[first:first + _CHUNK]
-            out[sel] = _conditioning(points, rows[sel], size, hoods, normals)
-    return out
+            yield int(size), every[first:first + _CHUNK]
 
 
 def _conditioning(points, centres, size, hoods, normals):
@@ -403,18 +410,14 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     vals = np.empty(total)
     cols = np.empty(total, dtype=index)
     at = 0
-    for size in np.unique(sizes):
-        deg = degree if size >= 11 else 2
-        every = np.flatnonzero(sizes == size)
-        for first in range(0, len(every), _CHUNK):
-            centres = every[first:first + _CHUNK]
-            idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
-            est = local_hessian_estimators(points, centres, idx, normals=normals, degree=deg,
-                                           unbend=unbend)
-            block = slice(at, at + est.size)
-            vals[block].reshape(est.shape)[...] = est
-            cols[block].reshape(est.shape)[...] = idx[:, None, :]
-            at += est.size
+    for size, centres in _batches(sizes):
+        idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
+        est = local_hessian_estimators(points, centres, idx, normals=normals,
+                                       degree=degree if size >= 11 else 2, unbend=unbend)
+        block = slice(at, at + est.size)
+        vals[block].reshape(est.shape)[...] = est
+        cols[block].reshape(est.shape)[...] = idx[:, None, :]
+        at += est.size
     # H = AᵀA: a sparse product sums the overlapping blocks in half the time
     # of deduplicating k² triplets per neighbourhood.  It is symmetric to
     # the bit: entries (i, j) and (j, i) add the same products A_ki A_kj in
