@@ -15,8 +15,18 @@ end to end, 21-27 s -> 9-19 s in the kernel, and peak RSS 2.32 -> 2.17 GB
 (one arena instead of a heap per thread).  At 100k vertices the time is
 the same within noise and the peak 350 -> 310 MB.
 
-Only the console entry point calls :func:`keep_freed_memory`: a library
-should not change the allocator of the program that imports it.
+numpy also asks the kernel for transparent huge pages (``madvise``) on
+every array of 4 MB or more.  Where the kernel then compacts memory to
+find a free 2 MB page on the fault (``defrag`` set to ``madvise``, this
+machine's default), fresh memory costs more, not less: 1.2 GB of new
+arrays took 8-10 s with huge pages and 0.5-2 s without them, and the 1M
+sheet spent 13-15 s in the kernel against 9-10 s (34.9 / 33.8 s against
+37.0 / 39.8 s end to end, alternating).  :func:`avoid_huge_page_stalls`
+turns numpy's request off.
+
+Only the console entry point (and the batch workers, processes of
+hlle-uv's own) call these: a library should not change the allocator of
+the program that imports it.
 """
 
 from __future__ import annotations
@@ -70,3 +80,28 @@ def keep_freed_memory():
         (_M_TOP_PAD, _TOP_PAD)))
     log.debug("allocator keeps freed memory: %s", done)
     return done
+
+
+def avoid_huge_page_stalls():
+    """Stop numpy from asking for transparent huge pages on large arrays.
+
+    Does nothing when ``NUMPY_MADVISE_HUGEPAGE`` is set (the user chose),
+    or where numpy has no such setting.
+
+    Returns
+    -------
+    bool
+        Whether numpy's request was turned off.
+    """
+    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
+        return False
+    import numpy as np
+
+    # numpy 2 moved its internals from numpy.core to numpy._core.
+    internals = getattr(np, "_core", None) or getattr(np, "core", None)
+    setter = getattr(getattr(internals, "multiarray", None), "_set_madvise_hugepage", None)
+    if setter is None:
+        return False
+    setter(False)
+    log.debug("numpy's huge-page requests are off")
+    return True

@@ -25,7 +25,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .allocator import keep_freed_memory
+from .allocator import avoid_huge_page_stalls, keep_freed_memory
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -252,6 +252,7 @@ def _init_worker():
     _POOL_WORKER = True
     # A worker is a process of hlle-uv's own, like the command's.
     keep_freed_memory()
+    avoid_huge_page_stalls()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _interrupted)
 

@@ -1,4 +1,5 @@
-"""The command-line process keeps freed memory for reuse (glibc only)."""
+"""The command-line process keeps freed memory for reuse (glibc only) and
+asks for no transparent huge pages."""
 
 import os
 import platform
@@ -52,3 +53,49 @@ def test_a_malloc_variable_leaves_the_allocator_alone():
 def test_does_nothing_when_the_user_tuned_malloc(monkeypatch):
     monkeypatch.setenv("MALLOC_ARENA_MAX", "2")
     assert allocator.keep_freed_memory() is False
+
+
+HUGE_PAGE_PROBE = """
+import sys
+from hlle_uv import allocator
+
+applied = allocator.avoid_huge_page_stalls() if sys.argv[1] == "off" else None
+import numpy as np
+
+block = np.ones(64_000_000)  # 512 MB, touched: numpy asks for huge pages on it
+kb = 0
+for line in open("/proc/self/smaps_rollup"):
+    if line.startswith("AnonHugePages:"):
+        kb = int(line.split()[1])
+print(applied, kb)
+"""
+
+
+def _huge_page_probe(mode, **env):
+    clean = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    out = subprocess.run([sys.executable, "-c", HUGE_PAGE_PROBE, mode], env=dict(clean, **env),
+                         capture_output=True, text=True, check=True).stdout.split()
+    return out[0], int(out[1])
+
+
+def _numpy_gets_huge_pages():
+    try:
+        setting = open("/sys/kernel/mm/transparent_hugepage/enabled").read()
+    except OSError:
+        return False
+    return "[never]" not in setting and os.path.exists("/proc/self/smaps_rollup")
+
+
+@pytest.mark.skipif(not _numpy_gets_huge_pages(), reason="no transparent huge pages here")
+def test_numpy_stops_asking_for_huge_pages():
+    _, default_kb = _huge_page_probe("default")
+    if default_kb == 0:
+        pytest.skip("the kernel gave numpy no huge pages even when asked")
+    applied, kb = _huge_page_probe("off")
+    assert applied == "True"
+    assert kb < default_kb // 8
+
+
+def test_the_users_huge_page_choice_stands(monkeypatch):
+    monkeypatch.setenv("NUMPY_MADVISE_HUGEPAGE", "1")
+    assert allocator.avoid_huge_page_stalls() is False
