@@ -661,7 +661,7 @@ def _stretch_blocks(uv, ref):
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
            window=tolerances.REFINE_WINDOW, tol=tolerances.REFINE_WINDOW_DECREASE,
            done=None, reweight=None, refresh=tolerances.REFINE_REFRESH, guard=None,
-           tick=None, lower_bound=None, bound_gap=0.0):
+           tick=None, lower_bound=None, bound_gap=0.0, speculate=False):
     """Preconditioned L-BFGS with backtracking; returns (x, f, iterations).
 
     ``safe_step(x, d)`` bounds the step so the iterate stays feasible (no
@@ -678,8 +678,13 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     is called after every step (progress reports).  ``lower_bound`` is a
     value the energy cannot go below: once the energy is within the
     fraction ``bound_gap`` of it, the loop stops, before the first
-    iteration if need be.
+    iteration if need be.  With ``speculate`` (``fun`` must then be safe
+    to call from another thread) the first trial of each line search is
+    evaluated on the second core while ``safe_step`` bounds the step, and
+    used whenever the bound does not shorten it: the same numbers, sooner.
     """
+    speculate = (speculate and safe_step is not None
+                 and len(x) >= tolerances.SPECULATIVE_TRIAL_MIN_VERTICES)
     trail = []
     x = np.ascontiguousarray(x, dtype=np.float64)
     f, g = fun(x)
@@ -698,12 +703,26 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         """Backtracking from ``step`` (None: 1% of the layout's extent)."""
         if step is None:
             step = min(1.0, 1.0 / max(np.abs(d).max(), 1e-300) * 1e-2 * _extent(x))
+        trial = None
+        if speculate:
+            # The step bound and the first trial are independent and each
+            # costs a pass over every triangle: both at once.
+            def first_trial(t=step):
+                x_t = x + t * d
+                return (x_t,) + tuple(fun(x_t))
+
+            trial, trial_step = second_core().submit(first_trial), step
         if safe_step is not None:
             step = min(step, 0.8 * safe_step(x, d))
         holds = 0
         for _ in range(40):
-            x_new = x + step * d
-            f_new, g_new = fun(x_new)
+            if trial is not None and step == trial_step:
+                # (a shortened step leaves the trial to finish unread)
+                x_new, f_new, g_new = trial.result()
+            else:
+                x_new = x + step * d
+                f_new, g_new = fun(x_new)
+            trial = None
             if np.isfinite(f_new) and f_new <= f + 1e-4 * step * slope:
                 offending = None if guard is None else guard(x_new)
                 if offending is None:
@@ -1006,7 +1025,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
                            refresh=refresh,
                            guard=_crossing_guard(x, loops),
                            tick=tick, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE,
-                           bound_gap=tolerances.STRETCH_ISOMETRY_GAP)
+                           bound_gap=tolerances.STRETCH_ISOMETRY_GAP, speculate=True)
         iterations += its
         flip_free = _flip_free(x, faces, ref)
         log.debug("stretch stage: %d iterations, stretch_l2 %.4f", its, np.sqrt(energy))

@@ -99,6 +99,9 @@ MULTIGRID_MAX_COARSE = 500
 #: concurrently (measured: 1.31 -> 0.86 ms at 11k vertices; below 5k the
 #: thread hand-off costs more than it saves).
 PARALLEL_SOLVE_MIN = 5000
+#: From this many vertices the stretch stage evaluates each line search's
+#: first trial on the second core while the flip-free step bound is found.
+SPECULATIVE_TRIAL_MIN_VERTICES = 20_000
 #: Times per step the crossing guard may hold the vertices of offending
 #: boundary edges still before the step is shortened instead.
 GUARD_HOLDS = 5

@@ -241,6 +241,33 @@ def test_prepared_refinement_is_the_same_as_a_fresh_one(monkeypatch, multigrid):
     assert np.array_equal(fresh, ahead)
 
 
+def test_speculative_first_trials_change_no_bit(monkeypatch):
+    """The stretch stage's first trials on the second core give the serial map.
+
+    From a noisy start the flip-free bound often shortens the first trial,
+    which must then be left unread (using it anyway changes this map).
+    """
+    vertices, faces, truth = synthetic.bent_strip_with_holes(n=1500)
+    edge = np.median(np.linalg.norm(truth[faces[:, 0]] - truth[faces[:, 1]], axis=1))
+    start = truth + 0.2 * edge * np.random.default_rng(1).normal(size=truth.shape)
+    monkeypatch.setattr(tolerances, "SPECULATIVE_TRIAL_MIN_VERTICES", 10**12)
+    serial, serial_report = refine.refine(vertices, faces, start)
+    submitted = []
+    executor = refine.second_core()
+
+    class Counting:
+        def submit(self, fn, *args):
+            submitted.append(fn)
+            return executor.submit(fn, *args)
+
+    monkeypatch.setattr(refine, "second_core", Counting)
+    monkeypatch.setattr(tolerances, "SPECULATIVE_TRIAL_MIN_VERTICES", 1)
+    speculative, report = refine.refine(vertices, faces, start)
+    assert len(submitted) >= serial_report.iterations > 0
+    assert report == serial_report
+    assert np.array_equal(speculative, serial)
+
+
 @pytest.mark.parametrize("multigrid", [False, True])
 def test_untangles_a_folded_map_with_free_boundary(monkeypatch, multigrid):
     if multigrid:
