@@ -160,6 +160,72 @@ def fit_conditioning(points, hoods, rows, *, normals=None):
     return out
 
 
+def poor_fits(points, hoods, rows, threshold, *, normals=None):
+    """Which neighbourhoods have a :func:`fit_conditioning` below ``threshold``.
+
+    The same answer as ``fit_conditioning(...) < threshold``, mostly without
+    eigenvalues: the ratio is ``sqrt(λmin / λmax)`` of the 6×6 Gram matrix
+    ``G = YᵀY``, and ``λmax ≤ ‖G‖_F``, so a Cholesky factorization of
+    ``G - 2 threshold² ‖G‖_F I`` that succeeds proves the ratio is above
+    ``threshold`` (the factor 2 leaves room for the factorization's
+    rounding, far above it).  Only the neighbourhoods it cannot clear get
+    ``eigvalsh``: at a million vertices the check took 1.6 s of
+    eigenvalues, most neighbourhoods being well conditioned.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+    hoods : Neighbourhoods
+    rows : (r,) int
+    threshold : float
+    normals : (n, 3) float, optional
+
+    Returns
+    -------
+    (r,) bool
+    """
+    out = np.empty(len(rows), dtype=bool)
+    for size, sel in _batches(hoods.sizes[rows]):
+        y = _fit_design(points, rows[sel], size, hoods, normals)
+        # matmul rounds differently from fit_conditioning's einsum, but by
+        # some 1e-16 of ‖G‖, well inside the certificate's margin.
+        gram = np.matmul(np.swapaxes(y, 1, 2), y)
+        shift = 2.0 * threshold * threshold * np.sqrt(np.einsum("gij,gij->g", gram, gram))
+        cleared = _positive_definite(gram - shift[:, None, None] * np.eye(gram.shape[1]))
+        poor = np.zeros(len(sel), dtype=bool)
+        doubtful = np.flatnonzero(~cleared)
+        if len(doubtful):
+            poor[doubtful] = _ratio(_gram(y[doubtful])) < threshold
+        out[sel] = poor
+    return out
+
+
+def _positive_definite(a):
+    """Whether a Cholesky factorization of each symmetric (g, k, k) matrix succeeds.
+
+    Written out entry by entry over the stack, each entry a contiguous (g,)
+    array: numpy's cholesky stops the whole stack at the first matrix that
+    is not positive definite.
+    """
+    k = a.shape[1]
+    entries = np.ascontiguousarray(a.transpose(1, 2, 0))  # (k, k, g)
+    low = [[None] * k for _ in range(k)]
+    ok = np.ones(a.shape[0], dtype=bool)
+    for j in range(k):
+        pivot = entries[j, j].copy()
+        for m in range(j):
+            pivot -= low[j][m] * low[j][m]
+        ok &= pivot > 0
+        root = np.sqrt(np.where(pivot > 0, pivot, 1.0))
+        for i in range(j + 1, k):
+            value = entries[i, j].copy()
+            for m in range(j):
+                value -= low[i][m] * low[j][m]
+            low[i][j] = value / root
+        low[j][j] = root
+    return ok
+
+
 def _batches(sizes):
     """``(size, positions)`` of equal-size neighbourhoods, at most ``_CHUNK`` at a time.
 
@@ -173,13 +239,27 @@ def _batches(sizes):
 
 def _conditioning(points, centres, size, hoods, normals):
     """:func:`fit_conditioning` of neighbourhoods of one size."""
+    return _ratio(_gram(_fit_design(points, centres, size, hoods, normals)))
+
+
+def _fit_design(points, centres, size, hoods, normals):
+    """Quadratic design matrices ``Y`` of neighbourhoods of one size, (g, size, 6)."""
     idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
-    y = _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
-    # Singular values of Y from the eigenvalues of the 6×6 YᵀY: a third
-    # cheaper than stacked SVDs of the k×6 matrices, and the ratios of
-    # interest (down to MIN_FIT_CONDITIONING) are far above the round-off
-    # that squaring brings in.
-    gram = np.einsum("gki,gkj->gij", y, y)
+    return _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
+
+
+def _gram(y):
+    """``YᵀY`` of a stack of design matrices, (g, 6, 6)."""
+    return np.einsum("gki,gkj->gij", y, y)
+
+
+def _ratio(gram):
+    """Singular-value ratio of each Y from the eigenvalues of its Gram matrix.
+
+    A third cheaper than stacked SVDs of the k×6 matrices, and the ratios
+    of interest (down to MIN_FIT_CONDITIONING) are far above the round-off
+    that squaring brings in.
+    """
     ev = np.linalg.eigvalsh(gram)
     return np.sqrt(np.maximum(ev[:, 0], 0.0) / np.maximum(ev[:, -1], 1e-300))
 

@@ -141,7 +141,8 @@ def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,
     """Hessian energy with neighbourhoods grown where a fit is unstable."""
 
     def poor(hoods, rows):
-        return hessian.fit_conditioning(points, hoods, rows, normals=normals) < tolerances.MIN_FIT_CONDITIONING
+        return hessian.poor_fits(points, hoods, rows, tolerances.MIN_FIT_CONDITIONING,
+                                 normals=normals)
 
     hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
                                         min_size=min_size, points=points, fill=fill)

@@ -129,3 +129,33 @@ def test_energy_is_symmetric_to_the_bit_and_independent_of_chunking(monkeypatch,
     full = hessian.fit_conditioning(vertices, hoods, rows, normals=normals)
     monkeypatch.setattr(hessian, "_CHUNK", 5)
     assert np.array_equal(full, hessian.fit_conditioning(vertices, hoods, rows, normals=normals))
+
+
+def test_poor_fits_agrees_with_the_conditioning_at_any_threshold(monkeypatch):
+    """The Cholesky certificate only skips eigenvalues, never changes an answer."""
+    from hlle_uv import synthetic, tolerances
+
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=1500)
+    normals = topology.vertex_normals(vertices, faces)
+    hoods = hessian.ring_neighbourhoods(topology.vertex_adjacency(faces, len(vertices)))
+    rows = np.arange(len(vertices))
+    ratio = hessian.fit_conditioning(vertices, hoods, rows, normals=normals)
+    exact_rows = []
+    original = hessian._ratio
+
+    def counted(gram):
+        exact_rows.append(len(gram))
+        return original(gram)
+
+    monkeypatch.setattr(hessian, "_ratio", counted)
+    # The tolerance itself, then thresholds in the thick of the ratios,
+    # some equal to a neighbourhood's own ratio (not below it: not poor).
+    for threshold in [tolerances.MIN_FIT_CONDITIONING, *np.quantile(ratio, [0.01, 0.3, 0.5, 0.9]),
+                      *np.sort(ratio)[[5, len(ratio) // 2]]]:
+        exact_rows.clear()
+        poor = hessian.poor_fits(vertices, hoods, rows, threshold, normals=normals)
+        assert np.array_equal(poor, ratio < threshold)
+        if threshold == tolerances.MIN_FIT_CONDITIONING:
+            assert sum(exact_rows) < 0.2 * len(rows)  # the certificate clears most
+        else:
+            assert sum(exact_rows) > 0  # and leaves the close calls to eigvalsh
