@@ -1,7 +1,8 @@
 """The one background thread of hlle-uv's stages: the second core.
 
-The pipeline builds the extension's energy and factorization here while the
-main thread samples and runs HLLE; refinement factorizes and solves its u
+The check runs its independent tests in pairs, one here; the pipeline
+builds the extension's energy and factorization here while the main thread
+samples and runs HLLE; refinement factorizes and solves its u
 and v systems, and the extension runs its two conjugate-gradient solves,
 one on the calling thread and one here.  Each result is computed by one
 thread alone, so it does not depend on timing.  Work submitted here must

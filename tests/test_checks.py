@@ -157,6 +157,21 @@ def test_moebius_strip():
     refuse(v, f, "not orientable")
 
 
+def test_checks_run_in_pairs_but_refuse_in_order(monkeypatch):
+    """Bowties and orientation are checked on two cores; bowties still come first."""
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [-1, 0, 0], [-1, -1, 0.0]])
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("orientation pass failed")
+
+    monkeypatch.setattr(topology, "orientation_flips", broken)
+    refuse(v, [[0, 1, 2], [0, 3, 4]], "^1 non-manifold vertex")
+    refuse(*tetrahedron(), "^no boundary: hlle-uv flattens open surfaces$")
+    # With nothing else wrong, the failure itself is not swallowed.
+    with pytest.raises(RuntimeError, match="orientation pass failed"):
+        check_open_surface(Mesh(*grid(3)))
+
+
 def test_inconsistent_orientation_is_repaired():
     v, f = grid(8)
     rng = np.random.default_rng(0)
