@@ -1,6 +1,7 @@
 """The one background thread of hlle-uv's stages: the second core.
 
-The check runs its independent tests in pairs, one here; the pipeline
+The check runs its independent tests in pairs, one here, and the metrics
+their coverage raster; the pipeline
 builds the extension's energy and factorization here while the main thread
 samples and runs HLLE; refinement factorizes and solves its u
 and v systems, and the extension runs its two conjugate-gradient solves,
