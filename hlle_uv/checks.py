@@ -227,7 +227,8 @@ def _clean(mesh: Mesh):
 def check_open_surface(mesh: Mesh) -> Mesh:
     """Refuse what hlle-uv cannot flatten; repair face orientation.
 
-    See :func:`checked_surface`, which also returns the edges it found.
+    See :func:`checked_surface`, which also returns the edges and face
+    areas it found.
     """
     return checked_surface(mesh)[0]
 
@@ -252,6 +253,10 @@ def checked_surface(mesh: Mesh):
     edges : tuple or None
         :func:`hlle_uv.topology.edge_counts` of the returned faces, or None
         when faces were re-oriented (its half-edge index would be stale).
+    areas : (m,) float64 or None
+        :func:`hlle_uv.topology.face_areas` of the returned faces, or None
+        when faces were re-oriented (a reversed triangle's cross product
+        rounds differently).
 
     Raises
     ------
@@ -321,5 +326,5 @@ def checked_surface(mesh: Mesh):
             repairs=mesh.repairs
             + (f"re-oriented {count_words(n_flip, 'face')} for consistent orientation",),
         )
-        edges = None
-    return mesh, edges
+        edges = area = None
+    return mesh, edges, area

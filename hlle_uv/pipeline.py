@@ -205,10 +205,9 @@ def _extension(mesh, sample, normals, boundary):
     return _extender(_full_hessian(mesh, normals, boundary), mesh, sample, normals)
 
 
-def _metric_layout(mesh, coords, edges):
+def _metric_layout(mesh, coords, edges, areas):
     """Metric-correct linear map, counter-clockwise where the faces are."""
     linear = normalize.isometric_linear_fit(coords, mesh.vertices, edges, mesh.faces)
-    areas = topology.face_areas(mesh.vertices, mesh.faces)
     return normalize.orient_counter_clockwise(coords @ linear, mesh.faces, areas)
 
 
@@ -287,7 +286,7 @@ def _place(uv, *, margin):
     return normalize.fit_unit_square(uv, margin=margin)
 
 
-def _map(mesh, stages, n_samples, normals, boundary, edges, loops, refine, seed, progress):
+def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress):
     """Stages 2-7 of :func:`unwrap`."""
     extender = None
     # The full-resolution Hessian depends on the mesh only and its
@@ -302,7 +301,7 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, loops, refine, seed,
     sample = None
     try:
         sample = stages.run("sample", lambda: sampling.geodesic_sample(
-            mesh.vertices, mesh.faces, n_samples=n_samples,
+            mesh.vertices, mesh.faces, n_samples=n_samples, areas=areas,
             graph=topology.edge_length_graph(mesh.vertices, mesh.faces, edges=edges)))
     finally:
         if setup is not None:
@@ -321,13 +320,14 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, loops, refine, seed,
             return prolong, prolong(coords)
         extender, coords = stages.run("extend", extend)
     coarse_sample = sample
-    uv = stages.run("normalize", _metric_layout, mesh, coords, edges[0])
+    uv = stages.run("normalize", _metric_layout, mesh, coords, edges[0], areas)
     if (refine != "none" and extender is None and mesh.n_vertices >= WARM_START_MIN_VERTICES
             and np.any(normalize.signed_areas(uv, mesh.faces) <= 0)):
         # A folded full-resolution map gets the same coarse warm start as a
         # sampled one: a sample of it, prolonged by the Hessian HLLE used.
         def warm_level():
-            level = sampling.geodesic_sample(mesh.vertices, mesh.faces, n_samples=DEFAULT_SAMPLES)
+            level = sampling.geodesic_sample(mesh.vertices, mesh.faces, n_samples=DEFAULT_SAMPLES,
+                                             areas=areas)
             return level, _extender(h, mesh, level, normals)
         coarse_sample, extender = stages.run("coarse_level", warm_level)
     h = None
@@ -412,19 +412,22 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     start = time.perf_counter()
     stages = _Stages(progress)
     mesh = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))
-    mesh, edges = stages.run("check", checks.checked_surface, mesh)
+    mesh, edges, areas = stages.run("check", checks.checked_surface, mesh)
     n_samples = resolve_samples(samples, mesh.n_vertices)
 
     normals = topology.vertex_normals(mesh.vertices, mesh.faces)
-    # Edges and boundary once for every stage (a million vertices: 0.6 s
-    # each time); the check's own edges unless it re-oriented faces.
+    # Edges, face areas and boundary once for every stage (a million
+    # vertices: 0.6 s for the edges, 0.2 s for the areas, each time); the
+    # check's own unless it re-oriented faces.
     if edges is None:
         edges = topology.edge_counts(mesh.faces)
+    if areas is None:
+        areas = topology.face_areas(mesh.vertices, mesh.faces)
     boundary = np.zeros(mesh.n_vertices, dtype=bool)
     boundary[topology.boundary_edges(mesh.faces, edges=edges)[:, 0]] = True
     loops = topology.boundary_loops(mesh.faces, edges=edges)
     uv, report, sample, evals, coarse = _map(
-        mesh, stages, n_samples, normals, boundary, edges, loops, refine, seed, progress)
+        mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress)
     uv, scale = stages.run("place", _place, uv, margin=margin)
     measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
                           boundary_loops=loops)

@@ -98,7 +98,7 @@ def _voxel_spacing(points, guess, n_samples):
     return mid, count
 
 
-def geodesic_sample(vertices, faces, *, n_samples, graph=None, max_rounds=8):
+def geodesic_sample(vertices, faces, *, n_samples, graph=None, areas=None, max_rounds=8):
     """Pick about ``n_samples`` well-spread vertices and their Voronoi cells.
 
     The spacing is chosen so that voxel clustering yields the requested
@@ -114,6 +114,8 @@ def geodesic_sample(vertices, faces, *, n_samples, graph=None, max_rounds=8):
         Requested sample size; the result is within a few percent of it.
     graph : (n, n) sparse, optional
         Edge-length graph (:func:`hlle_uv.topology.edge_length_graph`).
+    areas : (m,) float, optional
+        :func:`hlle_uv.topology.face_areas`, if the caller has them.
 
     Returns
     -------
@@ -129,7 +131,9 @@ def geodesic_sample(vertices, faces, *, n_samples, graph=None, max_rounds=8):
     everything = np.arange(n)
     lo = vertices.min(axis=0)
     pts = vertices - lo
-    area = float(topology.face_areas(vertices, faces).sum())
+    if areas is None:
+        areas = topology.face_areas(vertices, faces)
+    area = float(areas.sum())
     spacing, _ = _voxel_spacing(pts, np.sqrt(area / n_samples), n_samples)
     samples = np.sort(_voxel_representatives(pts, everything, spacing))
     for _ in range(max_rounds):
