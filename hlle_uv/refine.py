@@ -426,19 +426,47 @@ class _Preconditioner:
                              self._full_indptr), shape=(self.n, self.n))
 
     def _aggregate(self, matrix):
-        """Smoothed-aggregation prolongators (CSR, finest first) for ``matrix``."""
-        import pyamg
+        """Smoothed-aggregation prolongators (CSR, finest first) for ``matrix``.
 
+        The hierarchy of pyamg's ``smoothed_aggregation_solver`` (symmetric
+        strength, standard aggregation, candidates improved by four
+        symmetric block Gauss-Seidel sweeps, Jacobi-smoothed prolongators,
+        'local' weighting: the default estimates a spectral radius from an
+        unseeded random vector, and runs would differ), built from pyamg's
+        own steps, bit for bit the same, because only the prolongators are
+        kept and one step is slow there: on a coarse (BSR) level, the
+        smoother's ``abs`` deduplicates the entries in a Python loop (scipy's
+        BSR ``sum_duplicates``), 1.0 of 1.3 s at a million vertices.  Each
+        level's matrix is put in canonical order just before the smoother,
+        where that loop would have sorted it, so it has nothing left to do.
+        """
+        from pyamg.aggregation.aggregate import standard_aggregation
+        from pyamg.aggregation.smooth import jacobi_prolongation_smoother
+        from pyamg.aggregation.tentative import fit_candidates
+        from pyamg.relaxation.utils import relaxation_as_linear_operator
+        from pyamg.strength import symmetric_strength_of_connection
+
+        level = sp.csr_array(matrix, dtype=np.float64)
+        candidates = np.ones((level.shape[0], 1))
+        prolongators = []
         try:
-            # 'local' weighting of the prolongation smoother: the default
-            # estimates a spectral radius from an unseeded random vector,
-            # and runs would differ.
-            hierarchy = pyamg.smoothed_aggregation_solver(
-                matrix, symmetry="symmetric", max_coarse=tolerances.MULTIGRID_MAX_COARSE,
-                smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}))
+            while (level.shape[0] > tolerances.MULTIGRID_MAX_COARSE
+                   and len(prolongators) < tolerances.MULTIGRID_MAX_LEVELS - 1):
+                strength = symmetric_strength_of_connection(level)
+                aggregates, _ = standard_aggregation(strength)
+                if not prolongators:
+                    candidates = relaxation_as_linear_operator(
+                        ("block_gauss_seidel", {"sweep": "symmetric", "iterations": 4}), level,
+                        np.zeros((level.shape[0], 1))) @ candidates
+                tentative, candidates = fit_candidates(aggregates, candidates)
+                _mark_canonical(level)
+                p = jacobi_prolongation_smoother(level, tentative, strength, candidates,
+                                                 omega=4.0 / 3.0, weighting="local")
+                prolongators.append(sp.csr_array(p))
+                level = p.T @ level @ p
         except (ValueError, np.linalg.LinAlgError) as exc:
             raise SolverError(f"refinement preconditioner setup failed: {exc}") from exc
-        return [sp.csr_array(level.P) for level in hierarchy.levels[:-1]]
+        return prolongators
 
     def _factorize(self, k, off, diag):
         data = self._upper_data(off, diag)
@@ -499,6 +527,20 @@ class _Preconditioner:
             for k in range(g.shape[1]):
                 solve(k)
         return out
+
+
+def _mark_canonical(matrix):
+    """Sort a CSR or BSR matrix's indices in place, and flag it canonical if no
+    row repeats an index (what its ``sum_duplicates`` would find)."""
+    matrix.sort_indices()
+    indices, indptr = matrix.indices, matrix.indptr
+    if len(indices) < 2:
+        matrix.has_canonical_format = True
+        return
+    same_row = np.ones(len(indices) - 1, dtype=bool)
+    starts = indptr[1:-1]
+    same_row[starts[(starts > 0) & (starts < len(indices))] - 1] = False
+    matrix.has_canonical_format = not np.any((indices[1:] == indices[:-1]) & same_row)
 
 
 def _cotangents(vertices, faces):

@@ -92,9 +92,11 @@ REFINE_REFRESH = 10
 REFINE_MAX_STIFFNESS = 1e4
 #: From this many vertices the refinement's preconditioner is a multigrid
 #: cycle, not a factorization (see hlle_uv.refine._Preconditioner), whose
-#: coarsest level has at most this many unknowns.
+#: coarsest level has at most this many unknowns, of at most
+#: MULTIGRID_MAX_LEVELS levels (pyamg's default).
 MULTIGRID_MIN_VERTICES = 100_000
 MULTIGRID_MAX_COARSE = 500
+MULTIGRID_MAX_LEVELS = 10
 #: From this many vertices the refinement's two coordinates are solved
 #: concurrently (measured: 1.31 -> 0.86 ms at 11k vertices; below 5k the
 #: thread hand-off costs more than it saves).

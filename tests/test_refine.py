@@ -212,6 +212,41 @@ def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, mon
     assert not np.allclose(cycle.solve(a), pa)
 
 
+def test_multigrid_hierarchy_is_pyamgs_bit_for_bit():
+    """Built level by level (to skip scipy's slow BSR deduplication), the
+    prolongators are those of pyamg's smoothed_aggregation_solver."""
+    import pyamg
+    import scipy.sparse as sp
+
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
+    ref = refine.reference_shapes(vertices, faces)
+    laplacian = refine._Preconditioner(vertices, faces, ref).exact_laplacian()
+    matrix = sp.csr_array(laplacian + 1e-6 * sp.identity(len(vertices), format="csr"))
+    ours = refine._Preconditioner._aggregate(None, matrix.copy())
+    hierarchy = pyamg.smoothed_aggregation_solver(
+        matrix.copy(), symmetry="symmetric", max_coarse=tolerances.MULTIGRID_MAX_COARSE,
+        smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}))
+    theirs = [sp.csr_array(level.P) for level in hierarchy.levels[:-1]]
+    assert len(ours) == len(theirs) >= 2  # a coarse level is BSR in pyamg
+    for a, b in zip(ours, theirs):
+        assert a.shape == b.shape
+        for name in ("indptr", "indices", "data"):
+            assert np.array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_canonical_flag_only_without_duplicates():
+    import scipy.sparse as sp
+
+    clean = sp.csr_array((np.ones(3), np.array([2, 0, 1]), np.array([0, 2, 3])), shape=(2, 3))
+    refine._mark_canonical(clean)
+    assert clean.has_canonical_format and list(clean.indices) == [0, 2, 1]
+    repeated = sp.csr_array((np.ones(3), np.array([1, 1, 0]), np.array([0, 2, 3])), shape=(2, 3))
+    refine._mark_canonical(repeated)
+    assert not repeated.has_canonical_format
+    repeated.sum_duplicates()
+    assert repeated.nnz == 2
+
+
 def test_refinement_with_the_multigrid_preconditioner_reaches_the_same_map(monkeypatch):
     vertices, faces, start = _warped_strip()
     loops = topology.boundary_loops(faces)
