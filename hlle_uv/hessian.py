@@ -9,8 +9,9 @@ coordinates of the surface have zero Hessian everywhere, so for a
 developable surface the null space of ``H`` is spanned by the constant and
 the two flat coordinates.
 
-All neighbourhoods of one size are processed together with stacked
-``np.linalg.svd`` and ``np.linalg.qr``; there is no Python loop over points.
+All neighbourhoods of one size are processed together (stacked
+``np.linalg.svd`` and ``np.linalg.qr``, or Gram–Schmidt written out over
+the stack); there is no Python loop over points.
 """
 
 from __future__ import annotations
@@ -423,10 +424,10 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
     """
     t = _tangent_coordinates(points, centres, idx, normals, unbend)
     y = _monomials(t, degree)
-    q, r = np.linalg.qr(y)
     if degree == 2:
         # Donoho–Grimes: the orthonormal quadratic directions.
-        return np.swapaxes(q[:, :, 3:6], 1, 2)
+        return _quadratic_directions(y)
+    q, r = np.linalg.qr(y)
     # Least-squares quadratic coefficients: rows 3..5 of R^-1 Q^T.
     coef = np.linalg.solve(r, np.swapaxes(q, 1, 2))[:, 3:6, :]
     # Frobenius weights of the Hessian (f_uu = 2c_uu, f_uv = c_uv, f_vv = 2c_vv),
@@ -435,6 +436,40 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
     norm = np.sqrt(np.sum(coef * coef, axis=(1, 2)))
     norm[norm == 0] = 1.0
     return coef / norm[:, None, None] * np.sqrt(3.0)
+
+
+def _quadratic_directions(y):
+    """Last three columns of the Gram–Schmidt orthonormalization of ``Y``, (g, 3, k).
+
+    Modified Gram–Schmidt over the stack, on (k, g) slices that numpy
+    streams through: a third of the time of stacked Householder QRs
+    (``np.linalg.qr``, one LAPACK call per 7×6 matrix; 1.44 against 0.43 s
+    for a million 1-rings).  Only the span of the three columns matters
+    (``H`` sums their projector), and for design matrices no worse
+    conditioned than MIN_FIT_CONDITIONING Gram–Schmidt stays orthogonal to
+    near round-off.
+    """
+    columns = np.ascontiguousarray(np.moveaxis(y, 2, 0).transpose(0, 2, 1))  # (6, k, g)
+    basis = []
+    for v in columns:
+        for q in basis:
+            v -= _column_dot(q, v) * q
+        v /= np.sqrt(_column_dot(v, v))
+        basis.append(v)
+    return np.stack(basis[3:]).transpose(2, 0, 1)
+
+
+def _column_dot(a, b):
+    """Column sums of ``a * b`` for (k, g) arrays, added row by row.
+
+    Spelled out so that every column adds its k terms in the same order
+    whatever g is (numpy's reduction picks its order by shape, and the
+    energy must not depend on how neighbourhoods are batched).
+    """
+    total = a[0] * b[0]
+    for i in range(1, len(a)):
+        total += a[i] * b[i]
+    return total
 
 
 def tangent_frames(normals):
