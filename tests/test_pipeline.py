@@ -167,6 +167,33 @@ def test_sample_cells_follow_the_surface():
     assert topology.connected_components(faces, len(vertices))[0] == 1
 
 
+def test_later_sampling_rounds_search_only_from_the_new_samples(monkeypatch):
+    """Covering rounds update the cells from the added samples alone; the
+    distances are those of a search from every sample."""
+    from scipy.sparse import csgraph
+
+    from hlle_uv import sampling
+
+    vertices, faces, _ = synthetic.swiss_roll_with_hole()
+    searches = []
+    dijkstra = csgraph.dijkstra
+
+    def counted(graph, **kwargs):
+        searches.append(len(kwargs["indices"]))
+        return dijkstra(graph, **kwargs)
+
+    monkeypatch.setattr(csgraph, "dijkstra", counted)
+    sample = sampling.geodesic_sample(vertices, faces, n_samples=1000)
+    monkeypatch.undo()
+    assert len(searches) >= 2 and max(searches[1:]) < searches[0]  # rounds ran, from few
+    dist, _, source = csgraph.dijkstra(topology.edge_length_graph(vertices, faces), directed=False,
+                                       indices=sample.vertices, min_only=True,
+                                       return_predecessors=True)
+    assert np.array_equal(sample.distance, dist)
+    # Cells agree but where two samples are exactly as far.
+    assert np.mean(sample.vertices[sample.cell] == source) > 0.99
+
+
 def test_coarse_triangulation_is_the_surface_with_its_holes():
     from hlle_uv import sampling
 
