@@ -63,6 +63,28 @@ def test_max_safe_step_stops_before_the_first_collapse(strip):
     assert min_area(1.001 * t) < 0
 
 
+def test_max_safe_step_is_the_same_in_blocks_and_skips_zero_area_triangles(strip, monkeypatch):
+    vertices, faces, truth = strip
+    rng = np.random.default_rng(1)
+    direction = rng.normal(size=truth.shape)
+    ref = refine.reference_shapes(vertices, faces)
+    whole = refine.max_safe_step(truth, direction, ref)
+    monkeypatch.setattr(refine, "_SAFE_STEP_BLOCK", 7)
+    assert refine.max_safe_step(truth, direction, ref) == whole
+    # The triangle that collapses first, given no 3D area, no longer counts.
+    collapse = np.argmin([refine.max_safe_step(truth, direction, refine.Reference(
+        faces[[k]], ref.inverse_edges[:, [k]], ref.area[[k]],
+        tuple(g[[k]] for g in ref.gather))) for k in range(len(faces))])
+    area = ref.area.copy()
+    area[collapse] = 0.0
+    later = refine.max_safe_step(truth, direction, refine.Reference(
+        ref.faces, ref.inverse_edges, area, ref.gather))
+    assert later > whole
+    monkeypatch.setattr(refine, "_SAFE_STEP_BLOCK", 1 << 15)
+    assert refine.max_safe_step(truth, direction, refine.Reference(
+        ref.faces, ref.inverse_edges, area, ref.gather)) == later
+
+
 def _hessian_of_isotropic(jac, f_a, f_d, f_ad, f_dd):
     """The Hessian in J of f(‖J‖², det J), assembled term by term."""
     grad_a = 2.0 * jac
