@@ -19,7 +19,8 @@ import numpy as np
 from . import topology
 from .errors import InputError
 from .mesh import Mesh
-from .threads import second_core
+from .threads import on_second_core
+from . import tolerances
 from .tolerances import ZERO_AREA_RELATIVE
 
 
@@ -277,7 +278,8 @@ def checked_surface(mesh: Mesh):
     # Pairs of independent checks run on both cores (a million vertices:
     # 1.0 -> 0.6 s for bowties and orientation); the errors still come in
     # the order above.
-    components = second_core().submit(topology.connected_components, faces, n)
+    parallel = len(faces) >= tolerances.PARALLEL_CHECK_MIN_FACES
+    components = on_second_core(parallel, topology.connected_components, faces, n)
     edges = topology.edge_counts(faces)
     n_comp, _ = components.result()
     if n_comp > 1:
@@ -294,7 +296,7 @@ def checked_surface(mesh: Mesh):
             "(shared by more than two faces)"
         )
 
-    bowties = second_core().submit(topology.nonmanifold_vertices, faces, n, edges=edges)
+    bowties = on_second_core(parallel, topology.nonmanifold_vertices, faces, n, edges=edges)
     try:
         flip, failure = topology.orientation_flips(faces, weights=area, edges=edges), None
     except Exception as exc:  # raised only if no earlier check refuses the mesh

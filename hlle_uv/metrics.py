@@ -14,7 +14,7 @@ import numpy as np
 
 from . import tolerances
 from .raster import coverage_counts
-from .threads import second_core
+from .threads import on_second_core
 
 #: Candidate pairs of boundary edges tested per chunk; bounds memory.
 _PAIRS_PER_CHUNK = 1 << 22
@@ -135,7 +135,8 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         raise ValueError("uv contains non-finite values")
     # The coverage raster is independent of the rest: on the second core
     # (a million vertices: 1.3 -> 0.85 s for both).
-    coverage = second_core().submit(coverage_counts, tuv, coverage_resolution)
+    coverage = on_second_core(len(faces) >= tolerances.PARALLEL_CHECK_MIN_FACES,
+                              coverage_counts, tuv, coverage_resolution)
     s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, tuv)
 
     n_faces = len(faces)

@@ -14,7 +14,7 @@ sample, which the main thread hands over before it waits on anything here).
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 _WORKER = None
 
@@ -25,3 +25,22 @@ def second_core():
     if _WORKER is None or _WORKER[0] != os.getpid():
         _WORKER = (os.getpid(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="hlle_uv"))
     return _WORKER[1]
+
+
+def on_second_core(parallel, fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` on the second core if ``parallel``, else right here.
+
+    Either way a future: its ``result()`` gives the value or raises what
+    ``fn`` raised.  Small inputs stay on the calling thread, because waking
+    the second core costs milliseconds on a busy machine (the check and
+    metrics of a 6k-vertex mesh took 8 -> 12 ms and 33 -> 37-55 ms when
+    handed over).
+    """
+    if parallel:
+        return second_core().submit(fn, *args, **kwargs)
+    done = Future()
+    try:
+        done.set_result(fn(*args, **kwargs))
+    except Exception as exc:  # delivered by result(), as from the thread
+        done.set_exception(exc)
+    return done

@@ -104,6 +104,9 @@ PARALLEL_SOLVE_MIN = 5000
 #: From this many vertices the stretch stage evaluates each line search's
 #: first trial on the second core while the flip-free step bound is found.
 SPECULATIVE_TRIAL_MIN_VERTICES = 20_000
+#: From this many faces the check runs its independent tests in pairs, and
+#: the metrics their coverage raster, on the two cores.
+PARALLEL_CHECK_MIN_FACES = 100_000
 #: Times per step the crossing guard may hold the vertices of offending
 #: boundary edges still before the step is shortened instead.
 GUARD_HOLDS = 5
