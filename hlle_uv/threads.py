@@ -1,12 +1,13 @@
 """The one background thread of hlle-uv's stages: the second core.
 
-The check runs its independent tests in pairs, one here, and the metrics
-their coverage raster; the pipeline
+On big meshes the check runs its independent tests in pairs, one here, and
+the metrics their coverage raster (:func:`on_second_core`); the pipeline
 builds the extension's energy and factorization here while the main thread
-samples and runs HLLE; refinement factorizes and solves its u
-and v systems, and the extension runs its two conjugate-gradient solves,
-one on the calling thread and one here.  Each result is computed by one
-thread alone, so it does not depend on timing.  Work submitted here must
+samples and runs HLLE; the extension runs its two conjugate-gradient
+solves, one on the calling thread and one here; refinement factorizes and
+solves its u and v systems, and evaluates each line search's first trial
+here while the main thread bounds the step.  Each result is computed by
+one thread alone, so it does not depend on timing.  Work submitted here must
 not itself wait on this thread (the extension's setup waits only for the
 sample, which the main thread hands over before it waits on anything here).
 """
