@@ -105,3 +105,9 @@ def avoid_huge_page_stalls():
     setter(False)
     log.debug("numpy's huge-page requests are off")
     return True
+
+
+def tune_process():
+    """Both settings, for a process of hlle-uv's own (the command, a batch worker)."""
+    keep_freed_memory()
+    avoid_huge_page_stalls()

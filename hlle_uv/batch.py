@@ -25,7 +25,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .allocator import avoid_huge_page_stalls, keep_freed_memory
+from .allocator import tune_process
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -251,8 +251,7 @@ def _init_worker():
     global _POOL_WORKER
     _POOL_WORKER = True
     # A worker is a process of hlle-uv's own, like the command's.
-    keep_freed_memory()
-    avoid_huge_page_stalls()
+    tune_process()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _interrupted)
 

@@ -16,11 +16,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import topology
+from . import tolerances, topology
 from .errors import InputError
 from .mesh import Mesh
 from .threads import on_second_core
-from . import tolerances
 from .tolerances import ZERO_AREA_RELATIVE
 
 

@@ -25,7 +25,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import click  # noqa: E402
 
 from . import __version__  # noqa: E402
-from .allocator import avoid_huge_page_stalls, keep_freed_memory  # noqa: E402
+from .allocator import tune_process  # noqa: E402
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_SOLVER, EXIT_USAGE, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -414,8 +414,7 @@ class _Cli(click.Group):
         self.default_command = default
 
     def main(self, args=None, prog_name=None, **extra):
-        keep_freed_memory()
-        avoid_huge_page_stalls()
+        tune_process()
         argv = list(sys.argv[1:] if args is None else args)
         prog_name = prog_name or self.name
         if argv and argv[0] in self.commands:

@@ -23,7 +23,7 @@ import qdldl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import tolerances
+from . import tolerances, topology
 from .errors import SolverError
 
 #: Neighbourhoods per stacked SVD/QR batch: large enough that numpy's
@@ -52,6 +52,10 @@ class Neighbourhoods:
 
     def __len__(self) -> int:
         return len(self.indptr) - 1
+
+    def members(self, centres, size):
+        """Point indices of the neighbourhoods of ``centres``, all of ``size`` points, (g, size)."""
+        return self.indices[self.indptr[centres][:, None] + np.arange(size)]
 
 
 def ring_neighbourhoods(adjacency, *, needs_growth=None, boundary=None,
@@ -245,7 +249,7 @@ def _conditioning(points, centres, size, hoods, normals):
 
 def _fit_design(points, centres, size, hoods, normals):
     """Quadratic design matrices ``Y`` of neighbourhoods of one size, (g, size, 6)."""
-    idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
+    idx = hoods.members(centres, size)
     return _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
 
 
@@ -443,7 +447,7 @@ def _quadratic_directions(y):
 
     Modified Gram–Schmidt over the stack, on (k, g) slices that numpy
     streams through: a third of the time of stacked Householder QRs
-    (``np.linalg.qr``, one LAPACK call per 7×6 matrix; 1.44 against 0.43 s
+    (``np.linalg.qr``, one LAPACK call per 7×6 matrix; 1.44 against 0.39 s
     for a million 1-rings).  Only the span of the three columns matters
     (``H`` sums their projector), and for design matrices no worse
     conditioned than MIN_FIT_CONDITIONING Gram–Schmidt stays orthogonal to
@@ -519,14 +523,14 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     order = np.argsort(sizes, kind="stable")
     lengths = np.repeat(sizes[order], 3)
     total = int(lengths.sum())
-    index = np.int32 if max(n, total) < np.iinfo(np.int32).max else np.int64
+    index = topology.index_dtype(max(n, total))
     indptr = np.zeros(len(lengths) + 1, dtype=index)
     np.cumsum(lengths, out=indptr[1:])
     vals = np.empty(total)
     cols = np.empty(total, dtype=index)
     at = 0
     for size, centres in _batches(sizes):
-        idx = hoods.indices[hoods.indptr[centres][:, None] + np.arange(size)]
+        idx = hoods.members(centres, size)
         est = local_hessian_estimators(points, centres, idx, normals=normals,
                                        degree=degree if size >= 11 else 2, unbend=unbend)
         block = slice(at, at + est.size)

@@ -321,7 +321,7 @@ class _Preconditioner:
         # (the edge opposite corner k); the keys are upper-triangle (row <
         # column), then the diagonal.  The index arrays are kept as int32
         # where that holds them (a million vertices: 0.2 GB less).
-        index = np.int32 if 3 * len(faces) + n < np.iinfo(np.int32).max else np.int64
+        index = topology.index_dtype(3 * len(faces) + n)
         i = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
         j = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
         lo, hi = np.minimum(i, j), np.maximum(i, j)

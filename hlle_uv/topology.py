@@ -11,6 +11,11 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 
+def index_dtype(largest):
+    """int32 for index arrays whose values stay below ``largest``, if it fits, else int64."""
+    return np.int32 if largest < np.iinfo(np.int32).max else np.int64
+
+
 def directed_edges(faces):
     """Half-edges of every triangle.
 
