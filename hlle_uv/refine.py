@@ -77,22 +77,65 @@ class Reference:
         return float(self.area.sum())
 
 
+def _corner_coordinates(vertices, faces):
+    """``[x, y, z]`` of each corner of every face, as three lists of (m,) arrays."""
+    columns = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
+    return [[column[faces[:, k]] for column in columns] for k in range(3)]
+
+
+def _cross3(a, b):
+    """Cross product of vectors given as ``[x, y, z]`` arrays (np.cross's terms)."""
+    c0 = a[1] * b[2]
+    c0 -= a[2] * b[1]
+    c1 = a[2] * b[0]
+    c1 -= a[0] * b[2]
+    c2 = a[0] * b[1]
+    c2 -= a[1] * b[0]
+    return [c0, c1, c2]
+
+
+def _norm3(a):
+    """Length of ``[x, y, z]`` vectors, summed as ``np.linalg.norm(axis=1)`` sums."""
+    s = a[0] * a[0]
+    s += a[1] * a[1]
+    s += a[2] * a[2]
+    return np.sqrt(s)
+
+
+def _dot3(a, b):
+    """Dot product of ``[x, y, z]`` vectors.
+
+    Summed (x + z) + y, the order of the ``einsum("ij,ij->i")`` on (m, 3)
+    arrays this replaced, so frames and cotangents kept every bit.
+    """
+    s = a[0] * b[0]
+    s += a[2] * b[2]
+    s += a[1] * b[1]
+    return s
+
+
 def reference_shapes(vertices, faces):
     """Per-triangle reference frames, see :class:`Reference`."""
     faces = np.asarray(faces, dtype=np.int64)
-    v = vertices[faces]
-    e1 = v[:, 1] - v[:, 0]
-    e2 = v[:, 2] - v[:, 0]
-    l1 = np.linalg.norm(e1, axis=1)
-    normal = np.cross(e1, e2)
-    twice_area = np.linalg.norm(normal, axis=1)
+    # Coordinate by coordinate on (m,) arrays: (m, 3) cross products and
+    # norms run at a fraction of the speed (a million vertices: 0.9 -> 0.4 s).
+    v0, v1, v2 = _corner_coordinates(vertices, faces)
+    e1 = [b - a for a, b in zip(v0, v1)]
+    e2 = [c - a for a, c in zip(v0, v2)]
+    l1 = _norm3(e1)
+    normal = _cross3(e1, e2)
+    twice_area = _norm3(normal)
     good = (l1 > 0) & (twice_area > 0)
-    x = np.zeros_like(e1)
-    x[good] = e1[good] / l1[good, None]
-    y = np.zeros_like(e1)
-    y[good] = np.cross(normal[good] / twice_area[good, None], x[good])
+    if good.all():
+        x = [c / l1 for c in e1]
+        y = _cross3([c / twice_area for c in normal], x)
+    else:
+        l1_safe = np.where(good, l1, 1.0)
+        area_safe = np.where(good, twice_area, 1.0)
+        x = [np.where(good, c / l1_safe, 0.0) for c in e1]
+        y = [np.where(good, c, 0.0) for c in _cross3([c / area_safe for c in normal], x)]
     # E = [[l1, e2.x], [0, e2.y]] is upper triangular: invert in closed form.
-    e00, e01, e11 = l1, np.einsum("ij,ij->i", e2, x), np.einsum("ij,ij->i", e2, y)
+    e00, e01, e11 = l1, _dot3(e2, x), _dot3(e2, y)
     # Zero-area reference triangles carry no weight; give them a harmless
     # identity frame so nothing divides by zero.
     e00 = np.where(good, e00, 1.0)
@@ -184,23 +227,73 @@ def stretch_energy(uv, ref):
     sum to one, ``(Σ w det)(Σ w/det) ≥ 1``.
 
     Returns ``inf`` (and no gradient) if any weighted triangle is inverted
-    or degenerate.
+    or degenerate.  Evaluated a cache-sized block of triangles at a time,
+    elementwise, with the sums taken over whole arrays, so the numbers are
+    those of whole-array passes (a million vertices: 0.26 -> 0.21 s).
 
     Returns
     -------
     energy : float
     gradient : (n, 2) float64 or None
     """
-    positive = _positive_jacobian(uv, ref)
-    if positive is None:
-        return np.inf, None
-    jac, det, frob, w = positive
-    inv_det2 = 1.0 / (det * det)
-    q = 0.5 * float(np.dot(w, frob * inv_det2))
-    s = float(np.dot(w, det))
-    # dF/dJ = w [q cof(J) + s/2 (2J/det² - 2‖J‖² cof(J)/det³)]
-    return s * q, _isotropic_gradient(ref, jac, w * s * inv_det2,
-                                      w * (q - s * frob * inv_det2 / det))
+    u1, u2 = ref.gather[0] @ uv, ref.gather[1] @ uv  # (m, 2): edges b - a, c - a
+    b00, b01, b10, b11 = ref.inverse_edges
+    weighted = ref.area > 0
+    every = bool(weighted.all())
+    m = len(b00)
+    blocks = [slice(lo, lo + _ENERGY_BLOCK) for lo in range(0, m, _ENERGY_BLOCK)]
+
+    def jacobian(block):
+        p1, p2 = u1[block], u2[block]
+        c00, c01, c10, c11 = b00[block], b01[block], b10[block], b11[block]
+        j00, j01 = p1[:, 0] * c00 + p2[:, 0] * c10, p1[:, 0] * c01 + p2[:, 0] * c11
+        j10, j11 = p1[:, 1] * c00 + p2[:, 1] * c10, p1[:, 1] * c01 + p2[:, 1] * c11
+        det = j00 * j11 - j01 * j10
+        if every:
+            if not np.all(det > 0):
+                return None
+        else:
+            use = weighted[block]
+            if np.any(det[use] <= 0):
+                return None
+            det = np.where(use, det, 1.0)
+        frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
+        return (j00, j01, j10, j11), det, frob, 1.0 / (det * det)
+
+    ratio = np.empty(m)  # ‖J‖² / det², per triangle
+    area = np.empty(m)  # det, per triangle
+    for block in blocks:
+        parts = jacobian(block)
+        if parts is None:
+            return np.inf, None
+        _, det, frob, inv_det2 = parts
+        np.multiply(frob, inv_det2, out=ratio[block])
+        area[block] = det
+    w = ref.area / ref.total_area
+    q = 0.5 * float(np.dot(w, ratio))
+    s = float(np.dot(w, area))
+    del ratio, area
+    # dF/dJ = w [q cof(J) + s/2 (2J/det² - 2‖J‖² cof(J)/det³)], that is
+    # a J + c cof(J) with a = w s/det² and c = w (q - s‖J‖²/det³).
+    col0, col1 = np.empty((m, 2)), np.empty((m, 2))
+    for block in blocks:
+        (j00, j01, j10, j11), det, frob, inv_det2 = jacobian(block)
+        wb = w[block]
+        a = wb * s * inv_det2
+        c = wb * (q - s * frob * inv_det2 / det)
+        g00, g01 = a * j00 + c * j11, a * j01 - c * j10
+        g10, g11 = a * j10 - c * j01, a * j11 + c * j00
+        c00, c01, c10, c11 = b00[block], b01[block], b10[block], b11[block]
+        # dF/dU = dF/dJ Bᵀ; column 0 belongs to edge b - a, column 1 to c - a.
+        col0[block, 0] = g00 * c00 + g01 * c01
+        col0[block, 1] = g10 * c00 + g11 * c01
+        col1[block, 0] = g00 * c10 + g01 * c11
+        col1[block, 1] = g10 * c10 + g11 * c11
+    return s * q, ref.gather[0].T @ col0 + ref.gather[1].T @ col1
+
+
+#: Triangles per block of :func:`stretch_energy`.
+_ENERGY_BLOCK = 1 << 14
 
 
 def symmetric_dirichlet_energy(uv, ref):
@@ -560,15 +653,19 @@ def _mark_canonical(matrix):
 
 
 def _cotangents(vertices, faces):
-    """Cotangent of every face's angle at each corner, (m, 3)."""
-    v = vertices[faces]
-    cot = np.empty((len(faces), 3))
+    """Cotangent of every face's angle at each corner, (m, 3).
+
+    On (m,) coordinate arrays, as :func:`reference_shapes` (a million
+    vertices: 0.75 -> 0.30 s).
+    """
+    corners = _corner_coordinates(vertices, faces)
+    cot = np.empty((3, len(faces)))
     for k in range(3):
-        a = v[:, (k + 1) % 3] - v[:, k]
-        b = v[:, (k + 2) % 3] - v[:, k]
-        cross = np.linalg.norm(np.cross(a, b), axis=1)
-        cot[:, k] = np.einsum("ij,ij->i", a, b) / np.maximum(cross, 1e-300)
-    return cot
+        at, after, before = corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]
+        a = [p - q for p, q in zip(after, at)]
+        b = [p - q for p, q in zip(before, at)]
+        np.divide(_dot3(a, b), np.maximum(_norm3(_cross3(a, b)), 1e-300), out=cot[k])
+    return cot.T
 
 
 class _Cycle:

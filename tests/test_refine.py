@@ -85,6 +85,67 @@ def test_max_safe_step_is_the_same_in_blocks_and_skips_zero_area_triangles(strip
         ref.faces, ref.inverse_edges, area, ref.gather)) == later
 
 
+def test_frames_and_cotangents_match_the_vector_formulas():
+    vertices, faces, _ = synthetic.strip(n=300)
+    faces = np.vstack([faces, [[faces[0, 0], faces[0, 1], faces[0, 1]]]])  # a zero-area triangle
+    v = vertices[faces]
+    cot = np.stack([np.einsum("ij,ij->i", v[:, (k + 1) % 3] - v[:, k], v[:, (k + 2) % 3] - v[:, k])
+                    / np.maximum(np.linalg.norm(np.cross(v[:, (k + 1) % 3] - v[:, k],
+                                                         v[:, (k + 2) % 3] - v[:, k]), axis=1), 1e-300)
+                    for k in range(3)], axis=1)
+    np.testing.assert_allclose(refine._cotangents(vertices, faces), cot, rtol=1e-12)
+    ref = refine.reference_shapes(vertices, faces)
+    e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
+    assert ref.area[-1] == 0.0
+    np.testing.assert_allclose(ref.area, 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1), rtol=1e-12)
+    # B = E⁻¹ maps the 3D edges, in the frame, to the unit edges: |E b| = |e|.
+    b00, b01, b10, b11 = ref.inverse_edges[:, :-1]
+    det = b00 * b11 - b01 * b10
+    np.testing.assert_allclose(np.hypot(b11, b10) / det, np.linalg.norm(e1[:-1], axis=1), rtol=1e-10)
+    np.testing.assert_allclose(np.hypot(b01, b00) / det, np.linalg.norm(e2[:-1], axis=1), rtol=1e-10)
+    assert np.array_equal(ref.inverse_edges[:, -1], [1.0, 0.0, 0.0, 1.0])
+
+
+def test_stretch_energy_is_the_same_in_blocks(strip, monkeypatch):
+    vertices, faces, truth = strip
+    ref = refine.reference_shapes(vertices, faces)
+    rng = np.random.default_rng(2)
+    x = truth * 1.1 + 0.002 * rng.normal(size=truth.shape)
+    # Whole arrays, written out: the gradient by the Jacobians' chain rule.
+    j00, j01, j10, j11 = refine._jacobian(x, ref)
+    det = j00 * j11 - j01 * j10
+    frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
+    w = ref.area / ref.total_area
+    q, s = 0.5 * float(np.dot(w, frob / det ** 2)), float(np.dot(w, det))
+    a, c = w * s / det ** 2, w * (q - s * frob / det ** 3)
+    expected = refine._scatter(ref, a * j00 + c * j11, a * j01 - c * j10,
+                               a * j10 - c * j01, a * j11 + c * j00)
+    for block in (7, 1 << 14):
+        monkeypatch.setattr(refine, "_ENERGY_BLOCK", block)
+        energy, gradient = refine.stretch_energy(x, ref)
+        assert energy == pytest.approx(s * q, rel=1e-13)
+        np.testing.assert_allclose(gradient, expected, rtol=1e-10, atol=1e-14 * np.abs(expected).max())
+        if block == 7:
+            small = (energy, gradient)
+        else:
+            assert energy == small[0] and np.array_equal(gradient, small[1])
+    monkeypatch.setattr(refine, "_ENERGY_BLOCK", 7)
+    # One triangle inverted in the last block: no energy.  Zero-area
+    # triangles do not count, whatever their image.
+    last = len(faces) - 1
+    bent = x.copy()
+    bent[faces[last, 0]] = x[faces[last, 1]] + 3.0 * (x[faces[last, 1]] - x[faces[last, 0]])
+    inverted = np.flatnonzero(refine._det(*refine._jacobian(bent, ref)) <= 0)
+    assert len(inverted) and refine.stretch_energy(bent, ref) == (np.inf, None)
+    area = ref.area.copy()
+    area[inverted] = 0.0
+    flat = refine.Reference(ref.faces, ref.inverse_edges, area, ref.gather)
+    energy, gradient = refine.stretch_energy(bent, flat)
+    assert np.isfinite(energy) and np.all(np.isfinite(gradient))
+    monkeypatch.setattr(refine, "_ENERGY_BLOCK", 1 << 14)
+    assert refine.stretch_energy(bent, flat)[0] == energy
+
+
 def _hessian_of_isotropic(jac, f_a, f_d, f_ad, f_dd):
     """The Hessian in J of f(‖J‖², det J), assembled term by term."""
     grad_a = 2.0 * jac
