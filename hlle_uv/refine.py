@@ -28,6 +28,7 @@ conformal polish, exact on a developable surface.  See docs/algorithm.md §5.
 from __future__ import annotations
 
 import logging
+from concurrent import futures
 from dataclasses import dataclass
 
 import numpy as np
@@ -244,10 +245,7 @@ def stretch_energy(uv, ref):
     blocks = [slice(lo, lo + _ENERGY_BLOCK) for lo in range(0, m, _ENERGY_BLOCK)]
 
     def jacobian(block):
-        p1, p2 = u1[block], u2[block]
-        c00, c01, c10, c11 = b00[block], b01[block], b10[block], b11[block]
-        j00, j01 = p1[:, 0] * c00 + p2[:, 0] * c10, p1[:, 0] * c01 + p2[:, 0] * c11
-        j10, j11 = p1[:, 1] * c00 + p2[:, 1] * c10, p1[:, 1] * c01 + p2[:, 1] * c11
+        j00, j01, j10, j11 = _block_jacobian(u1, u2, ref.inverse_edges, block)
         det = j00 * j11 - j01 * j10
         if every:
             if not np.all(det > 0):
@@ -292,8 +290,16 @@ def stretch_energy(uv, ref):
     return s * q, ref.gather[0].T @ col0 + ref.gather[1].T @ col1
 
 
-#: Triangles per block of :func:`stretch_energy`.
+#: Triangles per block of :func:`stretch_energy` and :func:`_stretch_blocks`.
 _ENERGY_BLOCK = 1 << 14
+
+
+def _block_jacobian(u1, u2, inverse_edges, block):
+    """:func:`_jacobian` of the triangles in ``block``, from their UV edges ``u1``, ``u2``."""
+    p1, p2 = u1[block], u2[block]
+    b00, b01, b10, b11 = (b[block] for b in inverse_edges)
+    return (p1[:, 0] * b00 + p2[:, 0] * b10, p1[:, 0] * b01 + p2[:, 0] * b11,
+            p1[:, 1] * b00 + p2[:, 1] * b10, p1[:, 1] * b01 + p2[:, 1] * b11)
 
 
 def symmetric_dirichlet_energy(uv, ref):
@@ -769,21 +775,26 @@ def _symmetric_blocks(uv, ref):
 
 def _corner_blocks(uu, vv, ref):
     """Map the u-u and v-v blocks in ``J`` to the triangle's corners, (2, m, 3, 3)."""
-    # dJ/d(corner values) for one coordinate: row c of J from corners 0, 1, 2,
-    # G = [[g00, g01, g02], [g10, g11, g12]].
-    b00, b01, b10, b11 = ref.inverse_edges
-    g = ((-b00 - b10, b00, b10), (-b01 - b11, b01, b11))
     # Corner-major storage, so that every entry is written contiguously; the
     # (2, m, 3, 3) result is a view.
-    blocks = np.empty((2, 3, 3, len(b00)))
+    blocks = np.empty((2, 3, 3, len(uu[0])))
+    _fill_corner_blocks(uu, vv, ref.inverse_edges, blocks)
+    return blocks.transpose(0, 3, 1, 2)
+
+
+def _fill_corner_blocks(uu, vv, inverse_edges, out):
+    """:func:`_corner_blocks` written into ``out``, (2, 3, 3, m)."""
+    # dJ/d(corner values) for one coordinate: row c of J from corners 0, 1, 2,
+    # G = [[g00, g01, g02], [g10, g11, g12]].
+    b00, b01, b10, b11 = inverse_edges
+    g = ((-b00 - b10, b00, b10), (-b01 - b11, b01, b11))
     for k, (h00, h01, h11) in enumerate((uu, vv)):
         # (Gᵀ H G)_ij = g0i (h00 g0j + h01 g1j) + g1i (h01 g0j + h11 g1j)
         for j in range(3):
             left0 = h00 * g[0][j] + h01 * g[1][j]
             left1 = h01 * g[0][j] + h11 * g[1][j]
             for i in range(j, 3):
-                blocks[k, i, j] = blocks[k, j, i] = g[0][i] * left0 + g[1][i] * left1
-    return blocks.transpose(0, 3, 1, 2)
+                out[k, i, j] = out[k, j, i] = g[0][i] * left0 + g[1][i] * left1
 
 
 def _stretch_blocks(uv, ref):
@@ -796,21 +807,42 @@ def _stretch_blocks(uv, ref):
     its negative eigenvalues clipped, and the u-u and v-v parts are mapped
     to the triangle's corners.
 
+    Built a block of triangles at a time, as :func:`stretch_energy`, the
+    same numbers as whole-array passes (a million vertices: 1.0 -> 0.48 s).
+
     Returns
     -------
     (2, m, 3, 3) float64
     """
-    j = _jacobian(uv, ref)
-    a = j[0] * j[0] + j[1] * j[1] + j[2] * j[2] + j[3] * j[3]
-    d = np.where(ref.area > 0, _det(*j), 1.0)
+    u1, u2 = ref.gather[0] @ uv, ref.gather[1] @ uv
+    weighted = ref.area > 0
+    m = len(weighted)
+    blocks = [slice(lo, lo + _ENERGY_BLOCK) for lo in range(0, m, _ENERGY_BLOCK)]
+
+    def parts(block):
+        j = _block_jacobian(u1, u2, ref.inverse_edges, block)
+        a = j[0] * j[0] + j[1] * j[1] + j[2] * j[2] + j[3] * j[3]
+        return j, a, np.where(weighted[block], _det(*j), 1.0)
+
+    ratio, dets = np.empty(m), np.empty(m)
+    for block in blocks:
+        _, a, d = parts(block)
+        np.divide(a, d * d, out=ratio[block])
+        dets[block] = d
     w = ref.area / ref.total_area
-    q = 0.5 * float(np.dot(w, a / (d * d)))
-    mu = q / max(float(np.dot(w, d)), 1e-300)
-    inv_d = 1.0 / d
-    inv_d2 = inv_d * inv_d
-    return _corner_blocks(*_projected_coordinate_blocks(
-        j, 0.5 * inv_d2, mu - a * inv_d2 * inv_d, -inv_d2 * inv_d, 3.0 * a * inv_d2 * inv_d2, w),
-        ref)
+    q = 0.5 * float(np.dot(w, ratio))
+    mu = q / max(float(np.dot(w, dets)), 1e-300)
+    del ratio, dets
+    out = np.empty((2, 3, 3, m))
+    for block in blocks:
+        j, a, d = parts(block)
+        inv_d = 1.0 / d
+        inv_d2 = inv_d * inv_d
+        uu, vv = _projected_coordinate_blocks(
+            j, 0.5 * inv_d2, mu - a * inv_d2 * inv_d, -inv_d2 * inv_d, 3.0 * a * inv_d2 * inv_d2,
+            w[block])
+        _fill_corner_blocks(uu, vv, ref.inverse_edges[:, block], out[..., block])
+    return out.transpose(0, 3, 1, 2)
 
 
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
@@ -836,13 +868,26 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     iteration if need be.  With ``speculate`` (``fun`` must then be safe
     to call from another thread) the first trial of each line search is
     evaluated on the second core while ``safe_step`` bounds the step, and
-    used whenever the bound does not shorten it: the same numbers, sooner.
+    used whenever the bound does not shorten it, and the start's energy
+    is evaluated there while the first reweighting runs: the same numbers,
+    sooner.
     """
     speculate = (speculate and safe_step is not None
                  and len(x) >= tolerances.SPECULATIVE_TRIAL_MIN_VERTICES)
     trail = []
     x = np.ascontiguousarray(x, dtype=np.float64)
-    f, g = fun(x)
+    reweighted = speculate and reweight is not None
+    if reweighted:
+        # The first iteration's reweighting needs only x: it runs while the
+        # second core evaluates the start (a million vertices: 0.2 s).
+        start = second_core().submit(fun, x)
+        try:
+            reweight(x)
+        finally:
+            futures.wait([start])  # not left running if the reweighting fails
+        f, g = start.result()
+    else:
+        f, g = fun(x)
     if not np.isfinite(f):
         raise SolverError("refinement started from an infeasible map")
 
@@ -923,7 +968,7 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     h = None
     it = 0
     for it in range(1, max_iter + 1):
-        if reweight is not None and it % refresh == 1:
+        if reweight is not None and it % refresh == 1 and not (it == 1 and reweighted):
             reweight(x)
             h = None
         if h is None:
