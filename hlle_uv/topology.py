@@ -310,8 +310,16 @@ def face_normals(vertices, faces):
     -------
     (m, 3) float64
     """
-    v = vertices[faces]
-    return np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    # np.cross's terms on (m,) coordinate arrays: the same numbers, in a
+    # third of the time of (m, 3) rows.
+    columns = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
+    a, b, c = ([column[faces[:, k]] for column in columns] for k in range(3))
+    e1 = [q - p for p, q in zip(a, b)]
+    e2 = [q - p for p, q in zip(a, c)]
+    normal = np.empty((len(faces), 3))
+    for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.subtract(e1[i] * e2[j], e1[j] * e2[i], out=normal[:, k])
+    return normal
 
 
 def face_areas(vertices, faces):
@@ -435,6 +443,10 @@ def orientation_flips(faces, *, weights=None, edges=None):
     start_vertex = faces.T.reshape(-1)
     # Same direction along the shared edge means the two faces disagree.
     parity = (start_vertex[h1] == start_vertex[h2]).astype(np.int8)
+    if not parity.any():
+        # Already consistent, as nearly every file is: nothing to propagate
+        # (a million vertices: 0.8 s of graph searches).
+        return np.zeros(m, dtype=bool)
 
     # A virtual root (node m) linked to one face of every patch makes a
     # single BFS cover all patches.
