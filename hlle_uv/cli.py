@@ -285,7 +285,8 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     else:
         image = texture.checker_texture(squares=checker, size=texture_size)
     progress("load", 0.0)
-    mesh = io.load_mesh(input_path)
+    # Cleaned once, by unwrap's check, which words the same repair notes.
+    mesh = io.load_mesh(input_path, clean=False)
     result = unwrap(mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin,
                     seed=seed, name=Path(input_path).name, repairs=mesh.repairs,
                     progress=progress)

@@ -551,7 +551,7 @@ def _concatenate(parts):
 # ------------------------------------------------------------------ loading
 
 
-def load_mesh(path) -> Mesh:
+def load_mesh(path, *, clean=True) -> Mesh:
     """Read a triangle mesh, keeping the file's vertex order.
 
     Polygons are triangulated; glTF scenes are flattened (node transforms
@@ -564,6 +564,10 @@ def load_mesh(path) -> Mesh:
     ----------
     path : str or os.PathLike
         ``.obj``, ``.ply``, ``.off``, ``.stl``, ``.glb`` or ``.gltf``.
+    clean : bool
+        Remove those faces and vertices here.  :func:`hlle_uv.unwrap` does
+        it anyway (with the same notes), so the command skips it: a million
+        vertices, 0.45 s.
 
     Returns
     -------
@@ -609,7 +613,7 @@ def load_mesh(path) -> Mesh:
                 )
     vertices, faces = checks.validate_arrays(vertices, faces)
     mesh = Mesh(vertices=vertices, faces=faces, name=path.name, repairs=tuple(repairs))
-    return checks.clean(mesh)
+    return checks.clean(mesh) if clean else mesh
 
 
 def _merge_stl(vertices, faces):
