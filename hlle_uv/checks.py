@@ -174,7 +174,7 @@ def clean(mesh: Mesh) -> Mesh:
 
 
 def _clean(mesh: Mesh):
-    """:func:`clean`, also returning the area of each kept face.
+    """:func:`clean`, also returning the area and normal of each kept face.
 
     Returns
     -------
@@ -183,24 +183,25 @@ def _clean(mesh: Mesh):
     area : (m',) float64
         :func:`hlle_uv.topology.face_areas` of the kept faces (removing
         vertices does not move the others, so it need not be recomputed).
+    normals : (m', 3) float64
+        :func:`hlle_uv.topology.face_normals` of the kept faces.
     """
     vertices, faces = mesh.vertices, mesh.faces
     notes = list(mesh.repairs)
 
-    area = topology.face_areas(vertices, faces)
+    normals = topology.face_normals(vertices, faces)
+    area = 0.5 * np.linalg.norm(normals, axis=1)  # topology.face_areas
     # Repeated indices give exactly zero area, so this also removes them.
     zero = area <= ZERO_AREA_RELATIVE * area.mean()
     if zero.any():
-        faces = faces[~zero]
-        area = area[~zero]
+        faces, area, normals = faces[~zero], area[~zero], normals[~zero]
         notes.append(f"removed {count_words(int(zero.sum()), 'zero-area face')}")
 
     if len(faces):
         dup = _duplicate_faces(faces, len(vertices))
         n_dup = int(dup.sum())
         if n_dup:
-            faces = faces[~dup]
-            area = area[~dup]
+            faces, area, normals = faces[~dup], area[~dup], normals[~dup]
             notes.append(f"removed {count_words(n_dup, 'duplicate face')}")
 
     used = np.zeros(len(vertices), dtype=bool)
@@ -215,20 +216,20 @@ def _clean(mesh: Mesh):
         )
 
     if len(notes) == len(mesh.repairs):
-        return mesh, area
+        return mesh, area, normals
     return replace(
         mesh,
         vertices=np.ascontiguousarray(vertices, dtype=np.float64),
         faces=np.ascontiguousarray(faces, dtype=np.int64),
         repairs=tuple(notes),
-    ), area
+    ), area, normals
 
 
 def check_open_surface(mesh: Mesh) -> Mesh:
     """Refuse what hlle-uv cannot flatten; repair face orientation.
 
-    See :func:`checked_surface`, which also returns the edges and face
-    areas it found.
+    See :func:`checked_surface`, which also returns the edges, face areas
+    and face normals it found.
     """
     return checked_surface(mesh)[0]
 
@@ -257,6 +258,9 @@ def checked_surface(mesh: Mesh):
         :func:`hlle_uv.topology.face_areas` of the returned faces, or None
         when faces were re-oriented (a reversed triangle's cross product
         rounds differently).
+    normals : (m, 3) float64 or None
+        :func:`hlle_uv.topology.face_normals` of the returned faces, or
+        None when faces were re-oriented.
 
     Raises
     ------
@@ -268,7 +272,7 @@ def checked_surface(mesh: Mesh):
     vertices, faces = validate_arrays(mesh.vertices, mesh.faces)
     if _fewer_than_three_referenced(vertices, faces):
         raise InputError("the mesh has fewer than 3 distinct vertices")
-    mesh, area = _clean(replace(mesh, vertices=vertices, faces=faces))
+    mesh, area, normals = _clean(replace(mesh, vertices=vertices, faces=faces))
     vertices, faces = mesh.vertices, mesh.faces
     if len(faces) == 0:
         raise InputError("the mesh has no faces left after removing zero-area faces")
@@ -327,5 +331,5 @@ def checked_surface(mesh: Mesh):
             repairs=mesh.repairs
             + (f"re-oriented {count_words(n_flip, 'face')} for consistent orientation",),
         )
-        edges = area = None
-    return mesh, edges, area
+        edges = area = normals = None
+    return mesh, edges, area, normals

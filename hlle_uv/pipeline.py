@@ -412,13 +412,14 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     start = time.perf_counter()
     stages = _Stages(progress)
     mesh = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))
-    mesh, edges, areas = stages.run("check", checks.checked_surface, mesh)
+    mesh, edges, areas, face_normals = stages.run("check", checks.checked_surface, mesh)
     n_samples = resolve_samples(samples, mesh.n_vertices)
 
-    normals = topology.vertex_normals(mesh.vertices, mesh.faces)
+    normals = topology.vertex_normals(mesh.vertices, mesh.faces, normals=face_normals)
+    del face_normals
     # Edges, face areas and boundary once for every stage (a million
     # vertices: 0.6 s for the edges, 0.2 s for the areas, each time); the
-    # check's own unless it re-oriented faces.
+    # check's own, as the face normals above, unless it re-oriented faces.
     if edges is None:
         edges = topology.edge_counts(mesh.faces)
     if areas is None:

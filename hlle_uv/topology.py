@@ -484,13 +484,14 @@ def orientation_flips(faces, *, weights=None, edges=None):
     return flip ^ invert[patch]
 
 
-def vertex_normals(vertices, faces):
+def vertex_normals(vertices, faces, *, normals=None):
     """Area-weighted unit vertex normals, shape (n, 3).
 
     Vertices whose incident normals cancel get an arbitrary unit vector
-    rather than NaN.
+    rather than NaN.  ``normals``: :func:`face_normals` of the faces, if
+    the caller has them.
     """
-    fn = face_normals(vertices, faces)
+    fn = face_normals(vertices, faces) if normals is None else normals
     n = len(vertices)
     # One bincount per axis over the corners in column order adds the same
     # terms in the same order as np.add.at corner by corner (bit for bit),
