@@ -83,7 +83,7 @@ def affine_guess(vertices, normals, fixed, cell, adjacency):
     return guess
 
 
-def hessian_extender(h, fixed, *, guess=None):
+def hessian_extender(h, fixed, *, guess=None, rtol=None):
     """Minimize ``tr(Uᵀ H U)`` over the free vertices, the fixed ones held.
 
     Up to ``tolerances.DIRECT_EXTENSION_LIMIT`` free vertices ``H_ff`` is
@@ -102,6 +102,9 @@ def hessian_extender(h, fixed, *, guess=None):
     guess : callable, optional
         ``guess(fixed_uv)`` returns (n, 2) values the iterative solve starts
         from (:func:`affine_guess`); without it, from zero.
+    rtol : float, optional
+        Relative residual the iterative solve stops at (default:
+        ``tolerances.EXTENSION_CG_TOL``, read at each solve).
 
     Returns
     -------
@@ -163,7 +166,8 @@ def hessian_extender(h, fixed, *, guess=None):
 
             h_ff = spla.LinearOperator((len(inside), len(inside)), matvec=product,
                                        dtype=np.float64)
-            x, info = spla.cg(h_ff, b, x0=x0, M=jacobi, rtol=tolerances.EXTENSION_CG_TOL,
+            x, info = spla.cg(h_ff, b, x0=x0, M=jacobi,
+                              rtol=tolerances.EXTENSION_CG_TOL if rtol is None else rtol,
                               maxiter=tolerances.EXTENSION_CG_MAX_ITER)
             if info != 0:
                 raise SolverError(f"UV interpolation did not converge in {info} iterations")

@@ -176,14 +176,19 @@ def _full_hessian(mesh, normals, boundary):
     return h_full
 
 
-def _extender(h, mesh, sample, normals):
-    """The extension of the sample's UVs by the full-resolution Hessian ``h``."""
+def _extender(h, mesh, sample, normals, rtol=None):
+    """The extension of the sample's UVs by the full-resolution Hessian ``h``.
+
+    ``rtol``: its iterative solve's residual (``EXTENSION_START_CG_TOL``
+    where refinement follows: the extension is then only a start; default
+    ``EXTENSION_CG_TOL``).
+    """
     guess = interpolate.affine_guess(mesh.vertices, normals, sample.vertices, sample.cell,
                                      sample.adjacency)
-    return interpolate.hessian_extender(h, sample.vertices, guess=guess)
+    return interpolate.hessian_extender(h, sample.vertices, guess=guess, rtol=rtol)
 
 
-def _extension_setup(mesh, normals, boundary, sampled):
+def _extension_setup(mesh, normals, boundary, sampled, rtol):
     """The extension, built as soon as the mesh allows: its energy first, then,
     once the queue ``sampled`` hands over the sample, its factorization.
 
@@ -197,7 +202,7 @@ def _extension_setup(mesh, normals, boundary, sampled):
     sample = sampled.get()
     if sample is None or sample.n_samples == mesh.n_vertices:
         return None
-    return _extender(h, mesh, sample, normals)
+    return _extender(h, mesh, sample, normals, rtol)
 
 
 def _extension(mesh, sample, normals, boundary):
@@ -297,7 +302,9 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
     setup = prepared = None
     if n_samples < mesh.n_vertices:
         sampled = queue.SimpleQueue()
-        setup = second_core().submit(_extension_setup, mesh, normals, boundary, sampled)
+        rtol = (tolerances.EXTENSION_CG_TOL if refine == "none"
+                else tolerances.EXTENSION_START_CG_TOL)
+        setup = second_core().submit(_extension_setup, mesh, normals, boundary, sampled, rtol)
     sample = None
     try:
         sample = stages.run("sample", lambda: sampling.geodesic_sample(
@@ -328,7 +335,7 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
         def warm_level():
             level = sampling.geodesic_sample(mesh.vertices, mesh.faces, n_samples=DEFAULT_SAMPLES,
                                              areas=areas)
-            return level, _extender(h, mesh, level, normals)
+            return level, _extender(h, mesh, level, normals, tolerances.EXTENSION_START_CG_TOL)
         coarse_sample, extender = stages.run("coarse_level", warm_level)
     h = None
     coarse = None

@@ -29,6 +29,11 @@ DIRECT_EXTENSION_LIMIT = 50_000
 #: every vertex far more than that.
 EXTENSION_CG_TOL = 1e-6
 EXTENSION_CG_MAX_ITER = 20_000
+#: When refinement follows, the extension is only its start, and is solved
+#: to this residual: at 100k and 300k vertices the refined maps ended as
+#: good (stretch_l2 the same to 3e-7) in the same number of iterations,
+#: from half the conjugate gradient iterations (300k: 1.23 -> 0.60 s).
+EXTENSION_START_CG_TOL = 1e-4
 
 #: Relative shift used for the shift-invert eigensolve of H (H is PSD and
 #: singular, so the shift sits just below zero).

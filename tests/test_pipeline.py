@@ -72,6 +72,30 @@ def test_iterative_extension_matches_the_factorized_one(developable, monkeypatch
     assert _rms_to_truth(b, truth, vertices) <= 1e-3
 
 
+def test_extension_is_solved_loosely_only_as_a_start(monkeypatch):
+    """A refined map takes its extension as a start (EXTENSION_START_CG_TOL);
+    the raw map ('none') is the extension itself, solved to EXTENSION_CG_TOL."""
+    from hlle_uv import interpolate, tolerances
+
+    vertices, faces, _ = synthetic.swiss_roll_with_hole()
+    monkeypatch.setattr(tolerances, "DIRECT_EXTENSION_LIMIT", 0)
+    used = []
+    real = interpolate.hessian_extender
+
+    def recording(h, fixed, *, guess=None, rtol=None):
+        used.append(rtol)
+        return real(h, fixed, guess=guess, rtol=rtol)
+
+    monkeypatch.setattr(interpolate, "hessian_extender", recording)
+    for refine, expected in (("none", tolerances.EXTENSION_CG_TOL),
+                             ("isometric", tolerances.EXTENSION_START_CG_TOL)):
+        used.clear()
+        result = hlle_uv.unwrap(vertices, faces, samples=400, refine=refine)
+        assert used == [expected]
+        assert result.metrics["flipped"] == 0
+        assert result.metrics["stretch_l2"] == pytest.approx(1.0, abs=1e-3)
+
+
 def test_multi_hole_surface_stays_one_chart():
     vertices, faces, _ = synthetic.bent_strip_with_holes()
     result = hlle_uv.unwrap(vertices, faces)
