@@ -546,25 +546,11 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     del vals, cols
     h = a.T.tocsr() @ a
     del a
-    # The product lists each row's columns last-seen first; they are put in
-    # first-seen order, the order of the (H + Hᵀ) / 2 this once was, so that
-    # every later matrix-vector product rounds as before (what the
-    # eigensolver, the extension's CG and so every map depend on).
-    _reverse_rows(h)
+    # The product lists each row's columns last-seen first.  Until session 8
+    # they were put back in first-seen order, for the rounding of the maps
+    # made before (0.4 s at a million vertices); nothing needs an order (the
+    # factorizations take a triangle, which scipy sorts).
     return h
-
-
-def _reverse_rows(matrix):
-    """Reverse the order of the entries within each row of a CSR matrix, in place."""
-    counts = np.diff(matrix.indptr)
-    rows = np.repeat(np.arange(len(counts), dtype=matrix.indptr.dtype), counts)
-    mirror = matrix.indptr[rows]
-    mirror += matrix.indptr[rows + 1]
-    del rows
-    mirror -= np.arange(1, matrix.nnz + 1, dtype=mirror.dtype)
-    matrix.indices = matrix.indices[mirror]
-    matrix.data = matrix.data[mirror]
-    matrix.has_sorted_indices = False
 
 
 def flat_coordinates(h, *, seed=0):

@@ -964,7 +964,7 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     # After a refresh the stored P⁻¹y belong to the previous matrix; that
     # only changes the initial Hessian guess, and a direction that is not
     # downhill falls back to -P⁻¹g.
-    history = []
+    history = _History(memory, x.size)
     h = None
     it = 0
     for it in range(1, max_iter + 1):
@@ -973,34 +973,17 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
             h = None
         if h is None:
             h = precondition.solve(g)
-        q = g.copy()
-        r = h.copy()
-        alphas = []
-        for s, y, z, rho in reversed(history):
-            a = rho * _dot(s, q)
-            alphas.append(a)
-            q -= a * y
-            r -= a * z
-        if history:
-            # Scale H0 = γ P⁻¹ with γ = sᵀy / yᵀP⁻¹y, the secant fit in the
-            # preconditioner's norm; the longer sᵀPs / sᵀy step is rejected by
-            # the barrier far more often.
-            s, y, z, rho = history[-1]
-            r *= _dot(s, y) / max(_dot(y, z), 1e-300)
-        for (s, y, z, rho), a in zip(history, reversed(alphas)):
-            b = rho * _dot(y, r)
-            r += (a - b) * s
-        d = -r
+        d = history.direction(g, h)
         slope = _dot(g, d)
         if not slope < 0:  # not a descent direction: restart from the preconditioner
-            history = []
+            history.clear()
             d = -h
             slope = _dot(g, d)
-        accepted, x_new, f_new, g_new = line_search(x, f, g, d, slope, 1.0 if history else None)
-        if not accepted and history:
+        accepted, x_new, f_new, g_new = line_search(x, f, g, d, slope, 1.0 if len(history) else None)
+        if not accepted and len(history):
             # The quasi-Newton direction found no acceptable step (most often
             # the crossing guard vetoing it): once more along -P⁻¹g.
-            history = []
+            history.clear()
             d = -h
             accepted, x_new, f_new, g_new = line_search(x, f, g, d, _dot(g, d), None)
         if not accepted:
@@ -1010,9 +993,7 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         s_vec, y_vec = x_new - x, g_new - g
         sy = _dot(s_vec, y_vec)
         if sy > 1e-12 * _dot(s_vec, s_vec) ** 0.5 * _dot(y_vec, y_vec) ** 0.5:
-            history.append((s_vec, y_vec, h_new - h, 1.0 / sy))
-            if len(history) > memory:
-                history.pop(0)
+            history.push(s_vec, y_vec, h_new - h, sy)
         h = h_new
         x, f, g = x_new, f_new, g_new
         trail.append(f)
@@ -1039,6 +1020,81 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         if done is not None and it % 5 == 0 and done(x):
             break
     return x, f, it
+
+
+class _History:
+    """The last ``memory`` L-BFGS pairs and the products the direction needs.
+
+    Every pair ``(s, y, z = P⁻¹y)`` is a row of a preallocated matrix, and
+    the inner products ``sᵢ·yⱼ`` and ``yᵢ·zⱼ`` are kept as pairs arrive, so
+    the two-loop recursion runs on scalars: a direction is two
+    matrix-vector products for ``sᵢ·g`` and ``yᵢ·P⁻¹g`` and one combination
+    of the rows, instead of two dozen passes over (n, 2) arrays, one per
+    update (a million vertices: about 0.14 -> 0.06 s per iteration).  The
+    recursion is the same; its sums are rounded in another order.
+    """
+
+    def __init__(self, memory, size):
+        self.memory = memory
+        # Zeros, not garbage: unused rows join the products with zero weight.
+        self.s, self.y, self.z = (np.zeros((memory, size)) for _ in range(3))
+        self.sy = np.zeros((memory, memory))  # sy[i, j] = s_i · y_j
+        self.yz = np.zeros((memory, memory))  # yz[i, j] = y_i · z_j
+        self.rows = []  # oldest pair first
+
+    def __len__(self):
+        return len(self.rows)
+
+    def clear(self):
+        self.rows = []
+
+    def push(self, s, y, z, sy):
+        """Store a pair (each (n, 2)) with ``sy = s·y``, dropping the oldest if full."""
+        if len(self.rows) == self.memory:
+            row = self.rows.pop(0)
+        else:
+            row = min(set(range(self.memory)) - set(self.rows))
+        self.s[row], self.y[row], self.z[row] = s.ravel(), y.ravel(), z.ravel()
+        y_new, z_new = self.y[row], self.z[row]
+        self.sy[:, row] = self.s @ y_new
+        self.sy[row, row] = sy
+        self.yz[:, row] = self.y @ z_new
+        self.yz[row, :] = self.z @ y_new
+        self.rows.append(row)
+
+    def direction(self, g, h):
+        """``-H g`` for the L-BFGS inverse Hessian with ``H0 = γ P⁻¹`` (``h = P⁻¹g``), (n, 2)."""
+        rows = self.rows
+        k = len(rows)
+        if k == 0:
+            return -h
+        sg = (self.s @ g.ravel())[rows]
+        yh = (self.y @ h.ravel())[rows]
+        sy = self.sy[np.ix_(rows, rows)]
+        yz = self.yz[np.ix_(rows, rows)]
+        rho = 1.0 / np.diag(sy)
+        # First loop, newest pair first: q = g - Σ_{j>i} α_j y_j when pair i
+        # is reached, so s_i·q = s_i·g - Σ_{j>i} α_j s_i·y_j.
+        alpha = np.zeros(k)
+        for i in range(k - 1, -1, -1):
+            alpha[i] = rho[i] * (sg[i] - np.dot(alpha[i + 1:], sy[i, i + 1:]))
+        # Scale H0 = γ P⁻¹ with γ = sᵀy / yᵀP⁻¹y of the newest pair, the
+        # secant fit in the preconditioner's norm; the longer sᵀPs / sᵀy
+        # step is rejected by the barrier far more often.
+        gamma = sy[-1, -1] / max(yz[-1, -1], 1e-300)
+        # Second loop, oldest first: r = γ(h - Σ α_j z_j) + Σ_{l<i} (α_l - β_l) s_l.
+        base = gamma * (yh - yz @ alpha)
+        beta = np.zeros(k)
+        for i in range(k):
+            beta[i] = rho[i] * (base[i] + np.dot(alpha[:i] - beta[:i], sy[:i, i]))
+        z_weight, s_weight = np.zeros(self.memory), np.zeros(self.memory)
+        z_weight[rows] = gamma * alpha
+        s_weight[rows] = alpha - beta
+        d = z_weight @ self.z
+        d -= s_weight @ self.s
+        d = d.reshape(h.shape)
+        d -= gamma * h
+        return d
 
 
 def _dot(a, b):

@@ -146,6 +146,49 @@ def test_stretch_energy_is_the_same_in_blocks(strip, monkeypatch):
     assert refine.stretch_energy(bent, flat)[0] == energy
 
 
+def _two_loop(pairs, g, h):
+    """The textbook L-BFGS two-loop recursion with H0 = γ P⁻¹ (pairs oldest first)."""
+    q, r, alphas = g.copy(), h.copy(), []
+    for s, y, z in reversed(pairs):
+        a = np.sum(s * q) / np.sum(s * y)
+        alphas.append(a)
+        q -= a * y
+        r -= a * z
+    s, y, z = pairs[-1]
+    r *= np.sum(s * y) / np.sum(y * z)
+    for (s, y, z), a in zip(pairs, reversed(alphas)):
+        b = np.sum(y * r) / np.sum(s * y)
+        r += (a - b) * s
+    return -r
+
+
+def test_history_direction_is_the_two_loop_recursion():
+    rng = np.random.default_rng(3)
+    n, memory = 50, 4
+    spd = rng.normal(size=(2 * n, 2 * n))
+    spd = spd @ spd.T + 2 * n * np.eye(2 * n)  # a stand-in P
+    history = refine._History(memory, 2 * n)
+    pairs = []
+    for step in range(9):  # the ring wraps at step 4, and is cleared at step 6
+        s = rng.normal(size=(n, 2))
+        y = s + 0.1 * rng.normal(size=(n, 2))
+        z = np.linalg.solve(spd, y.ravel()).reshape(n, 2)
+        history.push(s, y, z, float(np.sum(s * y)))
+        pairs = (pairs + [(s, y, z)])[-memory:]
+        if step == 6:
+            history.clear()
+            pairs = []
+            continue
+        g = rng.normal(size=(n, 2))
+        h = np.linalg.solve(spd, g.ravel()).reshape(n, 2)
+        expected = _two_loop(pairs, g, h)
+        np.testing.assert_allclose(history.direction(g, h), expected, rtol=1e-10,
+                                   atol=1e-12 * np.abs(expected).max())
+    assert len(history) == 2
+    empty = refine._History(memory, 2 * n)
+    assert np.array_equal(empty.direction(g, h), -h)
+
+
 def _hessian_of_isotropic(jac, f_a, f_d, f_ad, f_dd):
     """The Hessian in J of f(‖J‖², det J), assembled term by term."""
     grad_a = 2.0 * jac
