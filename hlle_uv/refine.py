@@ -867,8 +867,9 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     fraction ``bound_gap`` of it, the loop stops, before the first
     iteration if need be.  With ``speculate`` (``fun`` must then be safe
     to call from another thread) the first trial of each line search is
-    evaluated on the second core while ``safe_step`` bounds the step, and
-    used whenever the bound does not shorten it, and the start's energy
+    evaluated on the second core while ``safe_step`` bounds the step (unless
+    the bound shortened the previous line search's first step), and used
+    whenever the bound does not shorten it, and the start's energy
     is evaluated there while the first reweighting runs: the same numbers,
     sooner.
     """
@@ -899,12 +900,18 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     if callable(refresh):
         refresh = refresh(f)
 
+    # Whether the flip-free cap shortened the last line search's first step.
+    # Then it most likely does again (Igea: 20 of 26 line searches), and a
+    # trial on the second core would only compete with the main thread's
+    # evaluation of the shortened step.
+    capped = [False]
+
     def line_search(x, f, g, d, slope, step):
         """Backtracking from ``step`` (None: 1% of the layout's extent)."""
         if step is None:
             step = min(1.0, 1.0 / max(np.abs(d).max(), 1e-300) * 1e-2 * _extent(x))
-        trial = None
-        if speculate:
+        trial, first = None, step
+        if speculate and not capped[0]:
             # The step bound and the first trial are independent and each
             # costs a pass over every triangle: both at once.
             def first_trial(t=step):
@@ -914,6 +921,7 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
             trial, trial_step = second_core().submit(first_trial), step
         if safe_step is not None:
             step = min(step, 0.8 * safe_step(x, d))
+        capped[0] = step < first
         holds = 0
         for _ in range(40):
             if trial is not None and step == trial_step:
@@ -1030,7 +1038,8 @@ class _History:
     the two-loop recursion runs on scalars: a direction is two
     matrix-vector products for ``sᵢ·g`` and ``yᵢ·P⁻¹g`` and one combination
     of the rows, instead of two dozen passes over (n, 2) arrays, one per
-    update (a million vertices: about 0.14 -> 0.06 s per iteration).  The
+    update (a million vertices, eight pairs: 0.15 s per iteration before;
+    0.05 s for the direction and 0.04 s to store a pair now).  The
     recursion is the same; its sums are rounded in another order.
     """
 

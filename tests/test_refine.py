@@ -424,7 +424,9 @@ def test_speculative_first_trials_change_no_bit(monkeypatch):
     monkeypatch.setattr(refine, "second_core", Counting)
     monkeypatch.setattr(tolerances, "SPECULATIVE_TRIAL_MIN_VERTICES", 1)
     speculative, report = refine.refine(vertices, faces, start)
-    assert len(submitted) >= serial_report.iterations > 0
+    # The start's energy and first trials, but not one per iteration: after
+    # a line search the bound shortened, the next one evaluates serially.
+    assert 2 <= len(submitted) < serial_report.iterations
     assert report == serial_report
     assert np.array_equal(speculative, serial)
 
