@@ -137,7 +137,7 @@ def main():
                     r = unwrap(tv, tf)
                     row["transforms"][label] = {k: r.metrics[k] for k in
                                                 ("flipped", "degenerate", "boundary_intersections",
-                                                 "stretch_l2")}
+                                                 "overlap", "stretch_l2")}
             rows.append(row)
             s = row["seconds"]
             print(f"{path.name:28s} V={row['vertices']:7d} ours {s['ours']:6.2f}s stretch "
@@ -183,11 +183,12 @@ def write_markdown(rows, args):
             f"{_small(r['ours']['area'])} | {_small(r['lscm']['area'])} | {r['ours']['flipped']} | "
             f"{r['ours']['boundary_intersections']} | {r['ours']['overlap']:.2e} |")
     if any("transforms" in r for r in rows):
-        lines += ["", "Transformed copies (flipped / degenerate / boundary crossings):", "",
-                  "| mesh | rigid | scale 1e-3 | scale 1e3 | shuffled |", "|---|---|---|---|---|"]
+        lines += ["", "Transformed copies (flipped / degenerate / boundary crossings / overlap):",
+                  "", "| mesh | rigid | scale 1e-3 | scale 1e3 | shuffled |", "|---|---|---|---|---|"]
         for r in rows:
             t = r.get("transforms", {})
             cells = [f"{t[k]['flipped']}/{t[k]['degenerate']}/{t[k]['boundary_intersections']}"
+                     f"/{_small(t[k]['overlap']) if 'overlap' in t[k] else '—'}"
                      for k in ("rigid", "scale 1e-3", "scale 1e3", "shuffled") if k in t]
             lines.append(f"| {r['mesh']} | " + " | ".join(cells) + " |")
     section = "\n".join(lines) + "\n"

@@ -1263,6 +1263,9 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             iterations += its
         x = straight
     flip_free = _flip_free(x, faces, ref)
+    if flip_free and mode != COARSE_MODE:
+        x, its = _restore_inverted_holes(vertices, faces, x, ref, loops, max_iter=max_iter)
+        iterations += its
     polished = False
     if mode == "symmetric" and flip_free:
         x, _, its = _lbfgs(lambda z: symmetric_dirichlet_energy(z, ref), x, precondition,
@@ -1701,6 +1704,53 @@ def _twisted_holes(vertices, x, loops):
         return []
     a, b = loop_of_edge[pairs[:, 0]], loop_of_edge[pairs[:, 1]]
     return sorted({int(k) for k in a[a == b]} - {topology.outer_loop(vertices, loops)})
+
+
+def _inverted_holes(vertices, x, loops):
+    """Holes whose UV loop turns the way the outer boundary does.
+
+    Boundary loops follow the faces' orientation, so on a map with
+    counter-clockwise triangles the outer loop is counter-clockwise and
+    every hole clockwise.  A hole turned inside out keeps its triangles
+    positive and its loop simple, but the surface around it then covers
+    the area inside the loop twice (the bunny's overlap of 0.27%).
+    """
+    if len(loops) < 2:
+        return []
+    outer = topology.outer_loop(vertices, loops)
+    inverted = []
+    for k, loop in enumerate(loops):
+        if k == outer or len(loop) < 3:
+            continue
+        p = x[loop]
+        area = 0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+        if area > 0:
+            inverted.append(k)
+    return inverted
+
+
+def _restore_inverted_holes(vertices, faces, x, ref, loops, *, max_iter):
+    """Turn inside-out holes (see :func:`_inverted_holes`) back, where that succeeds.
+
+    Each is sealed with a fan, whose triangles are inverted while the hole
+    is, and the region around it untangled (:func:`_untangle_sealed`).  The
+    result is kept only if it is flip-free, without boundary crossings and
+    without inverted holes; otherwise the map is returned as it was.
+
+    Returns
+    -------
+    x : (n, 2) float64
+    iterations : int
+    """
+    holes = _inverted_holes(vertices, x, loops)
+    if not holes:
+        return x, 0
+    y, its = _untangle_sealed(vertices, faces, x, loops, holes, max_iter=max_iter)
+    fixed = (_flip_free(y, faces, ref) and boundary_self_intersections(y, loops) == 0
+             and not _inverted_holes(vertices, y, loops))
+    log.debug("inverted holes %s: %s after %d iterations", holes,
+              "restored" if fixed else "not restored", its)
+    return (y if fixed else x), its
 
 
 def _untangle_sealed(vertices, faces, x, loops, holes, *, max_iter):

@@ -603,12 +603,34 @@ def test_sealed_untangle_untwists_a_hole():
     assert metrics.boundary_self_intersections(y, loops) == 0
 
 
+def test_inverted_holes_are_found_and_turned_back():
+    vertices, faces, truth, _, loops, hole, outer = _twisted_hole()
+    ref = refine.reference_shapes(vertices, faces)
+    assert refine._inverted_holes(vertices, truth, loops) == []
+    # Mirrored, every loop turns the other way: each hole counts, the outer one does not.
+    mirrored = truth * [-1.0, 1.0]
+    assert refine._inverted_holes(vertices, mirrored, loops) == [k for k in range(len(loops)) if k != outer]
+    # One hole's loop mirrored across a line through its centre: turned inside out.
+    x = truth.copy()
+    centre = x[loops[hole]].mean(axis=0)
+    x[loops[hole], 0] = 2 * centre[0] - x[loops[hole], 0]
+    assert refine._inverted_holes(vertices, x, loops) == [hole]
+    y, iterations = refine._restore_inverted_holes(vertices, faces, x, ref, loops, max_iter=1000)
+    assert iterations > 0 and refine._inverted_holes(vertices, y, loops) == []
+    assert refine._flip_free(y, faces, ref) and metrics.boundary_self_intersections(y, loops) == 0
+    # Nothing to restore: the same map back, no work.
+    same, none = refine._restore_inverted_holes(vertices, faces, truth, ref, loops, max_iter=1000)
+    assert same is truth and none == 0
+
+
 def test_bunny_comes_out_injective(shared_meshes):
     """Nearly closed, five small holes: the hardest single-chart case here."""
     mesh = io.load_mesh(shared_meshes / "open" / "bunny_5holes.obj")
     m = hlle_uv.unwrap(mesh.vertices, mesh.faces).metrics
     assert m["flipped"] == 0 and m["degenerate"] == 0 and m["boundary_intersections"] == 0
     assert m["refine"]["flip_free"]
+    # No hole turned inside out either (that covered 0.27% of the map twice).
+    assert m["overlap"] == 0.0
 
 
 def test_crossing_guard_holds_the_vertices_at_fault():
