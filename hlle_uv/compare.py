@@ -29,6 +29,7 @@ DIRECTIONS = {
     "degenerate": -1,
     "overlap": -1,
     "boundary_intersections": -1,
+    "branch_vertices": -1,
     "seams": -1,
     "charts": -1,
     "uv_fill": +1,

@@ -116,7 +116,9 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         measured on.
     boundary_loops : list of (k,) int arrays, optional
         When given (per-vertex ``uv`` only), the number of crossing pairs of
-        boundary edges is reported as ``boundary_intersections``.
+        boundary edges is reported as ``boundary_intersections``, and the
+        number of interior vertices the UV triangles wind around twice or
+        more as ``branch_vertices``.
 
     Returns
     -------
@@ -125,7 +127,7 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         ``uv_fill``, ``overlap`` (Python floats; the four distortion values
         are ``float('inf')`` when any triangle is degenerate in UV),
         ``flipped``, ``degenerate``, ``n_vertices``, ``n_faces`` (ints) and
-        optionally ``boundary_intersections`` (int).  See
+        optionally ``boundary_intersections`` and ``branch_vertices`` (ints).  See
         ``docs/metrics.md``.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
@@ -193,7 +195,47 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         if uvv.ndim != 2:
             raise ValueError("boundary_loops needs per-vertex uv of shape (n, 2)")
         out["boundary_intersections"] = boundary_self_intersections(uvv, boundary_loops)
+        out["branch_vertices"] = branch_vertices(uvv, faces, boundary_loops)
     return out
+
+
+def branch_vertices(uv, faces, boundary_loops):
+    """Interior vertices that the UV triangles around them wind around twice or more.
+
+    Such a vertex has every triangle positive and still covers its
+    neighbourhood twice (its UV angles add up to 4π or more): a fold that
+    no triangle's sign shows.  It comes with a boundary loop turning the
+    wrong way (a hole turned inside out; Gauss–Bonnet), which is what
+    ``overlap`` sees at its raster's resolution.
+
+    Parameters
+    ----------
+    uv : (n, 2) float
+    faces : (m, 3) int
+    boundary_loops : list of (k,) int arrays
+        The boundary vertices; the others are interior.
+
+    Returns
+    -------
+    int
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    u, v = np.ascontiguousarray(np.asarray(uv, dtype=np.float64).T)
+    n = len(u)
+    # On (m,) coordinate arrays, a third of the time of (m, 2) rows.
+    cu, cv = [u[faces[:, k]] for k in range(3)], [v[faces[:, k]] for k in range(3)]
+    angles = np.empty((3, len(faces)))
+    for k in range(3):
+        i, j = (k + 1) % 3, (k + 2) % 3
+        au, av, bu, bv = cu[i] - cu[k], cv[i] - cv[k], cu[j] - cu[k], cv[j] - cv[k]
+        np.arctan2(au * bv - av * bu, au * bu + av * bv, out=angles[k])
+    total = np.bincount(faces.T.ravel(), weights=angles.ravel(), minlength=n)
+    interior = np.ones(n, dtype=bool)
+    for loop in boundary_loops:
+        interior[np.asarray(loop)] = False
+    interior &= np.bincount(faces.ravel(), minlength=n) > 0
+    winding = np.rint(total[interior] / (2.0 * np.pi))
+    return int(np.count_nonzero(winding >= 2))
 
 
 def _orient(ax, ay, bx, by, cx, cy):

@@ -146,7 +146,8 @@ def uv_mesh_metrics(vertices, faces, corner_uv, *, name="mesh", coverage_resolut
         Every field of :func:`hlle_uv.metrics.distortion_metrics` on the
         welded mesh, plus ``seams``, ``charts``, ``name``, ``version`` and,
         when the map has one UV per welded vertex and a manifold boundary,
-        ``boundary_loops`` and ``boundary_intersections``.
+        ``boundary_loops``, ``boundary_intersections`` and
+        ``branch_vertices``.
     """
     wv, wf = weld(vertices, faces)
     corner_uv = np.asarray(corner_uv, dtype=np.float64)
@@ -160,4 +161,5 @@ def uv_mesh_metrics(vertices, faces, corner_uv, *, name="mesh", coverage_resolut
         loops = topology.boundary_loops(wf)
         out["boundary_loops"] = len(loops)
         out["boundary_intersections"] = metrics.boundary_self_intersections(uv, loops)
+        out["branch_vertices"] = metrics.branch_vertices(uv, wf, loops)
     return out

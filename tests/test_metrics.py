@@ -384,3 +384,25 @@ def test_boundary_crossings_names_the_crossing_edges():
     assert metrics.boundary_self_intersections(uv, [np.arange(4)]) == 1
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     assert metrics.boundary_crossings(square, [np.arange(4)])[0].shape == (0, 2)
+
+
+def _fan(k=8, wrap=1):
+    """A centre vertex and a ring of k, the ring's UVs going ``wrap`` times around it."""
+    angles = 2 * np.pi * np.arange(k) / k
+    vertices = np.vstack([[0.0, 0.0, 0.0], np.column_stack([np.cos(angles), np.sin(angles), np.zeros(k)])])
+    faces = np.array([[0, 1 + j, 1 + (j + 1) % k] for j in range(k)])
+    uv = np.vstack([[0.0, 0.0], np.column_stack([np.cos(wrap * angles), np.sin(wrap * angles)])])
+    return vertices, faces, uv
+
+
+def test_branch_vertices_count_interior_vertices_wound_around_twice():
+    vertices, faces, uv = _fan()
+    loop = [np.arange(1, 9)]
+    assert metrics.branch_vertices(uv, faces, loop) == 0
+    # The ring wound twice around the centre: every triangle positive, the
+    # centre's angles add up to 4π.
+    vertices, faces, uv = _fan(k=12, wrap=2)
+    m = metrics.distortion_metrics(vertices, faces, uv, boundary_loops=[np.arange(1, 13)])
+    assert m["flipped"] == 0 and m["branch_vertices"] == 1
+    # A boundary vertex is not counted, whatever its angles.
+    assert metrics.branch_vertices(uv, faces, [np.arange(0, 13)]) == 0

@@ -475,7 +475,7 @@ def test_real_scans_come_out_flip_free(shared_meshes, name):
     assert m["refine"]["flip_free"]
     # Refinement never makes the map more stretched than HLLE left it.
     assert m["stretch_l2"] <= raw.metrics["stretch_l2"] * (1 + 1e-9)
-    assert m["overlap"] == 0.0
+    assert m["overlap"] == 0.0 and m["branch_vertices"] == 0
 
 
 def test_stretch_stage_stops_at_an_isometry(strip):
@@ -629,8 +629,9 @@ def test_bunny_comes_out_injective(shared_meshes):
     m = hlle_uv.unwrap(mesh.vertices, mesh.faces).metrics
     assert m["flipped"] == 0 and m["degenerate"] == 0 and m["boundary_intersections"] == 0
     assert m["refine"]["flip_free"]
-    # No hole turned inside out either (that covered 0.27% of the map twice).
-    assert m["overlap"] == 0.0
+    # No hole turned inside out either (that covered 0.27% of the map twice,
+    # with two branch vertices).
+    assert m["overlap"] == 0.0 and m["branch_vertices"] == 0
 
 
 def test_crossing_guard_holds_the_vertices_at_fault():
