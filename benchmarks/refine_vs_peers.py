@@ -124,7 +124,7 @@ def main():
             row = {
                 "mesh": path.name, "vertices": m["n_vertices"], "samples": m["n_samples"],
                 "ours": {k: m[k] for k in ("stretch_l2", "area", "conformal", "flipped", "degenerate",
-                                           "boundary_intersections", "overlap")},
+                                           "boundary_intersections", "branch_vertices", "overlap")},
                 "ours_refine": m["refine"],
                 "ours_stages": m["seconds"],
                 "lscm": peer_metrics(v, f, uv_lscm), "slim": peer_metrics(v, f, uv_slim),
@@ -137,7 +137,7 @@ def main():
                     r = unwrap(tv, tf)
                     row["transforms"][label] = {k: r.metrics[k] for k in
                                                 ("flipped", "degenerate", "boundary_intersections",
-                                                 "overlap", "stretch_l2")}
+                                                 "branch_vertices", "overlap", "stretch_l2")}
             rows.append(row)
             s = row["seconds"]
             print(f"{path.name:28s} V={row['vertices']:7d} ours {s['ours']:6.2f}s stretch "
