@@ -546,10 +546,9 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     del vals, cols
     h = a.T.tocsr() @ a
     del a
-    # The product lists each row's columns last-seen first.  Until session 8
-    # they were put back in first-seen order, for the rounding of the maps
-    # made before (0.4 s at a million vertices); nothing needs an order (the
-    # factorizations take a triangle, which scipy sorts).
+    # The product lists each row's columns in no particular order, and
+    # nothing needs one: the factorizations take a triangle, which scipy
+    # sorts (reordering the rows cost 0.4 s at a million vertices).
     return h
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import tolerances
+from . import tolerances, topology
 from .raster import coverage_counts
 from .threads import on_second_core
 
@@ -220,14 +220,12 @@ def branch_vertices(uv, faces, boundary_loops):
     int
     """
     faces = np.asarray(faces, dtype=np.int64)
-    u, v = np.ascontiguousarray(np.asarray(uv, dtype=np.float64).T)
-    n = len(u)
-    # On (m,) coordinate arrays, a third of the time of (m, 2) rows.
-    cu, cv = [u[faces[:, k]] for k in range(3)], [v[faces[:, k]] for k in range(3)]
+    n = len(uv)
+    corners = topology.corner_coordinates(uv, faces)  # [u, v] of each corner
     angles = np.empty((3, len(faces)))
     for k in range(3):
-        i, j = (k + 1) % 3, (k + 2) % 3
-        au, av, bu, bv = cu[i] - cu[k], cv[i] - cv[k], cu[j] - cu[k], cv[j] - cv[k]
+        (u, v), (ui, vi), (uj, vj) = corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]
+        au, av, bu, bv = ui - u, vi - v, uj - u, vj - v
         np.arctan2(au * bv - av * bu, au * bu + av * bv, out=angles[k])
     total = np.bincount(faces.T.ravel(), weights=angles.ravel(), minlength=n)
     interior = np.ones(n, dtype=bool)

@@ -78,23 +78,6 @@ class Reference:
         return float(self.area.sum())
 
 
-def _corner_coordinates(vertices, faces):
-    """``[x, y, z]`` of each corner of every face, as three lists of (m,) arrays."""
-    columns = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
-    return [[column[faces[:, k]] for column in columns] for k in range(3)]
-
-
-def _cross3(a, b):
-    """Cross product of vectors given as ``[x, y, z]`` arrays (np.cross's terms)."""
-    c0 = a[1] * b[2]
-    c0 -= a[2] * b[1]
-    c1 = a[2] * b[0]
-    c1 -= a[0] * b[2]
-    c2 = a[0] * b[1]
-    c2 -= a[1] * b[0]
-    return [c0, c1, c2]
-
-
 def _norm3(a):
     """Length of ``[x, y, z]`` vectors, summed as ``np.linalg.norm(axis=1)`` sums."""
     s = a[0] * a[0]
@@ -120,21 +103,21 @@ def reference_shapes(vertices, faces):
     faces = np.asarray(faces, dtype=np.int64)
     # Coordinate by coordinate on (m,) arrays: (m, 3) cross products and
     # norms run at a fraction of the speed (a million vertices: 0.9 -> 0.4 s).
-    v0, v1, v2 = _corner_coordinates(vertices, faces)
+    v0, v1, v2 = topology.corner_coordinates(vertices, faces)
     e1 = [b - a for a, b in zip(v0, v1)]
     e2 = [c - a for a, c in zip(v0, v2)]
     l1 = _norm3(e1)
-    normal = _cross3(e1, e2)
+    normal = topology.cross3(e1, e2)
     twice_area = _norm3(normal)
     good = (l1 > 0) & (twice_area > 0)
     if good.all():
         x = [c / l1 for c in e1]
-        y = _cross3([c / twice_area for c in normal], x)
+        y = topology.cross3([c / twice_area for c in normal], x)
     else:
         l1_safe = np.where(good, l1, 1.0)
         area_safe = np.where(good, twice_area, 1.0)
         x = [np.where(good, c / l1_safe, 0.0) for c in e1]
-        y = [np.where(good, c, 0.0) for c in _cross3([c / area_safe for c in normal], x)]
+        y = [np.where(good, c, 0.0) for c in topology.cross3([c / area_safe for c in normal], x)]
     # E = [[l1, e2.x], [0, e2.y]] is upper triangular: invert in closed form.
     e00, e01, e11 = l1, _dot3(e2, x), _dot3(e2, y)
     # Zero-area reference triangles carry no weight; give them a harmless
@@ -664,13 +647,13 @@ def _cotangents(vertices, faces):
     On (m,) coordinate arrays, as :func:`reference_shapes` (a million
     vertices: 0.75 -> 0.30 s).
     """
-    corners = _corner_coordinates(vertices, faces)
+    corners = topology.corner_coordinates(vertices, faces)
     cot = np.empty((3, len(faces)))
     for k in range(3):
         at, after, before = corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]
         a = [p - q for p, q in zip(after, at)]
         b = [p - q for p, q in zip(before, at)]
-        np.divide(_dot3(a, b), np.maximum(_norm3(_cross3(a, b)), 1e-300), out=cot[k])
+        np.divide(_dot3(a, b), np.maximum(_norm3(topology.cross3(a, b)), 1e-300), out=cot[k])
     return cot.T
 
 
