@@ -103,38 +103,68 @@ def reference_shapes(vertices, faces):
     faces = np.asarray(faces, dtype=np.int64)
     # Coordinate by coordinate on (m,) arrays: (m, 3) cross products and
     # norms run at a fraction of the speed (a million vertices: 0.9 -> 0.4 s).
-    v0, v1, v2 = topology.corner_coordinates(vertices, faces)
-    e1 = [b - a for a, b in zip(v0, v1)]
-    e2 = [c - a for a, c in zip(v0, v2)]
+    # Each intermediate is dropped as soon as it is used: on the virtual
+    # machines measured, every megabyte the process has not touched before
+    # costs up to 10 ms (docs/algorithm.md, "Threads"), and this is built
+    # while the second core builds the extension's energy.
+    e1, e2 = topology.edge_vectors(vertices, faces)
     l1 = _norm3(e1)
     normal = topology.cross3(e1, e2)
     twice_area = _norm3(normal)
     good = (l1 > 0) & (twice_area > 0)
     if good.all():
-        x = [c / l1 for c in e1]
-        y = topology.cross3([c / twice_area for c in normal], x)
+        for c in e1:
+            c /= l1
+        x = e1
+        for c in normal:
+            c /= twice_area
+        y = topology.cross3(normal, x)
     else:
         l1_safe = np.where(good, l1, 1.0)
         area_safe = np.where(good, twice_area, 1.0)
         x = [np.where(good, c / l1_safe, 0.0) for c in e1]
         y = [np.where(good, c, 0.0) for c in topology.cross3([c / area_safe for c in normal], x)]
+    del normal, e1
     # E = [[l1, e2.x], [0, e2.y]] is upper triangular: invert in closed form.
     e00, e01, e11 = l1, _dot3(e2, x), _dot3(e2, y)
+    del x, y, e2
     # Zero-area reference triangles carry no weight; give them a harmless
     # identity frame so nothing divides by zero.
     e00 = np.where(good, e00, 1.0)
     e01 = np.where(good, e01, 0.0)
     e11 = np.where(good, e11, 1.0)
-    inverse = np.stack([1.0 / e00, -e01 / (e00 * e11), np.zeros_like(e00), 1.0 / e11])
-    area = np.where(good, 0.5 * twice_area, 0.0)
     m, n = len(faces), len(vertices)
-    rows = np.repeat(np.arange(m), 2)
-    ones = np.tile([-1.0, 1.0], m)
-    gather = tuple(
-        sp.csr_matrix((ones, (rows, faces[:, [0, k]].ravel())), shape=(m, n))
-        for k in (1, 2)
-    )
-    return Reference(faces=faces, inverse_edges=inverse, area=area, gather=gather)
+    inverse = np.empty((4, m))
+    np.divide(1.0, e00, out=inverse[0])
+    np.multiply(e00, e11, out=inverse[1])
+    np.divide(-e01, inverse[1], out=inverse[1])
+    inverse[2] = 0.0
+    np.divide(1.0, e11, out=inverse[3])
+    del e00, e01, e11
+    area = np.where(good, 0.5 * twice_area, 0.0)
+    return Reference(faces=faces, inverse_edges=inverse, area=area,
+                     gather=(_edge_gather(faces, 1, n), _edge_gather(faces, 2, n)))
+
+
+def _edge_gather(faces, k, n):
+    """(m, n) CSR with ``-1`` at corner 0 and ``+1`` at corner ``k`` of each face.
+
+    Written directly in canonical form (two entries per row, columns
+    ascending): the arrays scipy's COO conversion gives, without its
+    (m,)-sized temporaries.
+    """
+    m = len(faces)
+    index = topology.index_dtype(max(n, 2 * m + 1))
+    a, b = faces[:, 0], faces[:, k]
+    forward = a < b
+    indices = np.empty((m, 2), dtype=index)
+    indices[:, 0] = np.where(forward, a, b)
+    indices[:, 1] = np.where(forward, b, a)
+    data = np.empty((m, 2))
+    data[:, 0] = np.where(forward, -1.0, 1.0)
+    data[:, 1] = -data[:, 0]
+    indptr = np.arange(0, 2 * m + 1, 2, dtype=index)
+    return sp.csr_matrix((data.ravel(), indices.ravel(), indptr), shape=(m, n))
 
 
 def _jacobian(uv, ref):
@@ -328,17 +358,22 @@ def max_safe_step(uv, direction, ref):
     vertices took 0.16 s in whole-array passes, 0.12 s in blocks, and
     0.19 against 0.12 s beside the second core's energy evaluation.
     """
-    u1, u2 = ref.gather[0] @ uv, ref.gather[1] @ uv
-    d1, d2 = ref.gather[0] @ direction, ref.gather[1] @ direction
+    # The edges are gathered a block at a time, not as (m, 2) arrays for
+    # all triangles at once: 0.13 GB less at a million vertices, where this
+    # runs beside the second core's energy evaluation.
+    uv_columns = np.ascontiguousarray(np.asarray(uv, dtype=np.float64).T)
+    d_columns = np.ascontiguousarray(np.asarray(direction, dtype=np.float64).T)
     weighted = ref.area > 0
     every = bool(weighted.all())
     best = np.inf
-    for lo in range(0, len(u1), _SAFE_STEP_BLOCK):
+    for lo in range(0, len(ref.faces), _SAFE_STEP_BLOCK):
         block = slice(lo, lo + _SAFE_STEP_BLOCK)
-        p1, p2, q1, q2 = u1[block], u2[block], d1[block], d2[block]
-        a = q1[:, 0] * q2[:, 1] - q1[:, 1] * q2[:, 0]
-        b = p1[:, 0] * q2[:, 1] + q1[:, 0] * p2[:, 1] - p1[:, 1] * q2[:, 0] - q1[:, 1] * p2[:, 0]
-        c = p1[:, 0] * p2[:, 1] - p1[:, 1] * p2[:, 0]
+        corners = ref.faces[block]
+        (p1u, p1v), (p2u, p2v) = _block_edges(uv_columns, corners)
+        (q1u, q1v), (q2u, q2v) = _block_edges(d_columns, corners)
+        a = q1u * q2v - q1v * q2u
+        b = p1u * q2v + q1u * p2v - p1v * q2u - q1v * p2u
+        c = p1u * p2v - p1v * p2u
         if not every:
             use = weighted[block]
             a, b, c = a[use], b[use], c[use]
@@ -356,6 +391,27 @@ def max_safe_step(uv, direction, ref):
         if len(roots):
             best = min(best, float(roots.min()))
     return best
+
+
+def _block_edges(columns, corners):
+    """Edges ``b - a`` and ``c - a`` of some triangles, ``[[u, v], [u, v]]`` of (k,) arrays.
+
+    ``columns`` is the layout as (2, n) rows, ``corners`` the triangles'
+    (k, 3) vertex indices.  The numbers are those of ``ref.gather``'s
+    products, which add ``-a`` and ``b`` to zero: a zero edge is +0, as
+    ``+ 0.0`` makes it.
+    """
+    out = []
+    for k in (1, 2):
+        edge = []
+        for column in columns:
+            first = column[corners[:, 0]]
+            d = column[corners[:, k]]
+            d -= first
+            d += 0.0
+            edge.append(d)
+        out.append(edge)
+    return out
 
 
 #: Triangles per block of :func:`max_safe_step`.
@@ -446,7 +502,7 @@ class _Preconditioner:
             self._full_source = (full.data - 1).astype(index)
             self._full_indices = full.indices.astype(np.int32)
             self._full_indptr = full.indptr.astype(np.int32)
-            self._prolongators = None
+            self._prolongators = self._restrictions = None
 
     def exact_laplacian(self):
         """The unclamped cotangent Laplacian, (n, n) CSR: Dirichlet energy = ½ uᵀLu."""
@@ -592,12 +648,16 @@ class _Preconditioner:
         matrix = self._full_matrix(upper_data)
         if self._prolongators is None:
             self._prolongators = self._aggregate(matrix)
+        if self._restrictions is None:
+            # Transposed once for both coordinates and every refresh (a
+            # million vertices: 0.1 GB and 0.1 s per hierarchy).
+            self._restrictions = [p.T.tocsr() for p in self._prolongators]
         smoother = ("gauss_seidel", {"sweep": "symmetric", "iterations": 1})
         try:
             levels = []
-            for prolongator in self._prolongators:
+            for prolongator, restriction in zip(self._prolongators, self._restrictions):
                 level = MultilevelSolver.Level()
-                level.A, level.P, level.R = matrix, prolongator, prolongator.T.tocsr()
+                level.A, level.P, level.R = matrix, prolongator, restriction
                 levels.append(level)
                 matrix = sp.csr_array(level.R @ matrix @ prolongator)
             levels.append(MultilevelSolver.Level())
@@ -647,12 +707,17 @@ def _cotangents(vertices, faces):
     On (m,) coordinate arrays, as :func:`reference_shapes` (a million
     vertices: 0.75 -> 0.30 s).
     """
-    corners = topology.corner_coordinates(vertices, faces)
+    columns = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
     cot = np.empty((3, len(faces)))
     for k in range(3):
-        at, after, before = corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]
-        a = [p - q for p, q in zip(after, at)]
-        b = [p - q for p, q in zip(before, at)]
+        # One corner's two edges at a time, not all nine corner coordinates
+        # at once (a million vertices: 0.1 GB less at the peak).
+        at, after, before = faces[:, k], faces[:, (k + 1) % 3], faces[:, (k + 2) % 3]
+        a, b = [], []
+        for column in columns:
+            origin = column[at]
+            a.append(column[after] - origin)
+            b.append(np.subtract(column[before], origin, out=origin))
         np.divide(_dot3(a, b), np.maximum(_norm3(topology.cross3(a, b)), 1e-300), out=cot[k])
     return cot.T
 

@@ -324,6 +324,22 @@ def cross3(a, b):
     return [c0, c1, c2]
 
 
+def edge_vectors(points, faces):
+    """Edges ``b - a`` and ``c - a`` of every face, as ``[x, y, z]`` lists of (m,) arrays.
+
+    The same numbers as from :func:`corner_coordinates`, with six (m,)
+    arrays alive at the end instead of nine plus six (a million vertices:
+    0.2 GB less at the peak).
+    """
+    columns = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
+    first, second = [], []
+    for column in columns:
+        a = column[faces[:, 0]]
+        first.append(column[faces[:, 1]] - a)
+        second.append(np.subtract(column[faces[:, 2]], a, out=a))
+    return first, second
+
+
 def face_normals(vertices, faces):
     """Unnormalized face normals (length = twice the area).
 
@@ -331,8 +347,10 @@ def face_normals(vertices, faces):
     -------
     (m, 3) float64
     """
-    a, b, c = corner_coordinates(vertices, faces)
-    return np.stack(cross3([q - p for p, q in zip(a, b)], [q - p for p, q in zip(a, c)]), axis=1)
+    normal = np.empty((len(faces), 3))
+    for k, c in enumerate(cross3(*edge_vectors(vertices, faces))):
+        normal[:, k] = c
+    return normal
 
 
 def face_areas(vertices, faces):

@@ -85,6 +85,31 @@ def test_max_safe_step_is_the_same_in_blocks_and_skips_zero_area_triangles(strip
         ref.faces, ref.inverse_edges, area, ref.gather)) == later
 
 
+def test_edge_gathers_and_block_edges_are_the_sparse_products():
+    """The gathers are written in canonical CSR form directly, and the safe
+    step's per-block edges give their products' numbers, signed zeros too."""
+    import scipy.sparse as sp
+
+    vertices, faces, truth = synthetic.strip(n=300)
+    ref = refine.reference_shapes(vertices, faces)
+    m, n = len(faces), len(vertices)
+    for k, gather in zip((1, 2), ref.gather):
+        coo = sp.csr_matrix((np.tile([-1.0, 1.0], m), (np.repeat(np.arange(m), 2),
+                                                       faces[:, [0, k]].ravel())), shape=(m, n))
+        for name in ("indptr", "indices", "data"):
+            assert getattr(gather, name).dtype == getattr(coo, name).dtype
+            assert np.array_equal(getattr(gather, name), getattr(coo, name))
+    uv = truth.copy()
+    uv[::3] = 0.0
+    uv[::5] = -0.0  # equal corners of both signs: the difference must be +0
+    (p1u, p1v), (p2u, p2v) = refine._block_edges(np.ascontiguousarray(uv.T), ref.faces)
+    u1, u2 = ref.gather[0] @ uv, ref.gather[1] @ uv
+    assert np.any(u1 == 0.0)
+    for ours, theirs in ((p1u, u1[:, 0]), (p1v, u1[:, 1]), (p2u, u2[:, 0]), (p2v, u2[:, 1])):
+        assert np.array_equal(ours, theirs)
+        assert np.array_equal(np.signbit(ours), np.signbit(theirs))
+
+
 def test_frames_and_cotangents_match_the_vector_formulas():
     vertices, faces, _ = synthetic.strip(n=300)
     faces = np.vstack([faces, [[faces[0, 0], faces[0, 1], faces[0, 1]]]])  # a zero-area triangle
