@@ -78,26 +78,6 @@ class Reference:
         return float(self.area.sum())
 
 
-def _norm3(a):
-    """Length of ``[x, y, z]`` vectors, summed as ``np.linalg.norm(axis=1)`` sums."""
-    s = a[0] * a[0]
-    s += a[1] * a[1]
-    s += a[2] * a[2]
-    return np.sqrt(s)
-
-
-def _dot3(a, b):
-    """Dot product of ``[x, y, z]`` vectors.
-
-    Summed (x + z) + y, the order of the ``einsum("ij,ij->i")`` on (m, 3)
-    arrays this replaced, so frames and cotangents kept every bit.
-    """
-    s = a[0] * b[0]
-    s += a[2] * b[2]
-    s += a[1] * b[1]
-    return s
-
-
 def reference_shapes(vertices, faces):
     """Per-triangle reference frames, see :class:`Reference`."""
     faces = np.asarray(faces, dtype=np.int64)
@@ -108,9 +88,9 @@ def reference_shapes(vertices, faces):
     # costs up to 10 ms (docs/algorithm.md, "Threads"), and this is built
     # while the second core builds the extension's energy.
     e1, e2 = topology.edge_vectors(vertices, faces)
-    l1 = _norm3(e1)
+    l1 = topology.norm3(e1)
     normal = topology.cross3(e1, e2)
-    twice_area = _norm3(normal)
+    twice_area = topology.norm3(normal)
     good = (l1 > 0) & (twice_area > 0)
     if good.all():
         for c in e1:
@@ -126,7 +106,7 @@ def reference_shapes(vertices, faces):
         y = [np.where(good, c, 0.0) for c in topology.cross3([c / area_safe for c in normal], x)]
     del normal, e1
     # E = [[l1, e2.x], [0, e2.y]] is upper triangular: invert in closed form.
-    e00, e01, e11 = l1, _dot3(e2, x), _dot3(e2, y)
+    e00, e01, e11 = l1, topology.dot3(e2, x), topology.dot3(e2, y)
     del x, y, e2
     # Zero-area reference triangles carry no weight; give them a harmless
     # identity frame so nothing divides by zero.
@@ -718,7 +698,7 @@ def _cotangents(vertices, faces):
             origin = column[at]
             a.append(column[after] - origin)
             b.append(np.subtract(column[before], origin, out=origin))
-        np.divide(_dot3(a, b), np.maximum(_norm3(topology.cross3(a, b)), 1e-300), out=cot[k])
+        np.divide(topology.dot3(a, b), np.maximum(topology.norm3(topology.cross3(a, b)), 1e-300), out=cot[k])
     return cot.T
 
 

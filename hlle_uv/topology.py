@@ -340,6 +340,26 @@ def edge_vectors(points, faces):
     return first, second
 
 
+def norm3(a):
+    """Length of ``[x, y, z]`` vectors, summed as ``np.linalg.norm(axis=1)`` sums."""
+    s = a[0] * a[0]
+    s += a[1] * a[1]
+    s += a[2] * a[2]
+    return np.sqrt(s)
+
+
+def dot3(a, b):
+    """Dot product of ``[x, y, z]`` vectors.
+
+    Summed (x + z) + y, the order of the ``einsum("ij,ij->i")`` on (m, 3)
+    arrays this replaced, so the refinement's frames and cotangents and the metrics' kept every bit.
+    """
+    s = a[0] * b[0]
+    s += a[2] * b[2]
+    s += a[1] * b[1]
+    return s
+
+
 def face_normals(vertices, faces):
     """Unnormalized face normals (length = twice the area).
 
