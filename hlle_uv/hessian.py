@@ -58,6 +58,84 @@ class Neighbourhoods:
         return self.indices[self.indptr[centres][:, None] + np.arange(size)]
 
 
+class TangentCache:
+    """Tangent coordinates of neighbourhoods, kept for a later fit of the same ones.
+
+    The conditioning test (:func:`poor_fits`) and the Hessian energy
+    (:func:`hessian_energy`) both start from every neighbourhood's tangent
+    coordinates (a million vertices: 0.9 s each time).  Given one of these,
+    the test keeps what it computes and the energy takes it back wherever
+    the neighbourhood is still the same, point for point; the rest it
+    computes.  The coordinates of one neighbourhood do not depend on which
+    others share its batch, so the energy is the same to the bit.
+
+    Only for fits without ``unbend`` (the full-resolution energy); the
+    energy empties it once its fits are done (a million vertices: 0.14 GB).
+
+    Parameters
+    ----------
+    n : int
+        Number of points.
+    """
+
+    def __init__(self, n):
+        self._offset = np.full(n, -1, dtype=np.int64)
+        self._size = np.zeros(n, dtype=np.int64)
+        self._index = topology.index_dtype(n)
+        self._members = np.empty(0, dtype=self._index)
+        self._coords = np.empty((0, 2))
+        self._used = 0
+
+    def reserve(self, count):
+        """Room for ``count`` neighbourhood points, allocated once: the first
+        test rates every neighbourhood; what later ones rate (the few grown
+        ones) is kept only while there is room, the rest the energy computes."""
+        if len(self._members) == 0:
+            self._members = np.empty(count, dtype=self._index)
+            self._coords = np.empty((count, 2))
+
+    def clear(self):
+        """Free the kept coordinates."""
+        self.__init__(len(self._offset))
+
+    def coordinates(self, points, centres, idx, normals):
+        """:func:`_tangent_coordinates` of these neighbourhoods (no unbending), (g, k, 2).
+
+        Taken from the cache where the neighbourhood is unchanged, computed
+        and kept where it is not.
+        """
+        g, k = idx.shape
+        offset = self._offset[centres]
+        known = (offset >= 0) & (self._size[centres] == k)
+        at = None
+        if known.any():
+            at = np.where(known, offset, 0)[:, None] + np.arange(k)
+            known &= np.all(self._members[at] == idx, axis=1)
+        if known.all():
+            return self._coords[at]
+        missing = np.flatnonzero(~known)
+        fresh = _tangent_coordinates(points, centres[missing], idx[missing], normals)
+        self._store(centres[missing], idx[missing], fresh)
+        if not known.any():
+            return fresh
+        t = np.empty((g, k, 2))
+        t[known] = self._coords[at[known]]
+        t[missing] = fresh
+        return t
+
+    def _store(self, centres, idx, t):
+        g, k = idx.shape
+        if self._used + g * k > len(self._members):
+            # (no room: stale entries of these centres fail the membership test)
+            return
+        start = self._used
+        self._offset[centres] = start + k * np.arange(g)
+        self._size[centres] = k
+        self._members[start:start + g * k] = idx.ravel()
+        self._coords[start:start + g * k] = t.reshape(-1, 2)
+        self._used += g * k
+
+
 def ring_neighbourhoods(adjacency, *, needs_growth=None, boundary=None,
                         min_size=tolerances.MIN_NEIGHBOURHOOD, max_rings=4, points=None,
                         fill=None):
@@ -165,7 +243,7 @@ def fit_conditioning(points, hoods, rows, *, normals=None):
     return out
 
 
-def poor_fits(points, hoods, rows, threshold, *, normals=None):
+def poor_fits(points, hoods, rows, threshold, *, normals=None, tangents=None):
     """Which neighbourhoods have a :func:`fit_conditioning` below ``threshold``.
 
     The same answer as ``fit_conditioning(...) < threshold``, mostly without
@@ -184,14 +262,18 @@ def poor_fits(points, hoods, rows, threshold, *, normals=None):
     rows : (r,) int
     threshold : float
     normals : (n, 3) float, optional
+    tangents : TangentCache, optional
+        Keeps the neighbourhoods' tangent coordinates for the energy.
 
     Returns
     -------
     (r,) bool
     """
     out = np.empty(len(rows), dtype=bool)
+    if tangents is not None:
+        tangents.reserve(int(hoods.sizes[rows].sum()))
     for size, sel in _batches(hoods.sizes[rows]):
-        y = _fit_design(points, rows[sel], size, hoods, normals)
+        y = _fit_design(points, rows[sel], size, hoods, normals, tangents)
         # matmul rounds differently from fit_conditioning's einsum, but by
         # some 1e-16 of ‖G‖, well inside the certificate's margin.
         gram = np.matmul(np.swapaxes(y, 1, 2), y)
@@ -247,9 +329,11 @@ def _conditioning(points, centres, size, hoods, normals):
     return _ratio(_gram(_fit_design(points, centres, size, hoods, normals)))
 
 
-def _fit_design(points, centres, size, hoods, normals):
+def _fit_design(points, centres, size, hoods, normals, tangents=None):
     """Quadratic design matrices ``Y`` of neighbourhoods of one size, (g, size, 6)."""
     idx = hoods.members(centres, size)
+    if tangents is not None:
+        return _monomials(tangents.coordinates(points, centres, idx, normals), 2)
     return _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
 
 
@@ -389,7 +473,8 @@ def _monomials(t, degree):
     return np.stack(cols, axis=-1)
 
 
-def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, unbend=False):
+def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, unbend=False,
+                             tangents=None):
     """Hessian estimators of a stack of equal-size neighbourhoods.
 
     Parameters
@@ -418,6 +503,9 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
         normal section instead of their projection (:func:`_unbend`).  It
         pays off on coarse samples, where neighbours are far apart compared
         to the curvature radius; on a fine 1-ring it only adds noise.
+    tangents : TangentCache, optional
+        Tangent coordinates the conditioning test computed (not with
+        ``unbend``).
 
     Returns
     -------
@@ -426,7 +514,10 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
         component of the Hessian.  Every block annihilates constants and
         functions affine in the tangent coordinates.
     """
-    t = _tangent_coordinates(points, centres, idx, normals, unbend)
+    if tangents is not None and not unbend:
+        t = tangents.coordinates(points, centres, idx, normals)
+    else:
+        t = _tangent_coordinates(points, centres, idx, normals, unbend)
     y = _monomials(t, degree)
     if degree == 2:
         # Donoho–Grimes: the orthonormal quadratic directions.
@@ -493,7 +584,7 @@ def tangent_frames(normals):
     return np.stack([e1, e2], axis=1)
 
 
-def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
+def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False, tangents=None):
     """Assemble the global sparse Hessian energy matrix.
 
     Parameters
@@ -506,6 +597,9 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     unbend : bool
         See :func:`local_hessian_estimators`.  Neighbourhoods too small for
         a cubic fit fall back to the quadratic one.
+    tangents : TangentCache, optional
+        From :func:`poor_fits` on the same points and normals: its tangent
+        coordinates are reused where a neighbourhood is unchanged.
 
     Returns
     -------
@@ -532,11 +626,14 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False):
     for size, centres in _batches(sizes):
         idx = hoods.members(centres, size)
         est = local_hessian_estimators(points, centres, idx, normals=normals,
-                                       degree=degree if size >= 11 else 2, unbend=unbend)
+                                       degree=degree if size >= 11 else 2, unbend=unbend,
+                                       tangents=tangents)
         block = slice(at, at + est.size)
         vals[block].reshape(est.shape)[...] = est
         cols[block].reshape(est.shape)[...] = idx[:, None, :]
         at += est.size
+    if tangents is not None:
+        tangents.clear()  # 0.14 GB at a million vertices, not kept through the product
     # H = AᵀA: a sparse product sums the overlapping blocks in half the time
     # of deduplicating k² triplets per neighbourhood.  It is symmetric to
     # the bit: entries (i, j) and (j, i) add the same products A_ki A_kj in

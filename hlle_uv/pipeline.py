@@ -139,14 +139,17 @@ class _Stages:
 def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,
                 min_size=tolerances.MIN_NEIGHBOURHOOD, fill=None):
     """Hessian energy with neighbourhoods grown where a fit is unstable."""
+    # The test's tangent coordinates serve the energy, unless it unbends.
+    tangents = None if unbend else hessian.TangentCache(len(points))
 
     def poor(hoods, rows):
         return hessian.poor_fits(points, hoods, rows, tolerances.MIN_FIT_CONDITIONING,
-                                 normals=normals)
+                                 normals=normals, tangents=tangents)
 
     hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
                                         min_size=min_size, points=points, fill=fill)
-    return hessian.hessian_energy(points, hoods, normals=normals, degree=degree, unbend=unbend), hoods
+    return hessian.hessian_energy(points, hoods, normals=normals, degree=degree, unbend=unbend,
+                                  tangents=tangents), hoods
 
 
 def _flatten_sample(mesh, sample, normals, boundary, seed):

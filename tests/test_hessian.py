@@ -159,3 +159,55 @@ def test_poor_fits_agrees_with_the_conditioning_at_any_threshold(monkeypatch):
             assert sum(exact_rows) < 0.2 * len(rows)  # the certificate clears most
         else:
             assert sum(exact_rows) > 0  # and leaves the close calls to eigvalsh
+
+
+def test_tangent_cache_gives_the_same_energy_and_recomputes_changed_neighbourhoods(monkeypatch):
+    """The conditioning test's tangent coordinates serve the energy bit for
+    bit, computed again only where a neighbourhood grew or changed."""
+    from hlle_uv import synthetic, tolerances
+
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=3000)
+    normals = topology.vertex_normals(vertices, faces)
+    adjacency = topology.vertex_adjacency(faces, len(vertices))
+    boundary = np.zeros(len(vertices), dtype=bool)
+    boundary[topology.boundary_edges(faces)[:, 0]] = True
+    computed = []
+    original = hessian._tangent_coordinates
+
+    def counted(points, centres, idx, normals, unbend=False):
+        computed.append(len(centres))
+        return original(points, centres, idx, normals, unbend)
+
+    monkeypatch.setattr(hessian, "_tangent_coordinates", counted)
+
+    def energy(tangents):
+        def poor(hoods, rows):
+            return hessian.poor_fits(vertices, hoods, rows, tolerances.MIN_FIT_CONDITIONING,
+                                     normals=normals, tangents=tangents)
+        hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
+                                            points=vertices, fill=tolerances.LOW_VALENCE_FILL)
+        computed.clear()
+        return hessian.hessian_energy(vertices, hoods, normals=normals, tangents=tangents), hoods
+
+    plain, hoods = energy(None)
+    assert sum(computed) == len(vertices)
+    cached, same_hoods = energy(hessian.TangentCache(len(vertices)))
+    assert np.array_equal(hoods.indices, same_hoods.indices)
+    for name in ("indptr", "indices", "data"):
+        assert np.array_equal(getattr(plain, name), getattr(cached, name))
+    # Only the grown neighbourhoods (the boundary at least) were computed again.
+    assert 0 < np.count_nonzero(boundary) <= sum(computed) < len(vertices) // 2
+
+    # Same size, other members: computed afresh, not taken from the cache.
+    cache = hessian.TangentCache(len(vertices))
+    centres = np.flatnonzero(hoods.sizes == 7)[:50]
+    idx = hoods.members(centres, 7)
+    cache.reserve(idx.size)
+    first = cache.coordinates(vertices, centres, idx, normals)
+    moved = idx.copy()
+    moved[::2, -1] = moved[::2, 0]  # every other neighbourhood loses a point
+    computed.clear()
+    again = cache.coordinates(vertices, centres, moved, normals)
+    assert sum(computed) == 25
+    assert np.array_equal(again[1::2], first[1::2])
+    assert np.array_equal(again, original(vertices, centres, moved, normals))
