@@ -518,10 +518,10 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
         t = tangents.coordinates(points, centres, idx, normals)
     else:
         t = _tangent_coordinates(points, centres, idx, normals, unbend)
-    y = _monomials(t, degree)
     if degree == 2:
         # Donoho–Grimes: the orthonormal quadratic directions.
-        return _quadratic_directions(y)
+        return _quadratic_directions(_monomial_columns(t))
+    y = _monomials(t, degree)
     q, r = np.linalg.qr(y)
     # Least-squares quadratic coefficients: rows 3..5 of R^-1 Q^T.
     coef = np.linalg.solve(r, np.swapaxes(q, 1, 2))[:, 3:6, :]
@@ -533,8 +533,28 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
     return coef / norm[:, None, None] * np.sqrt(3.0)
 
 
-def _quadratic_directions(y):
+def _monomial_columns(t):
+    """The quadratic basis of :func:`_monomials` as its columns, (6, k, g), contiguous.
+
+    The layout :func:`_quadratic_directions` works on, built directly
+    instead of transposed from the (g, k, 6) stack: the same numbers.
+    """
+    u = np.ascontiguousarray(t[..., 0].T)
+    v = np.ascontiguousarray(t[..., 1].T)
+    out = np.empty((6,) + u.shape)
+    out[0] = 1.0
+    out[1] = u
+    out[2] = v
+    np.multiply(u, u, out=out[3])
+    np.multiply(u, v, out=out[4])
+    np.multiply(v, v, out=out[5])
+    return out
+
+
+def _quadratic_directions(columns):
     """Last three columns of the Gram–Schmidt orthonormalization of ``Y``, (g, 3, k).
+
+    ``columns`` is ``Y`` as (6, k, g) columns (:func:`_monomial_columns`).
 
     Modified Gram–Schmidt over the stack, on (k, g) slices that numpy
     streams through: a third of the time of stacked Householder QRs
@@ -544,7 +564,6 @@ def _quadratic_directions(y):
     conditioned than MIN_FIT_CONDITIONING Gram–Schmidt stays orthogonal to
     near round-off.
     """
-    columns = np.ascontiguousarray(np.moveaxis(y, 2, 0).transpose(0, 2, 1))  # (6, k, g)
     basis = []
     for v in columns:
         for q in basis:

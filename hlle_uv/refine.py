@@ -1257,7 +1257,9 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     iterations = 0
     rounds = 0
 
-    if not _flip_free(x, faces, ref):
+    start = x
+    start_flip_free = _flip_free(x, faces, ref)
+    if not start_flip_free:
         # No crossing guard here: unfolding a fold moves boundary across
         # boundary on the way, so the guard would freeze it.  The local
         # result is kept only when it is flip-free and, after kink removal,
@@ -1290,7 +1292,8 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             straight, its = _relax_moved(vertices, faces, x, straight, loops)
             iterations += its
         x = straight
-    flip_free = _flip_free(x, faces, ref)
+    # (an unchanged start needs no second test: 0.14 s at a million vertices)
+    flip_free = start_flip_free if x is start else _flip_free(x, faces, ref)
     if flip_free and mode != COARSE_MODE:
         x, its = _restore_inverted_holes(vertices, faces, x, ref, loops, max_iter=max_iter)
         iterations += its
