@@ -211,3 +211,14 @@ def test_tangent_cache_gives_the_same_energy_and_recomputes_changed_neighbourhoo
     assert sum(computed) == 25
     assert np.array_equal(again[1::2], first[1::2])
     assert np.array_equal(again, original(vertices, centres, moved, normals))
+
+
+@pytest.mark.parametrize("shape", [(1, 7), (300, 7), (41, 12)])
+def test_offsets_in_frame_are_the_einsum(shape):
+    rng = np.random.default_rng(3)
+    rel = rng.normal(size=shape + (3,))
+    frame = rng.normal(size=(shape[0], 2, 3))
+    ours = hessian._in_frame(rel, frame)
+    assert ours.shape == shape + (2,)
+    # The einsum's own rounding (bit for bit where this was measured).
+    np.testing.assert_allclose(ours, np.einsum("gkd,gcd->gkc", rel, frame), rtol=1e-14, atol=1e-15)
