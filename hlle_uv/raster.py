@@ -66,31 +66,22 @@ def coverage_counts(tri_uv, resolution):
 
     # Texel space: the centre of texel (i, j) sits at integer (x, y) = (j, i).
     # Both coordinates are derived once per corner, so shared corners of
-    # adjacent triangles stay bit-identical.
+    # adjacent triangles stay bit-identical.  Each corner's coordinates are
+    # a contiguous (m,) array: elementwise work and three-way minima run at
+    # several times their speed on (m, 3) rows (a million triangles).
     pts = tri * res - 0.5
-    x = pts[:, :, 0]
-    y = pts[:, :, 1]
+    x = [np.ascontiguousarray(pts[:, k, 0]) for k in range(3)]
+    y = [np.ascontiguousarray(pts[:, k, 1]) for k in range(3)]
+    del pts
 
-    # Canonical edges: lower endpoint first.  A horizontal edge is never
-    # active (its half-open row range is empty).
-    ex0, ey0, ex1, ey1 = [], [], [], []
-    for a, b in _EDGES:
-        swap = y[:, b] < y[:, a]
-        ex0.append(np.where(swap, x[:, b], x[:, a]))
-        ey0.append(np.where(swap, y[:, b], y[:, a]))
-        ex1.append(np.where(swap, x[:, a], x[:, b]))
-        ey1.append(np.where(swap, y[:, a], y[:, b]))
-    ex0, ey0, ex1, ey1 = (np.stack(e, axis=1) for e in (ex0, ey0, ex1, ey1))
-    dy = ey1 - ey0
-    # Horizontal edges are never active; a zero slope keeps them finite.
-    slope = np.divide(ex1 - ex0, dy, out=np.zeros_like(dy), where=dy > 0)
-
-    # Rows whose centre line y = i satisfies ymin <= i < ymax.
-    row0 = np.clip(np.ceil(y.min(axis=1)), 0, res).astype(np.int64)
-    row1 = np.clip(np.ceil(y.max(axis=1)), 0, res).astype(np.int64)
+    # Rows whose centre line y = i satisfies ymin <= i < ymax; triangles
+    # that cover no row centre (most, on a fine mesh) go before any edge
+    # is set up.
+    row0 = np.clip(np.ceil(np.minimum(np.minimum(y[0], y[1]), y[2])), 0, res).astype(np.int64)
+    row1 = np.clip(np.ceil(np.maximum(np.maximum(y[0], y[1]), y[2])), 0, res).astype(np.int64)
     nrows = np.maximum(row1 - row0, 0)
-    keep = nrows > 0
-    ex0, ey0, ey1, slope = ex0[keep], ey0[keep], ey1[keep], slope[keep]
+    keep = np.flatnonzero(nrows > 0)
+    x, y = [c[keep] for c in x], [c[keep] for c in y]
     row0, nrows = row0[keep], nrows[keep]
 
     # Sorting by row count (descending) makes the triangles that still have
@@ -98,9 +89,24 @@ def coverage_counts(tri_uv, resolution):
     # over a slice: no per-span gathers, and the number of passes is the
     # tallest triangle's height (at most res).
     order = np.argsort(-nrows, kind="stable")
-    ex0, ey0, ey1, slope = ex0[order], ey0[order], ey1[order], slope[order]
+    x, y = [c[order] for c in x], [c[order] for c in y]
     row0, nrows = row0[order], nrows[order]
     neg_rows = -nrows
+
+    # Canonical edges: lower endpoint first.  A horizontal edge is never
+    # active (its half-open row range is empty).
+    edges = []
+    for a, b in _EDGES:
+        swap = y[b] < y[a]
+        ex0 = np.where(swap, x[b], x[a])
+        ey0 = np.where(swap, y[b], y[a])
+        ex1 = np.where(swap, x[a], x[b])
+        ey1 = np.where(swap, y[a], y[b])
+        dy = ey1 - ey0
+        # Horizontal edges are never active; a zero slope keeps them finite.
+        slope = np.divide(ex1 - ex0, dy, out=np.zeros_like(dy), where=dy > 0)
+        edges.append((ex0, ey0, ey1, slope))
+    del x, y
 
     width = res + 1  # one extra column catches spans ending at the border
     diff = np.zeros(res * width, dtype=np.int32)
@@ -110,12 +116,16 @@ def coverage_counts(tri_uv, resolution):
             # Triangles lo..m-1 have more than r rows.
             m = lo + int(np.searchsorted(neg_rows[lo:hi], -r, side="left"))
             row = row0[lo:m] + r
-            rowf = row.astype(np.float64)[:, None]
-            a0 = ey0[lo:m]
-            active = (a0 <= rowf) & (rowf < ey1[lo:m])
-            xs = ex0[lo:m] + (rowf - a0) * slope[lo:m]
-            left = np.where(active, xs, np.inf).min(axis=1)
-            right = np.where(active, xs, -np.inf).max(axis=1)
+            rowf = row.astype(np.float64)
+            left = right = None
+            for ex0, ey0, ey1, slope in edges:
+                a0 = ey0[lo:m]
+                active = (a0 <= rowf) & (rowf < ey1[lo:m])
+                xs = ex0[lo:m] + (rowf - a0) * slope[lo:m]
+                lower = np.where(active, xs, np.inf)
+                upper = np.where(active, xs, -np.inf)
+                left = lower if left is None else np.minimum(left, lower)
+                right = upper if right is None else np.maximum(right, upper)
             # Centre j is in when left <= j < right.
             c0 = np.clip(np.ceil(left), 0, res).astype(np.int64)
             c1 = np.clip(np.ceil(right), 0, res).astype(np.int64)
