@@ -95,8 +95,12 @@ class TangentCache:
             self._coords = np.empty((count, 2))
 
     def clear(self):
-        """Free the kept coordinates."""
-        self.__init__(len(self._offset))
+        """Free the kept coordinates (the cache is empty again)."""
+        self._offset.fill(-1)
+        self._size.fill(0)
+        self._members = np.empty(0, dtype=self._index)
+        self._coords = np.empty((0, 2))
+        self._used = 0
 
     def coordinates(self, points, centres, idx, normals):
         """:func:`_tangent_coordinates` of these neighbourhoods (no unbending), (g, k, 2).

@@ -325,11 +325,22 @@ def cross3(a, b):
 
 
 def edge_vectors(points, faces):
-    """Edges ``b - a`` and ``c - a`` of every face, as ``[x, y, z]`` lists of (m,) arrays.
+    """Edges ``b - a`` and ``c - a`` of every face, one (m,) array per coordinate.
 
     The same numbers as from :func:`corner_coordinates`, with six (m,)
     arrays alive at the end instead of nine plus six (a million vertices:
     0.2 GB less at the peak).
+
+    Parameters
+    ----------
+    points : (n, d) float
+        3D vertices or 2D UVs.
+    faces : (m, 3) int
+
+    Returns
+    -------
+    first, second : list of d (m,) float64
+        ``[x, y, z]`` (or ``[u, v]``) of ``b - a`` and of ``c - a``.
     """
     columns = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
     first, second = [], []
@@ -352,7 +363,8 @@ def dot3(a, b):
     """Dot product of ``[x, y, z]`` vectors.
 
     Summed (x + z) + y, the order of the ``einsum("ij,ij->i")`` on (m, 3)
-    arrays this replaced, so the refinement's frames and cotangents and the metrics' kept every bit.
+    arrays this replaced, so the refinement's frames and cotangents and the
+    metrics' singular values kept every bit.
     """
     s = a[0] * b[0]
     s += a[2] * b[2]
