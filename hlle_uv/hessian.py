@@ -399,12 +399,23 @@ def _scatter_rows(dst, dst_indptr, dst_rows, src_indptr, src_indices, src_rows=N
     total = int(lengths.sum())
     if total == 0:
         return
-    # Flattened position of every copied entry, without a loop over rows.
-    offsets = np.repeat(np.cumsum(lengths) - lengths, lengths)
-    within = np.arange(total) - offsets
-    src_pos = np.repeat(src_indptr[src_rows], lengths) + within
-    dst_pos = np.repeat(dst_indptr[dst_rows], lengths) + within
-    dst[dst_pos] = src_indices[src_pos]
+    # Flattened position of every copied entry, without a loop over rows:
+    # the running sum of steps that are 1 within a row and jump to the next
+    # row's start.  (Three np.repeat calls did this before; numpy's repeat
+    # holds the interpreter lock, 0.45 s per million-vertex energy while the
+    # main thread waited for it.)
+    rows = lengths > 0
+    lengths = lengths[rows]
+    first = np.cumsum(lengths) - lengths
+
+    def positions(indptr, selected):
+        start = indptr[selected][rows].astype(np.int64)
+        step = np.ones(total, dtype=np.int64)
+        step[0] = start[0]
+        step[first[1:]] = start[1:] - start[:-1] - lengths[:-1] + 1
+        return np.cumsum(step)
+
+    dst[positions(dst_indptr, dst_rows)] = src_indices[positions(src_indptr, src_rows)]
 
 
 def _tangent_coordinates(points, centres, idx, normals, unbend=False):

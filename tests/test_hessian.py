@@ -222,3 +222,24 @@ def test_offsets_in_frame_are_the_einsum(shape):
     assert ours.shape == shape + (2,)
     # The einsum's own rounding (bit for bit where this was measured).
     np.testing.assert_allclose(ours, np.einsum("gkd,gcd->gkc", rel, frame), rtol=1e-14, atol=1e-15)
+
+
+def test_row_scatter_copies_rows_with_empty_ones_and_any_order():
+    rng = np.random.default_rng(5)
+    for trial in range(100):
+        n = int(rng.integers(1, 40))
+        lengths = rng.integers(0, 5, n)
+        lengths[rng.random(n) < 0.3] = 0
+        src_indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        src_indices = rng.integers(0, 1000, src_indptr[-1])
+        src_rows = rng.choice(n, int(rng.integers(1, n + 1)), replace=False)
+        dst_rows = rng.permutation(len(src_rows))
+        dst_lengths = np.zeros(len(src_rows), dtype=np.int64)
+        dst_lengths[dst_rows] = lengths[src_rows]
+        dst_indptr = np.concatenate([[0], np.cumsum(dst_lengths)]).astype(np.int64)
+        dst = np.full(dst_indptr[-1], -1)
+        hessian._scatter_rows(dst, dst_indptr, dst_rows, src_indptr, src_indices, src_rows)
+        for d, s in zip(dst_rows, src_rows):
+            assert np.array_equal(dst[dst_indptr[d]:dst_indptr[d + 1]],
+                                  src_indices[src_indptr[s]:src_indptr[s + 1]])
+        assert not np.any(dst == -1)
