@@ -336,9 +336,7 @@ def _conditioning(points, centres, size, hoods, normals):
 def _fit_design(points, centres, size, hoods, normals, tangents=None):
     """Quadratic design matrices ``Y`` of neighbourhoods of one size, (g, size, 6)."""
     idx = hoods.members(centres, size)
-    if tangents is not None:
-        return _monomials(tangents.coordinates(points, centres, idx, normals), 2)
-    return _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
+    return _monomials(_coordinates(points, centres, idx, normals, tangents), 2)
 
 
 def _gram(y):
@@ -416,6 +414,13 @@ def _scatter_rows(dst, dst_indptr, dst_rows, src_indptr, src_indices, src_rows=N
         return np.cumsum(step)
 
     dst[positions(dst_indptr, dst_rows)] = src_indices[positions(src_indptr, src_rows)]
+
+
+def _coordinates(points, centres, idx, normals, tangents=None, unbend=False):
+    """:func:`_tangent_coordinates`, from the cache ``tangents`` where it serves (no unbending)."""
+    if tangents is not None and not unbend:
+        return tangents.coordinates(points, centres, idx, normals)
+    return _tangent_coordinates(points, centres, idx, normals, unbend)
 
 
 def _tangent_coordinates(points, centres, idx, normals, unbend=False):
@@ -547,10 +552,7 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
         component of the Hessian.  Every block annihilates constants and
         functions affine in the tangent coordinates.
     """
-    if tangents is not None and not unbend:
-        t = tangents.coordinates(points, centres, idx, normals)
-    else:
-        t = _tangent_coordinates(points, centres, idx, normals, unbend)
+    t = _coordinates(points, centres, idx, normals, tangents, unbend)
     if degree == 2:
         # Donoho–Grimes: the orthonormal quadratic directions.
         return _quadratic_directions(_monomial_columns(t))

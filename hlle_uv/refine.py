@@ -381,17 +381,11 @@ def _block_edges(columns, corners):
     products, which add ``-a`` and ``b`` to zero: a zero edge is +0, as
     ``+ 0.0`` makes it.
     """
-    out = []
-    for k in (1, 2):
-        edge = []
-        for column in columns:
-            first = column[corners[:, 0]]
-            d = column[corners[:, k]]
-            d -= first
+    edges = topology.corner_edges(columns, corners[:, 0], corners[:, 1], corners[:, 2])
+    for edge in edges:
+        for d in edge:
             d += 0.0
-            edge.append(d)
-        out.append(edge)
-    return out
+    return edges
 
 
 #: Triangles per block of :func:`max_safe_step`.
@@ -692,12 +686,8 @@ def _cotangents(vertices, faces):
     for k in range(3):
         # One corner's two edges at a time, not all nine corner coordinates
         # at once (a million vertices: 0.1 GB less at the peak).
-        at, after, before = faces[:, k], faces[:, (k + 1) % 3], faces[:, (k + 2) % 3]
-        a, b = [], []
-        for column in columns:
-            origin = column[at]
-            a.append(column[after] - origin)
-            b.append(np.subtract(column[before], origin, out=origin))
+        a, b = topology.corner_edges(columns, faces[:, k], faces[:, (k + 1) % 3],
+                                     faces[:, (k + 2) % 3])
         np.divide(topology.dot3(a, b), np.maximum(topology.norm3(topology.cross3(a, b)), 1e-300), out=cot[k])
     return cot.T
 
