@@ -27,16 +27,18 @@ conformal polish, exact on a developable surface.  See docs/algorithm.md §5.
 
 from __future__ import annotations
 
+import functools
 import logging
 from concurrent import futures
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.linalg
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 import qdldl
 
-from . import tolerances, topology
+from . import kernels, tolerances, topology
 from .threads import second_core
 from .errors import SolverError
 from .metrics import boundary_crossings, boundary_self_intersections
@@ -77,10 +79,21 @@ class Reference:
     def total_area(self) -> float:
         return float(self.area.sum())
 
+    @functools.cached_property
+    def corners(self):
+        """(m, 3) unsigned: ``faces`` as the kernels index with them (:func:`hlle_uv.kernels.unsigned`)."""
+        return kernels.unsigned(np.ascontiguousarray(self.faces, dtype=np.int64))
+
+    @functools.cached_property
+    def weights(self):
+        """(m,) float64: ``area / total_area``, the energies' triangle weights."""
+        return np.ascontiguousarray(self.area / self.total_area, dtype=np.float64)
+
 
 def reference_shapes(vertices, faces):
     """Per-triangle reference frames, see :class:`Reference`."""
-    faces = np.asarray(faces, dtype=np.int64)
+    # C-ordered int64: the layout hlle_uv.kernels is compiled for.
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
     # Coordinate by coordinate on (m,) arrays: (m, 3) cross products and
     # norms run at a fraction of the speed (a million vertices: 0.9 -> 0.4 s).
     # Each intermediate is dropped as soon as it is used: on the virtual
@@ -221,78 +234,26 @@ def stretch_energy(uv, ref):
     sum to one, ``(Σ w det)(Σ w/det) ≥ 1``.
 
     Returns ``inf`` (and no gradient) if any weighted triangle is inverted
-    or degenerate.  Evaluated a cache-sized block of triangles at a time,
-    elementwise, with the sums taken over whole arrays, so the numbers are
-    those of whole-array passes (a million vertices: 0.26 -> 0.21 s).
+    or degenerate.  One compiled loop over the triangles for the sums, one
+    for the gradient (:mod:`hlle_uv.kernels`).
 
     Returns
     -------
     energy : float
     gradient : (n, 2) float64 or None
     """
-    u1, u2 = ref.gather[0] @ uv, ref.gather[1] @ uv  # (m, 2): edges b - a, c - a
-    b00, b01, b10, b11 = ref.inverse_edges
-    weighted = ref.area > 0
-    every = bool(weighted.all())
-    m = len(b00)
-    blocks = [slice(lo, lo + _ENERGY_BLOCK) for lo in range(0, m, _ENERGY_BLOCK)]
-
-    def jacobian(block):
-        j00, j01, j10, j11 = _block_jacobian(u1, u2, ref.inverse_edges, block)
-        det = j00 * j11 - j01 * j10
-        if every:
-            if not np.all(det > 0):
-                return None
-        else:
-            use = weighted[block]
-            if np.any(det[use] <= 0):
-                return None
-            det = np.where(use, det, 1.0)
-        frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
-        return (j00, j01, j10, j11), det, frob, 1.0 / (det * det)
-
-    ratio = np.empty(m)  # ‖J‖² / det², per triangle
-    area = np.empty(m)  # det, per triangle
-    for block in blocks:
-        parts = jacobian(block)
-        if parts is None:
-            return np.inf, None
-        _, det, frob, inv_det2 = parts
-        np.multiply(frob, inv_det2, out=ratio[block])
-        area[block] = det
-    w = ref.area / ref.total_area
-    q = 0.5 * float(np.dot(w, ratio))
-    s = float(np.dot(w, area))
-    del ratio, area
-    # dF/dJ = w [q cof(J) + s/2 (2J/det² - 2‖J‖² cof(J)/det³)], that is
-    # a J + c cof(J) with a = w s/det² and c = w (q - s‖J‖²/det³).
-    col0, col1 = np.empty((m, 2)), np.empty((m, 2))
-    for block in blocks:
-        (j00, j01, j10, j11), det, frob, inv_det2 = jacobian(block)
-        wb = w[block]
-        a = wb * s * inv_det2
-        c = wb * (q - s * frob * inv_det2 / det)
-        g00, g01 = a * j00 + c * j11, a * j01 - c * j10
-        g10, g11 = a * j10 - c * j01, a * j11 + c * j00
-        c00, c01, c10, c11 = b00[block], b01[block], b10[block], b11[block]
-        # dF/dU = dF/dJ Bᵀ; column 0 belongs to edge b - a, column 1 to c - a.
-        col0[block, 0] = g00 * c00 + g01 * c01
-        col0[block, 1] = g10 * c00 + g11 * c01
-        col1[block, 0] = g00 * c10 + g01 * c11
-        col1[block, 1] = g10 * c10 + g11 * c11
-    return s * q, ref.gather[0].T @ col0 + ref.gather[1].T @ col1
+    uv = _layout(uv)
+    q, s = kernels.stretch_sums(uv, ref.corners, ref.inverse_edges, ref.weights, True)
+    if q == np.inf:
+        return np.inf, None
+    gradient = np.empty_like(uv)
+    kernels.stretch_gradient(uv, ref.corners, ref.inverse_edges, ref.weights, q, s, gradient)
+    return s * q, gradient
 
 
-#: Triangles per block of :func:`stretch_energy` and :func:`_stretch_blocks`.
-_ENERGY_BLOCK = 1 << 14
-
-
-def _block_jacobian(u1, u2, inverse_edges, block):
-    """:func:`_jacobian` of the triangles in ``block``, from their UV edges ``u1``, ``u2``."""
-    p1, p2 = u1[block], u2[block]
-    b00, b01, b10, b11 = (b[block] for b in inverse_edges)
-    return (p1[:, 0] * b00 + p2[:, 0] * b10, p1[:, 0] * b01 + p2[:, 0] * b11,
-            p1[:, 1] * b00 + p2[:, 1] * b10, p1[:, 1] * b01 + p2[:, 1] * b11)
+def _layout(uv):
+    """``uv`` as the kernels take it: C-ordered (n, 2) float64 (a view if it is one)."""
+    return np.ascontiguousarray(uv, dtype=np.float64)
 
 
 def symmetric_dirichlet_energy(uv, ref):
@@ -333,63 +294,9 @@ def max_safe_step(uv, direction, ref):
 
     The signed UV area of a triangle is quadratic in the step ``t``; the
     smallest positive root over the triangles (with positive 3D area) is
-    returned, or ``inf``.  The roots are found a cache-sized block of
-    triangles at a time (elementwise, so the same numbers): a million
-    vertices took 0.16 s in whole-array passes, 0.12 s in blocks, and
-    0.19 against 0.12 s beside the second core's energy evaluation.
+    returned, or ``inf`` (one compiled loop, :func:`hlle_uv.kernels.safe_step`).
     """
-    # The edges are gathered a block at a time, not as (m, 2) arrays for
-    # all triangles at once: 0.13 GB less at a million vertices, where this
-    # runs beside the second core's energy evaluation.
-    uv_columns = np.ascontiguousarray(np.asarray(uv, dtype=np.float64).T)
-    d_columns = np.ascontiguousarray(np.asarray(direction, dtype=np.float64).T)
-    weighted = ref.area > 0
-    every = bool(weighted.all())
-    best = np.inf
-    for lo in range(0, len(ref.faces), _SAFE_STEP_BLOCK):
-        block = slice(lo, lo + _SAFE_STEP_BLOCK)
-        corners = ref.faces[block]
-        (p1u, p1v), (p2u, p2v) = _block_edges(uv_columns, corners)
-        (q1u, q1v), (q2u, q2v) = _block_edges(d_columns, corners)
-        a = q1u * q2v - q1v * q2u
-        b = p1u * q2v + q1u * p2v - p1v * q2u - q1v * p2u
-        c = p1u * p2v - p1v * p2u
-        if not every:
-            use = weighted[block]
-            a, b, c = a[use], b[use], c[use]
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            disc = b * b - 4 * a * c
-            ok = disc >= 0
-            sq = np.sqrt(np.where(ok, disc, 0.0))
-            # Numerically stable pair of roots; a == 0 degrades to the linear root.
-            qv = -0.5 * (b + np.copysign(sq, b))
-            r1 = np.where(qv != 0, c / qv, np.inf)
-            r2 = np.where(a != 0, qv / a, np.inf)
-            r1 = np.where(ok & (r1 > 0), r1, np.inf)
-            r2 = np.where(ok & (r2 > 0), r2, np.inf)
-            roots = np.minimum(r1, r2)
-        if len(roots):
-            best = min(best, float(roots.min()))
-    return best
-
-
-def _block_edges(columns, corners):
-    """Edges ``b - a`` and ``c - a`` of some triangles, ``[[u, v], [u, v]]`` of (k,) arrays.
-
-    ``columns`` is the layout as (2, n) rows, ``corners`` the triangles'
-    (k, 3) vertex indices.  The numbers are those of ``ref.gather``'s
-    products, which add ``-a`` and ``b`` to zero: a zero edge is +0, as
-    ``+ 0.0`` makes it.
-    """
-    edges = topology.corner_edges(columns, corners[:, 0], corners[:, 1], corners[:, 2])
-    for edge in edges:
-        for d in edge:
-            d += 0.0
-    return edges
-
-
-#: Triangles per block of :func:`max_safe_step`.
-_SAFE_STEP_BLOCK = 1 << 15
+    return kernels.safe_step(_layout(uv), _layout(direction), ref.corners, ref.weights)
 
 
 class _Preconditioner:
@@ -402,7 +309,7 @@ class _Preconditioner:
       matrices do); one matrix for both UV coordinates.  Near the isometric
       map the energies' Hessian looks like the Dirichlet energy's, which is
       this Laplacian.
-    - :meth:`reweight_blocks`: the u-u and v-v blocks of the energy's
+    - :meth:`reweight_stencils`: the u-u and v-v blocks of the energy's
       projected Newton Hessian (per-triangle Hessians with their negative
       eigenvalues clipped), one matrix per coordinate.  They follow each
       triangle's anisotropy, which the Laplacian cannot.
@@ -496,29 +403,32 @@ class _Preconditioner:
         self._factorize(0, -w, degree)
         self._per_coordinate = False
 
-    def reweight_blocks(self, blocks):
+    def reweight_stencils(self, stencils):
         """Refactorize with per-triangle 3×3 blocks, one set per coordinate.
 
         Parameters
         ----------
-        blocks : (2, m, 3, 3) float
+        stencils : (2, 6, m) float
             Symmetric positive semi-definite blocks for u and for v, rows and
-            columns in the order of the face's corners.
+            columns in the order of the face's corners, as their entries
+            (1, 2), (2, 0), (0, 1), (0, 0), (1, 1), (2, 2) (see
+            :func:`_stretch_stencils`).
         """
-        def factorize(k):
-            b = blocks[k]
-            off = np.concatenate([b[:, 1, 2], b[:, 2, 0], b[:, 0, 1]])
-            diag = np.bincount(self.faces.ravel(), weights=np.einsum("mii->mi", b).ravel(),
-                               minlength=self.n)
-            self._factorize(k, off, diag)
+        corners = self.faces.T.ravel()
 
-        if self._multigrid:
-            # pyamg holds the GIL: a second thread would only wait.
+        def factorize(k):
+            # Rows 0-2 in C order are the edge-major keys' order.
+            diag = np.bincount(corners, weights=stencils[k, 3:].ravel(), minlength=self.n)
+            self._factorize(k, stencils[k, :3].ravel(), diag)
+
+        # The two factorizations are independent, and QDLDL, scipy's sparse
+        # products and the compiled cycle release the interpreter lock: the
+        # v one is built on a second core (each is deterministic).
+        if self._multigrid and self._prolongators is None:
+            # The first matrix plans the hierarchy both share.
             factorize(0)
             factorize(1)
         else:
-            # The two factorizations are independent and QDLDL releases the
-            # GIL: the v one runs on a second core (each is deterministic).
             other = second_core().submit(factorize, 1)
             factorize(0)
             other.result()
@@ -547,7 +457,13 @@ class _Preconditioner:
         w = 0.5 * self.cot.T.ravel()  # edge-major, as the keys
         degree = np.bincount(self._edge_lo, weights=w, minlength=self.n)
         degree += np.bincount(self._edge_hi, weights=w, minlength=self.n)
-        self._prolongators = self._aggregate(self._full_matrix(self._upper_data(-w, degree)))
+        self._plan(self._full_matrix(self._upper_data(-w, degree)))
+
+    def _plan(self, matrix):
+        self._prolongators = self._aggregate(matrix)
+        # Transposed once for both coordinates and every refresh (a million
+        # vertices: 0.1 GB and 0.1 s per hierarchy).
+        self._restrictions = [p.T.tocsr() for p in self._prolongators]
 
     def _full_matrix(self, upper_data):
         return sp.csr_array((upper_data[self._full_source], self._full_indices,
@@ -616,31 +532,16 @@ class _Preconditioner:
         Galerkin coarse levels through the planned prolongators (see
         :meth:`plan_multigrid`; planned here on the first matrix if not yet).
         """
-        from pyamg.multilevel import MultilevelSolver
-        from pyamg.relaxation.smoothing import change_smoothers
-
         matrix = self._full_matrix(upper_data)
         if self._prolongators is None:
-            self._prolongators = self._aggregate(matrix)
-        if self._restrictions is None:
-            # Transposed once for both coordinates and every refresh (a
-            # million vertices: 0.1 GB and 0.1 s per hierarchy).
-            self._restrictions = [p.T.tocsr() for p in self._prolongators]
-        smoother = ("gauss_seidel", {"sweep": "symmetric", "iterations": 1})
+            self._plan(matrix)
+        matrices = [matrix]
+        for prolongator, restriction in zip(self._prolongators, self._restrictions):
+            matrices.append(sp.csr_array(restriction @ matrices[-1] @ prolongator))
         try:
-            levels = []
-            for prolongator, restriction in zip(self._prolongators, self._restrictions):
-                level = MultilevelSolver.Level()
-                level.A, level.P, level.R = matrix, prolongator, restriction
-                levels.append(level)
-                matrix = sp.csr_array(level.R @ matrix @ prolongator)
-            levels.append(MultilevelSolver.Level())
-            levels[-1].A = matrix
-            hierarchy = MultilevelSolver(levels, coarse_solver="pinv")
-            change_smoothers(hierarchy, smoother, smoother)
+            return _WCycle(matrices, self._prolongators, self._restrictions)
         except (ValueError, np.linalg.LinAlgError) as exc:
             raise SolverError(f"refinement preconditioner setup failed: {exc}") from exc
-        return _Cycle(hierarchy.aspreconditioner(cycle="W"))
 
     def solve(self, g):
         if self._solvers[0] is None:
@@ -651,7 +552,7 @@ class _Preconditioner:
             solver = self._solvers[k if self._per_coordinate else 0]
             out[:, k] = solver.solve(np.ascontiguousarray(g[:, k]))
 
-        if g.shape[1] == 2 and self.n >= tolerances.PARALLEL_SOLVE_MIN and not self._multigrid:
+        if g.shape[1] == 2 and self.n >= tolerances.PARALLEL_SOLVE_MIN:
             other = second_core().submit(solve, 1)
             solve(0)
             other.result()
@@ -692,32 +593,69 @@ def _cotangents(vertices, faces):
     return cot.T
 
 
-class _Cycle:
-    """A multigrid cycle with the ``solve(b)`` of a factorization."""
+class _WCycle:
+    """One W-cycle of a multigrid hierarchy, with the ``solve(b)`` of a factorization.
 
-    def __init__(self, operator):
-        self._operator = operator
+    The cycle of pyamg's ``MultilevelSolver`` with one symmetric Gauss-Seidel
+    sweep before and after each coarse correction and a pseudo-inverse on
+    the coarsest level, as its preconditioner (``aspreconditioner``) runs
+    it from a zero start, but without the two residual norms on the finest
+    level that only its stopping test reads (two matrix products of four
+    per level), and on compiled loops that release the interpreter lock,
+    so that the two coordinates' solves run on both cores.
+
+    Parameters
+    ----------
+    matrices : list of (n_l, n_l) CSR
+        The levels' matrices, finest first.
+    prolongators, restrictions : lists of CSR
+        From each level to the next coarser one and back, one fewer.
+    """
+
+    def __init__(self, matrices, prolongators, restrictions):
+        csr = lambda a: (kernels.unsigned(a.indptr), kernels.unsigned(a.indices),  # noqa: E731
+                         np.ascontiguousarray(a.data, dtype=np.float64))
+        self._levels = [csr(a) for a in matrices[:-1]]
+        self._up = [csr(p) for p in prolongators]
+        self._down = [csr(r) for r in restrictions]
+        coarsest = matrices[-1]
+        self._coarse = (scipy.linalg.pinv(coarsest.toarray()) if coarsest.nnz
+                        else np.zeros(coarsest.shape))
 
     def solve(self, b):
-        return self._operator.matvec(b)
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        x = np.zeros_like(b)
+        if not self._levels:
+            return self._coarse @ b
+        self._cycle(0, x, b)
+        return x
 
-
-_HALF_ROOT = np.sqrt(0.5)
+    def _cycle(self, level, x, b):
+        matrix = self._levels[level]
+        kernels.gauss_seidel(*matrix, x, b, True)
+        kernels.gauss_seidel(*matrix, x, b, False)
+        r = np.empty_like(b)
+        kernels.residual(*matrix, x, b, r)
+        down = self._down[level]
+        coarse_b = np.empty(len(down[0]) - 1)
+        kernels.multiply(*down, r, coarse_b, False)
+        if level == len(self._levels) - 1:
+            coarse_x = self._coarse @ coarse_b
+        else:
+            coarse_x = np.zeros_like(coarse_b)
+            self._cycle(level + 1, coarse_x, coarse_b)
+            self._cycle(level + 1, coarse_x, coarse_b)
+        kernels.multiply(*self._up[level], coarse_x, x, True)
+        kernels.gauss_seidel(*matrix, x, b, True)
+        kernels.gauss_seidel(*matrix, x, b, False)
 
 
 def _projected_coordinate_blocks(jac, f_a, f_d, f_ad, f_dd, w):
     """u-u and v-v parts of the Hessian in ``J`` of ``f(a = ‖J‖², d = det J)``, clipped.
 
-    Closed form, no per-triangle ``eigh``: split ``J = C + A`` into its
-    similarity part ``C`` and its reflection part ``A``.  ``∇a = 2(C + A)``
-    and ``∇d = C - A``, so the rank-two terms of the Hessian live in the
-    plane of ``C`` and ``A``, where they form a 2×2 matrix; on the two
-    directions orthogonal to it the Hessian is ``2 f_a ± f_d``.  Negative
-    eigenvalues are clipped to zero.  Each eigenvector's u part (``j00,
-    j01``) and v part (``j10, j11``) is a multiple of a unit vector at the
-    angle of ``C`` or ``A`` (or at right angles to it), so the two 2×2
-    blocks are formed elementwise, without (m, 4, 4) arrays: a refresh of
-    the preconditioner is its most frequent caller.
+    In closed form, no per-triangle ``eigh`` (see
+    :func:`hlle_uv.kernels.coordinate_blocks`, which the energies' blocks
+    call triangle by triangle).
 
     Parameters
     ----------
@@ -730,137 +668,42 @@ def _projected_coordinate_blocks(jac, f_a, f_d, f_ad, f_dd, w):
 
     Returns
     -------
-    uu, vv : tuple of three (m,) arrays
+    uu, vv : (3, m) float64
         ``(h00, h01, h11)`` of each symmetric 2×2 block.
     """
-    j00, j01, j10, j11 = jac
-    # Coordinates in the orthonormal basis of 2×2 matrices, as vectors
-    # (j00, j01, j10, j11): two similarities (1, 0, 0, 1)/√2, (0, 1, -1, 0)/√2
-    # (eigenvalue +1 of the Hessian of det J), two reflections (1, 0, 0, -1)/√2,
-    # (0, 1, 1, 0)/√2 (eigenvalue -1).
-    s0, s1 = _HALF_ROOT * (j00 + j11), _HALF_ROOT * (j01 - j10)
-    r0, r1 = _HALF_ROOT * (j00 - j11), _HALF_ROOT * (j01 + j10)
-
-    def unit(x, y):
-        norm = np.hypot(x, y)
-        safe = np.where(norm > 0, norm, 1.0)
-        return norm, np.where(norm > 0, x / safe, 1.0), np.where(norm > 0, y / safe, 0.0)
-
-    c, cos_c, sin_c = unit(s0, s1)
-    r, cos_a, sin_a = unit(r0, r1)
-    m11 = 2 * f_a + f_d + (4 * f_ad + f_dd) * c * c
-    m22 = 2 * f_a - f_d + (f_dd - 4 * f_ad) * r * r
-    m12 = -f_dd * c * r
-    mean, half_gap = 0.5 * (m11 + m22), 0.5 * (m11 - m22)
-    radius = np.hypot(half_gap, m12)
-    angle = 0.5 * np.arctan2(m12, half_gap)
-    cos_t, sin_t = np.cos(angle), np.sin(angle)
-    # Clipped, weighted, and halved: every u or v part has length 1/√2.
-    lam = [0.5 * w * np.maximum(v, 0.0)
-           for v in (mean + radius, mean - radius, 2 * f_a + f_d, 2 * f_a - f_d)]
-
-    def block(parts):
-        h00 = sum(k * x * x for k, (x, _) in zip(lam, parts))
-        h01 = sum(k * x * y for k, (x, y) in zip(lam, parts))
-        h11 = sum(k * y * y for k, (_, y) in zip(lam, parts))
-        return h00, h01, h11
-
-    # u parts: e(C) and e(A) for the similarity and reflection directions,
-    # their right-angle turns for the perpendicular ones.
-    uu = block([(cos_t * cos_c + sin_t * cos_a, cos_t * sin_c + sin_t * sin_a),
-                (cos_t * cos_a - sin_t * cos_c, cos_t * sin_a - sin_t * sin_c),
-                (-sin_c, cos_c), (-sin_a, cos_a)])
-    # v parts: e(C) turned left for the similarity direction, e(A) turned
-    # right for the reflection one.
-    vv = block([(sin_t * sin_a - cos_t * sin_c, cos_t * cos_c - sin_t * cos_a),
-                (cos_t * sin_a + sin_t * sin_c, -cos_t * cos_a - sin_t * cos_c),
-                (-cos_c, -sin_c), (cos_a, sin_a)])
-    return uu, vv
+    as_rows = lambda parts: np.ascontiguousarray(np.stack(parts), dtype=np.float64)  # noqa: E731
+    return kernels.many_coordinate_blocks(as_rows(jac), as_rows((f_a, f_d, f_ad, f_dd)),
+                                          np.ascontiguousarray(w, dtype=np.float64))
 
 
-def _symmetric_blocks(uv, ref):
-    """Projected Newton blocks of :func:`symmetric_dirichlet_energy`."""
-    j = _jacobian(uv, ref)
-    a = j[0] * j[0] + j[1] * j[1] + j[2] * j[2] + j[3] * j[3]
-    d = np.where(ref.area > 0, _det(*j), 1.0)
-    w = ref.area / ref.total_area
-    inv_d = 1.0 / d
-    inv_d2 = inv_d * inv_d
-    return _corner_blocks(*_projected_coordinate_blocks(
-        j, 1.0 + inv_d2, -2.0 * a * inv_d2 * inv_d, -2.0 * inv_d2 * inv_d, 6.0 * a * inv_d2 * inv_d2, w),
-        ref)
+def _symmetric_stencils(uv, ref):
+    """Projected Newton stencils of :func:`symmetric_dirichlet_energy`, see :func:`_stretch_stencils`."""
+    out = np.empty((2, 6, len(ref.faces)))
+    kernels.symmetric_stencils(_layout(uv), ref.corners, ref.inverse_edges, ref.weights, out)
+    return out
 
 
-def _corner_blocks(uu, vv, ref):
-    """Map the u-u and v-v blocks in ``J`` to the triangle's corners, (2, m, 3, 3)."""
-    # Corner-major storage, so that every entry is written contiguously; the
-    # (2, m, 3, 3) result is a view.
-    blocks = np.empty((2, 3, 3, len(uu[0])))
-    _fill_corner_blocks(uu, vv, ref.inverse_edges, blocks)
-    return blocks.transpose(0, 3, 1, 2)
-
-
-def _fill_corner_blocks(uu, vv, inverse_edges, out):
-    """:func:`_corner_blocks` written into ``out``, (2, 3, 3, m)."""
-    # dJ/d(corner values) for one coordinate: row c of J from corners 0, 1, 2,
-    # G = [[g00, g01, g02], [g10, g11, g12]].
-    b00, b01, b10, b11 = inverse_edges
-    g = ((-b00 - b10, b00, b10), (-b01 - b11, b01, b11))
-    for k, (h00, h01, h11) in enumerate((uu, vv)):
-        # (Gᵀ H G)_ij = g0i (h00 g0j + h01 g1j) + g1i (h01 g0j + h11 g1j)
-        for j in range(3):
-            left0 = h00 * g[0][j] + h01 * g[1][j]
-            left1 = h01 * g[0][j] + h11 * g[1][j]
-            for i in range(j, 3):
-                out[k, i, j] = out[k, j, i] = g[0][i] * left0 + g[1][i] * left1
-
-
-def _stretch_blocks(uv, ref):
-    """Projected Newton blocks of the stretch energy, see :meth:`_Preconditioner.reweight_blocks`.
+def _stretch_stencils(uv, ref):
+    """Projected Newton stencils of the stretch energy, see :meth:`_Preconditioner.reweight_stencils`.
 
     ``stretch_energy`` is ``s·q`` with ``s`` the UV area and ``q`` the mean
     of ``‖J‖²/2det²``; at the current scale it has the same minimizers as
     the sum of per-triangle terms ``q + μ s`` with ``μ = q/s``.  Each term is
     a function of ``a = ‖J‖²`` and ``d = det J``; its Hessian in ``J`` has
     its negative eigenvalues clipped, and the u-u and v-v parts are mapped
-    to the triangle's corners.
-
-    Built a block of triangles at a time, as :func:`stretch_energy`, the
-    same numbers as whole-array passes (a million vertices: 1.0 -> 0.48 s).
+    to the triangle's corners: a symmetric 3×3 block per triangle and
+    coordinate, of which a stencil keeps the six distinct entries.
 
     Returns
     -------
-    (2, m, 3, 3) float64
+    (2, 6, m) float64
+        Per coordinate (u, v) and triangle: the block's entries (1, 2),
+        (2, 0) and (0, 1), each joining the two corners other than the
+        row's index, then its diagonal (0, 0), (1, 1), (2, 2).
     """
-    u1, u2 = ref.gather[0] @ uv, ref.gather[1] @ uv
-    weighted = ref.area > 0
-    m = len(weighted)
-    blocks = [slice(lo, lo + _ENERGY_BLOCK) for lo in range(0, m, _ENERGY_BLOCK)]
-
-    def parts(block):
-        j = _block_jacobian(u1, u2, ref.inverse_edges, block)
-        a = j[0] * j[0] + j[1] * j[1] + j[2] * j[2] + j[3] * j[3]
-        return j, a, np.where(weighted[block], _det(*j), 1.0)
-
-    ratio, dets = np.empty(m), np.empty(m)
-    for block in blocks:
-        _, a, d = parts(block)
-        np.divide(a, d * d, out=ratio[block])
-        dets[block] = d
-    w = ref.area / ref.total_area
-    q = 0.5 * float(np.dot(w, ratio))
-    mu = q / max(float(np.dot(w, dets)), 1e-300)
-    del ratio, dets
-    out = np.empty((2, 3, 3, m))
-    for block in blocks:
-        j, a, d = parts(block)
-        inv_d = 1.0 / d
-        inv_d2 = inv_d * inv_d
-        uu, vv = _projected_coordinate_blocks(
-            j, 0.5 * inv_d2, mu - a * inv_d2 * inv_d, -inv_d2 * inv_d, 3.0 * a * inv_d2 * inv_d2,
-            w[block])
-        _fill_corner_blocks(uu, vv, ref.inverse_edges[:, block], out[..., block])
-    return out.transpose(0, 3, 1, 2)
+    out = np.empty((2, 6, len(ref.faces)))
+    kernels.stretch_stencils(_layout(uv), ref.corners, ref.inverse_edges, ref.weights, out)
+    return out
 
 
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
@@ -1291,7 +1134,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     if mode == "symmetric" and flip_free:
         x, _, its = _lbfgs(lambda z: symmetric_dirichlet_energy(z, ref), x, precondition,
                            max_iter=max_iter, safe_step=lambda z, d: max_safe_step(z, d, ref),
-                           reweight=lambda z: precondition.reweight_blocks(_symmetric_blocks(z, ref)))
+                           reweight=lambda z: precondition.reweight_stencils(_symmetric_stencils(z, ref)))
         iterations += its
         flip_free = _flip_free(x, faces, ref)
     if mode == "isometric" and flip_free:
@@ -1310,7 +1153,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             return (3 if near else 1) * tolerances.REFINE_REFRESH
 
         x, energy, its = _lbfgs(fun, x, precondition, max_iter=max_iter, safe_step=safe,
-                           reweight=lambda z: precondition.reweight_blocks(_stretch_blocks(z, ref)),
+                           reweight=lambda z: precondition.reweight_stencils(_stretch_stencils(z, ref)),
                            refresh=refresh,
                            guard=_crossing_guard(x, loops),
                            tick=tick, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE,
@@ -1543,7 +1386,7 @@ def _relax_locally(vertices, faces, x, region, loops, *, max_iter):
 
     sub_x, _, its = _lbfgs(fun, x[used], pre, max_iter=max_iter,
                            safe_step=lambda z, d: max_safe_step(z, d, sub_ref),
-                           reweight=lambda z: pre.reweight_blocks(_stretch_blocks(z, sub_ref)),
+                           reweight=lambda z: pre.reweight_stencils(_stretch_stencils(z, sub_ref)),
                            guard=_crossing_guard(x, loops, used=used), lower_bound=1.0,
                            tol=tolerances.STRETCH_WINDOW_DECREASE)
     out = x.copy()

@@ -63,14 +63,20 @@ def test_max_safe_step_stops_before_the_first_collapse(strip):
     assert min_area(1.001 * t) < 0
 
 
-def test_max_safe_step_is_the_same_in_blocks_and_skips_zero_area_triangles(strip, monkeypatch):
+def test_max_safe_step_is_the_first_collapse_and_skips_zero_area_triangles(strip):
     vertices, faces, truth = strip
     rng = np.random.default_rng(1)
     direction = rng.normal(size=truth.shape)
     ref = refine.reference_shapes(vertices, faces)
     whole = refine.max_safe_step(truth, direction, ref)
-    monkeypatch.setattr(refine, "_SAFE_STEP_BLOCK", 7)
-    assert refine.max_safe_step(truth, direction, ref) == whole
+    # Against the signed areas' quadratics solved with numpy's roots.
+    (a, b, c), (p, q, r) = (truth[faces[:, k]] for k in range(3)), (direction[faces[:, k]] for k in range(3))
+    cross = lambda x, y: x[:, 0] * y[:, 1] - x[:, 1] * y[:, 0]  # noqa: E731
+    quadratic = np.stack([cross(q - p, r - p), cross(b - a, r - p) + cross(q - p, c - a),
+                          cross(b - a, c - a)], axis=1)
+    roots = np.concatenate([np.roots(row) for row in quadratic])
+    real = roots[np.isreal(roots)].real
+    assert whole == pytest.approx(real[real > 0].min(), rel=1e-9)
     # The triangle that collapses first, given no 3D area, no longer counts.
     collapse = np.argmin([refine.max_safe_step(truth, direction, refine.Reference(
         faces[[k]], ref.inverse_edges[:, [k]], ref.area[[k]],
@@ -80,14 +86,11 @@ def test_max_safe_step_is_the_same_in_blocks_and_skips_zero_area_triangles(strip
     later = refine.max_safe_step(truth, direction, refine.Reference(
         ref.faces, ref.inverse_edges, area, ref.gather))
     assert later > whole
-    monkeypatch.setattr(refine, "_SAFE_STEP_BLOCK", 1 << 15)
-    assert refine.max_safe_step(truth, direction, refine.Reference(
-        ref.faces, ref.inverse_edges, area, ref.gather)) == later
 
 
-def test_edge_gathers_and_block_edges_are_the_sparse_products():
-    """The gathers are written in canonical CSR form directly, and the safe
-    step's per-block edges give their products' numbers, signed zeros too."""
+def test_edge_gathers_are_canonical_csr():
+    """The gathers are written in canonical CSR form directly: the arrays of
+    scipy's COO conversion."""
     import scipy.sparse as sp
 
     vertices, faces, truth = synthetic.strip(n=300)
@@ -99,15 +102,6 @@ def test_edge_gathers_and_block_edges_are_the_sparse_products():
         for name in ("indptr", "indices", "data"):
             assert getattr(gather, name).dtype == getattr(coo, name).dtype
             assert np.array_equal(getattr(gather, name), getattr(coo, name))
-    uv = truth.copy()
-    uv[::3] = 0.0
-    uv[::5] = -0.0  # equal corners of both signs: the difference must be +0
-    (p1u, p1v), (p2u, p2v) = refine._block_edges(np.ascontiguousarray(uv.T), ref.faces)
-    u1, u2 = ref.gather[0] @ uv, ref.gather[1] @ uv
-    assert np.any(u1 == 0.0)
-    for ours, theirs in ((p1u, u1[:, 0]), (p1v, u1[:, 1]), (p2u, u2[:, 0]), (p2v, u2[:, 1])):
-        assert np.array_equal(ours, theirs)
-        assert np.array_equal(np.signbit(ours), np.signbit(theirs))
 
 
 def test_frames_and_cotangents_match_the_vector_formulas():
@@ -131,7 +125,7 @@ def test_frames_and_cotangents_match_the_vector_formulas():
     assert np.array_equal(ref.inverse_edges[:, -1], [1.0, 0.0, 0.0, 1.0])
 
 
-def test_stretch_energy_is_the_same_in_blocks(strip, monkeypatch):
+def test_stretch_energy_is_the_whole_array_formula(strip):
     vertices, faces, truth = strip
     ref = refine.reference_shapes(vertices, faces)
     rng = np.random.default_rng(2)
@@ -145,17 +139,15 @@ def test_stretch_energy_is_the_same_in_blocks(strip, monkeypatch):
     a, c = w * s / det ** 2, w * (q - s * frob / det ** 3)
     expected = refine._scatter(ref, a * j00 + c * j11, a * j01 - c * j10,
                                a * j10 - c * j01, a * j11 + c * j00)
-    for block in (7, 1 << 14):
-        monkeypatch.setattr(refine, "_ENERGY_BLOCK", block)
-        energy, gradient = refine.stretch_energy(x, ref)
-        assert energy == pytest.approx(s * q, rel=1e-13)
-        np.testing.assert_allclose(gradient, expected, rtol=1e-10, atol=1e-14 * np.abs(expected).max())
-        if block == 7:
-            small = (energy, gradient)
-        else:
-            assert energy == small[0] and np.array_equal(gradient, small[1])
-    monkeypatch.setattr(refine, "_ENERGY_BLOCK", 7)
-    # One triangle inverted in the last block: no energy.  Zero-area
+    energy, gradient = refine.stretch_energy(x, ref)
+    assert energy == pytest.approx(s * q, rel=1e-13)
+    np.testing.assert_allclose(gradient, expected, rtol=1e-10, atol=1e-14 * np.abs(expected).max())
+    # Deterministic: the same numbers again, also from the second thread.
+    from concurrent.futures import ThreadPoolExecutor
+    with ThreadPoolExecutor(2) as pool:
+        again = list(pool.map(lambda _: refine.stretch_energy(x, ref), range(4)))
+    assert all(e == energy and np.array_equal(g, gradient) for e, g in again)
+    # One triangle inverted, the last one: no energy.  Zero-area
     # triangles do not count, whatever their image.
     last = len(faces) - 1
     bent = x.copy()
@@ -167,8 +159,6 @@ def test_stretch_energy_is_the_same_in_blocks(strip, monkeypatch):
     flat = refine.Reference(ref.faces, ref.inverse_edges, area, ref.gather)
     energy, gradient = refine.stretch_energy(bent, flat)
     assert np.isfinite(energy) and np.all(np.isfinite(gradient))
-    monkeypatch.setattr(refine, "_ENERGY_BLOCK", 1 << 14)
-    assert refine.stretch_energy(bent, flat)[0] == energy
 
 
 def _two_loop(pairs, g, h):
@@ -245,13 +235,24 @@ def test_closed_form_projected_blocks_match_eigh():
             assert np.abs(got - want).max() < 1e-10 * scale
 
 
+def _blocks(stencils):
+    """(2, m, 3, 3) corner blocks from (2, 6, m) stencils: entries (1, 2),
+    (2, 0), (0, 1), then the diagonal."""
+    blocks = np.empty((2, stencils.shape[2], 3, 3))
+    for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+        blocks[:, :, i, j] = blocks[:, :, j, i] = stencils[:, k]
+        blocks[:, :, k, k] = stencils[:, 3 + k]
+    return blocks
+
+
 def test_stretch_blocks_are_the_projected_newton_hessian(strip):
     """Against a dense assembly: per-triangle Hessian of q + μ s by eigh, clipped."""
     vertices, faces, truth = strip
     ref = refine.reference_shapes(vertices, faces)
     rng = np.random.default_rng(4)
     x = truth @ np.array([[1.2, 0.3], [-0.1, 0.9]]) + 0.003 * rng.normal(size=truth.shape)
-    blocks = refine._stretch_blocks(x, ref)
+    stencils = refine._stretch_stencils(x, ref)
+    blocks = _blocks(stencils)
     j = np.stack(refine._jacobian(x, ref), axis=1)
     a, d = np.einsum("mi,mi->m", j, j), j[:, 0] * j[:, 3] - j[:, 1] * j[:, 2]
     w = ref.area / ref.total_area
@@ -266,7 +267,7 @@ def test_stretch_blocks_are_the_projected_newton_hessian(strip):
         np.testing.assert_allclose(blocks[k], expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
     # The preconditioner built from them solves with their assembled matrices.
     pre = refine._Preconditioner(vertices, faces, ref)
-    pre.reweight_blocks(blocks)
+    pre.reweight_stencils(stencils)
     g = rng.normal(size=x.shape)
     out = pre.solve(g)
     n = len(vertices)
@@ -297,7 +298,7 @@ def test_symmetric_dirichlet_energy_and_blocks(strip):
     hess = np.einsum("mij,mj,mkj->mik", vec, np.maximum(lam, 0) * w[:, None], vec)
     b00, b01, b10, b11 = ref.inverse_edges
     grad = np.stack([np.stack([-b00 - b10, b00, b10], 1), np.stack([-b01 - b11, b01, b11], 1)], 1)
-    blocks = refine._symmetric_blocks(x, ref)
+    blocks = _blocks(refine._symmetric_stencils(x, ref))
     for k, rows in enumerate((slice(0, 2), slice(2, 4))):
         expected = np.einsum("mai,mab,mbj->mij", grad, hess[:, rows, rows], grad)
         np.testing.assert_allclose(blocks[k], expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
@@ -335,13 +336,13 @@ def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, mon
     ref = refine.reference_shapes(vertices, faces)
     rng = np.random.default_rng(3)
     x = truth + 0.01 * rng.normal(size=truth.shape)
-    blocks = refine._stretch_blocks(x, ref)
+    blocks = refine._stretch_stencils(x, ref)
     exact = refine._Preconditioner(vertices, faces, ref)
-    exact.reweight_blocks(blocks)
+    exact.reweight_stencils(blocks)
     _force_multigrid(monkeypatch)
     cycle = refine._Preconditioner(vertices, faces, ref)
     assert cycle._multigrid
-    cycle.reweight_blocks(blocks)
+    cycle.reweight_stencils(blocks)
     a, b = rng.normal(size=(2, len(vertices), 2))
     pa, pb = cycle.solve(a), cycle.solve(b)
     assert np.sum(a * pb) == pytest.approx(np.sum(b * pa), rel=1e-9)
@@ -354,11 +355,11 @@ def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, mon
     assert np.all(cosine > 0.9) and np.all(cosine > plain + 0.2)
     # Deterministic: a second hierarchy of the same matrix solves bit for bit alike.
     again = refine._Preconditioner(vertices, faces, ref)
-    again.reweight_blocks(blocks)
+    again.reweight_stencils(blocks)
     assert np.array_equal(again.solve(a), pa)
     # A refresh reuses the first hierarchy's aggregates: same shapes, new numbers.
     coarse = [p.shape for p in cycle._prolongators]
-    cycle.reweight_blocks(refine._stretch_blocks(truth, ref))
+    cycle.reweight_stencils(refine._stretch_stencils(truth, ref))
     assert [p.shape for p in cycle._prolongators] == coarse
     assert not np.allclose(cycle.solve(a), pa)
 
@@ -383,6 +384,42 @@ def test_multigrid_hierarchy_is_pyamgs_bit_for_bit():
         assert a.shape == b.shape
         for name in ("indptr", "indices", "data"):
             assert np.array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_w_cycle_is_pyamgs_preconditioner_bit_for_bit():
+    """The compiled W-cycle gives the numbers of pyamg's MultilevelSolver
+    preconditioner on the same levels (symmetric Gauss-Seidel, pinv)."""
+    import scipy.sparse as sp
+    from pyamg.multilevel import MultilevelSolver
+    from pyamg.relaxation.smoothing import change_smoothers
+
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
+    ref = refine.reference_shapes(vertices, faces)
+    laplacian = refine._Preconditioner(vertices, faces, ref).exact_laplacian()
+    matrix = sp.csr_array(laplacian + 1e-3 * sp.identity(len(vertices), format="csr"))
+    prolongators = refine._Preconditioner._aggregate(None, matrix.copy())
+    restrictions = [p.T.tocsr() for p in prolongators]
+    levels, matrices = [], [matrix]
+    for p, r in zip(prolongators, restrictions):
+        level = MultilevelSolver.Level()
+        level.A, level.P, level.R = matrices[-1], p, r
+        levels.append(level)
+        matrices.append(sp.csr_array(r @ matrices[-1] @ p))
+    levels.append(MultilevelSolver.Level())
+    levels[-1].A = matrices[-1]
+    hierarchy = MultilevelSolver(levels, coarse_solver="pinv")
+    smoother = ("gauss_seidel", {"sweep": "symmetric", "iterations": 1})
+    change_smoothers(hierarchy, smoother, smoother)
+    theirs = hierarchy.aspreconditioner(cycle="W")
+    ours = refine._WCycle(matrices, prolongators, restrictions)
+    assert len(matrices) >= 3  # a W-cycle visits the middle level twice
+    b = np.random.default_rng(8).normal(size=len(vertices))
+    assert np.array_equal(ours.solve(b), theirs.matvec(b))
+    # One level only: the pseudo-inverse solve.
+    small = sp.csr_array(matrices[-1])
+    alone = refine._WCycle([small], [], [])
+    c = b[:small.shape[0]]
+    np.testing.assert_allclose(small @ alone.solve(c), c, rtol=1e-8, atol=1e-10 * np.abs(c).max())
 
 
 def test_canonical_flag_only_without_duplicates():

@@ -1,0 +1,325 @@
+"""Compiled per-triangle loops of the refinement (numba).
+
+The stretch stage evaluates its energy, its flip-free step bound and its
+projected Newton blocks over every triangle at each iteration.  As numpy
+passes these cost tens of whole-array temporaries each, and they hold the
+interpreter lock, so the second core's speculative evaluation waited for
+the main thread.  Here each is one loop over the triangles that reads the
+layout in place, allocates nothing per triangle and releases the lock.
+Measured on a million-vertex sheet (2M triangles), one evaluation: energy
+and gradient 0.19-0.23 -> 0.05-0.06 s, step bound 0.11-0.15 -> 0.03 s.
+
+Every loop runs over the triangles in order, one thread, so its result is
+deterministic.  Compiled on first use and cached beside this file
+(``cache=True``): about 2 s once per installation, then 0.1-0.2 s to load.
+
+Conventions, as in :mod:`hlle_uv.refine`: ``uv`` is (n, 2) float64,
+``faces`` (m, 3) int, ``inverse_edges`` (4, m) with the entries ``b00, b01,
+b10, b11`` of each reference triangle's ``E⁻¹``, and ``weights`` (m,) the
+triangles' areas over the total (zero for a degenerate reference triangle,
+whose determinant then counts as 1 and which adds nothing).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_HALF_ROOT = np.sqrt(0.5)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _jacobian(uv, inverse_edges, a, b, c, t):
+    p1u, p1v = uv[b, 0] - uv[a, 0], uv[b, 1] - uv[a, 1]
+    p2u, p2v = uv[c, 0] - uv[a, 0], uv[c, 1] - uv[a, 1]
+    b00, b01 = inverse_edges[0, t], inverse_edges[1, t]
+    b10, b11 = inverse_edges[2, t], inverse_edges[3, t]
+    return (p1u * b00 + p2u * b10, p1u * b01 + p2u * b11,
+            p1v * b00 + p2v * b10, p1v * b01 + p2v * b11)
+
+
+@njit(cache=True, nogil=True)
+def stretch_sums(uv, faces, inverse_edges, weights, positive):
+    """``(q, s)``: the weighted means of ``‖J‖²/2det²`` and of ``det J``.
+
+    With ``positive``, ``q`` is ``inf`` as soon as a weighted triangle is
+    inverted or degenerate.
+    """
+    q = 0.0
+    s = 0.0
+    for t in range(faces.shape[0]):
+        j00, j01, j10, j11 = _jacobian(uv, inverse_edges, faces[t, 0], faces[t, 1], faces[t, 2], t)
+        det = j00 * j11 - j01 * j10
+        w = weights[t]
+        if w > 0.0:
+            if positive and not det > 0.0:
+                return np.inf, 0.0
+        else:
+            det = 1.0
+        q += w * (j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11) / (det * det)
+        s += w * det
+    return 0.5 * q, s
+
+
+@njit(cache=True, nogil=True)
+def stretch_gradient(uv, faces, inverse_edges, weights, q, s, gradient):
+    """Gradient of ``s·q`` (see :func:`stretch_sums`) into ``gradient``, (n, 2).
+
+    Per triangle ``dF/dJ = a J + c cof(J)`` with ``a = w s/det²`` and
+    ``c = w (q - s‖J‖²/det³)``; ``dF/dU = dF/dJ Bᵀ``, whose columns belong to
+    the edges ``b - a`` and ``c - a``.
+    """
+    gradient[:] = 0.0
+    for t in range(faces.shape[0]):
+        ia, ib, ic = faces[t, 0], faces[t, 1], faces[t, 2]
+        j00, j01, j10, j11 = _jacobian(uv, inverse_edges, ia, ib, ic, t)
+        w = weights[t]
+        det = j00 * j11 - j01 * j10 if w > 0.0 else 1.0
+        frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
+        inv_det2 = 1.0 / (det * det)
+        a = w * s * inv_det2
+        c = w * (q - s * frob * inv_det2 / det)
+        g00, g01 = a * j00 + c * j11, a * j01 - c * j10
+        g10, g11 = a * j10 - c * j01, a * j11 + c * j00
+        b00, b01 = inverse_edges[0, t], inverse_edges[1, t]
+        b10, b11 = inverse_edges[2, t], inverse_edges[3, t]
+        e1u, e1v = g00 * b00 + g01 * b01, g10 * b00 + g11 * b01
+        e2u, e2v = g00 * b10 + g01 * b11, g10 * b10 + g11 * b11
+        gradient[ib, 0] += e1u
+        gradient[ib, 1] += e1v
+        gradient[ic, 0] += e2u
+        gradient[ic, 1] += e2v
+        gradient[ia, 0] -= e1u + e2u
+        gradient[ia, 1] -= e1v + e2v
+
+
+@njit(cache=True, nogil=True)
+def safe_step(uv, direction, faces, weights):
+    """Smallest positive root over the weighted triangles of their signed
+    area along ``uv + t·direction`` (a quadratic in ``t``), or ``inf``."""
+    best = np.inf
+    for t in range(faces.shape[0]):
+        if not weights[t] > 0.0:
+            continue
+        ia, ib, ic = faces[t, 0], faces[t, 1], faces[t, 2]
+        p1u, p1v = uv[ib, 0] - uv[ia, 0], uv[ib, 1] - uv[ia, 1]
+        p2u, p2v = uv[ic, 0] - uv[ia, 0], uv[ic, 1] - uv[ia, 1]
+        q1u, q1v = direction[ib, 0] - direction[ia, 0], direction[ib, 1] - direction[ia, 1]
+        q2u, q2v = direction[ic, 0] - direction[ia, 0], direction[ic, 1] - direction[ia, 1]
+        a = q1u * q2v - q1v * q2u
+        b = p1u * q2v + q1u * p2v - p1v * q2u - q1v * p2u
+        c = p1u * p2v - p1v * p2u
+        disc = b * b - 4.0 * a * c
+        if not disc >= 0.0:
+            continue
+        root = np.sqrt(disc)
+        # Numerically stable pair of roots; a == 0 leaves the linear root.
+        half = -0.5 * (b + (root if b >= 0.0 else -root))
+        if half != 0.0:
+            r = c / half
+            if r > 0.0 and r < best:
+                best = r
+        if a != 0.0:
+            r = half / a
+            if r > 0.0 and r < best:
+                best = r
+    return best
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _unit(x, y):
+    norm = np.hypot(x, y)
+    if norm > 0.0:
+        return norm, x / norm, y / norm
+    return norm, 1.0, 0.0
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _add_outer(lam, x, y, h):
+    h[0] += lam * x * x
+    h[1] += lam * x * y
+    h[2] += lam * y * y
+
+
+@njit(cache=True, nogil=True)
+def coordinate_blocks(j00, j01, j10, j11, f_a, f_d, f_ad, f_dd, w, uu, vv):
+    """u-u and v-v parts ``(h00, h01, h11)`` of the clipped Hessian in ``J``
+    of ``f(a = ‖J‖², d = det J)``, added into ``uu`` and ``vv``, (3,) each.
+
+    Closed form (docs/algorithm.md §5): split ``J`` into its similarity part
+    ``C`` and reflection part ``A``; the rank-two terms live in their plane,
+    where they form a 2×2 matrix, and the two directions orthogonal to it
+    have eigenvalues ``2 f_a ± f_d``.  Negative eigenvalues are clipped.
+    Each eigenvector's u part and v part is a multiple of a unit vector at
+    the angle of ``C`` or ``A`` (or at right angles to it).
+    """
+    # Coordinates in the orthonormal basis of 2×2 matrices: two similarities
+    # (eigenvalue +1 of the Hessian of det J), two reflections (-1).
+    c, cos_c, sin_c = _unit(_HALF_ROOT * (j00 + j11), _HALF_ROOT * (j01 - j10))
+    r, cos_a, sin_a = _unit(_HALF_ROOT * (j00 - j11), _HALF_ROOT * (j01 + j10))
+    m11 = 2.0 * f_a + f_d + (4.0 * f_ad + f_dd) * c * c
+    m22 = 2.0 * f_a - f_d + (f_dd - 4.0 * f_ad) * r * r
+    m12 = -f_dd * c * r
+    mean, half_gap = 0.5 * (m11 + m22), 0.5 * (m11 - m22)
+    radius = np.hypot(half_gap, m12)
+    # The eigenvectors' angle θ = atan2(m12, half_gap) / 2, from the half-angle
+    # formulas without trigonometric calls, each in the form that does not
+    # cancel: cos θ ≥ 0, and sin θ takes the sign of m12.
+    if radius > 0.0:
+        cos_2t, sin_2t = half_gap / radius, m12 / radius
+        if cos_2t >= 0.0:
+            cos_t = np.sqrt(0.5 * (1.0 + cos_2t))
+            sin_t = 0.5 * sin_2t / cos_t
+        else:
+            sin_t = np.sqrt(0.5 * (1.0 - cos_2t))
+            if math.copysign(1.0, m12) < 0.0:  # -0.0 too, as atan2 reads it
+                sin_t = -sin_t
+            cos_t = 0.5 * sin_2t / sin_t
+    else:
+        cos_t, sin_t = 1.0, 0.0
+    # Clipped, weighted, and halved: every u or v part has length 1/√2.
+    lam1 = 0.5 * w * max(mean + radius, 0.0)
+    lam2 = 0.5 * w * max(mean - radius, 0.0)
+    lam3 = 0.5 * w * max(2.0 * f_a + f_d, 0.0)
+    lam4 = 0.5 * w * max(2.0 * f_a - f_d, 0.0)
+    # u parts: e(C) and e(A) for the similarity and reflection directions,
+    # their right-angle turns for the perpendicular ones.
+    _add_outer(lam1, cos_t * cos_c + sin_t * cos_a, cos_t * sin_c + sin_t * sin_a, uu)
+    _add_outer(lam2, cos_t * cos_a - sin_t * cos_c, cos_t * sin_a - sin_t * sin_c, uu)
+    _add_outer(lam3, -sin_c, cos_c, uu)
+    _add_outer(lam4, -sin_a, cos_a, uu)
+    # v parts: e(C) turned left for the similarity direction, e(A) turned
+    # right for the reflection one.
+    _add_outer(lam1, sin_t * sin_a - cos_t * sin_c, cos_t * cos_c - sin_t * cos_a, vv)
+    _add_outer(lam2, cos_t * sin_a + sin_t * sin_c, -cos_t * cos_a - sin_t * cos_c, vv)
+    _add_outer(lam3, -cos_c, -sin_c, vv)
+    _add_outer(lam4, cos_a, sin_a, vv)
+
+
+@njit(cache=True, nogil=True)
+def many_coordinate_blocks(jac, derivatives, w):
+    """:func:`coordinate_blocks` of many triangles: jac (4, m), derivatives
+    (4, m) as ``f_a, f_d, f_ad, f_dd``, w (m,); returns uu, vv, (3, m) each."""
+    m = jac.shape[1]
+    uu, vv = np.zeros((3, m)), np.zeros((3, m))
+    h_u, h_v = np.empty(3), np.empty(3)
+    for t in range(m):
+        h_u[:] = 0.0
+        h_v[:] = 0.0
+        coordinate_blocks(jac[0, t], jac[1, t], jac[2, t], jac[3, t], derivatives[0, t],
+                          derivatives[1, t], derivatives[2, t], derivatives[3, t], w[t], h_u, h_v)
+        uu[:, t] = h_u
+        vv[:, t] = h_v
+    return uu, vv
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _stencil(h, g00, g01, g02, g10, g11, g12, out, k, t):
+    # The corner block Gᵀ H G, where G = d(row of J)/d(corner values) =
+    # [[g00, g01, g02], [g10, g11, g12]]: (Gᵀ H G)_ij = g0i (h00 g0j + h01 g1j)
+    # + g1i (h01 g0j + h11 g1j).  Stored as its three off-diagonal entries,
+    # each at the position of the corner opposite its edge, then its diagonal.
+    a0, a1, a2 = h[0] * g00 + h[1] * g10, h[0] * g01 + h[1] * g11, h[0] * g02 + h[1] * g12
+    c0, c1, c2 = h[1] * g00 + h[2] * g10, h[1] * g01 + h[2] * g11, h[1] * g02 + h[2] * g12
+    out[k, 0, t] = g01 * a2 + g11 * c2
+    out[k, 1, t] = g02 * a0 + g12 * c0
+    out[k, 2, t] = g00 * a1 + g10 * c1
+    out[k, 3, t] = g00 * a0 + g10 * c0
+    out[k, 4, t] = g01 * a1 + g11 * c1
+    out[k, 5, t] = g02 * a2 + g12 * c2
+
+
+@njit(cache=True, nogil=True)
+def _stencils(uv, faces, inverse_edges, weights, kind, mu, out):
+    """Projected Newton stencils of every triangle into ``out``, (2, 6, m).
+
+    ``kind`` 0: the stretch terms ``a/2d² + μ d``; 1: the symmetric
+    Dirichlet terms ``a + a/d²``.
+    """
+    h_u, h_v = np.empty(3), np.empty(3)
+    for t in range(faces.shape[0]):
+        j00, j01, j10, j11 = _jacobian(uv, inverse_edges, faces[t, 0], faces[t, 1], faces[t, 2], t)
+        w = weights[t]
+        a = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
+        d = j00 * j11 - j01 * j10 if w > 0.0 else 1.0
+        inv_d = 1.0 / d
+        inv_d2 = inv_d * inv_d
+        if kind == 0:
+            f_a, f_d = 0.5 * inv_d2, mu - a * inv_d2 * inv_d
+            f_ad, f_dd = -inv_d2 * inv_d, 3.0 * a * inv_d2 * inv_d2
+        else:
+            f_a, f_d = 1.0 + inv_d2, -2.0 * a * inv_d2 * inv_d
+            f_ad, f_dd = -2.0 * inv_d2 * inv_d, 6.0 * a * inv_d2 * inv_d2
+        h_u[:] = 0.0
+        h_v[:] = 0.0
+        coordinate_blocks(j00, j01, j10, j11, f_a, f_d, f_ad, f_dd, w, h_u, h_v)
+        b00, b01 = inverse_edges[0, t], inverse_edges[1, t]
+        b10, b11 = inverse_edges[2, t], inverse_edges[3, t]
+        _stencil(h_u, -b00 - b10, b00, b10, -b01 - b11, b01, b11, out, 0, t)
+        _stencil(h_v, -b00 - b10, b00, b10, -b01 - b11, b01, b11, out, 1, t)
+
+
+def stretch_stencils(uv, faces, inverse_edges, weights, out):
+    """Projected Newton stencils of the stretch energy's terms ``q + μ s``, see :func:`_stencils`."""
+    q, s = stretch_sums(uv, faces, inverse_edges, weights, False)
+    _stencils(uv, faces, inverse_edges, weights, 0, q / max(s, 1e-300), out)
+
+
+def symmetric_stencils(uv, faces, inverse_edges, weights, out):
+    """Projected Newton stencils of the symmetric Dirichlet energy's terms."""
+    _stencils(uv, faces, inverse_edges, weights, 1, 0.0, out)
+
+
+def unsigned(indices):
+    """An index array viewed as unsigned integers of its width.
+
+    numba wraps negative indices around, a test and a branch per access
+    unless the index type is unsigned: Gauss-Seidel on a million rows 20 ->
+    13 ms, the stretch gradient 42 -> 33 ms.
+    """
+    return indices.view(np.dtype(f"u{indices.dtype.itemsize}"))
+
+
+@njit(cache=True, nogil=True)
+def gauss_seidel(indptr, indices, data, x, b, forward):
+    """One Gauss-Seidel sweep of the CSR matrix over ``x`` in place, rows
+    ascending (``forward``) or descending: pyamg's ``amg_core.gauss_seidel``,
+    the same arithmetic in the same order, without the interpreter lock."""
+    n = x.shape[0]
+    start, stop, step = (0, n, 1) if forward else (n - 1, -1, -1)
+    for i in range(start, stop, step):
+        rest = 0.0
+        diag = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if j == i:
+                diag = data[k]
+            else:
+                rest += data[k] * x[j]
+        if diag != 0.0:
+            x[i] = (b[i] - rest) / diag
+
+
+@njit(cache=True, nogil=True)
+def residual(indptr, indices, data, x, b, out):
+    """``out = b - A x`` for the CSR matrix ``A``."""
+    for i in range(out.shape[0]):
+        total = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            total += data[k] * x[indices[k]]
+        out[i] = b[i] - total
+
+
+@njit(cache=True, nogil=True)
+def multiply(indptr, indices, data, x, out, add):
+    """``out = A x``, or ``out += A x`` with ``add``, for the CSR matrix ``A``."""
+    for i in range(out.shape[0]):
+        total = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            total += data[k] * x[indices[k]]
+        if add:
+            out[i] += total
+        else:
+            out[i] = total
