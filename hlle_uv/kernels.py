@@ -282,6 +282,70 @@ def unsigned(indices):
     return indices.view(np.dtype(f"u{indices.dtype.itemsize}"))
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _edge(points, origin, to):
+    return (points[to, 0] - points[origin, 0], points[to, 1] - points[origin, 1],
+            points[to, 2] - points[origin, 2])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cross(a, b):
+    # np.cross's terms.
+    return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _norm(a):
+    # Summed as np.linalg.norm(axis=1) sums.
+    return np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _dot(a, b):
+    # (x + z) + y: the order of the einsum the numpy frames used.
+    return a[0] * b[0] + a[2] * b[2] + a[1] * b[1]
+
+
+@njit(cache=True, nogil=True)
+def reference_frames(vertices, faces, inverse_edges, area):
+    """Each triangle's ``E⁻¹`` (4, m) and 3D area (m,), see :class:`hlle_uv.refine.Reference`.
+
+    ``E = [[l1, e2·x], [0, e2·y]]`` in the frame ``x`` along the first edge,
+    ``y = n × x``; a triangle with a zero edge or area gets the identity and
+    no area.  ``vertices`` is (n, 3) float64.
+    """
+    for t in range(faces.shape[0]):
+        a = faces[t, 0]
+        e1 = _edge(vertices, a, faces[t, 1])
+        e2 = _edge(vertices, a, faces[t, 2])
+        l1 = _norm(e1)
+        normal = _cross(e1, e2)
+        twice_area = _norm(normal)
+        if l1 > 0.0 and twice_area > 0.0:
+            x = (e1[0] / l1, e1[1] / l1, e1[2] / l1)
+            y = _cross((normal[0] / twice_area, normal[1] / twice_area, normal[2] / twice_area), x)
+            e00, e01, e11 = l1, _dot(e2, x), _dot(e2, y)
+            area[t] = 0.5 * twice_area
+        else:
+            e00, e01, e11 = 1.0, 0.0, 1.0
+            area[t] = 0.0
+        inverse_edges[0, t] = 1.0 / e00
+        inverse_edges[1, t] = -e01 / (e00 * e11)
+        inverse_edges[2, t] = 0.0
+        inverse_edges[3, t] = 1.0 / e11
+
+
+@njit(cache=True, nogil=True)
+def cotangents(vertices, faces, out):
+    """Cotangent of every face's angle at each corner into ``out``, (m, 3)."""
+    for t in range(faces.shape[0]):
+        for k in range(3):
+            o = faces[t, k]
+            a = _edge(vertices, o, faces[t, (k + 1) % 3])
+            b = _edge(vertices, o, faces[t, (k + 2) % 3])
+            out[t, k] = _dot(a, b) / max(_norm(_cross(a, b)), 1e-300)
+
+
 @njit(cache=True, nogil=True)
 def gauss_seidel(indptr, indices, data, x, b, forward):
     """One Gauss-Seidel sweep of the CSR matrix over ``x`` in place, rows

@@ -94,47 +94,12 @@ def reference_shapes(vertices, faces):
     """Per-triangle reference frames, see :class:`Reference`."""
     # C-ordered int64: the layout hlle_uv.kernels is compiled for.
     faces = np.ascontiguousarray(faces, dtype=np.int64)
-    # Coordinate by coordinate on (m,) arrays: (m, 3) cross products and
-    # norms run at a fraction of the speed (a million vertices: 0.9 -> 0.4 s).
-    # Each intermediate is dropped as soon as it is used: on the virtual
-    # machines measured, every megabyte the process has not touched before
-    # costs up to 10 ms (docs/algorithm.md, "Threads"), and this is built
-    # while the second core builds the extension's energy.
-    e1, e2 = topology.edge_vectors(vertices, faces)
-    l1 = topology.norm3(e1)
-    normal = topology.cross3(e1, e2)
-    twice_area = topology.norm3(normal)
-    good = (l1 > 0) & (twice_area > 0)
-    if good.all():
-        for c in e1:
-            c /= l1
-        x = e1
-        for c in normal:
-            c /= twice_area
-        y = topology.cross3(normal, x)
-    else:
-        l1_safe = np.where(good, l1, 1.0)
-        area_safe = np.where(good, twice_area, 1.0)
-        x = [np.where(good, c / l1_safe, 0.0) for c in e1]
-        y = [np.where(good, c, 0.0) for c in topology.cross3([c / area_safe for c in normal], x)]
-    del normal, e1
-    # E = [[l1, e2.x], [0, e2.y]] is upper triangular: invert in closed form.
-    e00, e01, e11 = l1, topology.dot3(e2, x), topology.dot3(e2, y)
-    del x, y, e2
-    # Zero-area reference triangles carry no weight; give them a harmless
-    # identity frame so nothing divides by zero.
-    e00 = np.where(good, e00, 1.0)
-    e01 = np.where(good, e01, 0.0)
-    e11 = np.where(good, e11, 1.0)
+    # One compiled pass (a million vertices: 0.4 s of numpy passes, several
+    # times that beside the second core's Hessian, which they kept waiting
+    # for the interpreter lock).
     m, n = len(faces), len(vertices)
-    inverse = np.empty((4, m))
-    np.divide(1.0, e00, out=inverse[0])
-    np.multiply(e00, e11, out=inverse[1])
-    np.divide(-e01, inverse[1], out=inverse[1])
-    inverse[2] = 0.0
-    np.divide(1.0, e11, out=inverse[3])
-    del e00, e01, e11
-    area = np.where(good, 0.5 * twice_area, 0.0)
+    inverse, area = np.empty((4, m)), np.empty(m)
+    kernels.reference_frames(_points(vertices), kernels.unsigned(faces), inverse, area)
     return Reference(faces=faces, inverse_edges=inverse, area=area,
                      gather=(_edge_gather(faces, 1, n), _edge_gather(faces, 2, n)))
 
@@ -579,18 +544,18 @@ def _mark_canonical(matrix):
 def _cotangents(vertices, faces):
     """Cotangent of every face's angle at each corner, (m, 3).
 
-    On (m,) coordinate arrays, as :func:`reference_shapes` (a million
-    vertices: 0.75 -> 0.30 s).
+    One compiled pass (:func:`hlle_uv.kernels.cotangents`): a million
+    vertices took 0.3 s as numpy passes alone and 2 s beside the second
+    core's Hessian.
     """
-    columns = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64).T)
-    cot = np.empty((3, len(faces)))
-    for k in range(3):
-        # One corner's two edges at a time, not all nine corner coordinates
-        # at once (a million vertices: 0.1 GB less at the peak).
-        a, b = topology.corner_edges(columns, faces[:, k], faces[:, (k + 1) % 3],
-                                     faces[:, (k + 2) % 3])
-        np.divide(topology.dot3(a, b), np.maximum(topology.norm3(topology.cross3(a, b)), 1e-300), out=cot[k])
-    return cot.T
+    cot = np.empty((len(faces), 3))
+    kernels.cotangents(_points(vertices), kernels.unsigned(np.ascontiguousarray(faces, dtype=np.int64)), cot)
+    return cot
+
+
+def _points(vertices):
+    """``vertices`` as the kernels take them: C-ordered (n, 3) float64."""
+    return np.ascontiguousarray(vertices, dtype=np.float64)
 
 
 class _WCycle:
