@@ -347,6 +347,44 @@ def cotangents(vertices, faces, out):
 
 
 @njit(cache=True, nogil=True)
+def determinants(uv, faces, inverse_edges, out):
+    """``det J`` of every triangle into ``out``, (m,): the numbers of
+    ``refine._det(*refine._jacobian(uv, ref))``."""
+    for t in range(faces.shape[0]):
+        j00, j01, j10, j11 = _jacobian(uv, inverse_edges, faces[t, 0], faces[t, 1], faces[t, 2], t)
+        out[t] = j00 * j11 - j01 * j10
+
+
+@njit(cache=True, nogil=True)
+def edge_metric_equations(coords, vertices, edges):
+    """Normal equations of the isometric metric fit, see
+    :func:`hlle_uv.normalize.isometric_linear_fit`.
+
+    Each edge of nonzero 3D length ``L`` contributes the row
+    ``(dx², 2 dx dy, dy²) / L²`` of the layout's edge ``d``, with right-hand
+    side 1.  Returns the (3, 3) Gram matrix and the (3,) sum of the rows.
+    """
+    gram = np.zeros((3, 3))
+    rhs = np.zeros(3)
+    row = np.empty(3)
+    for e in range(edges.shape[0]):
+        a, b = edges[e, 0], edges[e, 1]
+        length2 = 0.0
+        for k in range(3):
+            diff = vertices[a, k] - vertices[b, k]
+            length2 += diff * diff
+        if not length2 > 0.0:
+            continue
+        dx, dy = coords[a, 0] - coords[b, 0], coords[a, 1] - coords[b, 1]
+        row[0], row[1], row[2] = dx * dx / length2, 2.0 * dx * dy / length2, dy * dy / length2
+        for i in range(3):
+            rhs[i] += row[i]
+            for j in range(3):
+                gram[i, j] += row[i] * row[j]
+    return gram, rhs
+
+
+@njit(cache=True, nogil=True)
 def gauss_seidel(indptr, indices, data, x, b, forward):
     """One Gauss-Seidel sweep of the CSR matrix over ``x`` in place, rows
     ascending (``forward``) or descending: pyamg's ``amg_core.gauss_seidel``,

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from . import tolerances, topology
+from . import kernels, tolerances, topology
 from .errors import SolverError
 
 
@@ -43,13 +43,14 @@ def isometric_linear_fit(coords, vertices, edges, faces=None):
     (2, 2) float64
         ``A``; the metric-correct layout is ``coords @ A``.
     """
-    d = coords[edges[:, 0]] - coords[edges[:, 1]]
-    length2 = np.sum((vertices[edges[:, 0]] - vertices[edges[:, 1]]) ** 2, axis=1)
-    good = length2 > 0
-    d, length2 = d[good], length2[good]
-    design = np.stack([d[:, 0] ** 2, 2.0 * d[:, 0] * d[:, 1], d[:, 1] ** 2], axis=1)
-    design = design / length2[:, None]
-    m, *_ = np.linalg.lstsq(design, np.ones(len(design)), rcond=None)
+    # The normal equations in one compiled pass over the edges: the (e, 3)
+    # design matrix and its least-squares solve took 0.5-0.8 s at a million
+    # vertices.  Its three columns are alike in scale (relative squared
+    # lengths), so squaring its condition number costs nothing visible.
+    gram, rhs = kernels.edge_metric_equations(
+        np.ascontiguousarray(coords, dtype=np.float64), np.ascontiguousarray(vertices, dtype=np.float64),
+        kernels.unsigned(np.ascontiguousarray(edges, dtype=np.int64)))
+    m, *_ = np.linalg.lstsq(gram, rhs, rcond=None)
     metric = np.array([[m[0], m[1]], [m[1], m[2]]])
     w, q = np.linalg.eigh(metric)
     if not np.all(np.isfinite(w)) or w[0] <= 1e-12 * max(abs(w[1]), 1e-300):

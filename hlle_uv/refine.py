@@ -152,6 +152,14 @@ def _chi(det, eps):
     return out, root
 
 
+def _determinants(uv, ref):
+    """``det J`` of every triangle, (m,): one compiled pass, without the
+    Jacobians' four (m,) arrays."""
+    out = np.empty(len(ref.faces))
+    kernels.determinants(_layout(uv), ref.corners, ref.inverse_edges, out)
+    return out
+
+
 def _det(j00, j01, j10, j11):
     return j00 * j11 - j01 * j10
 
@@ -1049,8 +1057,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         prepared = prepare(vertices, faces)
     ref, precondition, loops = prepared.ref, prepared.precondition, prepared.loops
     # The energies compare UV triangles with 3D ones: match total areas.
-    jac = _jacobian(uv, ref)
-    uv_area = float(np.dot(ref.area, np.abs(_det(*jac))))
+    uv_area = float(np.dot(ref.area, np.abs(_determinants(uv, ref))))
     x = (uv - uv.mean(axis=0)) * np.sqrt(ref.total_area / max(uv_area, 1e-300))
     iterations = 0
     rounds = 0
@@ -1195,7 +1202,7 @@ def _clamped(h, ref):
 
 def _untangle_stiffness(uv, ref, eps):
     """Curvature scale of the foldover-free energy: about ``1/χ``."""
-    chi, _ = _chi(_det(*_jacobian(uv, ref)), eps)
+    chi, _ = _chi(_determinants(uv, ref), eps)
     return _clamped(1.0 / np.maximum(chi, 1e-300), ref)
 
 
@@ -1208,7 +1215,7 @@ def _flip_free(uv, faces, ref):
 
 
 def _min_det(uv, ref):
-    return float(_det(*_jacobian(uv, ref))[ref.area > 0].min())
+    return float(_determinants(uv, ref)[ref.area > 0].min())
 
 
 def _tutte_fill(x, faces, pinned):
@@ -1375,7 +1382,7 @@ def _untangle_locally(vertices, faces, x, ref, *, max_iter, held=None):
     rounds, iterations : int
     """
     n = len(vertices)
-    det = _det(*_jacobian(x, ref))
+    det = _determinants(x, ref)
     bad = (det <= tolerances.FLIP_FREE_MIN_DET) & (ref.area > 0)
     if bad.mean() > tolerances.LOCAL_UNTANGLE_MAX_FRACTION:
         return x, 0, 0
@@ -1407,7 +1414,7 @@ def _untangle_locally(vertices, faces, x, ref, *, max_iter, held=None):
         iterations += its
         x = x.copy()
         x[used] = sub_x
-        det = _det(*_jacobian(x, ref))
+        det = _determinants(x, ref)
         bad = (det <= tolerances.FLIP_FREE_MIN_DET) & (ref.area > 0)
         log.debug("local untangle, %d rings, %d free vertices: %d triangles left inverted",
                   rings, int(region.sum()), int(bad.sum()))

@@ -305,3 +305,30 @@ def test_stage_seconds_follow_the_declared_stage_order():
         assert set(names) <= set(pipeline.STAGES)
         assert names == sorted(names, key=pipeline.STAGES.index)
         assert {"check", "hlle", "prepare", "refine", "place", "metrics"} <= set(names)
+
+
+def test_isometric_linear_fit_undoes_a_linear_map_and_is_the_least_squares_fit():
+    """On a flat mesh's exact layout seen through a linear map,
+    the fit gives the map back (up to a rotation); on a noisy layout it is
+    the least-squares metric of the edges' relative squared lengths."""
+    _, faces, truth = synthetic.swiss_roll_with_hole(n=1500)
+    # Its flattening placed in a tilted plane: a mesh exactly isometric to it.
+    rotation, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
+    vertices = np.column_stack([truth, np.zeros(len(truth))]) @ rotation
+    edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]),
+                              axis=1), axis=0)
+    warp = np.array([[0.3, 0.1], [-0.05, 2.0]])
+    coords = truth @ np.linalg.inv(warp)
+    a = normalize.isometric_linear_fit(coords, vertices, edges)
+    flat = coords @ a
+    for k in range(3):
+        i, j = faces[:, k], faces[:, (k + 1) % 3]
+        np.testing.assert_allclose(np.linalg.norm(flat[i] - flat[j], axis=1),
+                                   np.linalg.norm(truth[i] - truth[j], axis=1), rtol=1e-8)
+    noisy = coords + 0.01 * np.random.default_rng(0).normal(size=coords.shape) * coords.std()
+    d = noisy[edges[:, 0]] - noisy[edges[:, 1]]
+    length2 = np.sum((vertices[edges[:, 0]] - vertices[edges[:, 1]]) ** 2, axis=1)
+    design = np.stack([d[:, 0] ** 2, 2 * d[:, 0] * d[:, 1], d[:, 1] ** 2], axis=1) / length2[:, None]
+    m = np.linalg.lstsq(design, np.ones(len(design)), rcond=None)[0]
+    a = normalize.isometric_linear_fit(noisy, vertices, edges)
+    np.testing.assert_allclose(a @ a.T, [[m[0], m[1]], [m[1], m[2]]], rtol=1e-9)

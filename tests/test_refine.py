@@ -758,3 +758,17 @@ def test_developable_maze_is_flattened_to_an_isometry_at_any_scale(shared_meshes
     assert result.metrics["flipped"] == 0
     assert result.metrics["refine"]["conformal_polish"]
     assert result.metrics["stretch_l2"] < 1.0 + 1e-9
+
+
+def test_determinants_are_the_jacobians(strip):
+    """The compiled determinants give the gathered Jacobians' numbers, signed
+    zeros of degenerate UV triangles too."""
+    vertices, faces, truth = strip
+    ref = refine.reference_shapes(vertices, faces)
+    x = truth @ np.array([[1.1, 0.2], [-0.3, 0.8]])
+    x[faces[0, 1]] = x[faces[0, 0]]  # a collapsed edge
+    x[faces[1]] = -0.0
+    expected = refine._det(*refine._jacobian(x, ref))
+    got = refine._determinants(x, ref)
+    assert np.array_equal(got, expected) and np.array_equal(np.signbit(got), np.signbit(expected))
+    assert refine._min_det(x * [-1.0, 1.0], ref) < 0 < refine._min_det(truth, ref)
