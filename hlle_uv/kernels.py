@@ -405,23 +405,14 @@ def gauss_seidel(indptr, indices, data, x, b, forward):
 
 
 @njit(cache=True, nogil=True)
-def residual(indptr, indices, data, x, b, out):
-    """``out = b - A x`` for the CSR matrix ``A``."""
+def multiply_add(indptr, indices, data, x, out, sign):
+    """``out += sign · A x`` for the CSR matrix ``A`` and ``sign`` ±1.
+
+    Each row's product is summed from zero first, as scipy's ``A @ x`` is,
+    so ``out = b; multiply_add(..., -1.0)`` gives ``b - A @ x`` to the bit.
+    """
     for i in range(out.shape[0]):
         total = 0.0
         for k in range(indptr[i], indptr[i + 1]):
             total += data[k] * x[indices[k]]
-        out[i] = b[i] - total
-
-
-@njit(cache=True, nogil=True)
-def multiply(indptr, indices, data, x, out, add):
-    """``out = A x``, or ``out += A x`` with ``add``, for the CSR matrix ``A``."""
-    for i in range(out.shape[0]):
-        total = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            total += data[k] * x[indices[k]]
-        if add:
-            out[i] += total
-        else:
-            out[i] = total
+        out[i] += sign * total

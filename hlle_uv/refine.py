@@ -607,18 +607,18 @@ class _WCycle:
         matrix = self._levels[level]
         kernels.gauss_seidel(*matrix, x, b, True)
         kernels.gauss_seidel(*matrix, x, b, False)
-        r = np.empty_like(b)
-        kernels.residual(*matrix, x, b, r)
+        r = b.copy()
+        kernels.multiply_add(*matrix, x, r, -1.0)
         down = self._down[level]
-        coarse_b = np.empty(len(down[0]) - 1)
-        kernels.multiply(*down, r, coarse_b, False)
+        coarse_b = np.zeros(len(down[0]) - 1)
+        kernels.multiply_add(*down, r, coarse_b, 1.0)
         if level == len(self._levels) - 1:
             coarse_x = self._coarse @ coarse_b
         else:
             coarse_x = np.zeros_like(coarse_b)
             self._cycle(level + 1, coarse_x, coarse_b)
             self._cycle(level + 1, coarse_x, coarse_b)
-        kernels.multiply(*self._up[level], coarse_x, x, True)
+        kernels.multiply_add(*self._up[level], coarse_x, x, 1.0)
         kernels.gauss_seidel(*matrix, x, b, True)
         kernels.gauss_seidel(*matrix, x, b, False)
 
