@@ -11,7 +11,7 @@ and gradient 0.19-0.23 -> 0.05-0.06 s, step bound 0.11-0.15 -> 0.03 s.
 
 Every loop runs over the triangles in order, one thread, so its result is
 deterministic.  Compiled on first use and cached beside this file
-(``cache=True``, see :func:`_compiled`): 5-8 s once per installation, then
+(``cache=True``, see :func:`_compiled`): 3-6 s once per installation, then
 0.15-0.2 s to load in each process.
 
 Conventions, as in :mod:`hlle_uv.refine`: ``uv`` is (n, 2) float64,
