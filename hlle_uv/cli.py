@@ -26,6 +26,7 @@ import click  # noqa: E402
 
 from . import __version__  # noqa: E402
 from .allocator import tune_process  # noqa: E402
+from .interrupts import install_sigint_handler  # noqa: E402
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_SOLVER, EXIT_USAGE, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -416,6 +417,7 @@ class _Cli(click.Group):
 
     def main(self, args=None, prog_name=None, **extra):
         tune_process()
+        install_sigint_handler()
         argv = list(sys.argv[1:] if args is None else args)
         prog_name = prog_name or self.name
         if argv and argv[0] in self.commands:

@@ -128,7 +128,14 @@ def test_same_stem_twice_is_usage(runner, tmp_path):
     assert result.exit_code == EXIT_USAGE
 
 
-def test_ctrl_c_stops_cleanly(tmp_path):
+@pytest.mark.parametrize("numba_cache", ["kept", "cold"])
+def test_ctrl_c_stops_cleanly(tmp_path, numba_cache):
+    """Ctrl-C stops a batch with exit 130, no traceback, no partial file; also
+    while a worker is still compiling the numba loops (a first run), where
+    the interrupt can land in one of llvmlite's callbacks."""
+    env = dict(os.environ)
+    if numba_cache == "cold":
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
     folder = tmp_path / "in"
     folder.mkdir()
     for i in range(30):
@@ -137,7 +144,7 @@ def test_ctrl_c_stops_cleanly(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-c", "from hlle_uv.cli import main; main()", str(folder),
          "--out-dir", str(out), "-j", "2", "--summary", str(tmp_path / "s.json")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True, env=env,
         # As from a terminal: a run started in the background of a script
         # inherits an ignored SIGINT, which Python (rightly) keeps ignoring.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
