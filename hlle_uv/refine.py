@@ -294,9 +294,9 @@ class _Preconditioner:
 
     From ``tolerances.MULTIGRID_MIN_VERTICES`` vertices (free ones, no
     pinned vertex) a factorization's fill outgrows the mesh, and a solve is
-    one W-cycle of smoothed aggregation multigrid (pyamg) instead: a fixed
-    symmetric positive definite operator, which is all L-BFGS asks of its
-    initial Hessian.  The aggregates and prolongators come from the
+    one W-cycle of smoothed aggregation multigrid instead (a hierarchy from
+    pyamg's steps, cycled by :class:`_WCycle`): a fixed symmetric positive
+    definite operator, which is all L-BFGS asks of its initial Hessian.  The aggregates and prolongators come from the
     clamped cotangent Laplacian (:meth:`plan_multigrid`) and serve every
     later matrix (both coordinates, each refresh), so a reweighting costs
     two sparse triple products per level.
