@@ -23,9 +23,8 @@ whose determinant then counts as 1 and which adds nothing).
 
 from __future__ import annotations
 
-import math
-
 import logging
+import math
 
 import numpy as np
 from numba import njit
@@ -53,10 +52,38 @@ def _compiled(**options):
     return decorate
 
 
+def coordinates(points):
+    """UVs (n, 2) or vertices (n, 3) as the loops take them: C-ordered
+    float64 (the array itself when it is one already)."""
+    return np.ascontiguousarray(points, dtype=np.float64)
+
+
+def indices(array):
+    """Faces (m, 3) or edges (e, 2) as the loops take them: C-ordered int64,
+    viewed unsigned (:func:`unsigned`)."""
+    return unsigned(np.ascontiguousarray(array, dtype=np.int64))
+
+
+def unsigned(indices):
+    """An index array viewed as unsigned integers of its width.
+
+    numba wraps negative indices around, a test and a branch per access
+    unless the index type is unsigned: Gauss-Seidel on a million rows 20 ->
+    13 ms, the stretch gradient 42 -> 33 ms.
+    """
+    return indices.view(np.dtype(f"u{indices.dtype.itemsize}"))
+
+
+@_compiled(inline="always")
+def _uv_edges(uv, a, b, c):
+    # Edges b - a and c - a of a triangle in the plane, (u, v) each.
+    return (uv[b, 0] - uv[a, 0], uv[b, 1] - uv[a, 1],
+            uv[c, 0] - uv[a, 0], uv[c, 1] - uv[a, 1])
+
+
 @_compiled(inline="always")
 def _jacobian(uv, inverse_edges, a, b, c, t):
-    p1u, p1v = uv[b, 0] - uv[a, 0], uv[b, 1] - uv[a, 1]
-    p2u, p2v = uv[c, 0] - uv[a, 0], uv[c, 1] - uv[a, 1]
+    p1u, p1v, p2u, p2v = _uv_edges(uv, a, b, c)
     b00, b01 = inverse_edges[0, t], inverse_edges[1, t]
     b10, b11 = inverse_edges[2, t], inverse_edges[3, t]
     return (p1u * b00 + p2u * b10, p1u * b01 + p2u * b11,
@@ -127,10 +154,8 @@ def safe_step(uv, direction, faces, weights):
         if not weights[t] > 0.0:
             continue
         ia, ib, ic = faces[t, 0], faces[t, 1], faces[t, 2]
-        p1u, p1v = uv[ib, 0] - uv[ia, 0], uv[ib, 1] - uv[ia, 1]
-        p2u, p2v = uv[ic, 0] - uv[ia, 0], uv[ic, 1] - uv[ia, 1]
-        q1u, q1v = direction[ib, 0] - direction[ia, 0], direction[ib, 1] - direction[ia, 1]
-        q2u, q2v = direction[ic, 0] - direction[ia, 0], direction[ic, 1] - direction[ia, 1]
+        p1u, p1v, p2u, p2v = _uv_edges(uv, ia, ib, ic)
+        q1u, q1v, q2u, q2v = _uv_edges(direction, ia, ib, ic)
         a = q1u * q2v - q1v * q2u
         b = p1u * q2v + q1u * p2v - p1v * q2u - q1v * p2u
         c = p1u * p2v - p1v * p2u
@@ -221,23 +246,6 @@ def coordinate_blocks(j00, j01, j10, j11, f_a, f_d, f_ad, f_dd, w, uu, vv):
     _add_outer(lam4, cos_a, sin_a, vv)
 
 
-@_compiled()
-def many_coordinate_blocks(jac, derivatives, w):
-    """:func:`coordinate_blocks` of many triangles: jac (4, m), derivatives
-    (4, m) as ``f_a, f_d, f_ad, f_dd``, w (m,); returns uu, vv, (3, m) each."""
-    m = jac.shape[1]
-    uu, vv = np.zeros((3, m)), np.zeros((3, m))
-    h_u, h_v = np.empty(3), np.empty(3)
-    for t in range(m):
-        h_u[:] = 0.0
-        h_v[:] = 0.0
-        coordinate_blocks(jac[0, t], jac[1, t], jac[2, t], jac[3, t], derivatives[0, t],
-                          derivatives[1, t], derivatives[2, t], derivatives[3, t], w[t], h_u, h_v)
-        uu[:, t] = h_u
-        vv[:, t] = h_v
-    return uu, vv
-
-
 @_compiled(inline="always")
 def _stencil(h, g00, g01, g02, g10, g11, g12, out, k, t):
     # The corner block Gᵀ H G, where G = d(row of J)/d(corner values) =
@@ -293,16 +301,6 @@ def stretch_stencils(uv, faces, inverse_edges, weights, out):
 def symmetric_stencils(uv, faces, inverse_edges, weights, out):
     """Projected Newton stencils of the symmetric Dirichlet energy's terms."""
     _stencils(uv, faces, inverse_edges, weights, 1, 0.0, out)
-
-
-def unsigned(indices):
-    """An index array viewed as unsigned integers of its width.
-
-    numba wraps negative indices around, a test and a branch per access
-    unless the index type is unsigned: Gauss-Seidel on a million rows 20 ->
-    13 ms, the stretch gradient 42 -> 33 ms.
-    """
-    return indices.view(np.dtype(f"u{indices.dtype.itemsize}"))
 
 
 @_compiled(inline="always")

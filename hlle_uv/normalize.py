@@ -47,9 +47,8 @@ def isometric_linear_fit(coords, vertices, edges, faces=None):
     # design matrix and its least-squares solve took 0.5-0.8 s at a million
     # vertices.  Its three columns are alike in scale (relative squared
     # lengths), so squaring its condition number costs nothing visible.
-    gram, rhs = kernels.edge_metric_equations(
-        np.ascontiguousarray(coords, dtype=np.float64), np.ascontiguousarray(vertices, dtype=np.float64),
-        kernels.unsigned(np.ascontiguousarray(edges, dtype=np.int64)))
+    gram, rhs = kernels.edge_metric_equations(kernels.coordinates(coords), kernels.coordinates(vertices),
+                                              kernels.indices(edges))
     m, *_ = np.linalg.lstsq(gram, rhs, rcond=None)
     metric = np.array([[m[0], m[1]], [m[1], m[2]]])
     w, q = np.linalg.eigh(metric)

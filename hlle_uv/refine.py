@@ -81,8 +81,8 @@ class Reference:
 
     @functools.cached_property
     def corners(self):
-        """(m, 3) unsigned: ``faces`` as the kernels index with them (:func:`hlle_uv.kernels.unsigned`)."""
-        return kernels.unsigned(np.ascontiguousarray(self.faces, dtype=np.int64))
+        """(m, 3) unsigned: ``faces`` as the kernels index with them (:func:`hlle_uv.kernels.indices`)."""
+        return kernels.indices(self.faces)
 
     @functools.cached_property
     def weights(self):
@@ -99,7 +99,7 @@ def reference_shapes(vertices, faces):
     # for the interpreter lock).
     m, n = len(faces), len(vertices)
     inverse, area = np.empty((4, m)), np.empty(m)
-    kernels.reference_frames(_points(vertices), kernels.unsigned(faces), inverse, area)
+    kernels.reference_frames(kernels.coordinates(vertices), kernels.indices(faces), inverse, area)
     return Reference(faces=faces, inverse_edges=inverse, area=area,
                      gather=(_edge_gather(faces, 1, n), _edge_gather(faces, 2, n)))
 
@@ -156,7 +156,7 @@ def _determinants(uv, ref):
     """``det J`` of every triangle, (m,): one compiled pass, without the
     Jacobians' four (m,) arrays."""
     out = np.empty(len(ref.faces))
-    kernels.determinants(_layout(uv), ref.corners, ref.inverse_edges, out)
+    kernels.determinants(kernels.coordinates(uv), ref.corners, ref.inverse_edges, out)
     return out
 
 
@@ -215,18 +215,13 @@ def stretch_energy(uv, ref):
     energy : float
     gradient : (n, 2) float64 or None
     """
-    uv = _layout(uv)
+    uv = kernels.coordinates(uv)
     q, s = kernels.stretch_sums(uv, ref.corners, ref.inverse_edges, ref.weights, True)
     if q == np.inf:
         return np.inf, None
     gradient = np.empty_like(uv)
     kernels.stretch_gradient(uv, ref.corners, ref.inverse_edges, ref.weights, q, s, gradient)
     return s * q, gradient
-
-
-def _layout(uv):
-    """``uv`` as the kernels take it: C-ordered (n, 2) float64 (a view if it is one)."""
-    return np.ascontiguousarray(uv, dtype=np.float64)
 
 
 def symmetric_dirichlet_energy(uv, ref):
@@ -269,7 +264,7 @@ def max_safe_step(uv, direction, ref):
     smallest positive root over the triangles (with positive 3D area) is
     returned, or ``inf`` (one compiled loop, :func:`hlle_uv.kernels.safe_step`).
     """
-    return kernels.safe_step(_layout(uv), _layout(direction), ref.corners, ref.weights)
+    return kernels.safe_step(kernels.coordinates(uv), kernels.coordinates(direction), ref.corners, ref.weights)
 
 
 class _Preconditioner:
@@ -394,14 +389,14 @@ class _Preconditioner:
             diag = np.bincount(corners, weights=stencils[k, 3:].ravel(), minlength=self.n)
             self._factorize(k, stencils[k, :3].ravel(), diag)
 
-        # The two factorizations are independent, and QDLDL, scipy's sparse
-        # products and the compiled cycle release the interpreter lock: the
-        # v one is built on a second core (each is deterministic).
         if self._multigrid and self._prolongators is None:
             # The first matrix plans the hierarchy both share.
             factorize(0)
             factorize(1)
         else:
+            # The two factorizations are independent, and QDLDL, scipy's
+            # sparse products and the compiled cycle release the interpreter
+            # lock: the v one is built on a second core (each is deterministic).
             other = second_core().submit(factorize, 1)
             factorize(0)
             other.result()
@@ -508,10 +503,10 @@ class _Preconditioner:
         matrix = self._full_matrix(upper_data)
         if self._prolongators is None:
             self._plan(matrix)
-        matrices = [matrix]
-        for prolongator, restriction in zip(self._prolongators, self._restrictions):
-            matrices.append(sp.csr_array(restriction @ matrices[-1] @ prolongator))
         try:
+            matrices = [matrix]
+            for prolongator, restriction in zip(self._prolongators, self._restrictions):
+                matrices.append(sp.csr_array(restriction @ matrices[-1] @ prolongator))
             return _WCycle(matrices, self._prolongators, self._restrictions)
         except (ValueError, np.linalg.LinAlgError) as exc:
             raise SolverError(f"refinement preconditioner setup failed: {exc}") from exc
@@ -557,13 +552,8 @@ def _cotangents(vertices, faces):
     core's Hessian.
     """
     cot = np.empty((len(faces), 3))
-    kernels.cotangents(_points(vertices), kernels.unsigned(np.ascontiguousarray(faces, dtype=np.int64)), cot)
+    kernels.cotangents(kernels.coordinates(vertices), kernels.indices(faces), cot)
     return cot
-
-
-def _points(vertices):
-    """``vertices`` as the kernels take them: C-ordered (n, 3) float64."""
-    return np.ascontiguousarray(vertices, dtype=np.float64)
 
 
 class _WCycle:
@@ -623,36 +613,10 @@ class _WCycle:
         kernels.gauss_seidel(*matrix, x, b, False)
 
 
-def _projected_coordinate_blocks(jac, f_a, f_d, f_ad, f_dd, w):
-    """u-u and v-v parts of the Hessian in ``J`` of ``f(a = ‖J‖², d = det J)``, clipped.
-
-    In closed form, no per-triangle ``eigh`` (see
-    :func:`hlle_uv.kernels.coordinate_blocks`, which the energies' blocks
-    call triangle by triangle).
-
-    Parameters
-    ----------
-    jac : tuple of four (m,) arrays
-        ``(j00, j01, j10, j11)`` per triangle.
-    f_a, f_d, f_ad, f_dd : (m,) float
-        Derivatives of ``f`` (``f_aa`` is zero for the energies here).
-    w : (m,) float
-        Triangle weights, applied to the clipped eigenvalues.
-
-    Returns
-    -------
-    uu, vv : (3, m) float64
-        ``(h00, h01, h11)`` of each symmetric 2×2 block.
-    """
-    as_rows = lambda parts: np.ascontiguousarray(np.stack(parts), dtype=np.float64)  # noqa: E731
-    return kernels.many_coordinate_blocks(as_rows(jac), as_rows((f_a, f_d, f_ad, f_dd)),
-                                          np.ascontiguousarray(w, dtype=np.float64))
-
-
 def _symmetric_stencils(uv, ref):
     """Projected Newton stencils of :func:`symmetric_dirichlet_energy`, see :func:`_stretch_stencils`."""
     out = np.empty((2, 6, len(ref.faces)))
-    kernels.symmetric_stencils(_layout(uv), ref.corners, ref.inverse_edges, ref.weights, out)
+    kernels.symmetric_stencils(kernels.coordinates(uv), ref.corners, ref.inverse_edges, ref.weights, out)
     return out
 
 
@@ -675,7 +639,7 @@ def _stretch_stencils(uv, ref):
         row's index, then its diagonal (0, 0), (1, 1), (2, 2).
     """
     out = np.empty((2, 6, len(ref.faces)))
-    kernels.stretch_stencils(_layout(uv), ref.corners, ref.inverse_edges, ref.weights, out)
+    kernels.stretch_stencils(kernels.coordinates(uv), ref.corners, ref.inverse_edges, ref.weights, out)
     return out
 
 

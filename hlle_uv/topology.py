@@ -343,29 +343,12 @@ def edge_vectors(points, faces):
         ``[x, y, z]`` (or ``[u, v]``) of ``b - a`` and of ``c - a``.
     """
     columns = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
-    return corner_edges(columns, faces[:, 0], faces[:, 1], faces[:, 2])
-
-
-def corner_edges(columns, origin, first, second):
-    """Edges ``first - origin`` and ``second - origin``, one (k,) array per coordinate.
-
-    Parameters
-    ----------
-    columns : (d, n) float64
-        The points as contiguous coordinate rows.
-    origin, first, second : (k,) int
-        Point indices, one per edge pair.
-
-    Returns
-    -------
-    list of d (k,) float64, list of d (k,) float64
-    """
-    to_first, to_second = [], []
+    first, second = [], []
     for column in columns:
-        a = column[origin]
-        to_first.append(column[first] - a)
-        to_second.append(np.subtract(column[second], a, out=a))
-    return to_first, to_second
+        a = column[faces[:, 0]]
+        first.append(column[faces[:, 1]] - a)
+        second.append(np.subtract(column[faces[:, 2]], a, out=a))
+    return first, second
 
 
 def norm3(a):
@@ -380,8 +363,8 @@ def dot3(a, b):
     """Dot product of ``[x, y, z]`` vectors.
 
     Summed (x + z) + y, the order of the ``einsum("ij,ij->i")`` on (m, 3)
-    arrays this replaced, so the refinement's frames and cotangents and the
-    metrics' singular values kept every bit.
+    arrays this replaced, so the metrics' singular values kept every bit
+    (``hlle_uv.kernels`` sums its frames and cotangents in the same order).
     """
     s = a[0] * b[0]
     s += a[2] * b[2]

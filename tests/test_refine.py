@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import hlle_uv
-from hlle_uv import io, metrics, refine, synthetic, tolerances, topology
+from hlle_uv import io, kernels, metrics, refine, synthetic, tolerances, topology
 
 
 
@@ -217,6 +217,14 @@ def _hessian_of_isotropic(jac, f_a, f_d, f_ad, f_dd):
             + f_dd[:, None, None] * outer(grad_d, grad_d))
 
 
+def _coordinate_blocks(jac, derivatives, w):
+    """kernels.coordinate_blocks triangle by triangle: uu, vv, (3, m) each."""
+    uu, vv = np.zeros((3, len(w))), np.zeros((3, len(w)))
+    for t in range(len(w)):
+        kernels.coordinate_blocks(*jac[t], *derivatives[:, t], w[t], uu[:, t], vv[:, t])
+    return uu, vv
+
+
 def test_closed_form_projected_blocks_match_eigh():
     rng = np.random.default_rng(3)
     jac = rng.normal(size=(500, 4))
@@ -226,7 +234,7 @@ def test_closed_form_projected_blocks_match_eigh():
     w = rng.uniform(0.1, 1.0, 500)
     lam, vec = np.linalg.eigh(_hessian_of_isotropic(jac, *derivs))
     clipped = np.einsum("mij,mj,mkj->mik", vec, np.maximum(lam, 0.0) * w[:, None], vec)
-    uu, vv = refine._projected_coordinate_blocks(tuple(jac.T), *derivs, w)
+    uu, vv = _coordinate_blocks(jac, derivs, w)
     scale = np.abs(clipped).max()
     for block, rows in ((uu, (0, 1)), (vv, (2, 3))):
         expected = (clipped[:, rows[0], rows[0]], clipped[:, rows[0], rows[1]],
