@@ -607,11 +607,43 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
     sys.exit(0)
 
 
-#: The console entry point (pyproject ``hlle-uv = "hlle_uv.cli:main"``).
+#: The command group (``main(args)``; :class:`click.testing.CliRunner` takes it).
 main = _Cli(name="hlle-uv", default=map_command, context_settings=_SETTINGS)
 main.add_command(metrics_command)
 main.add_command(compare_command)
 main.add_command(plot_command)
 
 
-__all__ = ["main", "map_command", "write_json", "jsonable", "EXIT_USAGE", "EXIT_INPUT"]
+def run():
+    """The console script (pyproject ``hlle-uv = "hlle_uv.cli:run"``): :data:`main`,
+    then leave without the interpreter's teardown.
+
+    By the time :data:`main` exits, every output is written, renamed into
+    place and closed, and the worker processes have been joined.  What
+    Python would still do is free every module of numpy, scipy and numba
+    object by object, all of it in C: 0.2-0.8 s of a 6-8 s run on Igea,
+    0.01-0.04 s without.  Only the standard streams still hold data, so they
+    are flushed first.  An exception other than ``SystemExit`` (none is
+    expected: the commands turn every failure into an exit code) keeps
+    Python's own exit and traceback.
+    """
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said there
+            pass
+    os._exit(code)
+
+
+__all__ = ["main", "run", "map_command", "write_json", "jsonable", "EXIT_USAGE", "EXIT_INPUT"]

@@ -161,3 +161,36 @@ def test_progress_line_names_the_stage_with_a_rising_share(capsys, tmp_path):
     quiet = cli._Progress(enabled=False)
     quiet("refine", 0.5, "working")
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize("case", ["ok", "bad input", "usage", "verbose"])
+def test_console_script_exit_code_and_streams(tmp_path, case):
+    """The installed script leaves through ``os._exit``: its exit code and
+    everything written to stdout and stderr must survive that."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "out.glb"
+    args = {"ok": [SAMPLE, "-o", out, "--metrics", "-"],
+            "bad input": [tmp_path / "missing.obj", "-o", out],
+            "usage": [SAMPLE, "-o", tmp_path / "out.txt"],
+            "verbose": [SAMPLE, "-o", out, "--metrics", "-", "-vv"]}[case]
+    proc = subprocess.run([sys.executable, "-c", "from hlle_uv.cli import run; run()",
+                           *map(str, args)], capture_output=True, text=True, timeout=300)
+    if case == "bad input":
+        assert proc.returncode == EXIT_INPUT and proc.stdout == ""
+        assert proc.stderr.count("\n") == 1 and "missing.obj" in proc.stderr
+        assert not out.exists()
+        return
+    if case == "usage":
+        assert proc.returncode == EXIT_USAGE and proc.stderr.count("\n") == 1
+        assert "'.txt'" in proc.stderr
+        return
+    assert proc.returncode == EXIT_OK, proc.stderr
+    metrics = json.loads(proc.stdout)
+    assert metrics["output"] == str(out) and out.stat().st_size > 1000
+    # The log's last line is the last thing the command writes.
+    last = proc.stderr.rstrip().splitlines()[-1]
+    assert last.startswith("hlle-uv: wrote ") and last.endswith(" s")
+    if case == "verbose":
+        assert "hlle-uv: refine: " in proc.stderr
