@@ -11,7 +11,7 @@ and gradient 0.19-0.23 -> 0.05-0.06 s, step bound 0.11-0.15 -> 0.03 s.
 
 Every loop runs over the triangles in order, one thread, so its result is
 deterministic.  Compiled on first use and cached beside this file
-(``cache=True``, see :func:`_compiled`): 3-6 s once per installation, then
+(``cache=True``, see :func:`compiled`): 3-6 s once per installation, then
 0.15-0.2 s to load in each process.
 
 Conventions, as in :mod:`hlle_uv.refine`: ``uv`` is (n, 2) float64,
@@ -34,7 +34,7 @@ log = logging.getLogger("hlle_uv")
 _HALF_ROOT = np.sqrt(0.5)
 
 
-def _compiled(**options):
+def compiled(**options):
     """``njit`` without the interpreter lock, cached on disk where numba can.
 
     numba caches beside this file or, where that is read-only, in the user's
@@ -74,14 +74,14 @@ def unsigned(indices):
     return indices.view(np.dtype(f"u{indices.dtype.itemsize}"))
 
 
-@_compiled(inline="always")
+@compiled(inline="always")
 def _uv_edges(uv, a, b, c):
     # Edges b - a and c - a of a triangle in the plane, (u, v) each.
     return (uv[b, 0] - uv[a, 0], uv[b, 1] - uv[a, 1],
             uv[c, 0] - uv[a, 0], uv[c, 1] - uv[a, 1])
 
 
-@_compiled(inline="always")
+@compiled(inline="always")
 def _jacobian(uv, inverse_edges, a, b, c, t):
     p1u, p1v, p2u, p2v = _uv_edges(uv, a, b, c)
     b00, b01 = inverse_edges[0, t], inverse_edges[1, t]
@@ -90,7 +90,7 @@ def _jacobian(uv, inverse_edges, a, b, c, t):
             p1v * b00 + p2v * b10, p1v * b01 + p2v * b11)
 
 
-@_compiled()
+@compiled()
 def stretch_sums(uv, faces, inverse_edges, weights, positive):
     """``(q, s)``: the weighted means of ``‖J‖²/2det²`` and of ``det J``.
 
@@ -113,7 +113,7 @@ def stretch_sums(uv, faces, inverse_edges, weights, positive):
     return 0.5 * q, s
 
 
-@_compiled()
+@compiled()
 def stretch_gradient(uv, faces, inverse_edges, weights, q, s, gradient):
     """Gradient of ``s·q`` (see :func:`stretch_sums`) into ``gradient``, (n, 2).
 
@@ -145,7 +145,7 @@ def stretch_gradient(uv, faces, inverse_edges, weights, q, s, gradient):
         gradient[ia, 1] -= e1v + e2v
 
 
-@_compiled()
+@compiled()
 def safe_step(uv, direction, faces, weights):
     """Smallest positive root over the weighted triangles of their signed
     area along ``uv + t·direction`` (a quadratic in ``t``), or ``inf``."""
@@ -176,7 +176,7 @@ def safe_step(uv, direction, faces, weights):
     return best
 
 
-@_compiled(inline="always")
+@compiled(inline="always")
 def _unit(x, y):
     norm = np.hypot(x, y)
     if norm > 0.0:
@@ -184,14 +184,14 @@ def _unit(x, y):
     return norm, 1.0, 0.0
 
 
-@_compiled(inline="always")
+@compiled(inline="always")
 def _add_outer(lam, x, y, h):
     h[0] += lam * x * x
     h[1] += lam * x * y
     h[2] += lam * y * y
 
 
-@_compiled()
+@compiled()
 def coordinate_blocks(j00, j01, j10, j11, f_a, f_d, f_ad, f_dd, w, uu, vv):
     """u-u and v-v parts ``(h00, h01, h11)`` of the clipped Hessian in ``J``
     of ``f(a = ‖J‖², d = det J)``, added into ``uu`` and ``vv``, (3,) each.
@@ -246,7 +246,7 @@ def coordinate_blocks(j00, j01, j10, j11, f_a, f_d, f_ad, f_dd, w, uu, vv):
     _add_outer(lam4, cos_a, sin_a, vv)
 
 
-@_compiled(inline="always")
+@compiled(inline="always")
 def _stencil(h, g00, g01, g02, g10, g11, g12, out, k, t):
     # The corner block Gᵀ H G, where G = d(row of J)/d(corner values) =
     # [[g00, g01, g02], [g10, g11, g12]]: (Gᵀ H G)_ij = g0i (h00 g0j + h01 g1j)
@@ -262,7 +262,7 @@ def _stencil(h, g00, g01, g02, g10, g11, g12, out, k, t):
     out[k, 5, t] = g02 * a2 + g12 * c2
 
 
-@_compiled()
+@compiled()
 def _stencils(uv, faces, inverse_edges, weights, kind, mu, out):
     """Projected Newton stencils of every triangle into ``out``, (2, 6, m).
 
@@ -303,31 +303,31 @@ def symmetric_stencils(uv, faces, inverse_edges, weights, out):
     _stencils(uv, faces, inverse_edges, weights, 1, 0.0, out)
 
 
-@_compiled(inline="always")
+@compiled(inline="always")
 def _edge(points, origin, to):
     return (points[to, 0] - points[origin, 0], points[to, 1] - points[origin, 1],
             points[to, 2] - points[origin, 2])
 
 
-@_compiled(inline="always")
+@compiled(inline="always")
 def _cross(a, b):
     # np.cross's terms.
     return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
 
 
-@_compiled(inline="always")
+@compiled(inline="always")
 def _norm(a):
     # Summed as np.linalg.norm(axis=1) sums.
     return np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
-@_compiled(inline="always")
+@compiled(inline="always")
 def _dot(a, b):
     # (x + z) + y: the order of the einsum the numpy frames used.
     return a[0] * b[0] + a[2] * b[2] + a[1] * b[1]
 
 
-@_compiled()
+@compiled()
 def reference_frames(vertices, faces, inverse_edges, area):
     """Each triangle's ``E⁻¹`` (4, m) and 3D area (m,), see :class:`hlle_uv.refine.Reference`.
 
@@ -356,7 +356,7 @@ def reference_frames(vertices, faces, inverse_edges, area):
         inverse_edges[3, t] = 1.0 / e11
 
 
-@_compiled()
+@compiled()
 def cotangents(vertices, faces, out):
     """Cotangent of every face's angle at each corner into ``out``, (m, 3)."""
     for t in range(faces.shape[0]):
@@ -367,7 +367,7 @@ def cotangents(vertices, faces, out):
             out[t, k] = _dot(a, b) / max(_norm(_cross(a, b)), 1e-300)
 
 
-@_compiled()
+@compiled()
 def determinants(uv, faces, inverse_edges, out):
     """``det J`` of every triangle into ``out``, (m,): the numbers of
     ``refine._det(*refine._jacobian(uv, ref))``."""
@@ -376,7 +376,7 @@ def determinants(uv, faces, inverse_edges, out):
         out[t] = j00 * j11 - j01 * j10
 
 
-@_compiled()
+@compiled()
 def edge_metric_equations(coords, vertices, edges):
     """Normal equations of the isometric metric fit, see
     :func:`hlle_uv.normalize.isometric_linear_fit`.
@@ -405,7 +405,7 @@ def edge_metric_equations(coords, vertices, edges):
     return gram, rhs
 
 
-@_compiled()
+@compiled()
 def gauss_seidel(indptr, indices, data, x, b, forward):
     """One Gauss-Seidel sweep of the CSR matrix over ``x`` in place, rows
     ascending (``forward``) or descending: pyamg's ``amg_core.gauss_seidel``,
@@ -425,7 +425,7 @@ def gauss_seidel(indptr, indices, data, x, b, forward):
             x[i] = (b[i] - rest) / diag
 
 
-@_compiled()
+@compiled()
 def multiply_add(indptr, indices, data, x, out, sign):
     """``out += sign · A x`` for the CSR matrix ``A`` and ``sign`` ±1.
 

@@ -20,20 +20,18 @@ a shared edge never shows up as a spurious overlap.
 The rasterizer works per (triangle, texel row) pair, not per texel: a row of
 a triangle is one span ``[c0, c1)``, added to a difference array and
 integrated with a cumulative sum.  Cost is linear in the number of covered
-rows, so a million tiny triangles and a few huge ones are both cheap;
-triangles are processed in blocks to bound memory.
+rows, so a million tiny triangles and a few huge ones are both cheap; it
+is one compiled loop over the triangles (:mod:`hlle_uv.kernels`), with no
+temporary per triangle.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-#: Triangles processed per block; bounds the peak memory at roughly
-#: 200 bytes per triangle of the block.
-_TRIANGLES_PER_CHUNK = 1 << 20
-
-# The three edges of a triangle as corner index pairs.
-_EDGES = ((0, 1), (1, 2), (2, 0))
+from .kernels import compiled
 
 
 def coverage_counts(tri_uv, resolution):
@@ -62,77 +60,79 @@ def coverage_counts(tri_uv, resolution):
     tri = np.asarray(tri_uv, dtype=np.float64)
     if tri.ndim != 3 or tri.shape[1:] != (3, 2):
         raise ValueError(f"tri_uv must have shape (m, 3, 2), got {tri.shape}")
-    tri = tri[np.all(np.isfinite(tri), axis=(1, 2))]
-
-    # Texel space: the centre of texel (i, j) sits at integer (x, y) = (j, i).
-    # Both coordinates are derived once per corner, so shared corners of
-    # adjacent triangles stay bit-identical.  Each corner's coordinates are
-    # a contiguous (m,) array: elementwise work and three-way minima run at
-    # several times their speed on (m, 3) rows (a million triangles).
-    pts = tri * res - 0.5
-    x = [np.ascontiguousarray(pts[:, k, 0]) for k in range(3)]
-    y = [np.ascontiguousarray(pts[:, k, 1]) for k in range(3)]
-    del pts
-
-    # Rows whose centre line y = i satisfies ymin <= i < ymax; triangles
-    # that cover no row centre (most, on a fine mesh) go before any edge
-    # is set up.
-    row0 = np.clip(np.ceil(np.minimum(np.minimum(y[0], y[1]), y[2])), 0, res).astype(np.int64)
-    row1 = np.clip(np.ceil(np.maximum(np.maximum(y[0], y[1]), y[2])), 0, res).astype(np.int64)
-    nrows = np.maximum(row1 - row0, 0)
-    keep = np.flatnonzero(nrows > 0)
-    x, y = [c[keep] for c in x], [c[keep] for c in y]
-    row0, nrows = row0[keep], nrows[keep]
-
-    # Sorting by row count (descending) makes the triangles that still have
-    # a row at offset r a prefix, so each row offset is one vectorized pass
-    # over a slice: no per-span gathers, and the number of passes is the
-    # tallest triangle's height (at most res).
-    order = np.argsort(-nrows, kind="stable")
-    x, y = [c[order] for c in x], [c[order] for c in y]
-    row0, nrows = row0[order], nrows[order]
-    neg_rows = -nrows
-
-    # Canonical edges: lower endpoint first.  A horizontal edge is never
-    # active (its half-open row range is empty).
-    edges = []
-    for a, b in _EDGES:
-        swap = y[b] < y[a]
-        ex0 = np.where(swap, x[b], x[a])
-        ey0 = np.where(swap, y[b], y[a])
-        ex1 = np.where(swap, x[a], x[b])
-        ey1 = np.where(swap, y[a], y[b])
-        dy = ey1 - ey0
-        # Horizontal edges are never active; a zero slope keeps them finite.
-        slope = np.divide(ex1 - ex0, dy, out=np.zeros_like(dy), where=dy > 0)
-        edges.append((ex0, ey0, ey1, slope))
-    del x, y
-
     width = res + 1  # one extra column catches spans ending at the border
     diff = np.zeros(res * width, dtype=np.int32)
-    for lo in range(0, len(nrows), _TRIANGLES_PER_CHUNK):
-        hi = min(lo + _TRIANGLES_PER_CHUNK, len(nrows))
-        for r in range(int(nrows[lo])):
-            # Triangles lo..m-1 have more than r rows.
-            m = lo + int(np.searchsorted(neg_rows[lo:hi], -r, side="left"))
-            row = row0[lo:m] + r
-            rowf = row.astype(np.float64)
-            left = right = None
-            for ex0, ey0, ey1, slope in edges:
-                a0 = ey0[lo:m]
-                active = (a0 <= rowf) & (rowf < ey1[lo:m])
-                xs = ex0[lo:m] + (rowf - a0) * slope[lo:m]
-                lower = np.where(active, xs, np.inf)
-                upper = np.where(active, xs, -np.inf)
-                left = lower if left is None else np.minimum(left, lower)
-                right = upper if right is None else np.maximum(right, upper)
-            # Centre j is in when left <= j < right.
-            c0 = np.clip(np.ceil(left), 0, res).astype(np.int64)
-            c1 = np.clip(np.ceil(right), 0, res).astype(np.int64)
-            ok = c1 > c0
-            base = row[ok] * width
-            # np.add.at rather than bincount: no dense res^2 temporary.
-            np.add.at(diff, base + c0[ok], 1)
-            np.add.at(diff, base + c1[ok], -1)
+    _add_spans(np.ascontiguousarray(tri), res, diff)
     counts = np.cumsum(diff.reshape(res, width), axis=1, dtype=np.int32)
     return np.ascontiguousarray(counts[:, :res])
+
+
+@compiled(inline="always")
+def _canonical_edge(xa, ya, xb, yb):
+    # Edge a-b, lower endpoint first: (x0, y0, y1, slope).  A horizontal
+    # edge is never active (its half-open row range is empty); a zero slope
+    # keeps it finite.
+    if yb < ya:
+        xa, ya, xb, yb = xb, yb, xa, ya
+    dy = yb - ya
+    return xa, ya, yb, (xb - xa) / dy if dy > 0 else 0.0
+
+
+@compiled(inline="always")
+def _cross(edge, rowf, left, right):
+    # Where the centre line y = rowf crosses the edge, if it does, widens
+    # the span [left, right).
+    x0, y0, y1, slope = edge
+    if y0 <= rowf and rowf < y1:
+        xs = x0 + (rowf - y0) * slope
+        return min(left, xs), max(right, xs)
+    return left, right
+
+
+@compiled(inline="always")
+def _texel_index(x, res):
+    # ceil(x) clipped to [0, res], also for x = ±inf; 0 for a NaN (from an
+    # overflowing slope), which must never become an index.
+    if x >= res:
+        return res
+    if x > 0.0:
+        return int(math.ceil(x))
+    return 0
+
+
+@compiled()
+def _add_spans(tri, res, diff):
+    # Each triangle's rows, each row one span [c0, c1) added to ``diff``
+    # (res rows of res + 1 columns) as +1 at c0 and -1 at c1.  One loop,
+    # not numpy passes per row offset as before: those took 0.17 s on
+    # Igea's 255k triangles, this about 0.03 s, with the same arithmetic.
+    width = res + 1
+    for t in range(tri.shape[0]):
+        # Texel space: the centre of texel (i, j) sits at integer (x, y) =
+        # (j, i).  Each corner is converted on its own, so corners shared
+        # by adjacent triangles stay bit-identical.
+        x0, y0 = tri[t, 0, 0] * res - 0.5, tri[t, 0, 1] * res - 0.5
+        x1, y1 = tri[t, 1, 0] * res - 0.5, tri[t, 1, 1] * res - 0.5
+        x2, y2 = tri[t, 2, 0] * res - 0.5, tri[t, 2, 1] * res - 0.5
+        if not (math.isfinite(x0) and math.isfinite(y0) and math.isfinite(x1)
+                and math.isfinite(y1) and math.isfinite(x2) and math.isfinite(y2)):
+            continue
+        # Rows whose centre line y = i satisfies ymin <= i < ymax.
+        row0 = _texel_index(min(min(y0, y1), y2), res)
+        row1 = _texel_index(max(max(y0, y1), y2), res)
+        if row1 <= row0:
+            continue
+        e0 = _canonical_edge(x0, y0, x1, y1)
+        e1 = _canonical_edge(x1, y1, x2, y2)
+        e2 = _canonical_edge(x2, y2, x0, y0)
+        for row in range(row0, row1):
+            rowf = float(row)
+            left, right = _cross(e0, rowf, math.inf, -math.inf)
+            left, right = _cross(e1, rowf, left, right)
+            left, right = _cross(e2, rowf, left, right)
+            # Centre j is in when left <= j < right.
+            c0 = _texel_index(left, res)
+            c1 = _texel_index(right, res)
+            if c1 > c0:
+                diff[row * width + c0] += 1
+                diff[row * width + c1] -= 1

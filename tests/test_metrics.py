@@ -280,6 +280,23 @@ def test_huge_and_outside_triangles():
     assert np.all(counts == 1)
 
 
+def test_raster_extreme_coordinates():
+    """Non-finite corners are ignored, and corners so far apart that an
+    edge's slope overflows (inf, then NaN where the centre line meets its
+    end) never become an index outside the grid."""
+    good = np.array([[[0.1, 0.1], [0.9, 0.1], [0.1, 0.9]]])
+    wild = np.array([[[0.2, 0.2], [np.nan, 0.3], [0.3, 0.8]],
+                     [[0.5, 0.5], [np.inf, 0.2], [0.1, 0.1]],
+                     [[-1e305, 0.3], [1e305, 0.3 + 1e-12], [0.5, 0.9]],
+                     [[1e300, 1e300], [-1e300, 1e300], [0.0, -1e300]]])
+    base = coverage_counts(good, 64)
+    counts = coverage_counts(np.concatenate([good, wild]), 64)
+    assert counts.shape == (64, 64) and counts.min() >= 0
+    # The two overflowing triangles add at most one each, anywhere.
+    assert np.all(counts - base >= 0) and np.all(counts - base <= 2)
+    assert np.array_equal(coverage_counts(wild[:2], 64), np.zeros((64, 64), np.int32))
+
+
 def test_raster_many_tiny_triangles():
     # Triangles smaller than a texel, most covering no texel centre: the
     # raster counts exactly the centres inside them (speed is measured by
