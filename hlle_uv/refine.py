@@ -1092,7 +1092,8 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
                            reweight=lambda z: precondition.reweight_stencils(_stretch_stencils(z, ref)),
                            refresh=refresh,
                            guard=_crossing_guard(x, loops),
-                           tick=tick, lower_bound=1.0, tol=tolerances.STRETCH_WINDOW_DECREASE,
+                           tick=tick, lower_bound=1.0, window=tolerances.STRETCH_WINDOW,
+                           tol=tolerances.STRETCH_WINDOW_DECREASE,
                            bound_gap=tolerances.STRETCH_ISOMETRY_GAP, speculate=True)
         iterations += its
         flip_free = _flip_free(x, faces, ref)
@@ -1324,7 +1325,7 @@ def _relax_locally(vertices, faces, x, region, loops, *, max_iter):
                            safe_step=lambda z, d: max_safe_step(z, d, sub_ref),
                            reweight=lambda z: pre.reweight_stencils(_stretch_stencils(z, sub_ref)),
                            guard=_crossing_guard(x, loops, used=used), lower_bound=1.0,
-                           tol=tolerances.STRETCH_WINDOW_DECREASE)
+                           tol=tolerances.LOCAL_RELAX_WINDOW_DECREASE)
     out = x.copy()
     out[used] = sub_x
     log.debug("local stretch relaxation: %d free vertices, %d iterations", int((~pinned).sum()), its)

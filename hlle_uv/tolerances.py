@@ -73,11 +73,21 @@ REFINE_WINDOW = 20
 REFINE_WINDOW_DECREASE = 3e-3
 UNTANGLE_WINDOW_DECREASE = 1e-5
 #: The stretch stage measures its progress against what is left above its
-#: lower bound: it stops when REFINE_WINDOW iterations removed less than
-#: this fraction of ``stretch_l2² - 1``.  Measured on the scans: 0.05 runs
-#: camelhead's stage 86 iterations to stretch_l2 1.250, 0.1 stops it near
-#: 45 at 1.27-1.32 (SLIM: 1.398); the other scans change by under 0.2%.
-STRETCH_WINDOW_DECREASE = 0.1
+#: lower bound: it stops when its last STRETCH_WINDOW iterations removed
+#: less than STRETCH_WINDOW_DECREASE of ``stretch_l2² - 1`` (0.5% per
+#: iteration).  Measured on the scans: 0.05 over 20 iterations runs
+#: camelhead's stage 86 iterations to stretch_l2 1.250, 0.1 over 20 stopped
+#: it near 45 at 1.27-1.32 (SLIM: 1.398).  12 iterations at the same rate
+#: (session 11, simulated on every scan's recorded stage, then run) stop
+#: the scans' stages 1-9 iterations sooner, 15-36% of the stage's time
+#: (Igea: 22 -> 14 iterations, about 0.6 s), at a stretch_l2 0.0-0.8%
+#: higher (bunny 1.513 -> 1.525, camelhead 1.288 -> 1.295, Igea 1.2383 ->
+#: 1.2395), still below SLIM's on every scan.
+STRETCH_WINDOW = 12
+STRETCH_WINDOW_DECREASE = 0.06
+#: The local stretch relaxation's stall test: this fraction of the excess
+#: over REFINE_WINDOW iterations.
+LOCAL_RELAX_WINDOW_DECREASE = 0.1
 
 #: Within this of its bound (stretch_l2² - 1, stretch_l2 below about 1.005)
 #: the stretch stage also applies its stall test, at the same rate per
