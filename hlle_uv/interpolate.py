@@ -12,9 +12,8 @@ from __future__ import annotations
 import numpy as np
 import qdldl
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
-from . import tolerances
+from . import kernels, tolerances
 from .errors import SolverError
 from .threads import second_core
 
@@ -142,15 +141,14 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
         # The iterative solve works on H itself, with the fixed entries of
         # every vector held at zero, instead of on slices of it: slicing out
         # H_ff took 2.4 s and 0.2 GB at a million vertices, on the critical
-        # path, where the masked product costs 5 ms more per iteration.
-        # The products add the same terms in the same order, plus exact
-        # zeros, so the result is bit for bit that of the slices.
+        # path (see _masked_conjugate_gradient).  The products add the same
+        # terms in the same order as the slices', plus exact zeros.
         inside = np.flatnonzero(free)
         diagonal = h.diagonal()[inside]
         if np.any(diagonal <= 0):
             raise SolverError("UV interpolation failed: a free vertex has no Hessian energy")
-        jacobi = spla.LinearOperator((len(inside), len(inside)), matvec=lambda v: v / diagonal,
-                                     dtype=np.float64)
+        matrix = (kernels.unsigned(h.indptr), kernels.unsigned(h.indices), h.data)
+        rows = kernels.unsigned(inside.astype(np.int64))
 
         def couple(fixed_uv):
             held = np.zeros((n, fixed_uv.shape[1]))
@@ -158,26 +156,19 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
             return (h @ held)[inside]
 
         def solve_one(b, x0):
-            work = np.zeros(n)  # one per solve: the two coordinates run concurrently
-
-            def product(v):
-                work[inside] = v.ravel()
-                return (h @ work)[inside]
-
-            h_ff = spla.LinearOperator((len(inside), len(inside)), matvec=product,
-                                       dtype=np.float64)
-            x, info = spla.cg(h_ff, b, x0=x0, M=jacobi,
-                              rtol=tolerances.EXTENSION_CG_TOL if rtol is None else rtol,
-                              maxiter=tolerances.EXTENSION_CG_MAX_ITER)
-            if info != 0:
-                raise SolverError(f"UV interpolation did not converge in {info} iterations")
+            x, converged = _masked_conjugate_gradient(
+                *matrix, rows, np.ascontiguousarray(b), np.ascontiguousarray(x0), diagonal,
+                tolerances.EXTENSION_CG_TOL if rtol is None else rtol,
+                tolerances.EXTENSION_CG_MAX_ITER, np.zeros(n))
+            if not converged:
+                raise SolverError("UV interpolation did not converge in "
+                                  f"{tolerances.EXTENSION_CG_MAX_ITER} iterations")
             return x
 
         def solve(rhs, fixed_uv):
             start = guess(fixed_uv)[free] if guess is not None else np.zeros_like(rhs)
-            # The coordinates are independent solves, and scipy's sparse
-            # products release the GIL: the second runs on the other core
-            # (300k vertices: 4.0 -> 2.2 s for both, the same bits).
+            # The coordinates are independent solves, each one compiled
+            # call without the GIL: the second runs on the other core.
             others = [second_core().submit(solve_one, rhs[:, k].copy(), start[:, k].copy())
                       for k in range(1, rhs.shape[1])]
             first = solve_one(rhs[:, 0].copy(), start[:, 0].copy())
@@ -194,3 +185,72 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
         return uv
 
     return extend
+
+
+@kernels.compiled()
+def _masked_conjugate_gradient(indptr, indices, data, rows, b, x, diagonal, rtol,
+                               max_iter, work):
+    """Jacobi-preconditioned conjugate gradients on ``H[rows][:, rows]``.
+
+    The product reads the rows of the whole CSR matrix ``H`` with the
+    vector scattered into ``work`` (length n, zero at the other entries),
+    rather than a slice of ``H`` (2.4 s and 0.2 GB at a million vertices).
+    The iteration is scipy's ``cg`` (its residual test, ``rtol`` relative to
+    ``|b|``; the residual after the last step is tested too), as one loop
+    without the interpreter: called from Python once
+    per iteration, scipy's spent a third of Igea's extension in its own
+    vector updates, waiting for the lock the other coordinate's solve held.
+    ``x`` (the start) is updated in place.
+
+    Returns
+    -------
+    x : (r,) float64
+    converged : bool
+    """
+    r = rows.shape[0]
+    residual = np.empty(r)
+    direction = np.empty(r)
+    product = np.empty(r)
+    for i in range(r):
+        work[rows[i]] = x[i]
+    bound = 0.0
+    for i in range(r):
+        total = 0.0
+        for k in range(indptr[rows[i]], indptr[rows[i] + 1]):
+            total += data[k] * work[indices[k]]
+        residual[i] = b[i] - total
+        bound += b[i] * b[i]
+    bound = rtol * np.sqrt(bound)
+    if bound == 0.0:
+        x[:] = 0.0
+        return x, True
+    rho_previous = 1.0
+    for iteration in range(max_iter):
+        norm = 0.0
+        rho = 0.0
+        for i in range(r):
+            norm += residual[i] * residual[i]
+            rho += residual[i] * (residual[i] / diagonal[i])
+        if np.sqrt(norm) < bound:
+            return x, True
+        beta = rho / rho_previous if iteration > 0 else 0.0
+        for i in range(r):
+            scaled = residual[i] / diagonal[i]
+            direction[i] = scaled + beta * direction[i] if iteration > 0 else scaled
+            work[rows[i]] = direction[i]
+        curvature = 0.0
+        for i in range(r):
+            total = 0.0
+            for k in range(indptr[rows[i]], indptr[rows[i] + 1]):
+                total += data[k] * work[indices[k]]
+            product[i] = total
+            curvature += direction[i] * total
+        alpha = rho / curvature
+        for i in range(r):
+            x[i] += alpha * direction[i]
+            residual[i] -= alpha * product[i]
+        rho_previous = rho
+    norm = 0.0
+    for i in range(r):
+        norm += residual[i] * residual[i]
+    return x, np.sqrt(norm) < bound

@@ -33,3 +33,63 @@ def test_guess_on_a_developable_surface_is_far_closer_than_the_cell_values():
     edge = _median_edge(vertices, faces)
     assert np.abs(cell_values - truth).max() >= edge
     assert np.abs(guess - truth).max() <= 0.1 * edge
+
+
+def _masked_system(seed=3, n=400):
+    rng = np.random.default_rng(seed)
+    import scipy.sparse as sp
+
+    a = sp.random(n, n, density=0.02, random_state=rng)
+    h = (a @ a.T + sp.identity(n) * 0.5).tocsr()
+    rows = np.sort(rng.choice(n, size=int(0.8 * n), replace=False))
+    return h, rows, rng.standard_normal(len(rows)), rng.standard_normal(len(rows))
+
+
+def _compiled_cg(h, rows, b, x0, rtol, max_iter):
+    from hlle_uv import kernels
+
+    return interpolate._masked_conjugate_gradient(
+        kernels.unsigned(h.indptr), kernels.unsigned(h.indices), h.data,
+        kernels.unsigned(rows.astype(np.int64)), b.copy(), x0.copy(), h.diagonal()[rows],
+        rtol, max_iter, np.zeros(h.shape[0]))
+
+
+def test_masked_conjugate_gradient_is_scipys_cg_on_the_rows():
+    """The compiled extension solve iterates as scipy's Jacobi-preconditioned
+    cg on H[rows][:, rows]: the same iterate after each number of steps, and
+    the same stopping step for a relative residual."""
+    import scipy.sparse.linalg as spla
+
+    h, rows, b, x0 = _masked_system()
+    block = h[rows][:, rows]
+    jacobi = spla.LinearOperator(block.shape, matvec=lambda v: v / block.diagonal())
+    for steps in (1, 5, 30):
+        ours, converged = _compiled_cg(h, rows, b, x0, 1e-14, steps)
+        theirs, info = spla.cg(block, b, x0=x0, M=jacobi, rtol=1e-14, maxiter=steps)
+        assert not converged and info == steps
+        assert np.abs(ours - theirs).max() <= 1e-9 * np.abs(theirs).max()
+    counted = []
+    theirs, info = spla.cg(block, b, x0=x0, M=jacobi, rtol=1e-6, maxiter=1000,
+                           callback=lambda x: counted.append(1))
+    assert info == 0
+    assert not _compiled_cg(h, rows, b, x0, 1e-6, len(counted) - 1)[1]
+    ours, converged = _compiled_cg(h, rows, b, x0, 1e-6, len(counted))
+    assert converged and np.abs(ours - theirs).max() <= 1e-8 * np.abs(theirs).max()
+    # A zero right-hand side is solved by zero, whatever the start.
+    zero, converged = _compiled_cg(h, rows, 0 * b, x0, 1e-6, 10)
+    assert converged and not zero.any()
+
+
+def test_extension_that_does_not_converge_is_a_solver_error(monkeypatch):
+    import pytest
+
+    from hlle_uv import tolerances
+    from hlle_uv.errors import SolverError
+
+    h, rows, _, _ = _masked_system()
+    fixed = np.setdiff1d(np.arange(h.shape[0]), rows)
+    monkeypatch.setattr(tolerances, "DIRECT_EXTENSION_LIMIT", 0)
+    monkeypatch.setattr(tolerances, "EXTENSION_CG_MAX_ITER", 2)
+    extend = interpolate.hessian_extender(h, fixed)
+    with pytest.raises(SolverError, match="did not converge in 2 iterations"):
+        extend(np.random.default_rng(0).standard_normal((len(fixed), 2)))
