@@ -23,7 +23,7 @@ import qdldl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import tolerances, topology
+from . import kernels, tolerances, topology
 from .errors import SolverError
 
 #: Neighbourhoods per stacked SVD/QR batch: large enough that numpy's
@@ -277,44 +277,20 @@ def poor_fits(points, hoods, rows, threshold, *, normals=None, tangents=None):
     if tangents is not None:
         tangents.reserve(int(hoods.sizes[rows].sum()))
     for size, sel in _batches(hoods.sizes[rows]):
-        y = _fit_design(points, rows[sel], size, hoods, normals, tangents)
-        # matmul rounds differently from fit_conditioning's einsum, but by
-        # some 1e-16 of ‖G‖, well inside the certificate's margin.
-        gram = np.matmul(np.swapaxes(y, 1, 2), y)
-        shift = 2.0 * threshold * threshold * np.sqrt(np.einsum("gij,gij->g", gram, gram))
-        cleared = _positive_definite(gram - shift[:, None, None] * np.eye(gram.shape[1]))
+        centres = rows[sel]
+        t = _coordinates(points, centres, hoods.members(centres, size), normals, tangents)
+        cleared = np.empty(len(sel), dtype=bool)
+        # Compiled: it rounds differently from fit_conditioning's einsum, by
+        # some 1e-16 of ‖G‖, well inside the certificate's margin, so what it
+        # clears has a ratio above threshold either way; what it cannot clear
+        # is rated as before, from the same coordinates.
+        _cleared_fits(t, float(threshold), cleared)
         poor = np.zeros(len(sel), dtype=bool)
         doubtful = np.flatnonzero(~cleared)
         if len(doubtful):
-            poor[doubtful] = _ratio(_gram(y[doubtful])) < threshold
+            poor[doubtful] = _ratio(_gram(_monomials(t[doubtful], 2))) < threshold
         out[sel] = poor
     return out
-
-
-def _positive_definite(a):
-    """Whether a Cholesky factorization of each symmetric (g, k, k) matrix succeeds.
-
-    Written out entry by entry over the stack, each entry a contiguous (g,)
-    array: numpy's cholesky stops the whole stack at the first matrix that
-    is not positive definite.
-    """
-    k = a.shape[1]
-    entries = np.ascontiguousarray(a.transpose(1, 2, 0))  # (k, k, g)
-    low = [[None] * k for _ in range(k)]
-    ok = np.ones(a.shape[0], dtype=bool)
-    for j in range(k):
-        pivot = entries[j, j].copy()
-        for m in range(j):
-            pivot -= low[j][m] * low[j][m]
-        ok &= pivot > 0
-        root = np.sqrt(np.where(pivot > 0, pivot, 1.0))
-        for i in range(j + 1, k):
-            value = entries[i, j].copy()
-            for m in range(j):
-                value -= low[i][m] * low[j][m]
-            low[i][j] = value / root
-        low[j][j] = root
-    return ok
 
 
 def _batches(sizes):
@@ -333,10 +309,10 @@ def _conditioning(points, centres, size, hoods, normals):
     return _ratio(_gram(_fit_design(points, centres, size, hoods, normals)))
 
 
-def _fit_design(points, centres, size, hoods, normals, tangents=None):
+def _fit_design(points, centres, size, hoods, normals):
     """Quadratic design matrices ``Y`` of neighbourhoods of one size, (g, size, 6)."""
     idx = hoods.members(centres, size)
-    return _monomials(_coordinates(points, centres, idx, normals, tangents), 2)
+    return _monomials(_tangent_coordinates(points, centres, idx, normals), 2)
 
 
 def _gram(y):
@@ -429,6 +405,12 @@ def _tangent_coordinates(points, centres, idx, normals, unbend=False):
     Measured from the centre point, in the tangent plane at the centre
     (``normals`` given) or in the least-squares plane of the neighbourhood.
     """
+    if normals is not None and not unbend and idx.shape[1] <= _PAIRWISE_BLOCK:
+        # One compiled pass, the same numbers (:func:`_frame_coordinates`).
+        out = np.empty(idx.shape + (2,))
+        _frame_coordinates(kernels.coordinates(points), kernels.indices(centres),
+                           kernels.indices(idx), tangent_frames(normals[centres]), out)
+        return out
     p = points[idx]  # (g, k, 3)
     rel = p - points[centres][:, None, :]
     if normals is None:
@@ -555,7 +537,9 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
     t = _coordinates(points, centres, idx, normals, tangents, unbend)
     if degree == 2:
         # Donoho–Grimes: the orthonormal quadratic directions.
-        return _quadratic_directions(_monomial_columns(t))
+        out = np.empty((t.shape[0], 3, t.shape[1]))
+        _quadratic_directions(np.ascontiguousarray(t), out)
+        return out
     y = _monomials(t, degree)
     q, r = np.linalg.qr(y)
     # Least-squares quadratic coefficients: rows 3..5 of R^-1 Q^T.
@@ -568,57 +552,154 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
     return coef / norm[:, None, None] * np.sqrt(3.0)
 
 
-def _monomial_columns(t):
-    """The quadratic basis of :func:`_monomials` as its columns, (6, k, g), contiguous.
+@kernels.compiled()
+def _quadratic_directions(t, out):
+    """Last three columns of the Gram–Schmidt orthonormalization of each ``Y``.
 
-    The layout :func:`_quadratic_directions` works on, built directly
-    instead of transposed from the (g, k, 6) stack: the same numbers.
-    """
-    u = np.ascontiguousarray(t[..., 0].T)
-    v = np.ascontiguousarray(t[..., 1].T)
-    out = np.empty((6,) + u.shape)
-    out[0] = 1.0
-    out[1] = u
-    out[2] = v
-    np.multiply(u, u, out=out[3])
-    np.multiply(u, v, out=out[4])
-    np.multiply(v, v, out=out[5])
-    return out
-
-
-def _quadratic_directions(columns):
-    """Last three columns of the Gram–Schmidt orthonormalization of ``Y``, (g, 3, k).
-
-    ``columns`` is ``Y`` as (6, k, g) columns (:func:`_monomial_columns`).
-
-    Modified Gram–Schmidt over the stack, on (k, g) slices that numpy
-    streams through: a third of the time of stacked Householder QRs
-    (``np.linalg.qr``, one LAPACK call per 7×6 matrix; 1.44 against 0.39 s
-    for a million 1-rings).  Only the span of the three columns matters
+    ``Y = [1, u, v, u², uv, v²]`` of the (g, k, 2) tangent coordinates
+    ``t``; the result (g, 3, k) goes to ``out``.  Modified Gram–Schmidt
+    (a third of the time of stacked Householder QRs as numpy passes; one
+    compiled loop now, the same arithmetic in the same order: each inner
+    product adds its k terms in turn, so a neighbourhood's estimator does
+    not depend on the others).  Only the span of the three columns matters
     (``H`` sums their projector), and for design matrices no worse
     conditioned than MIN_FIT_CONDITIONING Gram–Schmidt stays orthogonal to
     near round-off.
     """
-    basis = []
-    for v in columns:
-        for q in basis:
-            v -= _column_dot(q, v) * q
-        v /= np.sqrt(_column_dot(v, v))
-        basis.append(v)
-    return np.stack(basis[3:]).transpose(2, 0, 1)
+    g, k = t.shape[0], t.shape[1]
+    columns = np.empty((6, k))
+    for r in range(g):
+        for i in range(k):
+            u, v = t[r, i, 0], t[r, i, 1]
+            columns[0, i] = 1.0
+            columns[1, i] = u
+            columns[2, i] = v
+            columns[3, i] = u * u
+            columns[4, i] = u * v
+            columns[5, i] = v * v
+        for c in range(6):
+            for q in range(c):
+                along = columns[q, 0] * columns[c, 0]
+                for i in range(1, k):
+                    along += columns[q, i] * columns[c, i]
+                for i in range(k):
+                    columns[c, i] -= along * columns[q, i]
+            length2 = columns[c, 0] * columns[c, 0]
+            for i in range(1, k):
+                length2 += columns[c, i] * columns[c, i]
+            length = np.sqrt(length2)
+            for i in range(k):
+                columns[c, i] /= length
+        for c in range(3):
+            for i in range(k):
+                out[r, c, i] = columns[3 + c, i]
 
 
-def _column_dot(a, b):
-    """Column sums of ``a * b`` for (k, g) arrays, added row by row.
+#: numpy sums up to this many terms in one block of its pairwise summation
+#: (``PW_BLOCKSIZE``): what :func:`_pairwise_sum` reproduces.
+_PAIRWISE_BLOCK = 128
 
-    Spelled out so that every column adds its k terms in the same order
-    whatever g is (numpy's reduction picks its order by shape, and the
-    energy must not depend on how neighbourhoods are batched).
-    """
-    total = a[0] * b[0]
-    for i in range(1, len(a)):
-        total += a[i] * b[i]
+
+@kernels.compiled(inline="always")
+def _pairwise_sum(values, n):
+    # numpy's pairwise summation of values[:n] for n <= 128 (its reduction
+    # along a contiguous axis): sequential below 8 terms, else eight
+    # interleaved partial sums added in pairs, then the rest in turn.
+    if n < 8:
+        total = 0.0
+        for i in range(n):
+            total += values[i]
+        return total
+    r0, r1, r2, r3 = values[0], values[1], values[2], values[3]
+    r4, r5, r6, r7 = values[4], values[5], values[6], values[7]
+    i = 8
+    while i < n - n % 8:
+        r0 += values[i]
+        r1 += values[i + 1]
+        r2 += values[i + 2]
+        r3 += values[i + 3]
+        r4 += values[i + 4]
+        r5 += values[i + 5]
+        r6 += values[i + 6]
+        r7 += values[i + 7]
+        i += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        total += values[i]
+        i += 1
     return total
+
+
+@kernels.compiled()
+def _frame_coordinates(points, centres, idx, frames, out):
+    # _tangent_coordinates with normals, no unbending, as one loop: offsets
+    # from the centre in its (g, 2, 3) frame, added as _in_frame adds them
+    # (x and z first), scaled to unit root-mean-square with numpy's
+    # pairwise sum for the mean, so the numbers are the same to the bit
+    # (a test compares them).  A million 1-rings: 0.9 s of numpy passes,
+    # which held the interpreter lock, against a few hundredths here.
+    g, k = idx.shape
+    squares = np.empty(k)
+    for r in range(g):
+        c = centres[r]
+        for j in range(k):
+            p = idx[r, j]
+            x = points[p, 0] - points[c, 0]
+            y = points[p, 1] - points[c, 1]
+            z = points[p, 2] - points[c, 2]
+            for axis in range(2):
+                along = x * frames[r, axis, 0]
+                along += z * frames[r, axis, 2]
+                along += y * frames[r, axis, 1]
+                out[r, j, axis] = along
+            squares[j] = out[r, j, 0] * out[r, j, 0] + out[r, j, 1] * out[r, j, 1]
+        scale = np.sqrt(_pairwise_sum(squares, k) / k)
+        if scale == 0.0:
+            scale = 1.0
+        for j in range(k):
+            out[r, j, 0] /= scale
+            out[r, j, 1] /= scale
+
+
+@kernels.compiled()
+def _cleared_fits(t, threshold, cleared):
+    # The certificate of poor_fits for each (k, 2) tangent coordinates:
+    # whether the Cholesky factorization of G - 2 threshold² ‖G‖_F I
+    # succeeds, G = YᵀY the Gram matrix of the quadratic design.
+    g, k = t.shape[0], t.shape[1]
+    gram = np.empty((6, 6))
+    low = np.empty((6, 6))
+    row = np.empty(6)
+    for r in range(g):
+        gram[:] = 0.0
+        for i in range(k):
+            u, v = t[r, i, 0], t[r, i, 1]
+            row[0], row[1], row[2], row[3], row[4], row[5] = 1.0, u, v, u * u, u * v, v * v
+            for a in range(6):
+                for b in range(a, 6):
+                    gram[a, b] += row[a] * row[b]
+        frobenius = 0.0
+        for a in range(6):
+            frobenius += gram[a, a] * gram[a, a]
+            for b in range(a + 1, 6):
+                frobenius += 2.0 * gram[a, b] * gram[a, b]
+        shift = 2.0 * threshold * threshold * np.sqrt(frobenius)
+        ok = True
+        for j in range(6):
+            pivot = gram[j, j] - shift
+            for m in range(j):
+                pivot -= low[j, m] * low[j, m]
+            if not pivot > 0.0:
+                ok = False
+                break
+            root = np.sqrt(pivot)
+            low[j, j] = root
+            for i in range(j + 1, 6):
+                value = gram[j, i]
+                for m in range(j):
+                    value -= low[i, m] * low[j, m]
+                low[i, j] = value / root
+        cleared[r] = ok
 
 
 def tangent_frames(normals):

@@ -243,3 +243,63 @@ def test_row_scatter_copies_rows_with_empty_ones_and_any_order():
             assert np.array_equal(dst[dst_indptr[d]:dst_indptr[d + 1]],
                                   src_indices[src_indptr[s]:src_indptr[s + 1]])
         assert not np.any(dst == -1)
+
+
+def _numpy_frame_coordinates(points, centres, idx, normals):
+    # The numpy passes the compiled loop replaced (session 11).
+    rel = points[idx] - points[centres][:, None, :]
+    t = hessian._in_frame(rel, hessian.tangent_frames(normals[centres]))
+    scale = np.sqrt(np.mean(np.sum(t * t, axis=2), axis=1))
+    scale[scale == 0] = 1.0
+    return t / scale[:, None, None]
+
+
+@pytest.mark.parametrize("k", [3, 6, 7, 8, 9, 15, 16, 17, 31, 64, 127, 128, 129])
+def test_compiled_tangent_coordinates_are_numpys_to_the_bit(k):
+    """Also the mean's pairwise summation (numpy's blocks of 8), which decides
+    the last bit of the scale; a neighbourhood of coincident points keeps
+    scale 1."""
+    rng = np.random.default_rng(k)
+    n, g = 3000, 200
+    points = rng.normal(size=(n, 3)) * rng.uniform(0.01, 100, size=(n, 1))
+    normals = rng.normal(size=(n, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    centres = rng.integers(0, n, g)
+    idx = rng.integers(0, n, (g, k))
+    idx[:, 0] = centres
+    idx[0] = centres[0]
+    ours = hessian._tangent_coordinates(points, centres, idx, normals)
+    assert np.array_equal(ours, _numpy_frame_coordinates(points, centres, idx, normals))
+    assert not ours[0].any()
+
+
+def _numpy_quadratic_directions(t):
+    # Modified Gram-Schmidt as numpy passes over (k, g) columns, as it was.
+    u, v = np.ascontiguousarray(t[..., 0].T), np.ascontiguousarray(t[..., 1].T)
+    basis = []
+    for col in (np.ones_like(u), u.copy(), v.copy(), u * u, u * v, v * v):
+        for q in basis:
+            dot = q[0] * col[0]
+            for i in range(1, len(q)):
+                dot += q[i] * col[i]
+            col -= dot * q
+        dot = col[0] * col[0]
+        for i in range(1, len(col)):
+            dot += col[i] * col[i]
+        col /= np.sqrt(dot)
+        basis.append(col)
+    return np.stack(basis[3:]).transpose(2, 0, 1)
+
+
+@pytest.mark.parametrize("k", [6, 7, 12, 30])
+def test_compiled_gram_schmidt_is_the_numpy_one_to_the_bit(k):
+    rng = np.random.default_rng(k)
+    t = rng.normal(size=(500, k, 2))
+    out = np.empty((500, 3, k))
+    hessian._quadratic_directions(t, out)
+    assert np.array_equal(out, _numpy_quadratic_directions(t))
+    # Orthonormal rows, orthogonal to the affine functions 1, u, v.
+    gram = np.einsum("gik,gjk->gij", out, out)
+    assert np.abs(gram - np.eye(3)).max() < 1e-10
+    affine = np.concatenate([np.ones((500, k, 1)), t], axis=2)
+    assert np.abs(np.einsum("gik,gkj->gij", out, affine)).max() < 1e-10
