@@ -10,9 +10,11 @@ grid of the unit square (see :mod:`hlle_uv.raster`).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from . import tolerances, topology
+from . import kernels, tolerances, topology
 from .raster import coverage_counts
 from .threads import on_second_core
 
@@ -60,48 +62,53 @@ def triangle_singular_values(vertices, faces, uv):
     area_uv : (m,) float64
         Signed UV areas (positive = counter-clockwise).
     """
-    vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    uv = np.asarray(uv, dtype=np.float64)
-    # On (m,) coordinate arrays, with the sums of the (m, 3) einsum and
-    # norms they replace: the same numbers, at a fraction of the memory
-    # traffic (a million vertices: 0.57 -> 0.2 s).
-    e1, e2 = topology.edge_vectors(vertices, faces)
-    nlen = topology.norm3(topology.cross3(e1, e2))
-    l1 = topology.norm3(e1)
-    area3d = 0.5 * nlen
-    if uv.ndim == 2 and uv.shape[1] == 2:
-        (d1u, d1v), (d2u, d2v) = topology.edge_vectors(uv, faces)
-    else:
-        tuv = _corner_uv(faces, uv)
-        d1u, d1v = (tuv[:, 1, k] - tuv[:, 0, k] for k in range(2))
-        d2u, d2v = (tuv[:, 2, k] - tuv[:, 0, k] for k in range(2))
+    tuv = _corner_uv(faces, uv)
+    out = np.empty((5, len(faces)))
+    _singular_values(kernels.coordinates(vertices), kernels.indices(faces),
+                     np.ascontiguousarray(tuv, dtype=np.float64), out)
+    return tuple(out)
 
-    # Orthonormal frame of the triangle's plane: x along e1, y = n x x, so
-    # the 3D triangle is counter-clockwise in its frame (the face order
-    # defines the orientation) and lies at q0 = 0, q1 = (l1, 0), q2 = (a, b).
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a = topology.dot3(e1, e2) / l1
-        b = nlen / l1
-        # J @ [[l1, a], [0, b]] = [d1 d2]  =>  J = [d1 d2] @ inv(Q).
+
+@kernels.compiled(error_model="numpy")
+def _singular_values(vertices, faces, tuv, out):
+    # Per triangle, the numpy passes this loop replaced (a million
+    # vertices: 0.52 -> 0.03 s), term for term, so the numbers are the same
+    # (a test compares them); a triangle without 3D area gives nan/inf as
+    # they did.
+    for t in range(faces.shape[0]):
+        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+        e1x, e1y, e1z = (vertices[b, 0] - vertices[a, 0], vertices[b, 1] - vertices[a, 1],
+                         vertices[b, 2] - vertices[a, 2])
+        e2x, e2y, e2z = (vertices[c, 0] - vertices[a, 0], vertices[c, 1] - vertices[a, 1],
+                         vertices[c, 2] - vertices[a, 2])
+        # topology.cross3, norm3 and dot3: their terms in their order.
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        nlen = np.sqrt(nx * nx + ny * ny + nz * nz)
+        l1 = np.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+        d1u, d1v = tuv[t, 1, 0] - tuv[t, 0, 0], tuv[t, 1, 1] - tuv[t, 0, 1]
+        d2u, d2v = tuv[t, 2, 0] - tuv[t, 0, 0], tuv[t, 2, 1] - tuv[t, 0, 1]
+        # Orthonormal frame of the triangle's plane: x along e1, y = n x x,
+        # so the 3D triangle is counter-clockwise in its frame (the face
+        # order defines the orientation) and lies at q0 = 0, q1 = (l1, 0),
+        # q2 = (p, q).  J @ [[l1, p], [0, q]] = [d1 d2]  =>  J = [d1 d2] @ inv(Q).
+        p = (e1x * e2x + e1z * e2z + e1y * e2y) / l1
+        q = nlen / l1
         j00 = d1u / l1
         j10 = d1v / l1
-        j01 = (d2u - a * j00) / b
-        j11 = (d2v - a * j10) / b
-    area_uv = 0.5 * (d1u * d2v - d1v * d2u)
-
-    # Closed-form SVD of a 2x2 matrix: J = similarity + anti-similarity,
-    # s1 = q + r, s2 = |q - r|, det = q^2 - r^2 (Blinn's decomposition).
-    e = 0.5 * (j00 + j11)
-    f = 0.5 * (j00 - j11)
-    g = 0.5 * (j10 + j01)
-    h = 0.5 * (j10 - j01)
-    q = np.hypot(e, h)
-    r = np.hypot(f, g)
-    sigma1 = q + r
-    sigma2 = np.abs(q - r)
-    det = j00 * j11 - j01 * j10
-    return sigma1, sigma2, det, area3d, area_uv
+        j01 = (d2u - p * j00) / q
+        j11 = (d2v - p * j10) / q
+        # Closed-form SVD of a 2x2 matrix: J = similarity + anti-similarity,
+        # s1 = r1 + r2, s2 = |r1 - r2|, det = r1^2 - r2^2 (Blinn's decomposition).
+        similarity = math.hypot(0.5 * (j00 + j11), 0.5 * (j10 - j01))
+        anti = math.hypot(0.5 * (j00 - j11), 0.5 * (j10 + j01))
+        out[0, t] = similarity + anti
+        out[1, t] = abs(similarity - anti)
+        out[2, t] = j00 * j11 - j01 * j10
+        out[3, t] = 0.5 * nlen
+        out[4, t] = 0.5 * (d1u * d2v - d1v * d2u)
 
 
 def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,

@@ -423,3 +423,43 @@ def test_branch_vertices_count_interior_vertices_wound_around_twice():
     assert m["flipped"] == 0 and m["branch_vertices"] == 1
     # A boundary vertex is not counted, whatever its angles.
     assert metrics.branch_vertices(uv, faces, [np.arange(0, 13)]) == 0
+
+
+def _numpy_singular_values(vertices, faces, tuv):
+    # The numpy passes the compiled loop replaced (session 11), term for term.
+    e1, e2 = (vertices[faces[:, k]] - vertices[faces[:, 0]] for k in (1, 2))
+    n = np.cross(e1, e2)
+    nlen = np.sqrt((n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1]) + n[:, 2] * n[:, 2])
+    l1 = np.sqrt((e1[:, 0] * e1[:, 0] + e1[:, 1] * e1[:, 1]) + e1[:, 2] * e1[:, 2])
+    d1u, d1v = (tuv[:, 1, k] - tuv[:, 0, k] for k in range(2))
+    d2u, d2v = (tuv[:, 2, k] - tuv[:, 0, k] for k in range(2))
+    with np.errstate(all="ignore"):
+        a = ((e1[:, 0] * e2[:, 0] + e1[:, 2] * e2[:, 2]) + e1[:, 1] * e2[:, 1]) / l1
+        b = nlen / l1
+        j00, j10 = d1u / l1, d1v / l1
+        j01, j11 = (d2u - a * j00) / b, (d2v - a * j10) / b
+        q = np.hypot(0.5 * (j00 + j11), 0.5 * (j10 - j01))
+        r = np.hypot(0.5 * (j00 - j11), 0.5 * (j10 + j01))
+        return (q + r, np.abs(q - r), j00 * j11 - j01 * j10, 0.5 * nlen,
+                0.5 * (d1u * d2v - d1v * d2u))
+
+
+def test_compiled_singular_values_are_the_numpy_ones_to_the_bit():
+    """Degenerate 3D triangles (a repeated corner, coincident points) give
+    the same nan and inf as the numpy passes did, without warnings."""
+    import warnings
+
+    rng = np.random.default_rng(11)
+    v = rng.normal(size=(300, 3)) * rng.uniform(1e-3, 1e3, size=(300, 1))
+    v[5] = v[6]
+    f = rng.integers(0, 300, (3000, 3))
+    f[:40, 1] = f[:40, 0]
+    uv = rng.normal(size=(300, 2))
+    for given in (uv, rng.normal(size=(3000, 3, 2))):
+        tuv = given[f] if given.ndim == 2 else given
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            ours = triangle_singular_values(v, f, given)
+        for mine, theirs in zip(ours, _numpy_singular_values(v, f, tuv)):
+            assert np.array_equal(mine, theirs, equal_nan=True)
+    assert np.isnan(ours[2][:40]).all() and (ours[3][:40] == 0).all()
