@@ -7,13 +7,14 @@ two samples are neighbours when their cells touch across a mesh edge.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from . import topology
+from . import kernels, topology
 
 
 @dataclass(frozen=True)
@@ -57,9 +58,21 @@ def _voxel_representatives(points, candidates, spacing):
     return candidates[order[first]]
 
 
+#: Voxel counts use an occupancy grid up to this many cells of the points'
+#: bounding box (one byte each), and sort the keys beyond.
+_GRID_CELLS = 1 << 26
+
+
 def _voxel_count(points, spacing):
     """How many voxels of size ``spacing`` hold a point (what
     :func:`_voxel_representatives` would return, without sorting)."""
+    # Marked in a grid over the bounding box in one compiled pass, instead
+    # of np.unique's sort: the spacing's bisection counts eight times or so
+    # (a million vertices: 1.2 s of the sample's 3 s).
+    count = _occupied_cells(np.ascontiguousarray(points, dtype=np.float64), float(spacing),
+                            _GRID_CELLS)
+    if count >= 0:
+        return int(count)
     cells = np.floor(points / spacing).astype(np.int64)
     cells -= cells.min(axis=0)
     extent = cells.max(axis=0) + 1
@@ -67,6 +80,38 @@ def _voxel_count(points, spacing):
         keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
         return int(len(np.unique(keys)))
     return int(len(np.unique(cells, axis=0)))
+
+
+@kernels.compiled()
+def _occupied_cells(points, spacing, limit):
+    # Distinct floor(points / spacing) cells, or -1 when the bounding box
+    # has more than ``limit`` of them.  The same cells as numpy's floor of
+    # the same quotient.
+    n = points.shape[0]
+    if n == 0:
+        return 0
+    low = np.empty(3, dtype=np.int64)
+    high = np.empty(3, dtype=np.int64)
+    for k in range(3):
+        low[k] = high[k] = math.floor(points[0, k] / spacing)
+    for i in range(1, n):
+        for k in range(3):
+            cell = math.floor(points[i, k] / spacing)
+            low[k] = min(low[k], cell)
+            high[k] = max(high[k], cell)
+    extent = high - low + 1
+    if float(extent[0]) * float(extent[1]) * float(extent[2]) > limit:
+        return -1
+    occupied = np.zeros(extent[0] * extent[1] * extent[2], dtype=np.bool_)
+    count = 0
+    for i in range(n):
+        key = 0
+        for k in range(3):
+            key = key * extent[k] + (math.floor(points[i, k] / spacing) - low[k])
+        if not occupied[key]:
+            occupied[key] = True
+            count += 1
+    return count
 
 
 def _voxel_spacing(points, guess, n_samples):
