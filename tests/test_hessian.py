@@ -303,3 +303,24 @@ def test_compiled_gram_schmidt_is_the_numpy_one_to_the_bit(k):
     assert np.abs(gram - np.eye(3)).max() < 1e-10
     affine = np.concatenate([np.ones((500, k, 1)), t], axis=2)
     assert np.abs(np.einsum("gik,gkj->gij", out, affine)).max() < 1e-10
+
+
+def test_vertex_normals_add_the_face_normals_corner_by_corner():
+    """np.add.at's order, to the bit; a vertex whose normals cancel or that
+    no face uses gets the unit z axis."""
+    rng = np.random.default_rng(8)
+    vertices = rng.normal(size=(400, 3))
+    faces = rng.integers(0, 399, (1500, 3))  # vertex 399 is in no face
+    faces = np.r_[faces, [[10, 11, 12], [10, 12, 11]]]  # opposite twins...
+    faces = faces[~np.isin(faces, [10, 11, 12]).any(axis=1) | (np.arange(len(faces)) >= 1500)]
+    fn = topology.face_normals(vertices, faces)
+    total = np.zeros((len(vertices), 3))
+    for k in range(3):
+        np.add.at(total, faces[:, k], fn)
+    length = np.linalg.norm(total, axis=1)
+    expected = total / np.where(length == 0, 1.0, length)[:, None]
+    expected[length == 0] = (0.0, 0.0, 1.0)
+    ours = topology.vertex_normals(vertices, faces)
+    assert np.array_equal(ours, expected)
+    # ...whose normals cancel at 10, 11 and 12.
+    assert np.array_equal(ours[[10, 11, 12, 399]], np.tile([0.0, 0.0, 1.0], (4, 1)))
