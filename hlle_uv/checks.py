@@ -190,7 +190,7 @@ def _clean(mesh: Mesh):
     notes = list(mesh.repairs)
 
     normals = topology.face_normals(vertices, faces)
-    area = 0.5 * np.linalg.norm(normals, axis=1)  # topology.face_areas
+    area = topology.face_areas(vertices, faces, normals=normals)
     # Repeated indices give exactly zero area, so this also removes them.
     zero = area <= ZERO_AREA_RELATIVE * area.mean()
     if zero.any():

@@ -64,6 +64,19 @@ def indices(array):
     return unsigned(np.ascontiguousarray(array, dtype=np.int64))
 
 
+def vertex_indices(faces, n):
+    """:func:`indices` of faces that index ``n`` vertices, checked first.
+
+    The compiled loops do not check bounds; for the functions that take
+    faces from a caller, an index out of range is the ``IndexError`` numpy
+    would have raised, not a read or write outside the arrays.
+    """
+    faces = np.asarray(faces)
+    if faces.size and (faces.min() < 0 or faces.max() >= n):
+        raise IndexError(f"face index out of range for {n} vertices")
+    return indices(faces)
+
+
 def unsigned(indices):
     """An index array viewed as unsigned integers of its width.
 

@@ -65,7 +65,7 @@ def triangle_singular_values(vertices, faces, uv):
     faces = np.asarray(faces, dtype=np.int64)
     tuv = _corner_uv(faces, uv)
     out = np.empty((5, len(faces)))
-    _singular_values(kernels.coordinates(vertices), kernels.indices(faces),
+    _singular_values(kernels.coordinates(vertices), kernels.vertex_indices(faces, len(vertices)),
                      np.ascontiguousarray(tuv, dtype=np.float64), out)
     return tuple(out)
 

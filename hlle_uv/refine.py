@@ -99,7 +99,8 @@ def reference_shapes(vertices, faces):
     # for the interpreter lock).
     m, n = len(faces), len(vertices)
     inverse, area = np.empty((4, m)), np.empty(m)
-    kernels.reference_frames(kernels.coordinates(vertices), kernels.indices(faces), inverse, area)
+    kernels.reference_frames(kernels.coordinates(vertices), kernels.vertex_indices(faces, n),
+                             inverse, area)
     return Reference(faces=faces, inverse_edges=inverse, area=area,
                      gather=(_edge_gather(faces, 1, n), _edge_gather(faces, 2, n)))
 

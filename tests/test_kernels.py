@@ -1,9 +1,10 @@
-"""The compiled loops load where numba cannot cache them."""
+"""The compiled loops: loading where numba cannot cache them, index checks."""
 
 import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 REFUSES = """
@@ -38,3 +39,20 @@ def test_kernels_compile_without_a_writable_cache():
     run = subprocess.run([sys.executable, "-c", RUNS], env=env, capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
     assert float(run.stdout) == 1.0
+
+
+@pytest.mark.parametrize("bad", [-1, 3])
+def test_compiled_loops_given_faces_refuse_out_of_range_indices(bad):
+    """The loops do not check bounds: the functions that take a caller's faces
+    raise numpy's IndexError instead of reading or writing past the arrays."""
+    from hlle_uv import metrics, refine, topology
+
+    vertices = np.eye(3)
+    faces = np.array([[0, 1, 2], [0, 1, bad]])
+    for call in (lambda: topology.face_normals(vertices, faces),
+                 lambda: topology.vertex_normals(vertices, faces),
+                 lambda: topology.face_areas(vertices, faces),
+                 lambda: metrics.triangle_singular_values(vertices, faces, np.zeros((3, 2))),
+                 lambda: refine.reference_shapes(vertices, faces)):
+        with pytest.raises(IndexError):
+            call()
