@@ -314,15 +314,14 @@ class _Preconditioner:
         j = np.concatenate([faces[:, 2], faces[:, 0], faces[:, 1]])
         lo, hi = np.minimum(i, j), np.maximum(i, j)
         del i, j
-        # Column-major keys (column = the larger index) sort straight into
+        # Column-major pairs (column = the larger index) sort straight into
         # the CSC order of the upper triangle: by column, then row.
-        keys = np.concatenate([hi.astype(np.int64) * n + lo,
-                               np.arange(n, dtype=np.int64) * (n + 1)])
+        diagonal = np.arange(n, dtype=np.int64)
+        unique, slot, _ = topology.unique_pairs(np.concatenate([hi, diagonal]),
+                                                np.concatenate([lo, diagonal]), n)
         self._edge_lo, self._edge_hi = lo.astype(index), hi.astype(index)
-        del lo, hi
-        unique, slot, _ = topology.unique_keys(keys)
-        del keys
-        cols, rows = np.divmod(unique, n)
+        del lo, hi, diagonal
+        cols, rows = unique[:, 0], unique[:, 1]
         del unique
         self._indices = rows.astype(index)
         self._indptr = np.searchsorted(cols, np.arange(n + 1)).astype(index)

@@ -54,11 +54,9 @@ def edge_counts(faces):
     half = directed_edges(faces)
     lo = np.minimum(half[:, 0], half[:, 1])
     hi = np.maximum(half[:, 0], half[:, 1])
-    # One int64 key per half-edge: np.unique(axis=0) sorts rows as
-    # structured records, several times slower.
-    base = np.int64(hi.max() + 1) if len(hi) else np.int64(1)
-    flat, inverse, counts = unique_keys(lo * base + hi)
-    edges = np.stack([flat // base, flat % base], axis=1)
+    if len(lo) and lo.min() < 0:
+        raise IndexError("negative vertex index in faces")
+    edges, inverse, counts = unique_pairs(lo, hi, int(hi.max()) + 1 if len(hi) else 0)
     return edges, counts, inverse
 
 
@@ -89,6 +87,80 @@ def unique_keys(keys):
     inverse[order] = np.cumsum(first) - 1
     counts = np.diff(np.append(np.flatnonzero(first), len(keys)))
     return sorted_keys[first], inverse, counts
+
+
+def unique_pairs(major, minor, n_major):
+    """:func:`unique_keys` of the keys ``major * base + minor`` (``0 <= minor <
+    base``), as pairs: the same unique pairs in the same order, inverse and
+    counts, without the sort.
+
+    A counting sort by ``major`` (``0 <= major < n_major``) and a sort of
+    each bucket by ``minor``, in one compiled pass: mesh edges and matrix
+    patterns have a handful of entries per vertex, so the buckets are tiny
+    and this is linear (a million vertices: the 6M-key argsorts of the edge
+    table and of the preconditioner's pattern took 0.3-0.5 s each).
+
+    Parameters
+    ----------
+    major, minor : (k,) int
+    n_major : int
+
+    Returns
+    -------
+    unique : (u, 2) int64
+        Distinct ``(major, minor)`` pairs, ascending.
+    inverse : (k,) int64
+    counts : (u,) int64
+    """
+    major = np.ascontiguousarray(major, dtype=np.int64)
+    minor = np.ascontiguousarray(minor, dtype=np.int64)
+    inverse = np.empty(len(major), dtype=np.int64)
+    unique = np.empty((len(major), 2), dtype=np.int64)
+    counts = np.empty(len(major), dtype=np.int64)
+    u = _bucket_pairs(major, minor, int(n_major), inverse, unique, counts)
+    return unique[:u], inverse, counts[:u]
+
+
+@kernels.compiled()
+def _bucket_pairs(major, minor, n_major, inverse, unique, counts):
+    k = major.shape[0]
+    start = np.zeros(n_major + 1, dtype=np.int64)
+    for i in range(k):
+        start[major[i] + 1] += 1
+    for m in range(n_major):
+        start[m + 1] += start[m]
+    fill = start[:-1].copy()
+    order = np.empty(k, dtype=np.int64)
+    for i in range(k):
+        order[fill[major[i]]] = i
+        fill[major[i]] += 1
+    u = 0
+    for m in range(n_major):
+        lo, hi = start[m], start[m + 1]
+        if hi - lo > 16:
+            bucket = order[lo:hi].copy()
+            by_minor = np.argsort(minor[bucket])
+            for j in range(hi - lo):
+                order[lo + j] = bucket[by_minor[j]]
+        else:
+            for j in range(lo + 1, hi):  # insertion sort by minor
+                item = order[j]
+                key = minor[item]
+                at = j - 1
+                while at >= lo and minor[order[at]] > key:
+                    order[at + 1] = order[at]
+                    at -= 1
+                order[at + 1] = item
+        for j in range(lo, hi):
+            item = order[j]
+            if j == lo or minor[item] != minor[order[j - 1]]:
+                unique[u, 0] = m
+                unique[u, 1] = minor[item]
+                counts[u] = 0
+                u += 1
+            inverse[item] = u - 1
+            counts[u - 1] += 1
+    return u
 
 
 def boundary_edges(faces, *, edges=None):

@@ -382,3 +382,24 @@ def test_fewer_than_three_distinct_vertices_beyond_the_first_faces():
     refuse(v, f, "fewer than 3 distinct vertices")
     out = check_open_surface(Mesh(v, np.concatenate([f, [[0, 1, 3]]])))
     assert out.n_faces == 1  # the rest had zero area
+
+
+@pytest.mark.parametrize("case", ["random", "fan", "empty"])
+def test_unique_pairs_are_unique_keys_of_the_combined_keys(case):
+    """Same pairs in the same order, inverse and counts, also with a bucket
+    too big for the insertion sort (a fan of 100 triangles at vertex 0)."""
+    rng = np.random.default_rng(2)
+    if case == "random":
+        major, minor = rng.integers(0, 300, 5000), rng.integers(0, 40, 5000)
+    elif case == "fan":
+        major = np.r_[np.zeros(200, dtype=int), rng.integers(0, 5, 50)]
+        minor = np.r_[rng.integers(0, 120, 200), rng.integers(0, 5, 50)]
+    else:
+        major = minor = np.zeros(0, dtype=int)
+    n_major = 300 if case == "random" else 5
+    pairs, inverse, counts = topology.unique_pairs(major, minor, n_major)
+    keys, expected_inverse, expected_counts = topology.unique_keys(
+        major.astype(np.int64) * 1000 + minor)
+    assert np.array_equal(pairs[:, 0] * 1000 + pairs[:, 1], keys)
+    assert np.array_equal(inverse, expected_inverse)
+    assert np.array_equal(counts, expected_counts)
