@@ -421,6 +421,72 @@ def _check_ply_header(data: bytes) -> int:
     return vertex[0] if vertex else 0
 
 
+_PLY_DTYPES = {
+    "char": "i1", "uchar": "u1", "int8": "i1", "uint8": "u1",
+    "short": "i2", "ushort": "u2", "int16": "i2", "uint16": "u2",
+    "int": "i4", "uint": "u4", "int32": "i4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def _parse_ply_binary_triangles(data: bytes):
+    """Vertices and faces of a binary PLY of vertices and triangles, or None.
+
+    The common export of a scan (Igea's): one vertex element whose scalar
+    properties include x, y and z, then one face element with a single
+    index list of three entries per face.  Read as two record arrays,
+    without trimesh (whose import and parse took 0.2-0.35 s of Igea's
+    load, against a few milliseconds).  The arrays are trimesh's: float64
+    vertices from the file's type, int64 faces, file order.  Any other
+    layout (ASCII, other elements, polygons, extra face properties) returns
+    None for trimesh.  Call after :func:`_check_ply_header`.
+    """
+    end = data.find(b"end_header")
+    newline = data.find(b"\n", end)
+    header = data[:end].decode("ascii", errors="replace").splitlines()[1:]
+    order = None
+    elements = []  # [name, count, [(property, dtype or (count dtype, index dtype))]]
+    for raw in header:
+        words = raw.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format":
+            order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(words[1])
+        elif words[0] == "element":
+            elements.append([words[1], int(words[2]), []])
+        elif words[0] == "property" and elements:
+            if words[1] == "list":
+                elements[-1][2].append((words[4], (_PLY_DTYPES.get(words[2]), _PLY_DTYPES.get(words[3]))))
+            else:
+                elements[-1][2].append((words[2], _PLY_DTYPES.get(words[1])))
+        else:
+            return None
+    if order is None or len(elements) != 2 or [e[0] for e in elements] != ["vertex", "face"]:
+        return None
+    (_, n_vertices, vertex_props), (_, n_faces, face_props) = elements
+    names = [name for name, _ in vertex_props]
+    if (len(set(names)) != len(names) or not {"x", "y", "z"} <= set(names)
+            or any(not isinstance(kind, str) for _, kind in vertex_props)):
+        return None
+    if len(face_props) != 1 or face_props[0][0] not in ("vertex_indices", "vertex_index"):
+        return None
+    count_type, index_type = face_props[0][1]
+    if count_type is None or index_type is None or count_type[0] == "f" or index_type[0] == "f":
+        return None
+    vertex_type = np.dtype([(name, order + kind) for name, kind in vertex_props])
+    face_type = np.dtype([("count", order + count_type), ("index", order + index_type, 3)])
+    start = newline + 1
+    stop = start + n_vertices * vertex_type.itemsize
+    if stop + n_faces * face_type.itemsize != len(data):
+        return None  # not all triangles (or trailing bytes): trimesh decides
+    records = np.frombuffer(data, dtype=vertex_type, count=n_vertices, offset=start)
+    faces = np.frombuffer(data, dtype=face_type, count=n_faces, offset=stop)
+    if n_faces == 0 or not np.all(faces["count"] == 3):
+        return None
+    vertices = np.stack([records[axis].astype(np.float64) for axis in "xyz"], axis=1)
+    return vertices, faces["index"].astype(np.int64)
+
+
 def _check_off_header(data: bytes):
     """Check an OFF file's header and size; returns its words (comments removed)."""
     if b"\x00" in data:
@@ -595,11 +661,12 @@ def load_mesh(path, *, clean=True) -> Mesh:
         declared_vertices = None
         if suffix == ".ply":
             declared_vertices = _check_ply_header(data)
+            fast = _parse_ply_binary_triangles(data)
         elif suffix == ".stl":
             _check_stl(data)
         elif suffix != ".off":
             _check_gltf(data, suffix)
-        vertices, faces = _concatenate(_trimesh_parts(_trimesh_load(path, suffix)))
+        vertices, faces = fast or _concatenate(_trimesh_parts(_trimesh_load(path, suffix)))
         if declared_vertices is not None and len(vertices) != declared_vertices:
             raise InputError(
                 f"truncated PLY: the header declares {declared_vertices:,} "

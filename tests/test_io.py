@@ -707,3 +707,57 @@ def test_written_files_reload_in_trimesh_with_the_same_uvs(tmp_path, suffix):
     image = loaded.visual.material.image if suffix == ".obj" else \
         loaded.visual.material.baseColorTexture
     assert image is not None and image.size == (64, 64)
+
+
+def _binary_ply(vertices, faces, *, order="<", vertex_props=("float x", "float y", "float z"),
+                extra=None, index="int", count=None):
+    """A binary PLY; ``extra`` (n, k) float32 columns after x y z."""
+    kinds = {"float": "f4", "double": "f8", "uchar": "u1", "int": "i4", "uint": "u4"}
+    props = list(vertex_props) + [f"float e{k}" for k in range(0 if extra is None else extra.shape[1])]
+    header = ["ply", f"format binary_{'little' if order == '<' else 'big'}_endian 1.0",
+              f"element vertex {len(vertices)}"] + [f"property {p}" for p in props] + [
+              f"element face {len(faces)}", f"property list uchar {index} vertex_indices",
+              "end_header"]
+    vdtype = np.dtype([(p.split()[1], order + kinds[p.split()[0]]) for p in props])
+    records = np.zeros(len(vertices), dtype=vdtype)
+    for k, name in enumerate("xyz"):
+        records[name] = vertices[:, k]
+    for k in range(0 if extra is None else extra.shape[1]):
+        records[f"e{k}"] = extra[:, k]
+    fdtype = np.dtype([("n", "u1"), ("i", order + kinds[index], faces.shape[1])])
+    frecords = np.zeros(len(faces), dtype=fdtype)
+    frecords["n"] = faces.shape[1] if count is None else count
+    frecords["i"] = faces
+    return ("\n".join(header) + "\n").encode() + records.tobytes() + frecords.tobytes()
+
+
+@pytest.mark.parametrize("layout", ["float", "double big-endian", "extra properties uint",
+                                    "quads (trimesh)", "normals first"])
+def test_binary_ply_reads_as_trimesh_does(tmp_path, layout):
+    """The binary triangle PLY reader gives trimesh's arrays; what it does
+    not read (here quads) goes to trimesh."""
+    import trimesh
+
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=(30, 3)).astype(np.float32).astype(np.float64)
+    f = rng.integers(0, 30, (40, 3))
+    kwargs = {}
+    if layout == "double big-endian":
+        v = rng.normal(size=(30, 3))
+        kwargs = dict(order=">", vertex_props=("double x", "double y", "double z"))
+    elif layout == "extra properties uint":
+        kwargs = dict(extra=rng.normal(size=(30, 2)), index="uint")
+    elif layout == "quads (trimesh)":
+        f = np.c_[f, (f[:, 0] + 1) % 30]
+    elif layout == "normals first":
+        kwargs = dict(vertex_props=("float nx", "float x", "float y", "float z"))
+    path = tmp_path / "m.ply"
+    path.write_bytes(_binary_ply(v, f, **kwargs))
+    fast = hio._parse_ply_binary_triangles(path.read_bytes())
+    assert (fast is None) == (layout == "quads (trimesh)")
+    mesh = hio.load_mesh(path, clean=False)
+    reference = trimesh.load(str(path), process=False)
+    assert np.array_equal(mesh.vertices, np.asarray(reference.vertices, dtype=np.float64))
+    assert np.array_equal(mesh.faces, np.asarray(reference.faces, dtype=np.int64))
+    if fast is not None:
+        assert np.array_equal(mesh.vertices, v) and np.array_equal(mesh.faces, f)
