@@ -126,6 +126,77 @@ def stretch_sums(uv, faces, inverse_edges, weights, positive):
     return 0.5 * q, s
 
 
+@compiled(inline="always")
+def _scatter_gradient(gradient, inverse_edges, ia, ib, ic, t, g00, g01, g10, g11):
+    # dF/dU = dF/dJ Bᵀ, whose columns belong to the edges b - a and c - a.
+    b00, b01 = inverse_edges[0, t], inverse_edges[1, t]
+    b10, b11 = inverse_edges[2, t], inverse_edges[3, t]
+    e1u, e1v = g00 * b00 + g01 * b01, g10 * b00 + g11 * b01
+    e2u, e2v = g00 * b10 + g01 * b11, g10 * b10 + g11 * b11
+    gradient[ib, 0] += e1u
+    gradient[ib, 1] += e1v
+    gradient[ic, 0] += e2u
+    gradient[ic, 1] += e2v
+    gradient[ia, 0] -= e1u + e2u
+    gradient[ia, 1] -= e1v + e2v
+
+
+@compiled()
+def untangle_energy(uv, faces, inverse_edges, weights, eps, theta, gradient):
+    """Garanzha's foldover-free energy (see :func:`hlle_uv.refine.untangle_energy`)
+    and its gradient into ``gradient``, (n, 2), in one pass.
+
+    Per triangle ``f = [(1-θ)‖J‖² + θ(det² + 1)] / χ(det, ε)`` with
+    ``χ = (det + √(ε² + det²))/2``, written ``ε²/2(√(ε² + det²) - det)`` for
+    a negative determinant (no cancellation); ``dF/dJ = a J + c cof(J)``.
+    """
+    gradient[:] = 0.0
+    energy = 0.0
+    for t in range(faces.shape[0]):
+        ia, ib, ic = faces[t, 0], faces[t, 1], faces[t, 2]
+        j00, j01, j10, j11 = _jacobian(uv, inverse_edges, ia, ib, ic, t)
+        det = j00 * j11 - j01 * j10
+        root = math.sqrt(eps * eps + det * det)
+        chi = 0.5 * (det + root) if det >= 0.0 else 0.5 * eps * eps / (root - det)
+        frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
+        f = ((1.0 - theta) * frob + theta * (det * det + 1.0)) / chi
+        w = weights[t]
+        energy += w * f
+        a = w * (1.0 - theta) * 2.0 / chi
+        c = w * (theta * 2.0 * det / chi - f / root)
+        _scatter_gradient(gradient, inverse_edges, ia, ib, ic, t,
+                          a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
+    return energy
+
+
+@compiled()
+def symmetric_dirichlet_energy(uv, faces, inverse_edges, weights, gradient):
+    """Area-weighted mean of ``‖J‖² + ‖J⁻¹‖²`` and its gradient into
+    ``gradient``, (n, 2); ``inf`` (the gradient unfinished) as soon as a
+    weighted triangle is not positive.  A triangle of zero weight counts
+    with ``det = 1``."""
+    gradient[:] = 0.0
+    energy = 0.0
+    for t in range(faces.shape[0]):
+        ia, ib, ic = faces[t, 0], faces[t, 1], faces[t, 2]
+        j00, j01, j10, j11 = _jacobian(uv, inverse_edges, ia, ib, ic, t)
+        w = weights[t]
+        det = j00 * j11 - j01 * j10
+        if w > 0.0:
+            if not det > 0.0:
+                return np.inf
+        else:
+            det = 1.0
+        frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
+        inv_d2 = 1.0 / (det * det)
+        energy += w * frob * (1.0 + inv_d2)
+        a = w * 2.0 * (1.0 + inv_d2)
+        c = w * (-2.0 * frob * inv_d2 / det)
+        _scatter_gradient(gradient, inverse_edges, ia, ib, ic, t,
+                          a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
+    return energy
+
+
 @compiled()
 def stretch_gradient(uv, faces, inverse_edges, weights, q, s, gradient):
     """Gradient of ``s·q`` (see :func:`stretch_sums`) into ``gradient``, (n, 2).
@@ -144,18 +215,8 @@ def stretch_gradient(uv, faces, inverse_edges, weights, q, s, gradient):
         inv_det2 = 1.0 / (det * det)
         a = w * s * inv_det2
         c = w * (q - s * frob * inv_det2 / det)
-        g00, g01 = a * j00 + c * j11, a * j01 - c * j10
-        g10, g11 = a * j10 - c * j01, a * j11 + c * j00
-        b00, b01 = inverse_edges[0, t], inverse_edges[1, t]
-        b10, b11 = inverse_edges[2, t], inverse_edges[3, t]
-        e1u, e1v = g00 * b00 + g01 * b01, g10 * b00 + g11 * b01
-        e2u, e2v = g00 * b10 + g01 * b11, g10 * b10 + g11 * b11
-        gradient[ib, 0] += e1u
-        gradient[ib, 1] += e1v
-        gradient[ic, 0] += e2u
-        gradient[ic, 1] += e2v
-        gradient[ia, 0] -= e1u + e2u
-        gradient[ia, 1] -= e1v + e2v
+        _scatter_gradient(gradient, inverse_edges, ia, ib, ic, t,
+                          a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
 
 
 @compiled()

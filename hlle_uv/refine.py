@@ -65,15 +65,16 @@ class Reference:
         edge matrix ``U`` (columns ``b - a``, ``c - a``) is ``J = U B``.
     area : (m,) float64
         3D areas, the weights of every energy.
-    gather : (2, m, n) sparse
-        ``gather[0] @ uv`` is ``uv[b] - uv[a]`` per face, ``gather[1]`` the
-        same for ``c - a``; their transposes scatter gradients back.
+
+    Every energy, gradient and step bound reads these in one compiled loop
+    over the triangles (:mod:`hlle_uv.kernels`).  The sparse (m, n) edge
+    gathers that the numpy energies needed are gone with them (a million
+    vertices: 96 MB and 0.07-0.45 s to build).
     """
 
     faces: np.ndarray
     inverse_edges: np.ndarray
     area: np.ndarray
-    gather: tuple
 
     @property
     def total_area(self) -> float:
@@ -101,47 +102,7 @@ def reference_shapes(vertices, faces):
     inverse, area = np.empty((4, m)), np.empty(m)
     kernels.reference_frames(kernels.coordinates(vertices), kernels.vertex_indices(faces, n),
                              inverse, area)
-    return Reference(faces=faces, inverse_edges=inverse, area=area,
-                     gather=(_edge_gather(faces, 1, n), _edge_gather(faces, 2, n)))
-
-
-def _edge_gather(faces, k, n):
-    """(m, n) CSR with ``-1`` at corner 0 and ``+1`` at corner ``k`` of each face.
-
-    Written directly in canonical form (two entries per row, columns
-    ascending): the arrays scipy's COO conversion gives, without its
-    (m,)-sized temporaries.
-    """
-    m = len(faces)
-    index = topology.index_dtype(max(n, 2 * m + 1))
-    a, b = faces[:, 0], faces[:, k]
-    forward = a < b
-    indices = np.empty((m, 2), dtype=index)
-    indices[:, 0] = np.where(forward, a, b)
-    indices[:, 1] = np.where(forward, b, a)
-    data = np.empty((m, 2))
-    data[:, 0] = np.where(forward, -1.0, 1.0)
-    data[:, 1] = -data[:, 0]
-    indptr = np.arange(0, 2 * m + 1, 2, dtype=index)
-    return sp.csr_matrix((data.ravel(), indices.ravel(), indptr), shape=(m, n))
-
-
-def _jacobian(uv, ref):
-    """Entries ``(j00, j01, j10, j11)`` of every triangle's Jacobian."""
-    u1 = ref.gather[0] @ uv  # (m, 2): edge b - a
-    u2 = ref.gather[1] @ uv  # (m, 2): edge c - a
-    b00, b01, b10, b11 = ref.inverse_edges
-    return (u1[:, 0] * b00 + u2[:, 0] * b10, u1[:, 0] * b01 + u2[:, 0] * b11,
-            u1[:, 1] * b00 + u2[:, 1] * b10, u1[:, 1] * b01 + u2[:, 1] * b11)
-
-
-def _scatter(ref, g00, g01, g10, g11):
-    """Vertex gradient (n, 2) from per-triangle dF/dJ entries."""
-    b00, b01, b10, b11 = ref.inverse_edges
-    # dF/dU = dF/dJ Bᵀ; column 0 belongs to edge b - a, column 1 to c - a.
-    col0 = np.stack([g00 * b00 + g01 * b01, g10 * b00 + g11 * b01], axis=1)
-    col1 = np.stack([g00 * b10 + g01 * b11, g10 * b10 + g11 * b11], axis=1)
-    return ref.gather[0].T @ col0 + ref.gather[1].T @ col1
+    return Reference(faces=faces, inverse_edges=inverse, area=area)
 
 
 def _chi(det, eps):
@@ -184,17 +145,11 @@ def untangle_energy(uv, ref, eps, *, theta=tolerances.UNTANGLE_AREA_WEIGHT):
     energy : float
     gradient : (n, 2) float64
     """
-    j00, j01, j10, j11 = _jacobian(uv, ref)
-    det = _det(j00, j01, j10, j11)
-    chi, root = _chi(det, eps)
-    frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
-    f = ((1 - theta) * frob + theta * (det * det + 1)) / chi
-    w = ref.area / ref.total_area
-    a = w * (1 - theta) * 2 / chi
-    # d det / dJ is the cofactor matrix [[j11, -j10], [-j01, j00]].
-    c = w * (theta * 2 * det / chi - f / root)
-    grad = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
-    return float(np.dot(w, f)), grad
+    uv = kernels.coordinates(uv)
+    gradient = np.empty_like(uv)
+    energy = kernels.untangle_energy(uv, ref.corners, ref.inverse_edges, ref.weights,
+                                     float(eps), float(theta), gradient)
+    return float(energy), gradient
 
 
 def stretch_energy(uv, ref):
@@ -227,35 +182,13 @@ def stretch_energy(uv, ref):
 
 def symmetric_dirichlet_energy(uv, ref):
     """Area-weighted mean of ``‖J‖² + ‖J⁻¹‖²`` (4 at an isometry), and its gradient."""
-    positive = _positive_jacobian(uv, ref)
-    if positive is None:
+    uv = kernels.coordinates(uv)
+    gradient = np.empty_like(uv)
+    energy = kernels.symmetric_dirichlet_energy(uv, ref.corners, ref.inverse_edges, ref.weights,
+                                                gradient)
+    if energy == np.inf:
         return np.inf, None
-    jac, det, frob, w = positive
-    inv_d2 = 1.0 / (det * det)
-    return float(np.dot(w, frob * (1.0 + inv_d2))), _isotropic_gradient(
-        ref, jac, w * 2.0 * (1.0 + inv_d2), w * (-2.0 * frob * inv_d2 / det))
-
-
-def _positive_jacobian(uv, ref):
-    """``(J entries, det, ‖J‖², weights)``, or None if a weighted triangle is not positive.
-
-    Zero-area reference triangles get ``det = 1`` so that nothing divides by
-    zero; their weight is zero.
-    """
-    jac = _jacobian(uv, ref)
-    det = _det(*jac)
-    weighted = ref.area > 0
-    if np.any(det[weighted] <= 0):
-        return None
-    j00, j01, j10, j11 = jac
-    frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
-    return jac, np.where(weighted, det, 1.0), frob, ref.area / ref.total_area
-
-
-def _isotropic_gradient(ref, jac, a, c):
-    """Vertex gradient of an energy whose ``dF/dJ = a J + c cof(J)`` per triangle."""
-    j00, j01, j10, j11 = jac
-    return _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
+    return float(energy), gradient
 
 
 def max_safe_step(uv, direction, ref):

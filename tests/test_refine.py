@@ -7,6 +7,26 @@ import hlle_uv
 from hlle_uv import io, kernels, metrics, refine, synthetic, tolerances, topology
 
 
+def _jacobian(uv, ref):
+    """Entries ``(j00, j01, j10, j11)`` of every triangle's Jacobian, as whole arrays."""
+    f = ref.faces
+    u1, u2 = uv[f[:, 1]] - uv[f[:, 0]], uv[f[:, 2]] - uv[f[:, 0]]
+    b00, b01, b10, b11 = ref.inverse_edges
+    return (u1[:, 0] * b00 + u2[:, 0] * b10, u1[:, 0] * b01 + u2[:, 0] * b11,
+            u1[:, 1] * b00 + u2[:, 1] * b10, u1[:, 1] * b01 + u2[:, 1] * b11)
+
+
+def _scatter(ref, g00, g01, g10, g11):
+    """Vertex gradient (n, 2) from per-triangle dF/dJ entries, as whole arrays."""
+    b00, b01, b10, b11 = ref.inverse_edges
+    col0 = np.stack([g00 * b00 + g01 * b01, g10 * b00 + g11 * b01], axis=1)
+    col1 = np.stack([g00 * b10 + g01 * b11, g10 * b10 + g11 * b11], axis=1)
+    out = np.zeros((int(ref.faces.max()) + 1, 2))
+    np.add.at(out, ref.faces[:, 1], col0)
+    np.add.at(out, ref.faces[:, 2], col1)
+    np.add.at(out, ref.faces[:, 0], -col0 - col1)
+    return out
+
 
 @pytest.fixture(scope="module")
 def strip():
@@ -79,29 +99,12 @@ def test_max_safe_step_is_the_first_collapse_and_skips_zero_area_triangles(strip
     assert whole == pytest.approx(real[real > 0].min(), rel=1e-9)
     # The triangle that collapses first, given no 3D area, no longer counts.
     collapse = np.argmin([refine.max_safe_step(truth, direction, refine.Reference(
-        faces[[k]], ref.inverse_edges[:, [k]], ref.area[[k]],
-        tuple(g[[k]] for g in ref.gather))) for k in range(len(faces))])
+        faces[[k]], ref.inverse_edges[:, [k]], ref.area[[k]])) for k in range(len(faces))])
     area = ref.area.copy()
     area[collapse] = 0.0
     later = refine.max_safe_step(truth, direction, refine.Reference(
-        ref.faces, ref.inverse_edges, area, ref.gather))
+        ref.faces, ref.inverse_edges, area))
     assert later > whole
-
-
-def test_edge_gathers_are_canonical_csr():
-    """The gathers are written in canonical CSR form directly: the arrays of
-    scipy's COO conversion."""
-    import scipy.sparse as sp
-
-    vertices, faces, truth = synthetic.strip(n=300)
-    ref = refine.reference_shapes(vertices, faces)
-    m, n = len(faces), len(vertices)
-    for k, gather in zip((1, 2), ref.gather):
-        coo = sp.csr_matrix((np.tile([-1.0, 1.0], m), (np.repeat(np.arange(m), 2),
-                                                       faces[:, [0, k]].ravel())), shape=(m, n))
-        for name in ("indptr", "indices", "data"):
-            assert getattr(gather, name).dtype == getattr(coo, name).dtype
-            assert np.array_equal(getattr(gather, name), getattr(coo, name))
 
 
 def test_frames_and_cotangents_match_the_vector_formulas():
@@ -131,13 +134,13 @@ def test_stretch_energy_is_the_whole_array_formula(strip):
     rng = np.random.default_rng(2)
     x = truth * 1.1 + 0.002 * rng.normal(size=truth.shape)
     # Whole arrays, written out: the gradient by the Jacobians' chain rule.
-    j00, j01, j10, j11 = refine._jacobian(x, ref)
+    j00, j01, j10, j11 = _jacobian(x, ref)
     det = j00 * j11 - j01 * j10
     frob = j00 * j00 + j01 * j01 + j10 * j10 + j11 * j11
     w = ref.area / ref.total_area
     q, s = 0.5 * float(np.dot(w, frob / det ** 2)), float(np.dot(w, det))
     a, c = w * s / det ** 2, w * (q - s * frob / det ** 3)
-    expected = refine._scatter(ref, a * j00 + c * j11, a * j01 - c * j10,
+    expected = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10,
                                a * j10 - c * j01, a * j11 + c * j00)
     energy, gradient = refine.stretch_energy(x, ref)
     assert energy == pytest.approx(s * q, rel=1e-13)
@@ -152,11 +155,11 @@ def test_stretch_energy_is_the_whole_array_formula(strip):
     last = len(faces) - 1
     bent = x.copy()
     bent[faces[last, 0]] = x[faces[last, 1]] + 3.0 * (x[faces[last, 1]] - x[faces[last, 0]])
-    inverted = np.flatnonzero(refine._det(*refine._jacobian(bent, ref)) <= 0)
+    inverted = np.flatnonzero(refine._det(*_jacobian(bent, ref)) <= 0)
     assert len(inverted) and refine.stretch_energy(bent, ref) == (np.inf, None)
     area = ref.area.copy()
     area[inverted] = 0.0
-    flat = refine.Reference(ref.faces, ref.inverse_edges, area, ref.gather)
+    flat = refine.Reference(ref.faces, ref.inverse_edges, area)
     energy, gradient = refine.stretch_energy(bent, flat)
     assert np.isfinite(energy) and np.all(np.isfinite(gradient))
 
@@ -261,7 +264,7 @@ def test_stretch_blocks_are_the_projected_newton_hessian(strip):
     x = truth @ np.array([[1.2, 0.3], [-0.1, 0.9]]) + 0.003 * rng.normal(size=truth.shape)
     stencils = refine._stretch_stencils(x, ref)
     blocks = _blocks(stencils)
-    j = np.stack(refine._jacobian(x, ref), axis=1)
+    j = np.stack(_jacobian(x, ref), axis=1)
     a, d = np.einsum("mi,mi->m", j, j), j[:, 0] * j[:, 3] - j[:, 1] * j[:, 2]
     w = ref.area / ref.total_area
     mu = 0.5 * np.dot(w, a / d**2) / np.dot(w, d)
@@ -298,7 +301,7 @@ def test_symmetric_dirichlet_energy_and_blocks(strip):
     assert analytic == pytest.approx(numeric, rel=1e-5)
     assert refine.symmetric_dirichlet_energy(x * [-1.0, 1.0], ref)[0] == np.inf
     # Blocks: per-triangle Hessian of ‖J‖² + ‖J‖²/det², eigenvalues clipped.
-    j = np.stack(refine._jacobian(x, ref), axis=1)
+    j = np.stack(_jacobian(x, ref), axis=1)
     a, d = np.einsum("mi,mi->m", j, j), j[:, 0] * j[:, 3] - j[:, 1] * j[:, 2]
     hess = _hessian_of_isotropic(j, 1 + 1 / d**2, -2 * a / d**3, -2 / d**3, 6 * a / d**4)
     lam, vec = np.linalg.eigh(hess)
@@ -614,7 +617,7 @@ def _interior_fold():
 def test_tutte_fill_undoes_an_interior_fold():
     vertices, faces, truth, x, patch = _interior_fold()
     ref = refine.reference_shapes(vertices, faces)
-    assert np.count_nonzero(refine._det(*refine._jacobian(x, ref)) <= 0) > 10
+    assert np.count_nonzero(refine._det(*_jacobian(x, ref)) <= 0) > 10
     adjacency = topology.vertex_adjacency(faces, len(x)).astype(bool)
     region = patch | (adjacency @ patch)
     used, sub_faces, pinned = refine._submesh(faces, region)
@@ -624,7 +627,7 @@ def test_tutte_fill_undoes_an_interior_fold():
     np.testing.assert_array_equal(filled[pinned], x[used][pinned])
     # The rim is a convex-ish ring of the exact flattening: Tutte's theorem
     # makes the fill an embedding.
-    assert np.all(refine._det(*refine._jacobian(filled, sub_ref)) > 0)
+    assert np.all(refine._det(*_jacobian(filled, sub_ref)) > 0)
     # The lower-energy start is chosen, in either argument order.
     assert refine._better_start(x[used], filled, sub_ref) is filled
     assert refine._better_start(filled, x[used], sub_ref) is filled
@@ -776,7 +779,42 @@ def test_determinants_are_the_jacobians(strip):
     x = truth @ np.array([[1.1, 0.2], [-0.3, 0.8]])
     x[faces[0, 1]] = x[faces[0, 0]]  # a collapsed edge
     x[faces[1]] = -0.0
-    expected = refine._det(*refine._jacobian(x, ref))
+    expected = refine._det(*_jacobian(x, ref))
     got = refine._determinants(x, ref)
     assert np.array_equal(got, expected) and np.array_equal(np.signbit(got), np.signbit(expected))
     assert refine._min_det(x * [-1.0, 1.0], ref) < 0 < refine._min_det(truth, ref)
+
+
+def test_untangle_and_symmetric_energies_are_the_whole_array_formulas(strip):
+    """The compiled loops against the formulas as whole arrays: Garanzha's
+    energy on a map with inverted triangles, the symmetric Dirichlet energy
+    on a positive one (and none once a triangle inverts)."""
+    vertices, faces, truth = strip
+    ref = refine.reference_shapes(vertices, faces)
+    rng = np.random.default_rng(5)
+    w = ref.area / ref.total_area
+    x = truth * 1.1 + 0.002 * rng.normal(size=truth.shape)
+    folded = x.copy()
+    folded[faces[:20, 0]] = x[faces[:20, 1]] + 2.0 * (x[faces[:20, 1]] - x[faces[:20, 0]])
+    eps, theta = 0.05, tolerances.UNTANGLE_AREA_WEIGHT
+    j00, j01, j10, j11 = _jacobian(folded, ref)
+    det = j00 * j11 - j01 * j10
+    assert np.any(det <= 0)
+    chi, root = refine._chi(det, eps)
+    frob = j00 ** 2 + j01 ** 2 + j10 ** 2 + j11 ** 2
+    f = ((1 - theta) * frob + theta * (det * det + 1)) / chi
+    a, c = w * (1 - theta) * 2 / chi, w * (theta * 2 * det / chi - f / root)
+    energy, gradient = refine.untangle_energy(folded, ref, eps)
+    expected = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
+    assert energy == pytest.approx(float(np.dot(w, f)), rel=1e-13)
+    np.testing.assert_allclose(gradient, expected, rtol=1e-10, atol=1e-14 * np.abs(expected).max())
+
+    j00, j01, j10, j11 = _jacobian(x, ref)
+    det = j00 * j11 - j01 * j10
+    frob = j00 ** 2 + j01 ** 2 + j10 ** 2 + j11 ** 2
+    a, c = w * 2 * (1 + 1 / det ** 2), w * (-2 * frob / det ** 3)
+    energy, gradient = refine.symmetric_dirichlet_energy(x, ref)
+    expected = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
+    assert energy == pytest.approx(float(np.dot(w, frob * (1 + 1 / det ** 2))), rel=1e-13)
+    np.testing.assert_allclose(gradient, expected, rtol=1e-10, atol=1e-14 * np.abs(expected).max())
+    assert refine.symmetric_dirichlet_energy(folded, ref) == (np.inf, None)
