@@ -187,6 +187,16 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
     return extend
 
 
+@kernels.compiled(inline="always")
+def _row_product(indptr, indices, data, work, row):
+    # Row ``row`` of the CSR matrix times ``work``, summed in column order
+    # as scipy's product sums it.
+    total = 0.0
+    for k in range(indptr[row], indptr[row + 1]):
+        total += data[k] * work[indices[k]]
+    return total
+
+
 @kernels.compiled()
 def _masked_conjugate_gradient(indptr, indices, data, rows, b, x, diagonal, rtol,
                                max_iter, work):
@@ -215,10 +225,7 @@ def _masked_conjugate_gradient(indptr, indices, data, rows, b, x, diagonal, rtol
         work[rows[i]] = x[i]
     bound = 0.0
     for i in range(r):
-        total = 0.0
-        for k in range(indptr[rows[i]], indptr[rows[i] + 1]):
-            total += data[k] * work[indices[k]]
-        residual[i] = b[i] - total
+        residual[i] = b[i] - _row_product(indptr, indices, data, work, rows[i])
         bound += b[i] * b[i]
     bound = rtol * np.sqrt(bound)
     if bound == 0.0:
@@ -240,11 +247,8 @@ def _masked_conjugate_gradient(indptr, indices, data, rows, b, x, diagonal, rtol
             work[rows[i]] = direction[i]
         curvature = 0.0
         for i in range(r):
-            total = 0.0
-            for k in range(indptr[rows[i]], indptr[rows[i] + 1]):
-                total += data[k] * work[indices[k]]
-            product[i] = total
-            curvature += direction[i] * total
+            product[i] = _row_product(indptr, indices, data, work, rows[i])
+            curvature += direction[i] * product[i]
         alpha = rho / curvature
         for i in range(r):
             x[i] += alpha * direction[i]

@@ -378,25 +378,27 @@ def symmetric_stencils(uv, faces, inverse_edges, weights, out):
 
 
 @compiled(inline="always")
-def _edge(points, origin, to):
+def edge(points, origin, to):
+    # points[to] - points[origin] of (n, 3) points, as an (x, y, z) tuple;
+    # edge, cross, norm and dot serve every compiled loop over 3D triangles.
     return (points[to, 0] - points[origin, 0], points[to, 1] - points[origin, 1],
             points[to, 2] - points[origin, 2])
 
 
 @compiled(inline="always")
-def _cross(a, b):
+def cross(a, b):
     # np.cross's terms.
     return a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
 
 
 @compiled(inline="always")
-def _norm(a):
+def norm(a):
     # Summed as np.linalg.norm(axis=1) sums.
     return np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
 
 
 @compiled(inline="always")
-def _dot(a, b):
+def dot(a, b):
     # (x + z) + y: the order of the einsum the numpy frames used.
     return a[0] * b[0] + a[2] * b[2] + a[1] * b[1]
 
@@ -411,15 +413,15 @@ def reference_frames(vertices, faces, inverse_edges, area):
     """
     for t in range(faces.shape[0]):
         a = faces[t, 0]
-        e1 = _edge(vertices, a, faces[t, 1])
-        e2 = _edge(vertices, a, faces[t, 2])
-        l1 = _norm(e1)
-        normal = _cross(e1, e2)
-        twice_area = _norm(normal)
+        e1 = edge(vertices, a, faces[t, 1])
+        e2 = edge(vertices, a, faces[t, 2])
+        l1 = norm(e1)
+        normal = cross(e1, e2)
+        twice_area = norm(normal)
         if l1 > 0.0 and twice_area > 0.0:
             x = (e1[0] / l1, e1[1] / l1, e1[2] / l1)
-            y = _cross((normal[0] / twice_area, normal[1] / twice_area, normal[2] / twice_area), x)
-            e00, e01, e11 = l1, _dot(e2, x), _dot(e2, y)
+            y = cross((normal[0] / twice_area, normal[1] / twice_area, normal[2] / twice_area), x)
+            e00, e01, e11 = l1, dot(e2, x), dot(e2, y)
             area[t] = 0.5 * twice_area
         else:
             e00, e01, e11 = 1.0, 0.0, 1.0
@@ -436,9 +438,9 @@ def cotangents(vertices, faces, out):
     for t in range(faces.shape[0]):
         for k in range(3):
             o = faces[t, k]
-            a = _edge(vertices, o, faces[t, (k + 1) % 3])
-            b = _edge(vertices, o, faces[t, (k + 2) % 3])
-            out[t, k] = _dot(a, b) / max(_norm(_cross(a, b)), 1e-300)
+            a = edge(vertices, o, faces[t, (k + 1) % 3])
+            b = edge(vertices, o, faces[t, (k + 2) % 3])
+            out[t, k] = dot(a, b) / max(norm(cross(a, b)), 1e-300)
 
 
 @compiled()

@@ -77,24 +77,18 @@ def _singular_values(vertices, faces, tuv, out):
     # (a test compares them); a triangle without 3D area gives nan/inf as
     # they did.
     for t in range(faces.shape[0]):
-        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
-        e1x, e1y, e1z = (vertices[b, 0] - vertices[a, 0], vertices[b, 1] - vertices[a, 1],
-                         vertices[b, 2] - vertices[a, 2])
-        e2x, e2y, e2z = (vertices[c, 0] - vertices[a, 0], vertices[c, 1] - vertices[a, 1],
-                         vertices[c, 2] - vertices[a, 2])
+        e1 = kernels.edge(vertices, faces[t, 0], faces[t, 1])
+        e2 = kernels.edge(vertices, faces[t, 0], faces[t, 2])
         # topology.cross3, norm3 and dot3: their terms in their order.
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
-        nlen = np.sqrt(nx * nx + ny * ny + nz * nz)
-        l1 = np.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+        nlen = kernels.norm(kernels.cross(e1, e2))
+        l1 = kernels.norm(e1)
         d1u, d1v = tuv[t, 1, 0] - tuv[t, 0, 0], tuv[t, 1, 1] - tuv[t, 0, 1]
         d2u, d2v = tuv[t, 2, 0] - tuv[t, 0, 0], tuv[t, 2, 1] - tuv[t, 0, 1]
         # Orthonormal frame of the triangle's plane: x along e1, y = n x x,
         # so the 3D triangle is counter-clockwise in its frame (the face
         # order defines the orientation) and lies at q0 = 0, q1 = (l1, 0),
         # q2 = (p, q).  J @ [[l1, p], [0, q]] = [d1 d2]  =>  J = [d1 d2] @ inv(Q).
-        p = (e1x * e2x + e1z * e2z + e1y * e2y) / l1
+        p = kernels.dot(e1, e2) / l1
         q = nlen / l1
         j00 = d1u / l1
         j10 = d1v / l1

@@ -6,8 +6,6 @@ faces in Python.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
@@ -475,22 +473,16 @@ def _face_normals(vertices, faces, out):
     # cross3 of edge_vectors, term for term, one face at a time (a million
     # vertices: 0.3 -> 0.02 s; the same numbers).
     for f in range(faces.shape[0]):
-        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-        e1x, e1y, e1z = (vertices[b, 0] - vertices[a, 0], vertices[b, 1] - vertices[a, 1],
-                         vertices[b, 2] - vertices[a, 2])
-        e2x, e2y, e2z = (vertices[c, 0] - vertices[a, 0], vertices[c, 1] - vertices[a, 1],
-                         vertices[c, 2] - vertices[a, 2])
-        out[f, 0] = e1y * e2z - e1z * e2y
-        out[f, 1] = e1z * e2x - e1x * e2z
-        out[f, 2] = e1x * e2y - e1y * e2x
+        out[f, 0], out[f, 1], out[f, 2] = kernels.cross(
+            kernels.edge(vertices, faces[f, 0], faces[f, 1]),
+            kernels.edge(vertices, faces[f, 0], faces[f, 2]))
 
 
 @kernels.compiled()
 def _half_lengths(vectors, out):
     # 0.5 * np.linalg.norm(vectors, axis=1), summed as it sums.
     for i in range(vectors.shape[0]):
-        x, y, z = vectors[i, 0], vectors[i, 1], vectors[i, 2]
-        out[i] = 0.5 * math.sqrt(x * x + y * y + z * z)
+        out[i] = 0.5 * kernels.norm((vectors[i, 0], vectors[i, 1], vectors[i, 2]))
 
 
 def _interior_pairs(counts, inverse):
@@ -676,7 +668,7 @@ def _accumulate_normals(face_normals, faces, out):
             for d in range(3):
                 out[v, d] += face_normals[f, d]
     for v in range(out.shape[0]):
-        length = math.sqrt(out[v, 0] * out[v, 0] + out[v, 1] * out[v, 1] + out[v, 2] * out[v, 2])
+        length = kernels.norm((out[v, 0], out[v, 1], out[v, 2]))
         if length == 0.0:
             out[v, 0], out[v, 1], out[v, 2] = 0.0, 0.0, 1.0
         else:
