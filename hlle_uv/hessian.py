@@ -552,6 +552,12 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
     return coef / norm[:, None, None] * np.sqrt(3.0)
 
 
+@kernels.compiled(inline="always")
+def _quadratic_row(u, v):
+    # The design row [1, u, v, u², uv, v²] of one neighbour (as _monomials).
+    return 1.0, u, v, u * u, u * v, v * v
+
+
 @kernels.compiled()
 def _quadratic_directions(t, out):
     """Last three columns of the Gram–Schmidt orthonormalization of each ``Y``.
@@ -570,13 +576,8 @@ def _quadratic_directions(t, out):
     columns = np.empty((6, k))
     for r in range(g):
         for i in range(k):
-            u, v = t[r, i, 0], t[r, i, 1]
-            columns[0, i] = 1.0
-            columns[1, i] = u
-            columns[2, i] = v
-            columns[3, i] = u * u
-            columns[4, i] = u * v
-            columns[5, i] = v * v
+            (columns[0, i], columns[1, i], columns[2, i],
+             columns[3, i], columns[4, i], columns[5, i]) = _quadratic_row(t[r, i, 0], t[r, i, 1])
         for c in range(6):
             for q in range(c):
                 along = columns[q, 0] * columns[c, 0]
@@ -643,10 +644,7 @@ def _frame_coordinates(points, centres, idx, frames, out):
     for r in range(g):
         c = centres[r]
         for j in range(k):
-            p = idx[r, j]
-            x = points[p, 0] - points[c, 0]
-            y = points[p, 1] - points[c, 1]
-            z = points[p, 2] - points[c, 2]
+            x, y, z = kernels.edge(points, c, idx[r, j])
             for axis in range(2):
                 along = x * frames[r, axis, 0]
                 along += z * frames[r, axis, 2]
@@ -673,8 +671,7 @@ def _cleared_fits(t, threshold, cleared):
     for r in range(g):
         gram[:] = 0.0
         for i in range(k):
-            u, v = t[r, i, 0], t[r, i, 1]
-            row[0], row[1], row[2], row[3], row[4], row[5] = 1.0, u, v, u * u, u * v, v * v
+            row[0], row[1], row[2], row[3], row[4], row[5] = _quadratic_row(t[r, i, 0], t[r, i, 1])
             for a in range(6):
                 for b in range(a, 6):
                     gram[a, b] += row[a] * row[b]

@@ -207,10 +207,9 @@ def _masked_conjugate_gradient(indptr, indices, data, rows, b, x, diagonal, rtol
     rather than a slice of ``H`` (2.4 s and 0.2 GB at a million vertices).
     The iteration is scipy's ``cg`` (its residual test, ``rtol`` relative to
     ``|b|``; the residual after the last step is tested too), as one loop
-    without the interpreter: called from Python once
-    per iteration, scipy's spent a third of Igea's extension in its own
-    vector updates, waiting for the lock the other coordinate's solve held.
-    ``x`` (the start) is updated in place.
+    without the interpreter: Igea's extension, both coordinates on both
+    cores, medians of six alternations in one process, 873 / 689 ms with
+    scipy's against 536 / 456 ms.  ``x`` (the start) is updated in place.
 
     Returns
     -------
@@ -219,6 +218,7 @@ def _masked_conjugate_gradient(indptr, indices, data, rows, b, x, diagonal, rtol
     """
     r = rows.shape[0]
     residual = np.empty(r)
+    scaled = np.empty(r)  # the preconditioned residual
     direction = np.empty(r)
     product = np.empty(r)
     for i in range(r):
@@ -237,13 +237,13 @@ def _masked_conjugate_gradient(indptr, indices, data, rows, b, x, diagonal, rtol
         rho = 0.0
         for i in range(r):
             norm += residual[i] * residual[i]
-            rho += residual[i] * (residual[i] / diagonal[i])
+            scaled[i] = residual[i] / diagonal[i]
+            rho += residual[i] * scaled[i]
         if np.sqrt(norm) < bound:
             return x, True
         beta = rho / rho_previous if iteration > 0 else 0.0
         for i in range(r):
-            scaled = residual[i] / diagonal[i]
-            direction[i] = scaled + beta * direction[i] if iteration > 0 else scaled
+            direction[i] = scaled[i] + beta * direction[i] if iteration > 0 else scaled[i]
             work[rows[i]] = direction[i]
         curvature = 0.0
         for i in range(r):

@@ -445,8 +445,8 @@ def cotangents(vertices, faces, out):
 
 @compiled()
 def determinants(uv, faces, inverse_edges, out):
-    """``det J`` of every triangle into ``out``, (m,): the numbers of
-    ``refine._det(*refine._jacobian(uv, ref))``."""
+    """``det J`` of every triangle into ``out``, (m,): ``j00 j11 - j01 j10``,
+    the numbers of the whole-array Jacobians (a test compares them)."""
     for t in range(faces.shape[0]):
         j00, j01, j10, j11 = _jacobian(uv, inverse_edges, faces[t, 0], faces[t, 1], faces[t, 2], t)
         out[t] = j00 * j11 - j01 * j10

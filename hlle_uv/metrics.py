@@ -79,7 +79,7 @@ def _singular_values(vertices, faces, tuv, out):
     for t in range(faces.shape[0]):
         e1 = kernels.edge(vertices, faces[t, 0], faces[t, 1])
         e2 = kernels.edge(vertices, faces[t, 0], faces[t, 2])
-        # topology.cross3, norm3 and dot3: their terms in their order.
+        # The numpy passes' terms in their order (kernels.norm, dot).
         nlen = kernels.norm(kernels.cross(e1, e2))
         l1 = kernels.norm(e1)
         d1u, d1v = tuv[t, 1, 0] - tuv[t, 0, 0], tuv[t, 1, 1] - tuv[t, 0, 1]

@@ -122,10 +122,6 @@ def _determinants(uv, ref):
     return out
 
 
-def _det(j00, j01, j10, j11):
-    return j00 * j11 - j01 * j10
-
-
 def untangle_energy(uv, ref, eps, *, theta=tolerances.UNTANGLE_AREA_WEIGHT):
     """Foldover-free energy and gradient (Garanzha et al. 2021).
 

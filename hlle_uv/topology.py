@@ -58,39 +58,10 @@ def edge_counts(faces):
     return edges, counts, inverse
 
 
-def unique_keys(keys):
-    """``np.unique(keys, return_inverse=True, return_counts=True)`` for int64 keys, faster.
-
-    Its bookkeeping costs more than the sort itself on millions of keys;
-    spelled out, one sort and a neighbour comparison give the same arrays.
-
-    Parameters
-    ----------
-    keys : (k,) int64
-
-    Returns
-    -------
-    unique : (u,) int64
-        Sorted distinct keys.
-    inverse : (k,) int64
-        ``unique[inverse] == keys``.
-    counts : (u,) int64
-    """
-    order = np.argsort(keys)
-    sorted_keys = keys[order]
-    first = np.empty(len(keys), dtype=bool)
-    first[:1] = True
-    np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=first[1:])
-    inverse = np.empty(len(keys), dtype=np.int64)
-    inverse[order] = np.cumsum(first) - 1
-    counts = np.diff(np.append(np.flatnonzero(first), len(keys)))
-    return sorted_keys[first], inverse, counts
-
-
 def unique_pairs(major, minor, n_major):
-    """:func:`unique_keys` of the keys ``major * base + minor`` (``0 <= minor <
-    base``), as pairs: the same unique pairs in the same order, inverse and
-    counts, without the sort.
+    """``np.unique(keys, return_inverse=True, return_counts=True)`` of the keys
+    ``major * base + minor`` (``0 <= minor < base``), as pairs: the same
+    unique pairs in the same order, inverse and counts, without the sort.
 
     A counting sort by ``major`` (``0 <= major < n_major``) and a sort of
     each bucket by ``minor``, in one compiled pass: mesh edges and matrix
@@ -387,17 +358,6 @@ def corner_coordinates(points, faces):
     return [[column[faces[:, k]] for column in columns] for k in range(3)]
 
 
-def cross3(a, b):
-    """Cross product of vectors given as ``[x, y, z]`` arrays, with np.cross's terms."""
-    c0 = a[1] * b[2]
-    c0 -= a[2] * b[1]
-    c1 = a[2] * b[0]
-    c1 -= a[0] * b[2]
-    c2 = a[0] * b[1]
-    c2 -= a[1] * b[0]
-    return [c0, c1, c2]
-
-
 def edge_vectors(points, faces):
     """Edges ``b - a`` and ``c - a`` of every face, one (m,) array per coordinate.
 
@@ -425,27 +385,6 @@ def edge_vectors(points, faces):
     return first, second
 
 
-def norm3(a):
-    """Length of ``[x, y, z]`` vectors, summed as ``np.linalg.norm(axis=1)`` sums."""
-    s = a[0] * a[0]
-    s += a[1] * a[1]
-    s += a[2] * a[2]
-    return np.sqrt(s)
-
-
-def dot3(a, b):
-    """Dot product of ``[x, y, z]`` vectors.
-
-    Summed (x + z) + y, the order of the ``einsum("ij,ij->i")`` on (m, 3)
-    arrays this replaced, so the metrics' singular values kept every bit
-    (``hlle_uv.kernels`` sums its frames and cotangents in the same order).
-    """
-    s = a[0] * b[0]
-    s += a[2] * b[2]
-    s += a[1] * b[1]
-    return s
-
-
 def face_normals(vertices, faces):
     """Unnormalized face normals (length = twice the area).
 
@@ -470,8 +409,8 @@ def face_areas(vertices, faces, *, normals=None):
 
 @kernels.compiled()
 def _face_normals(vertices, faces, out):
-    # cross3 of edge_vectors, term for term, one face at a time (a million
-    # vertices: 0.3 -> 0.02 s; the same numbers).
+    # np.cross of the edges b - a and c - a, term for term, one face at a
+    # time (a million vertices: 0.3 -> 0.02 s; the same numbers).
     for f in range(faces.shape[0]):
         out[f, 0], out[f, 1], out[f, 2] = kernels.cross(
             kernels.edge(vertices, faces[f, 0], faces[f, 1]),

@@ -385,7 +385,7 @@ def test_fewer_than_three_distinct_vertices_beyond_the_first_faces():
 
 
 @pytest.mark.parametrize("case", ["random", "fan", "empty"])
-def test_unique_pairs_are_unique_keys_of_the_combined_keys(case):
+def test_unique_pairs_are_np_unique_of_the_combined_keys(case):
     """Same pairs in the same order, inverse and counts, also with a bucket
     too big for the insertion sort (a fan of 100 triangles at vertex 0)."""
     rng = np.random.default_rng(2)
@@ -398,8 +398,8 @@ def test_unique_pairs_are_unique_keys_of_the_combined_keys(case):
         major = minor = np.zeros(0, dtype=int)
     n_major = 300 if case == "random" else 5
     pairs, inverse, counts = topology.unique_pairs(major, minor, n_major)
-    keys, expected_inverse, expected_counts = topology.unique_keys(
-        major.astype(np.int64) * 1000 + minor)
+    keys, expected_inverse, expected_counts = np.unique(
+        major.astype(np.int64) * 1000 + minor, return_inverse=True, return_counts=True)
     assert np.array_equal(pairs[:, 0] * 1000 + pairs[:, 1], keys)
     assert np.array_equal(inverse, expected_inverse)
     assert np.array_equal(counts, expected_counts)

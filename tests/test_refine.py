@@ -16,6 +16,10 @@ def _jacobian(uv, ref):
             u1[:, 1] * b00 + u2[:, 1] * b10, u1[:, 1] * b01 + u2[:, 1] * b11)
 
 
+def _det(j00, j01, j10, j11):
+    return j00 * j11 - j01 * j10
+
+
 def _scatter(ref, g00, g01, g10, g11):
     """Vertex gradient (n, 2) from per-triangle dF/dJ entries, as whole arrays."""
     b00, b01, b10, b11 = ref.inverse_edges
@@ -155,7 +159,7 @@ def test_stretch_energy_is_the_whole_array_formula(strip):
     last = len(faces) - 1
     bent = x.copy()
     bent[faces[last, 0]] = x[faces[last, 1]] + 3.0 * (x[faces[last, 1]] - x[faces[last, 0]])
-    inverted = np.flatnonzero(refine._det(*_jacobian(bent, ref)) <= 0)
+    inverted = np.flatnonzero(_det(*_jacobian(bent, ref)) <= 0)
     assert len(inverted) and refine.stretch_energy(bent, ref) == (np.inf, None)
     area = ref.area.copy()
     area[inverted] = 0.0
@@ -617,7 +621,7 @@ def _interior_fold():
 def test_tutte_fill_undoes_an_interior_fold():
     vertices, faces, truth, x, patch = _interior_fold()
     ref = refine.reference_shapes(vertices, faces)
-    assert np.count_nonzero(refine._det(*_jacobian(x, ref)) <= 0) > 10
+    assert np.count_nonzero(_det(*_jacobian(x, ref)) <= 0) > 10
     adjacency = topology.vertex_adjacency(faces, len(x)).astype(bool)
     region = patch | (adjacency @ patch)
     used, sub_faces, pinned = refine._submesh(faces, region)
@@ -627,7 +631,7 @@ def test_tutte_fill_undoes_an_interior_fold():
     np.testing.assert_array_equal(filled[pinned], x[used][pinned])
     # The rim is a convex-ish ring of the exact flattening: Tutte's theorem
     # makes the fill an embedding.
-    assert np.all(refine._det(*_jacobian(filled, sub_ref)) > 0)
+    assert np.all(_det(*_jacobian(filled, sub_ref)) > 0)
     # The lower-energy start is chosen, in either argument order.
     assert refine._better_start(x[used], filled, sub_ref) is filled
     assert refine._better_start(filled, x[used], sub_ref) is filled
@@ -779,7 +783,7 @@ def test_determinants_are_the_jacobians(strip):
     x = truth @ np.array([[1.1, 0.2], [-0.3, 0.8]])
     x[faces[0, 1]] = x[faces[0, 0]]  # a collapsed edge
     x[faces[1]] = -0.0
-    expected = refine._det(*_jacobian(x, ref))
+    expected = _det(*_jacobian(x, ref))
     got = refine._determinants(x, ref)
     assert np.array_equal(got, expected) and np.array_equal(np.signbit(got), np.signbit(expected))
     assert refine._min_det(x * [-1.0, 1.0], ref) < 0 < refine._min_det(truth, ref)
