@@ -11,7 +11,6 @@ it in texture space.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
 from . import kernels, tolerances, topology
 from .errors import SolverError
@@ -135,6 +134,91 @@ def orient_counter_clockwise(uv, faces, weights):
     return uv
 
 
+def convex_hull(points):
+    """The corners of the convex hull of 2D points, counter-clockwise.
+
+    Andrew's monotone chain, after the points strictly inside the octagon
+    of the extremes in eight directions are dropped (Akl and Toussaint):
+    on a layout of a million vertices a few thousand remain to be sorted.
+    Points on a hull edge between two corners are not corners.  Written
+    here rather than taken from ``scipy.spatial`` (Qhull), whose import
+    alone costs 0.1-0.15 s of every run.
+
+    Parameters
+    ----------
+    points : (n, 2) float
+
+    Returns
+    -------
+    (h, 2) float64
+        Fewer than 3 rows when the points are collinear, coincide or are
+        not all finite.
+    """
+    points = kernels.coordinates(points)
+    if len(points) < 3 or not np.isfinite(points).all():
+        return points[:0]
+    outside = points[_outside_octagon(points)]
+    order = np.lexsort((outside[:, 1], outside[:, 0]))
+    return outside[order][_monotone_chain(outside[order])]
+
+
+@kernels.compiled()
+def _outside_octagon(points):
+    """Mask of the points not strictly inside the octagon of the extremes."""
+    n = points.shape[0]
+    corners = np.zeros(8, dtype=np.int64)
+    best = np.full(8, -np.inf)
+    for i in range(n):
+        x = points[i, 0]
+        y = points[i, 1]
+        # Directions at multiples of 45 degrees, counter-clockwise.
+        reach = (x, x + y, y, y - x, -x, -x - y, -y, x - y)
+        for k in range(8):
+            if reach[k] > best[k]:
+                best[k] = reach[k]
+                corners[k] = i
+    keep = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        x = points[i, 0]
+        y = points[i, 1]
+        inside = True
+        for k in range(8):
+            a = corners[k]
+            b = corners[(k + 1) % 8]
+            ex = points[b, 0] - points[a, 0]
+            ey = points[b, 1] - points[a, 1]
+            if ex * (y - points[a, 1]) - ey * (x - points[a, 0]) <= 0.0:
+                inside = False
+                break
+        keep[i] = not inside
+    return keep
+
+
+@kernels.compiled()
+def _monotone_chain(points):
+    """Hull corners of points sorted by (x, y), counter-clockwise from the first."""
+    n = points.shape[0]
+    chain = np.empty(2 * n, dtype=np.int64)
+    size = 0
+    for sweep in range(2):
+        start = size
+        for step in range(n):
+            i = step if sweep == 0 else n - 1 - step
+            while size >= start + 2:
+                a = chain[size - 2]
+                b = chain[size - 1]
+                turn = ((points[b, 0] - points[a, 0]) * (points[i, 1] - points[a, 1])
+                        - (points[b, 1] - points[a, 1]) * (points[i, 0] - points[a, 0]))
+                if turn > 0.0:
+                    break
+                size -= 1
+            chain[size] = i
+            size += 1
+        # The sweep's last point starts the next one.
+        size -= 1
+    return chain[:size]
+
+
 def min_area_rectangle_rotation(uv):
     """Rotation that aligns the layout with its minimum-area bounding box.
 
@@ -151,9 +235,8 @@ def min_area_rectangle_rotation(uv):
     (2, 2) float64
         ``R`` such that ``uv @ R`` is axis-aligned to its best box.
     """
-    try:
-        hull = uv[ConvexHull(uv).vertices]
-    except (QhullError, ValueError):
+    hull = convex_hull(uv)
+    if len(hull) < 3:
         return np.eye(2)
     edge = np.roll(hull, -1, axis=0) - hull
     angle = np.mod(np.arctan2(edge[:, 1], edge[:, 0]), np.pi / 2)
