@@ -10,10 +10,14 @@ it in texture space.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import kernels, tolerances, topology
 from .errors import SolverError
+
+HULL_TURN_TOL = tolerances.HULL_TURN_TOL
 
 
 def isometric_linear_fit(coords, vertices, edges, faces=None):
@@ -187,6 +191,8 @@ def _outside_octagon(points):
             b = corners[(k + 1) % 8]
             ex = points[b, 0] - points[a, 0]
             ey = points[b, 1] - points[a, 1]
+            if ex == 0.0 and ey == 0.0:
+                continue  # two directions share an extreme: no side here
             if ex * (y - points[a, 1]) - ey * (x - points[a, 0]) <= 0.0:
                 inside = False
                 break
@@ -207,9 +213,13 @@ def _monotone_chain(points):
             while size >= start + 2:
                 a = chain[size - 2]
                 b = chain[size - 1]
-                turn = ((points[b, 0] - points[a, 0]) * (points[i, 1] - points[a, 1])
-                        - (points[b, 1] - points[a, 1]) * (points[i, 0] - points[a, 0]))
-                if turn > 0.0:
+                ux = points[b, 0] - points[a, 0]
+                uy = points[b, 1] - points[a, 1]
+                vx = points[i, 0] - points[a, 0]
+                vy = points[i, 1] - points[a, 1]
+                # A turn within rounding of a straight line is none, as for
+                # Qhull: the points of a turned grid's side are no corners.
+                if ux * vy - uy * vx > HULL_TURN_TOL * math.sqrt((ux * ux + uy * uy) * (vx * vx + vy * vy)):
                     break
                 size -= 1
             chain[size] = i

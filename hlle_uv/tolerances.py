@@ -147,3 +147,7 @@ KINK_ROUNDS = 3
 #: developable surface) is polished by one conformal solve, see
 #: hlle_uv.refine._conformal_polish.
 CONFORMAL_POLISH_BELOW = 1e-4
+
+#: The best box's convex hull counts a turn as one when its sine exceeds
+#: this: points within rounding of a straight side are not corners.
+HULL_TURN_TOL = 1e-12
