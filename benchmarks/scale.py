@@ -38,14 +38,17 @@ sys.path.insert(0, str(HERE))
 
 import report  # noqa: E402
 
+# The reference loads the mesh with libigl's own reader: a peer process
+# that imports nothing of hlle-uv (whose reader would add numba's start-up,
+# about 0.3 s, to the reference's time at every size).
 LSCM_SCRIPT = """
 import sys, time
 sys.path.insert(0, {bench!r})
+import igl
 import peers
-from hlle_uv import io
 start = time.perf_counter()
-mesh = io.load_mesh(sys.argv[1])
-uv, seconds = peers.lscm(mesh.vertices, mesh.faces)
+vertices, faces = igl.read_triangle_mesh(sys.argv[1])
+uv, seconds = peers.lscm(vertices, faces)
 print(time.perf_counter() - start)
 """
 

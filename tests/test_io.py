@@ -225,6 +225,37 @@ def test_plain_obj_mutations_match_the_word_reading():
     assert accepted > 100
 
 
+@pytest.mark.parametrize("fmt", ["%.9g", "%.17g", "%.6f", "%e", "%.3e", "%+.8f", "%.15g", "%.16g",
+                                 "%g", "%.25f", "%.0f", "%.40g"])
+def test_plain_obj_scan_reads_numbers_as_float_does(fmt):
+    """The compiled scan reads every spelling of these formats to float()'s double."""
+    rng = np.random.default_rng(len(fmt))
+    for exponent in (-320, -40, -23, -5, 0, 5, 22, 30, 300):
+        v = rng.normal(size=(40, 3)) * 10.0 ** exponent
+        v[0] = [0.0, -0.0, 5e-324]
+        lines = [b"v " + b" ".join((fmt % x).encode() for x in row) for row in v]
+        lines += [b"f 1 2 3", b"f 40 +39 038"]
+        data = b"\n".join(lines)
+        vertices, faces, status = hio._scan_obj_plain(np.frombuffer(data, dtype=np.uint8))
+        assert status == hio._SCAN_READ
+        words = data.split()
+        expected = np.array([float(w) for i, w in enumerate(words[:160]) if i % 4]).reshape(-1, 3)
+        assert vertices.tobytes() == expected.tobytes()
+        assert faces.tolist() == [[0, 1, 2], [39, 38, 37]]
+
+
+def test_plain_obj_scan_leaves_to_the_word_reading_only_what_it_cannot_read():
+    scan = lambda data: hio._scan_obj_plain(np.frombuffer(data, dtype=np.uint8))[2]
+    head = b"v 0 0 0\nv 1 0 0\nv 0 1 0\n"
+    assert scan(head + b"f 1 2 3\n") == hio._SCAN_READ
+    for unsure in (b"f 1 2 3.0", b"f 1 2 1e0", b"f 1 2 99999999999999999999", b"v nan 0 0\nf 1 2 3",
+                   b"v 1_0 0 0\nf 1 2 3", b"v 1e 0 0\nf 1 2 3", b"v -- 0 0\nf 1 2 3"):
+        assert scan(head + unsure) == hio._SCAN_UNSURE, unsure
+    for other in (b"f 1 2 4", b"f 0 1 2", b"f -1 -2 -3", b"vt 0 0\nf 1 2 3", b"f 1 2 3\nv 0 0 1",
+                  b"f 1 2 3 \x1c", b"f 1 2 3 \xc3\xa9", b"f 1 2", b"o x\nf 1 2 3"):
+        assert scan(head + other) == hio._SCAN_NOT_PLAIN, other
+
+
 def test_off_fast_path_matches_trimesh(tmp_path, monkeypatch):
     """Plain triangle OFF is read by numpy; anything else still goes to trimesh."""
     v, f = grid()
