@@ -275,6 +275,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     # Imported here so that --help and --version stay instant.
     from . import io, texture
     from .pipeline import unwrap
+    from .threads import second_core
 
     out = _output_path(input_path, output)
     if texture_path is not None:
@@ -284,7 +285,12 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
             exc.path = texture_path
             raise
     else:
-        image = texture.checker_texture(squares=checker, size=texture_size)
+        # Drawn and encoded on the second core while the mesh is read
+        # (Pillow's encoder releases the lock): 0.04 s off the critical
+        # path.  Its options are checked first, so a bad one is still
+        # reported before anything is read.
+        texture.checker_options(squares=checker, size=texture_size)
+        image = second_core().submit(texture.checker_texture, squares=checker, size=texture_size)
     progress("load", 0.0)
     # Cleaned once, by unwrap's check, which words the same repair notes.
     mesh = io.load_mesh(input_path, clean=False)
@@ -295,6 +301,8 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
     progress("write", 0.0)
+    if not isinstance(image, texture.Texture):
+        image = image.result()
     written = io.write_textured(out, result.mesh.vertices, result.mesh.faces, result.uv, image)
     m = result.metrics
     if pictures and (pictures.get("uv_plot_path") or pictures.get("preview_path")):

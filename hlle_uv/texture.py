@@ -101,6 +101,24 @@ def load_texture(path) -> Texture:
     return Texture(data=data, mime=mime, suffix=suffix, width=width, height=height)
 
 
+def checker_options(*, squares, size):
+    """The checker's options, checked: ``(squares, size)`` as ints.
+
+    Raises
+    ------
+    UsageError
+        As :func:`checker_texture`.
+    """
+    for name, value, low in (("squares", squares, 1), ("size", size, 8)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise UsageError(f"{name} must be an integer, got {value!r}")
+        if value < low:
+            raise UsageError(f"{name} must be at least {low}, got {value}")
+    if squares > size:
+        raise UsageError(f"squares ({squares}) cannot exceed size ({size})")
+    return int(squares), int(size)
+
+
 def checker_texture(*, squares: int = 8, size: int = 1024) -> Texture:
     """A two-colour checker with a faint colour gradient, as PNG.
 
@@ -125,14 +143,7 @@ def checker_texture(*, squares: int = 8, size: int = 1024) -> Texture:
     UsageError
         ``squares`` < 1, ``size`` < 8, or more squares than pixels.
     """
-    for name, value, low in (("squares", squares, 1), ("size", size, 8)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise UsageError(f"{name} must be an integer, got {value!r}")
-        if value < low:
-            raise UsageError(f"{name} must be at least {low}, got {value}")
-    if squares > size:
-        raise UsageError(f"squares ({squares}) cannot exceed size ({size})")
-    size, squares = int(size), int(squares)
+    squares, size = checker_options(squares=squares, size=size)
     # Row 0 is the top of the image, i.e. v = 1.
     u = (np.arange(size) + 0.5) / size
     v = 1.0 - u
