@@ -24,6 +24,12 @@ sheet spent 13-15 s in the kernel against 9-10 s (34.9 / 33.8 s against
 37.0 / 39.8 s end to end, alternating).  :func:`avoid_huge_page_stalls`
 turns numpy's request off.
 
+For a large mesh the command also touches, on the idle second core while
+it imports its libraries, reads and checks the mesh, about as much heap as
+the run will grow to, and frees it for the stages' arrays to reuse
+(:func:`prefault_for`): on the 1M sheet 10.74 -> 10.16 s, median of four
+alternating pairs.
+
 Only the console entry point (and the batch workers, processes of
 hlle-uv's own) call these: a library should not change the allocator of
 the program that imports it.
@@ -107,7 +113,106 @@ def avoid_huge_page_stalls():
     return True
 
 
+_KEEPS_FREED_MEMORY = False
+#: Pages are touched, and handed to the process's arrays, this much at a time.
+_PREFAULT_BLOCK = 64 << 20
+#: A run's heap growth per byte of input file, by format: about 1.8 kB
+#: per vertex (the 1M sheet grows to 1.8-1.9 GB), over the file's bytes
+#: per vertex (OBJ and OFF text about 82, binary PLY 38, STL about 100,
+#: GLB about 36).
+_GROWTH_PER_FILE_BYTE = {".obj": 22, ".off": 22, ".ply": 47, ".stl": 18, ".glb": 50, ".gltf": 22}
+#: Below this expected growth the run is too short for touching pages on
+#: the side to pay: both cores are busy from the start (Igea, 127k
+#: vertices: 2.84 -> 2.93 s with it; the 100k sheet the same within noise;
+#: the 1M sheet 10.74 -> 10.16 s, its check 0.96-1.96 -> 0.73-0.78 s).
+PREFAULT_MIN_BYTES = 256 << 20
+#: At most this much is touched, and at most this share of the memory
+#: available.
+PREFAULT_MAX_BYTES = 1536 << 20
+PREFAULT_MAX_AVAILABLE = 0.25
+
+
 def tune_process():
     """Both settings, for a process of hlle-uv's own (the command, a batch worker)."""
-    keep_freed_memory()
+    global _KEEPS_FREED_MEMORY
+    _KEEPS_FREED_MEMORY = keep_freed_memory() or _KEEPS_FREED_MEMORY
     avoid_huge_page_stalls()
+
+
+def expected_growth(path):
+    """Bytes a run on the mesh file ``path`` is expected to add to the heap (0 if unknown)."""
+    try:
+        size = os.stat(path).st_size
+    except OSError:
+        return 0
+    return int(size * _GROWTH_PER_FILE_BYTE.get(os.path.splitext(str(path))[1].lower(), 0))
+
+
+def _available_memory():
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0
+
+
+def prefault_for(path):
+    """:func:`prefault_heap` sized for a run on the mesh file ``path``, if it is large.
+
+    Returns
+    -------
+    threading.Thread or None
+    """
+    nbytes = expected_growth(path)
+    if nbytes < PREFAULT_MIN_BYTES:
+        return None
+    nbytes = min(nbytes, PREFAULT_MAX_BYTES, int(PREFAULT_MAX_AVAILABLE * _available_memory()))
+    return prefault_heap(nbytes)
+
+
+def prefault_heap(nbytes):
+    """Fault ``nbytes`` of heap in on a background thread, then free them for reuse.
+
+    Memory the process touches for the first time costs 1.6 ms per MB on
+    this machine (1 GB: 1.75 s the first time, 0.13 s again), and a run's
+    arrays grow its heap to its peak that way, on whichever thread touches
+    them.  While the command imports its libraries and reads the mesh the
+    second core is idle: there the pages of one large block are touched
+    (ctypes' memset releases the interpreter lock) and the block is freed,
+    and since freed memory stays in the process (:func:`keep_freed_memory`)
+    the stages' arrays are then carved from pages already in place.  Does
+    nothing unless :func:`tune_process` kept freed memory (glibc), and for
+    blocks too small to matter.
+
+    Returns
+    -------
+    threading.Thread or None
+        The thread (a daemon), already started.
+    """
+    if not _KEEPS_FREED_MEMORY or nbytes < _PREFAULT_BLOCK:
+        return None
+    import threading
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        malloc, free = libc.malloc, libc.free
+    except (OSError, AttributeError):
+        return None
+    malloc.argtypes, malloc.restype = [ctypes.c_size_t], ctypes.c_void_p
+    free.argtypes, free.restype = [ctypes.c_void_p], None
+
+    def touch():
+        # All blocks are reserved first, so a block freed early (and taken
+        # by the stages' next arrays) is not the one touched next.
+        blocks = [malloc(_PREFAULT_BLOCK) for _ in range(max(1, nbytes // _PREFAULT_BLOCK))]
+        for block in blocks:
+            if block:
+                ctypes.memset(block, 0, _PREFAULT_BLOCK)
+                free(block)
+
+    thread = threading.Thread(target=touch, name="hlle_uv-prefault", daemon=True)
+    thread.start()
+    return thread

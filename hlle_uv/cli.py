@@ -25,7 +25,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import click  # noqa: E402
 
 from . import __version__  # noqa: E402
-from .allocator import tune_process  # noqa: E402
+from .allocator import prefault_for, tune_process  # noqa: E402
 from .interrupts import install_sigint_handler  # noqa: E402
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_SOLVER, EXIT_USAGE, HlleUvError, InputError, UsageError
 
@@ -272,6 +272,9 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     dict
         The metrics (also written to ``metrics_path`` when given).
     """
+    # On a large mesh the second core touches the heap's pages while this
+    # thread imports, reads and checks (hlle_uv.allocator.prefault_heap).
+    prefault_for(input_path)
     # Imported here so that --help and --version stay instant.
     from . import io, texture
     from .pipeline import unwrap

@@ -99,3 +99,44 @@ def test_numpy_stops_asking_for_huge_pages():
 def test_the_users_huge_page_choice_stands(monkeypatch):
     monkeypatch.setenv("NUMPY_MADVISE_HUGEPAGE", "1")
     assert allocator.avoid_huge_page_stalls() is False
+
+
+PREFAULT_PROBE = """
+import numpy as np
+from hlle_uv import allocator
+
+def rss_mb():
+    return int(open('/proc/self/statm').read().split()[1]) * 4096 / 2**20
+
+allocator.tune_process()
+base = rss_mb()
+thread = allocator.prefault_heap(256 << 20)
+thread.join()
+touched = rss_mb() - base
+arrays = [np.ones(4_000_000) for _ in range(6)]  # 192 MB in 32 MB arrays, touched
+print(round(touched), round(rss_mb() - base - touched))
+"""
+
+
+@glibc
+def test_prefaulted_pages_serve_the_next_arrays():
+    """The touched block stays in the process, and arrays carved from it
+    fault in (almost) nothing new."""
+    clean = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    out = subprocess.run([sys.executable, "-c", PREFAULT_PROBE], env=clean,
+                         capture_output=True, text=True, check=True).stdout.split()
+    touched, more = int(out[0]), int(out[1])
+    assert touched >= 240
+    assert more < 40
+
+
+def test_prefault_is_sized_by_the_file_and_skipped_for_small_ones(tmp_path, monkeypatch):
+    small = tmp_path / "small.obj"
+    small.write_bytes(b"v 0 0 0\n" * 1000)
+    assert allocator.expected_growth(small) == 22 * 8000
+    assert allocator.expected_growth(tmp_path / "missing.obj") == 0
+    assert allocator.expected_growth(tmp_path / "small.xyz") == 0
+    assert allocator.prefault_for(small) is None
+    # Without freed memory kept (a library's process), nothing is touched.
+    monkeypatch.setattr(allocator, "_KEEPS_FREED_MEMORY", False)
+    assert allocator.prefault_heap(1 << 30) is None
