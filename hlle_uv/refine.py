@@ -575,7 +575,7 @@ def _stretch_stencils(uv, ref):
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
            window=tolerances.REFINE_WINDOW, tol=tolerances.REFINE_WINDOW_DECREASE,
            done=None, reweight=None, refresh=tolerances.REFINE_REFRESH, guard=None,
-           tick=None, lower_bound=None, bound_gap=0.0, speculate=False):
+           tick=None, lower_bound=None, bound_gap=0.0, near_tol=None, speculate=False):
     """Preconditioned L-BFGS with backtracking; returns (x, f, iterations).
 
     ``safe_step(x, d)`` bounds the step so the iterate stays feasible (no
@@ -592,7 +592,10 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     is called after every step (progress reports).  ``lower_bound`` is a
     value the energy cannot go below: once the energy is within the
     fraction ``bound_gap`` of it, the loop stops, before the first
-    iteration if need be.  With ``speculate`` (``fun`` must then be safe
+    iteration if need be.  Within ``NEAR_ISOMETRY_EXCESS`` of the bound
+    the loop also stops when its last ``NEAR_ISOMETRY_WINDOW`` iterations
+    removed less than the fraction ``near_tol`` of what is left (default:
+    ``tol`` at the same rate per iteration).  With ``speculate`` (``fun`` must then be safe
     to call from another thread) the first trial of each line search is
     evaluated on the second core while ``safe_step`` bounds the step (unless
     the bound shortened the previous line search's first step), and used
@@ -747,8 +750,9 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
         # plateaus of a few iterations are common (camelhead) and only the
         # whole window decides.
         short = tolerances.NEAR_ISOMETRY_WINDOW
+        rate = tol * short / window if near_tol is None else near_tol
         if (lower_bound is not None and scale <= tolerances.NEAR_ISOMETRY_EXCESS
-                and len(trail) > short and trail[-short - 1] - f <= tol * scale * short / window):
+                and len(trail) > short and trail[-short - 1] - f <= rate * scale):
             break
         if near_bound(f):
             break
@@ -1031,7 +1035,8 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
                            guard=_crossing_guard(x, loops),
                            tick=tick, lower_bound=1.0, window=tolerances.STRETCH_WINDOW,
                            tol=tolerances.STRETCH_WINDOW_DECREASE,
-                           bound_gap=tolerances.STRETCH_ISOMETRY_GAP, speculate=True)
+                           bound_gap=tolerances.STRETCH_ISOMETRY_GAP,
+                           near_tol=tolerances.NEAR_ISOMETRY_WINDOW_DECREASE, speculate=True)
         iterations += its
         flip_free = _flip_free(x, faces, ref)
         log.debug("stretch stage: %d iterations, stretch_l2 %.4f", its, np.sqrt(energy))

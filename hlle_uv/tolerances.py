@@ -94,6 +94,19 @@ LOCAL_RELAX_WINDOW_DECREASE = 0.1
 #: iteration, to the last NEAR_ISOMETRY_WINDOW iterations.
 NEAR_ISOMETRY_EXCESS = 0.01
 NEAR_ISOMETRY_WINDOW = 4
+#: What those NEAR_ISOMETRY_WINDOW iterations must remove of the excess
+#: for the stretch stage to go on (was STRETCH_WINDOW_DECREASE at the same
+#: rate per iteration, 0.02).  Session 12 simulated it on the recorded
+#: stages of the near-isometric maps at hand (the iterates do not depend
+#: on the stopping test): the wave sheets of 10k, 100k and 300k vertices
+#: remove 44% of their excess in their first four iterations and 1-2% in
+#: the last four before 0.02 stopped them; 0.06 stops the 100k and 300k
+#: ones 2 iterations sooner (11 -> 9), stretch_l2 higher by 0.8e-6 and
+#: 0.5e-6.  The maze scaled by 1e3 and by 0.01 crawls towards its
+#: isometry (112 and 81 iterations at 0.02, 54 and 41 at 0.06) and must
+#: still end within CONFORMAL_POLISH_BELOW for the polish: its plateau at
+#: 1.06e-4 loses 9.4% over four iterations, and 0.1 stopped it there.
+NEAR_ISOMETRY_WINDOW_DECREASE = 0.06
 
 #: The stretch stage also stops once stretch_l2² is within this fraction of
 #: its lower bound 1 (an isometry): an exact flattening has nothing left to
