@@ -108,7 +108,10 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
     Returns
     -------
     callable
-        ``extend(fixed_uv)`` with ``fixed_uv`` (s, 2), returning (n, 2).
+        ``extend(fixed_uv, parallel=True)`` with ``fixed_uv`` (s, 2),
+        returning (n, 2); ``parallel=False`` keeps both iterative solves on
+        the calling thread (the second core is busy elsewhere; the result
+        is the same).
     """
     n = h.shape[0]
     free = np.ones(n, dtype=bool)
@@ -134,7 +137,7 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
             # ~free lists the fixed vertices in index order.
             return coupling @ fixed_uv[order]
 
-        def solve(rhs, fixed_uv):
+        def solve(rhs, fixed_uv, parallel):
             return np.column_stack([ldl.solve(np.ascontiguousarray(rhs[:, k]))
                                     for k in range(rhs.shape[1])])
     elif free.any():
@@ -165,8 +168,11 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
                                   f"{tolerances.EXTENSION_CG_MAX_ITER} iterations")
             return x
 
-        def solve(rhs, fixed_uv):
+        def solve(rhs, fixed_uv, parallel):
             start = guess(fixed_uv)[free] if guess is not None else np.zeros_like(rhs)
+            if not parallel:
+                return np.column_stack([solve_one(rhs[:, k].copy(), start[:, k].copy())
+                                        for k in range(rhs.shape[1])])
             # The coordinates are independent solves, each one compiled
             # call without the GIL: the second runs on the other core.
             others = [second_core().submit(solve_one, rhs[:, k].copy(), start[:, k].copy())
@@ -174,12 +180,12 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
             first = solve_one(rhs[:, 0].copy(), start[:, 0].copy())
             return np.column_stack([first] + [other.result() for other in others])
 
-    def extend(fixed_uv):
+    def extend(fixed_uv, parallel=True):
         fixed_uv = np.asarray(fixed_uv, dtype=np.float64)
         uv = np.zeros((n, 2))
         uv[fixed] = fixed_uv
         if solve is not None:
-            uv[free] = solve(-couple(fixed_uv), fixed_uv)
+            uv[free] = solve(-couple(fixed_uv), fixed_uv, parallel)
         if not np.all(np.isfinite(uv)):
             raise SolverError("UV interpolation produced non-finite values")
         return uv

@@ -13,8 +13,8 @@
              more first takes a sample of its own: coarse_level)
 7. refine    untangle, then minimize stretch (hlle_uv.refine; its reference
              shapes and preconditioner pattern, stage "prepare", are built
-             between stages 3 and 4, while the extension's energy is still
-             being built on the second thread)
+             on the second thread once it has set the extension up, while
+             this one runs stages 3 to 6; at full resolution, after stage 3)
 8. place     best box, unit square with a margin
 9. metrics   distortion of the final map
 
@@ -27,6 +27,7 @@ from __future__ import annotations
 import logging
 import time
 import queue
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -134,6 +135,16 @@ class _Stages:
         if self._progress is not None:
             self._progress(name, 1.0)
         return out
+
+
+def _timed(seconds, name, fn, *args, **kwargs):
+    """``fn(*args, **kwargs)``, its wall time stored as ``seconds[name]`` (a stage run
+    on the second core, without progress reports)."""
+    start = time.perf_counter()
+    out = fn(*args, **kwargs)
+    seconds[name] = round(time.perf_counter() - start, 4)
+    log.debug("%s (second core): %.3f s", name, seconds[name])
+    return out
 
 
 def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,
@@ -316,18 +327,24 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
     finally:
         if setup is not None:
             sampled.put(sample)  # None if sampling failed: the second core stops waiting
+    extending = setup is not None and sample.n_samples < mesh.n_vertices
+    if refine != "none" and extending:
+        # What refinement needs of the mesh alone, built on the second core
+        # as soon as it has set the extension up, while this thread runs
+        # HLLE, extends its coordinates and normalizes them: a million
+        # vertices, 1.1 s that the main thread spent after HLLE while the
+        # second core idled.
+        prepared = second_core().submit(_timed, stages.seconds, "prepare", refinement.prepare,
+                                        mesh.vertices, mesh.faces, loops=loops)
     coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
-    if refine != "none":
-        # What refinement needs of the mesh alone, built while the second
-        # core finishes the extension's energy: on big meshes that outlasts
-        # the sample and HLLE by seconds (a million vertices: about 6 s
-        # each), on small ones this costs milliseconds.
+    if refine != "none" and not extending:
         prepared = stages.run("prepare", refinement.prepare, mesh.vertices, mesh.faces,
                               loops=loops)
-    if setup is not None and sample.n_samples < mesh.n_vertices:
+    if extending:
         def extend():
             prolong = setup.result()
-            return prolong, prolong(coords)
+            # Both solves on this thread while the second core prepares.
+            return prolong, prolong(coords, parallel=prepared is None or prepared.done())
         extender, coords = stages.run("extend", extend)
     coarse_sample = sample
     uv = stages.run("normalize", _metric_layout, mesh, coords, edges[0], areas)
@@ -351,6 +368,8 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
     # largest allocation so far; the refinement that follows does not need
     # it, and the futures would keep it alive.
     extender = setup = None
+    if isinstance(prepared, Future):
+        prepared = prepared.result()
     detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
     direct = uv
     if coarse is not None and coarse["used"]:
@@ -456,7 +475,9 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
                 "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
                 "conformal_polish": report.conformal_polish, "coarse": coarse},
         options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed)},
-        seconds=dict(stages.seconds, total=round(time.perf_counter() - start, 4)),
+        # (in stage order: a stage of the second core ends out of turn)
+        seconds=dict(sorted(stages.seconds.items(), key=lambda item: STAGES.index(item[0])),
+                     total=round(time.perf_counter() - start, 4)),
     )
     return UnwrapResult(mesh=mesh, uv=uv, metrics=measured,
                         samples=sample.vertices, eigenvalues=evals)
