@@ -776,9 +776,8 @@ class _History:
 
     def __init__(self, memory, size):
         self.memory = memory
-        # Uninitialized: only the rows in use, 0 to _used() - 1, are read,
-        # and a million vertices' eight zeroed rows cost 0.04-0.4 s to clear.
-        self.s, self.y, self.z = (np.empty((memory, size)) for _ in range(3))
+        # Zeros, not garbage: unused rows join the products with zero weight.
+        self.s, self.y, self.z = (np.zeros((memory, size)) for _ in range(3))
         self.sy = np.zeros((memory, memory))  # sy[i, j] = s_i · y_j
         self.yz = np.zeros((memory, memory))  # yz[i, j] = y_i · z_j
         self.rows = []  # oldest pair first
@@ -796,18 +795,12 @@ class _History:
         else:
             row = min(set(range(self.memory)) - set(self.rows))
         self.s[row], self.y[row], self.z[row] = s.ravel(), y.ravel(), z.ravel()
-        self.rows.append(row)
         y_new, z_new = self.y[row], self.z[row]
-        used = self._used()
-        self.sy[:used, row] = self.s[:used] @ y_new
+        self.sy[:, row] = self.s @ y_new
         self.sy[row, row] = sy
-        self.yz[:used, row] = self.y[:used] @ z_new
-        self.yz[row, :used] = self.z[:used] @ y_new
-
-    def _used(self):
-        """Rows up to the last one in use: until the memory fills, the rest
-        are never touched (at a million vertices, 16 MB each)."""
-        return max(self.rows) + 1
+        self.yz[:, row] = self.y @ z_new
+        self.yz[row, :] = self.z @ y_new
+        self.rows.append(row)
 
     def direction(self, g, h):
         """``-H g`` for the L-BFGS inverse Hessian with ``H0 = γ P⁻¹`` (``h = P⁻¹g``), (n, 2)."""
@@ -815,9 +808,8 @@ class _History:
         k = len(rows)
         if k == 0:
             return -h
-        used = self._used()
-        sg = (self.s[:used] @ g.ravel())[rows]
-        yh = (self.y[:used] @ h.ravel())[rows]
+        sg = (self.s @ g.ravel())[rows]
+        yh = (self.y @ h.ravel())[rows]
         sy = self.sy[np.ix_(rows, rows)]
         yz = self.yz[np.ix_(rows, rows)]
         rho = 1.0 / np.diag(sy)
@@ -835,11 +827,11 @@ class _History:
         beta = np.zeros(k)
         for i in range(k):
             beta[i] = rho[i] * (base[i] + np.dot(alpha[:i] - beta[:i], sy[:i, i]))
-        z_weight, s_weight = np.zeros(used), np.zeros(used)
+        z_weight, s_weight = np.zeros(self.memory), np.zeros(self.memory)
         z_weight[rows] = gamma * alpha
         s_weight[rows] = alpha - beta
-        d = z_weight @ self.z[:used]
-        d -= s_weight @ self.s[:used]
+        d = z_weight @ self.z
+        d -= s_weight @ self.s
         d = d.reshape(h.shape)
         d -= gamma * h
         return d
