@@ -171,8 +171,8 @@ def _parse_obj_plain(data: bytes):
     """Vertices and faces of an OBJ made only of ``v x y z`` and ``f a b c`` lines, or None.
 
     The common export of a scan, read without a Python object per number:
-    a comment-free file by one compiled pass (:func:`_scan_obj_plain`, the
-    1M-vertex sheet in 0.2 s), otherwise, or where that pass is unsure,
+    by two compiled passes (:func:`_scan_obj_plain`, the 1M-vertex sheet
+    in 0.2 s), or where those are unsure,
     by numpy's byte scans and strtod (0.9-1.3 s; 1.9 s for one
     ``bytes.split`` and two conversions, which itself was four times
     faster than the general parser).  Anything else (normals, texture coordinates, polygons,
@@ -187,7 +187,7 @@ def _parse_obj_plain(data: bytes):
     """
     if b"/" in data or b"\\" in data:
         return None
-    if b"#" not in data and _SCAN_OBJ:
+    if _SCAN_OBJ:
         vertices, faces, status = _scan_obj_plain(np.frombuffer(data, dtype=np.uint8))
         if status == _SCAN_READ:
             return vertices, faces
@@ -222,9 +222,25 @@ _SPACE = np.zeros(256, dtype=np.bool_)
 _SPACE[list(b" \t\n\r\x0b\x0c")] = True
 
 
+@compiled(inline="always")
+def _skip_blank(data, i, n):
+    """The next position from ``i`` that is neither a separator nor in a comment
+    (the first pass has checked that every '#' starts a comment line)."""
+    while i < n:
+        c = data[i]
+        if c == 35:
+            while i < n and data[i] != 10:
+                i += 1
+        elif _SPACE[c]:
+            i += 1
+        else:
+            break
+    return i
+
+
 @compiled()
 def _scan_obj_plain(data):
-    """One compiled pass over a comment-free plain OBJ: (vertices, faces, status).
+    """Two compiled passes over a plain OBJ: (vertices, faces, status).
 
     ``status`` is _SCAN_READ with the arrays of :func:`_parse_obj_plain`
     (faces 0-based), _SCAN_NOT_PLAIN where that returns None for certain
@@ -235,7 +251,9 @@ def _scan_obj_plain(data):
     decides, and words the errors.  A float is read as ``m × 10^e`` or ``m
     / 10^-e`` where ``m < 2^53`` and ``|e| <= 22``, which IEEE arithmetic
     rounds once, to the nearest double as strtod; others by the C
-    library's strtod itself.  An index is read as an integer.  The numpy reading of the 1M-vertex
+    library's strtod itself.  An index is read as an integer.  Comment
+    lines (a '#' after nothing but spaces and tabs) are skipped as the
+    numpy reading removes them; a '#' anywhere else is not plain.  The numpy reading of the 1M-vertex
     sheet took 1.3 s, ten passes over its 64 MB and two strtod sweeps
     holding the interpreter lock.
     """
@@ -243,14 +261,31 @@ def _scan_obj_plain(data):
     n_v = 0
     n_f = 0
     start = True
-    for i in range(n):
+    # Only spaces and tabs since the line began: a '#' there starts a
+    # comment, which runs to the newline (the numpy reading's regex).
+    blank = True
+    i = 0
+    while i < n:
         c = data[i]
+        if c == 35:  # '#'
+            if not blank:
+                return (np.empty((0, 3), dtype=np.float64), np.empty((0, 3), dtype=np.int64),
+                        _SCAN_NOT_PLAIN)
+            while i < n and data[i] != 10:
+                i += 1
+            continue
+        i += 1
         if _SPACE[c]:
             start = True
+            if c == 10:
+                blank = True
+            elif c != 32 and c != 9:
+                blank = False
             continue
         if c < 32 or c > 126:
             return (np.empty((0, 3), dtype=np.float64), np.empty((0, 3), dtype=np.int64),
                     _SCAN_NOT_PLAIN)
+        blank = False
         if start:
             if c == 118:  # v
                 n_v += 1
@@ -268,8 +303,7 @@ def _scan_obj_plain(data):
     row_v = 0
     row_f = 0
     while True:
-        while i < n and _SPACE[data[i]]:
-            i += 1
+        i = _skip_blank(data, i, n)
         if i == n:
             break
         keyword = data[i]
@@ -282,8 +316,7 @@ def _scan_obj_plain(data):
         elif keyword != 102:
             return fail_plain
         for k in range(3):
-            while i < n and _SPACE[data[i]]:
-                i += 1
+            i = _skip_blank(data, i, n)
             if i == n:
                 return fail_plain
             c = data[i]

@@ -177,6 +177,12 @@ PLAIN_OBJ_VARIANTS = [
     b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\x1c\n",
     b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\x00\n",
     b" \n\t",
+    b"# exporter \xc3\xa9\nv 0 0 0\nv 1 0\n  # between two numbers\n0\nv 0 1 0\nf 1 2 3\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\n\t # vertex count 3\nf 1 2 3\n# end",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\r\n\r# not at a line start\nf 1 2 3\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\n\x0b# not at a line start\nf 1 2 3\n",
+    b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3#\n",
+    b"v\n# c\n0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
 ]
 
 
@@ -248,11 +254,14 @@ def test_plain_obj_scan_leaves_to_the_word_reading_only_what_it_cannot_read():
     scan = lambda data: hio._scan_obj_plain(np.frombuffer(data, dtype=np.uint8))[2]
     head = b"v 0 0 0\nv 1 0 0\nv 0 1 0\n"
     assert scan(head + b"f 1 2 3\n") == hio._SCAN_READ
+    # An exporter's comment lines, as the common file has them.
+    assert scan(b"# made by a scanner\n" + head + b"  # faces\nf 1 2 3\n#") == hio._SCAN_READ
     for unsure in (b"f 1 2 3.0", b"f 1 2 1e0", b"f 1 2 99999999999999999999", b"v nan 0 0\nf 1 2 3",
                    b"v 1_0 0 0\nf 1 2 3", b"v 1e 0 0\nf 1 2 3", b"v -- 0 0\nf 1 2 3"):
         assert scan(head + unsure) == hio._SCAN_UNSURE, unsure
     for other in (b"f 1 2 4", b"f 0 1 2", b"f -1 -2 -3", b"vt 0 0\nf 1 2 3", b"f 1 2 3\nv 0 0 1",
-                  b"f 1 2 3 \x1c", b"f 1 2 3 \xc3\xa9", b"f 1 2", b"o x\nf 1 2 3"):
+                  b"f 1 2 3 \x1c", b"f 1 2 3 \xc3\xa9", b"f 1 2", b"o x\nf 1 2 3",
+                  b"f 1 2 3 # inline"):
         assert scan(head + other) == hio._SCAN_NOT_PLAIN, other
 
 
