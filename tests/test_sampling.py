@@ -49,3 +49,25 @@ def test_voxel_representatives_are_the_sorts_first_nearest_candidates(spacing):
             expected = _representatives_by_lexsort(points, candidates, spacing)
             got = sampling._voxel_representatives(points, candidates, spacing)
             assert np.array_equal(got, expected)
+
+
+def test_edge_length_graph_is_scipys_canonical_csr():
+    """Written row by row, the graph has the arrays scipy's COO conversion gives."""
+    import scipy.sparse as sp
+
+    from hlle_uv import synthetic, topology
+
+    vertices, faces, _ = synthetic.cone_patch_with_holes(n=2000)
+    faces = np.random.default_rng(1).permutation(faces)
+    edges = topology.edge_counts(faces)
+    got = topology.edge_length_graph(vertices, faces, edges=edges)
+    pairs = edges[0]
+    length = np.maximum(np.linalg.norm(vertices[pairs[:, 0]] - vertices[pairs[:, 1]], axis=1), 1e-300)
+    expected = sp.coo_matrix((np.concatenate([length, length]),
+                              (np.concatenate([pairs[:, 0], pairs[:, 1]]),
+                               np.concatenate([pairs[:, 1], pairs[:, 0]]))),
+                             shape=(len(vertices),) * 2).tocsr()
+    assert got.indices.dtype == expected.indices.dtype
+    assert np.array_equal(got.indptr, expected.indptr)
+    assert np.array_equal(got.indices, expected.indices)
+    assert got.data.tobytes() == expected.data.tobytes()
