@@ -11,8 +11,9 @@ and gradient 0.19-0.23 -> 0.05-0.06 s, step bound 0.11-0.15 -> 0.03 s.
 
 Every loop runs over the triangles in order, one thread, so its result is
 deterministic.  Compiled on first use and cached beside this file
-(``cache=True``, see :func:`compiled`): 3-6 s once per installation, then
-0.15-0.2 s to load in each process.
+(``cache=True``, see :func:`compiled`): all of hlle-uv's loops take about
+8 s once per installation; then each process pays about 0.2 s for numba's
+first call and a few milliseconds per loop it loads.
 
 Conventions, as in :mod:`hlle_uv.refine`: ``uv`` is (n, 2) float64,
 ``faces`` (m, 3) int, ``inverse_edges`` (4, m) with the entries ``b00, b01,
