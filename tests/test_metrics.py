@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hlle_uv import metrics, topology
+from hlle_uv import metrics, synthetic, topology
 from hlle_uv.metrics import (
     boundary_self_intersections,
     distortion_metrics,
@@ -463,3 +463,21 @@ def test_compiled_singular_values_are_the_numpy_ones_to_the_bit():
         for mine, theirs in zip(ours, _numpy_singular_values(v, f, tuv)):
             assert np.array_equal(mine, theirs, equal_nan=True)
     assert np.isnan(ours[2][:40]).all() and (ours[3][:40] == 0).all()
+
+
+def test_corner_angle_sums_are_the_whole_array_formula():
+    """The compiled angle sums against arctan2 over whole arrays, summed by
+    bincount in the same order (atan2 may differ in the last bit)."""
+    rng = np.random.default_rng(2)
+    vertices, faces, _ = synthetic.strip(n=800)
+    for uv in (vertices[:, :2], rng.normal(size=(len(vertices), 2))):
+        corners = topology.corner_coordinates(uv, faces)
+        angles = np.empty((3, len(faces)))
+        for k in range(3):
+            (u, v), (ui, vi), (uj, vj) = corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]
+            au, av, bu, bv = ui - u, vi - v, uj - u, vj - v
+            angles[k] = np.arctan2(au * bv - av * bu, au * bu + av * bv)
+        expected = np.bincount(faces.T.ravel(), weights=angles.ravel(), minlength=len(uv))
+        got = np.zeros(len(uv))
+        metrics._angle_sums(np.ascontiguousarray(uv), faces, got)
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
