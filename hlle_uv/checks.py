@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import tolerances, topology
+from . import kernels, tolerances, topology
 from .errors import InputError
 from .mesh import Mesh
 from .threads import on_second_core
@@ -69,8 +69,10 @@ def _duplicate_faces(faces, n_vertices):
     (m,) bool
         True for every copy but the first (lowest index) of each vertex set.
     """
-    key = np.sort(faces, axis=1)
-    if n_vertices >= 2**21:
+    if n_vertices < 2**21:
+        code = _sorted_triple_codes(kernels.indices(faces), np.int64(n_vertices))
+    else:
+        key = np.sort(faces, axis=1)
         # The packed key below would overflow int64.  A lexsort plus a
         # neighbour comparison is much faster than np.unique(axis=0); the
         # stable sort keeps the first occurrence.
@@ -82,8 +84,6 @@ def _duplicate_faces(faces, n_vertices):
     # One int64 per sorted triple, ordered like the triples: a single
     # quicksort is several times faster than a three-key lexsort.  It is not
     # stable, so the first copy is found as the lowest index of each run.
-    n = np.int64(n_vertices)
-    code = (key[:, 0] * n + key[:, 1]) * n + key[:, 2]
     order = np.argsort(code)
     sorted_code = code[order]
     same = sorted_code[1:] == sorted_code[:-1]
@@ -93,6 +93,25 @@ def _duplicate_faces(faces, n_vertices):
         dup[:] = True
         dup[np.minimum.reduceat(order, starts)] = False
     return dup
+
+
+@kernels.compiled()
+def _sorted_triple_codes(faces, n):
+    """``(a * n + b) * n + c`` of each face's indices sorted, a <= b <= c
+    (np.sort along the rows took 8 ms of 16 at 100k vertices)."""
+    code = np.empty(faces.shape[0], dtype=np.int64)
+    for f in range(faces.shape[0]):
+        a = np.int64(faces[f, 0])
+        b = np.int64(faces[f, 1])
+        c = np.int64(faces[f, 2])
+        if a > b:
+            a, b = b, a
+        if b > c:
+            b, c = c, b
+        if a > b:
+            a, b = b, a
+        code[f] = (a * n + b) * n + c
+    return code
 
 
 def validate_arrays(vertices, faces):
