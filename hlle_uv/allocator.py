@@ -55,6 +55,14 @@ _M_ARENA_MAX = -8
 _TOP_PAD = 64 << 20
 
 
+def _libc_function(name):
+    """The C library's function ``name`` through ctypes, or None where there is none."""
+    try:
+        return getattr(ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6"), name)
+    except (OSError, AttributeError):
+        return None
+
+
 def keep_freed_memory():
     """Keep freed memory in the process for reuse instead of returning it.
 
@@ -72,10 +80,8 @@ def keep_freed_memory():
     """
     if not sys.platform.startswith("linux") or any(k.startswith("MALLOC_") for k in os.environ):
         return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):
+    mallopt = _libc_function("mallopt")
+    if mallopt is None:
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
@@ -196,10 +202,8 @@ def prefault_heap(nbytes):
         return None
     import threading
 
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        malloc, free = libc.malloc, libc.free
-    except (OSError, AttributeError):
+    malloc, free = _libc_function("malloc"), _libc_function("free")
+    if malloc is None or free is None:
         return None
     malloc.argtypes, malloc.restype = [ctypes.c_size_t], ctypes.c_void_p
     free.argtypes, free.restype = [ctypes.c_void_p], None

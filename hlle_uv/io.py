@@ -172,12 +172,12 @@ def _parse_obj_plain(data: bytes):
 
     The common export of a scan, read without a Python object per number:
     by two compiled passes (:func:`_scan_obj_plain`, the 1M-vertex sheet
-    in 0.2 s), or where those are unsure,
-    by numpy's byte scans and strtod (0.9-1.3 s; 1.9 s for one
-    ``bytes.split`` and two conversions, which itself was four times
-    faster than the general parser).  Anything else (normals, texture coordinates, polygons,
-    groups, relative or out-of-range indices, vertices after faces) returns
-    None for :func:`_parse_obj`, which also words the errors.
+    in 0.2 s), or where those are unsure, by numpy's byte scans and
+    strtod (0.9-1.3 s; 1.9 s for one ``bytes.split`` and two conversions,
+    which itself was four times faster than the general parser).  Anything
+    else (normals, texture coordinates, polygons, groups, relative or
+    out-of-range indices, vertices after faces) returns None for
+    :func:`_parse_obj`, which also words the errors.
 
     Returns
     -------
@@ -253,9 +253,9 @@ def _scan_obj_plain(data):
     rounds once, to the nearest double as strtod; others by the C
     library's strtod itself.  An index is read as an integer.  Comment
     lines (a '#' after nothing but spaces and tabs) are skipped as the
-    numpy reading removes them; a '#' anywhere else is not plain.  The numpy reading of the 1M-vertex
-    sheet took 1.3 s, ten passes over its 64 MB and two strtod sweeps
-    holding the interpreter lock.
+    numpy reading removes them; a '#' anywhere else is not plain.  The
+    numpy reading of the 1M-vertex sheet took 1.3 s, ten passes over its
+    64 MB and two strtod sweeps holding the interpreter lock.
     """
     n = data.shape[0]
     n_v = 0

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from . import kernels, tolerances, topology
+from . import kernels, tolerances
 from .raster import coverage_counts
 from .threads import on_second_core
 

@@ -17,8 +17,6 @@ import numpy as np
 from . import kernels, tolerances, topology
 from .errors import SolverError
 
-HULL_TURN_TOL = tolerances.HULL_TURN_TOL
-
 
 def isometric_linear_fit(coords, vertices, edges, faces=None):
     """The linear map that makes edge lengths match 3D edge lengths best.
@@ -162,8 +160,8 @@ def convex_hull(points):
     if len(points) < 3 or not np.isfinite(points).all():
         return points[:0]
     outside = points[_outside_octagon(points)]
-    order = np.lexsort((outside[:, 1], outside[:, 0]))
-    return outside[order][_monotone_chain(outside[order])]
+    outside = outside[np.lexsort((outside[:, 1], outside[:, 0]))]
+    return outside[_monotone_chain(outside)]
 
 
 @kernels.compiled()
@@ -219,7 +217,7 @@ def _monotone_chain(points):
                 vy = points[i, 1] - points[a, 1]
                 # A turn within rounding of a straight line is none, as for
                 # Qhull: the points of a turned grid's side are no corners.
-                if ux * vy - uy * vx > HULL_TURN_TOL * math.sqrt((ux * ux + uy * uy) * (vx * vx + vy * vy)):
+                if ux * vy - uy * vx > tolerances.HULL_TURN_TOL * math.sqrt((ux * ux + uy * uy) * (vx * vx + vy * vy)):
                     break
                 size -= 1
             chain[size] = i

@@ -51,22 +51,40 @@ def _voxel_representatives(points, candidates, spacing):
     offset = p / spacing - cells - 0.5
     closeness = np.sum(offset * offset, axis=1)
     # Sort by voxel, then by closeness; the first of each voxel wins.  The
-    # voxel as one key, numbered in the order of its (x, y, z) cell, sorts
-    # the same as the three (a million points: 0.35 -> 0.1 s).
-    span = cells.max(axis=0) + 1 if len(cells) else np.ones(3, dtype=np.int64)
-    if float(span[0]) * float(span[1]) * float(span[2]) < 2.0 ** 62:
-        key = (cells[:, 0] * span[1] + cells[:, 1]) * span[2] + cells[:, 2]
-        # A stable sort by voxel keeps each voxel's candidates in their
-        # order, so its first nearest one is the one the sort by (voxel,
-        # closeness) puts first.
+    # voxel as one key sorts the same as its three cell indices (a million
+    # points: 0.35 -> 0.1 s): a stable sort by it keeps each voxel's
+    # candidates in their order, so its first nearest one is the one the
+    # sort by (voxel, closeness) puts first.
+    key = _voxel_keys(cells)
+    if key is not None:
         order = np.argsort(key, kind="stable")
         return candidates[order[_first_nearest(key[order], closeness[order])]]
-    else:
-        order = np.lexsort((closeness, cells[:, 2], cells[:, 1], cells[:, 0]))
-        c = cells[order]
-        first = np.ones(len(order), dtype=bool)
-        first[1:] = np.any(c[1:] != c[:-1], axis=1)
+    order = np.lexsort((closeness, cells[:, 2], cells[:, 1], cells[:, 0]))
+    c = cells[order]
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = np.any(c[1:] != c[:-1], axis=1)
     return candidates[order[first]]
+
+
+def _voxel_keys(cells):
+    """One int64 per (x, y, z) voxel cell, ordered as the cells are, or None
+    where the cells' bounding box has too many for int64.
+
+    Parameters
+    ----------
+    cells : (k, 3) int64
+
+    Returns
+    -------
+    (k,) int64 or None
+    """
+    if not len(cells):
+        return np.zeros(0, dtype=np.int64)
+    cells = cells - cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    if float(np.prod(extent.astype(np.float64))) >= 2.0 ** 62:
+        return None
+    return (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
 
 
 @kernels.compiled()
@@ -106,10 +124,8 @@ def _voxel_count(points, spacing):
     if count >= 0:
         return int(count)
     cells = np.floor(points / spacing).astype(np.int64)
-    cells -= cells.min(axis=0)
-    extent = cells.max(axis=0) + 1
-    if float(np.prod(extent.astype(np.float64))) < 2.0 ** 62:
-        keys = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
+    keys = _voxel_keys(cells)
+    if keys is not None:
         return int(len(np.unique(keys)))
     return int(len(np.unique(cells, axis=0)))
 

@@ -313,28 +313,28 @@ def edge_length_graph(vertices, faces, *, edges=None):
     indptr = np.empty(n + 1, dtype=index)
     indices = np.empty(2 * len(edges), dtype=index)
     data = np.empty(2 * len(edges))
-    _symmetric_rows(kernels.unsigned(edges[:, 0].astype(np.int64)),
-                    kernels.unsigned(edges[:, 1].astype(np.int64)), length, indptr, indices, data)
+    _symmetric_rows(kernels.indices(edges), length, indptr, indices, data)
     return sp.csr_matrix((data, indices, indptr), shape=(n, n))
 
 
 @kernels.compiled()
-def _symmetric_rows(lo, hi, weight, indptr, indices, data):
-    """CSR rows of the symmetric matrix with ``weight[k]`` at (lo[k], hi[k]) and
-    (hi[k], lo[k]), for pairs sorted by (lo, hi): each row's entries come
-    out sorted, those below the diagonal (from earlier pairs) first."""
+def _symmetric_rows(pairs, weight, indptr, indices, data):
+    """CSR rows of the symmetric matrix with ``weight[k]`` at ``pairs[k]`` and
+    its mirror, for (low, high) pairs sorted by (low, high): each row's
+    entries come out sorted, those below the diagonal (from earlier pairs)
+    first."""
     n = indptr.shape[0] - 1
     fill = np.zeros(n + 1, dtype=np.int64)
-    for k in range(lo.shape[0]):
-        fill[lo[k] + 1] += 1
-        fill[hi[k] + 1] += 1
+    for k in range(pairs.shape[0]):
+        fill[pairs[k, 0] + 1] += 1
+        fill[pairs[k, 1] + 1] += 1
     for i in range(n):
         fill[i + 1] += fill[i]
     for i in range(n + 1):
         indptr[i] = fill[i]
-    for k in range(lo.shape[0]):
-        a = lo[k]
-        b = hi[k]
+    for k in range(pairs.shape[0]):
+        a = pairs[k, 0]
+        b = pairs[k, 1]
         indices[fill[b]] = a
         data[fill[b]] = weight[k]
         fill[b] += 1
