@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .allocator import tune_process
-from .interrupts import deferred
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -241,8 +240,6 @@ def _interrupted(signum, frame):
     # Inside a task: unwind like Ctrl-C, so the atomic writers remove their
     # temporary files on the way out; work() then ends the process.  The
     # executor would catch the exception and wait for more work otherwise.
-    if deferred(signum, frame):
-        return
     if _IN_TASK:
         raise KeyboardInterrupt
     os._exit(EXIT_INTERRUPTED)

@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from . import kernels, tolerances, topology
+from . import native, tolerances, topology
 from .errors import InputError
 from .mesh import Mesh
 from .threads import on_second_core
@@ -70,7 +70,7 @@ def _duplicate_faces(faces, n_vertices):
         True for every copy but the first (lowest index) of each vertex set.
     """
     if n_vertices < 2**21:
-        code = _sorted_triple_codes(kernels.indices(faces), np.int64(n_vertices))
+        code = _sorted_triple_codes(faces, n_vertices)
     else:
         key = np.sort(faces, axis=1)
         # The packed key below would overflow int64.  A lexsort plus a
@@ -95,22 +95,28 @@ def _duplicate_faces(faces, n_vertices):
     return dup
 
 
-@kernels.compiled()
+_sorted_triple_codes_loop = native.declare(
+    native.load("checks"), "sorted_triple_codes", None,
+    native.INDICES, native.INT, native.INT, native.INDICES_OUT)
+
+
 def _sorted_triple_codes(faces, n):
     """``(a * n + b) * n + c`` of each face's indices sorted, a <= b <= c
-    (np.sort along the rows took 8 ms of 16 at 100k vertices)."""
-    code = np.empty(faces.shape[0], dtype=np.int64)
-    for f in range(faces.shape[0]):
-        a = np.int64(faces[f, 0])
-        b = np.int64(faces[f, 1])
-        c = np.int64(faces[f, 2])
-        if a > b:
-            a, b = b, a
-        if b > c:
-            b, c = c, b
-        if a > b:
-            a, b = b, a
-        code[f] = (a * n + b) * n + c
+    (np.sort along the rows took 8 ms of 16 at 100k vertices).
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    n : int
+        Number of vertices.
+
+    Returns
+    -------
+    code : (m,) int64
+    """
+    faces = native.indices(faces)
+    code = np.empty(len(faces), dtype=np.int64)
+    _sorted_triple_codes_loop(faces, len(faces), n, code)
     return code
 
 

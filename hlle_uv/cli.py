@@ -26,7 +26,6 @@ import click  # noqa: E402
 
 from . import __version__  # noqa: E402
 from .allocator import prefault_for, tune_process  # noqa: E402
-from .interrupts import install_sigint_handler  # noqa: E402
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_SOLVER, EXIT_USAGE, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -428,7 +427,6 @@ class _Cli(click.Group):
 
     def main(self, args=None, prog_name=None, **extra):
         tune_process()
-        install_sigint_handler()
         argv = list(sys.argv[1:] if args is None else args)
         prog_name = prog_name or self.name
         if argv and argv[0] in self.commands:
@@ -630,13 +628,13 @@ def run():
     then leave without the interpreter's teardown.
 
     By the time :data:`main` exits, every output is written, renamed into
-    place and closed, and the worker processes have been joined.  What
-    Python would still do is free every module of numpy, scipy and numba
-    object by object, all of it in C: 0.2-0.8 s of a 6-8 s run on Igea,
-    0.01-0.04 s without.  Only the standard streams still hold data, so they
-    are flushed first.  An exception other than ``SystemExit`` (none is
-    expected: the commands turn every failure into an exit code) keeps
-    Python's own exit and traceback.
+    place and closed, and the worker processes have been joined. What Python
+    would still do is free every module of numpy, scipy (and numba, which
+    hlle-uv used then) object by object, all of it in C: 0.2-0.8 s of a 6-8
+    s run on Igea, 0.01-0.04 s without. Only the standard streams still hold
+    data, so they are flushed first. An exception other than ``SystemExit``
+    (none is expected: the commands turn every failure into an exit code)
+    keeps Python's own exit and traceback.
     """
     try:
         main()

@@ -23,7 +23,7 @@ import qdldl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import kernels, tolerances, topology
+from . import native, tolerances, topology
 from .errors import SolverError
 
 #: Neighbourhoods per stacked SVD/QR batch: large enough that numpy's
@@ -408,8 +408,7 @@ def _tangent_coordinates(points, centres, idx, normals, unbend=False):
     if normals is not None and not unbend and idx.shape[1] <= _PAIRWISE_BLOCK:
         # One compiled pass, the same numbers (:func:`_frame_coordinates`).
         out = np.empty(idx.shape + (2,))
-        _frame_coordinates(kernels.coordinates(points), kernels.indices(centres),
-                           kernels.indices(idx), tangent_frames(normals[centres]), out)
+        _frame_coordinates(points, centres, idx, tangent_frames(normals[centres]), out)
         return out
     p = points[idx]  # (g, k, 3)
     rel = p - points[centres][:, None, :]
@@ -552,151 +551,91 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
     return coef / norm[:, None, None] * np.sqrt(3.0)
 
 
-@kernels.compiled(inline="always")
-def _quadratic_row(u, v):
-    # The design row [1, u, v, u², uv, v²] of one neighbour (as _monomials).
-    return 1.0, u, v, u * u, u * v, v * v
+_library = native.load("hessian")
+_quadratic_directions_loop = native.declare(
+    _library, "quadratic_directions", None,
+    native.REALS, native.INT, native.INT, native.REALS_OUT, native.REALS_OUT)
+_frame_coordinates_loop = native.declare(
+    _library, "frame_coordinates", None,
+    native.REALS, native.INDICES, native.INDICES, native.INT, native.INT, native.REALS,
+    native.REALS_OUT, native.REALS_OUT)
+_cleared_fits_loop = native.declare(
+    _library, "cleared_fits", None,
+    native.REALS, native.INT, native.INT, native.REAL, native.FLAGS_OUT)
 
 
-@kernels.compiled()
 def _quadratic_directions(t, out):
     """Last three columns of the Gram–Schmidt orthonormalization of each ``Y``.
 
-    ``Y = [1, u, v, u², uv, v²]`` of the (g, k, 2) tangent coordinates
-    ``t``; the result (g, 3, k) goes to ``out``.  Modified Gram–Schmidt
-    (a third of the time of stacked Householder QRs as numpy passes; one
-    compiled loop now, the same arithmetic in the same order: each inner
-    product adds its k terms in turn, so a neighbourhood's estimator does
-    not depend on the others).  Only the span of the three columns matters
-    (``H`` sums their projector), and for design matrices no worse
-    conditioned than MIN_FIT_CONDITIONING Gram–Schmidt stays orthogonal to
-    near round-off.
+    ``Y = [1, u, v, u², uv, v²]`` of the tangent coordinates ``t`` (as
+    :func:`_monomials`).  Modified Gram–Schmidt (a third of the time of
+    stacked Householder QRs as numpy passes; one compiled loop now, the
+    same arithmetic in the same order: each inner product adds its k terms
+    in turn, so a neighbourhood's estimator does not depend on the others).
+    Only the span of the three columns matters (``H`` sums their
+    projector), and for design matrices no worse conditioned than
+    MIN_FIT_CONDITIONING Gram–Schmidt stays orthogonal to near round-off.
+    A column of zero length (coincident points) gives inf/nan.
+
+    Parameters
+    ----------
+    t : (g, k, 2) float
+    out : (g, 3, k) float64, C-ordered
+        Written in place.
     """
+    t = native.reals(t)
     g, k = t.shape[0], t.shape[1]
-    columns = np.empty((6, k))
-    for r in range(g):
-        for i in range(k):
-            (columns[0, i], columns[1, i], columns[2, i],
-             columns[3, i], columns[4, i], columns[5, i]) = _quadratic_row(t[r, i, 0], t[r, i, 1])
-        for c in range(6):
-            for q in range(c):
-                along = columns[q, 0] * columns[c, 0]
-                for i in range(1, k):
-                    along += columns[q, i] * columns[c, i]
-                for i in range(k):
-                    columns[c, i] -= along * columns[q, i]
-            length2 = columns[c, 0] * columns[c, 0]
-            for i in range(1, k):
-                length2 += columns[c, i] * columns[c, i]
-            length = np.sqrt(length2)
-            for i in range(k):
-                columns[c, i] /= length
-        for c in range(3):
-            for i in range(k):
-                out[r, c, i] = columns[3 + c, i]
+    _quadratic_directions_loop(t, g, k, out, np.empty((6, k)))
 
 
 #: numpy sums up to this many terms in one block of its pairwise summation
-#: (``PW_BLOCKSIZE``): what :func:`_pairwise_sum` reproduces.
+#: (``PW_BLOCKSIZE``): what :func:`_frame_coordinates` reproduces.
 _PAIRWISE_BLOCK = 128
 
 
-@kernels.compiled(inline="always")
-def _pairwise_sum(values, n):
-    # numpy's pairwise summation of values[:n] for n <= 128 (its reduction
-    # along a contiguous axis): sequential below 8 terms, else eight
-    # interleaved partial sums added in pairs, then the rest in turn.
-    if n < 8:
-        total = 0.0
-        for i in range(n):
-            total += values[i]
-        return total
-    r0, r1, r2, r3 = values[0], values[1], values[2], values[3]
-    r4, r5, r6, r7 = values[4], values[5], values[6], values[7]
-    i = 8
-    while i < n - n % 8:
-        r0 += values[i]
-        r1 += values[i + 1]
-        r2 += values[i + 2]
-        r3 += values[i + 3]
-        r4 += values[i + 4]
-        r5 += values[i + 5]
-        r6 += values[i + 6]
-        r7 += values[i + 7]
-        i += 8
-    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        total += values[i]
-        i += 1
-    return total
-
-
-@kernels.compiled()
 def _frame_coordinates(points, centres, idx, frames, out):
-    # _tangent_coordinates with normals, no unbending, as one loop: offsets
-    # from the centre in its (g, 2, 3) frame, added as _in_frame adds them
-    # (x and z first), scaled to unit root-mean-square with numpy's
-    # pairwise sum for the mean, so the numbers are the same to the bit
-    # (a test compares them).  A million 1-rings: 0.9 s of numpy passes,
-    # which held the interpreter lock, against a few hundredths here.
+    """:func:`_tangent_coordinates` with normals, no unbending, as one loop.
+
+    Offsets from the centre in its frame, added as :func:`_in_frame` adds
+    them (x and z first), scaled to unit root-mean-square with numpy's
+    pairwise sum for the mean (for ``k <= _PAIRWISE_BLOCK``), so the numbers
+    are the same to the bit (a test compares them); a scale of zero counts
+    as 1.  A million 1-rings: 0.9 s of numpy passes, which held the
+    interpreter lock, against a few hundredths here.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+    centres : (g,) int
+    idx : (g, k) int
+    frames : (g, 2, 3) float
+        Tangent frames at the centres (:func:`tangent_frames`).
+    out : (g, k, 2) float64, C-ordered
+        Written in place.
+    """
+    idx = native.indices(idx)
     g, k = idx.shape
-    squares = np.empty(k)
-    for r in range(g):
-        c = centres[r]
-        for j in range(k):
-            x, y, z = kernels.edge(points, c, idx[r, j])
-            for axis in range(2):
-                along = x * frames[r, axis, 0]
-                along += z * frames[r, axis, 2]
-                along += y * frames[r, axis, 1]
-                out[r, j, axis] = along
-            squares[j] = out[r, j, 0] * out[r, j, 0] + out[r, j, 1] * out[r, j, 1]
-        scale = np.sqrt(_pairwise_sum(squares, k) / k)
-        if scale == 0.0:
-            scale = 1.0
-        for j in range(k):
-            out[r, j, 0] /= scale
-            out[r, j, 1] /= scale
+    _frame_coordinates_loop(native.reals(points), native.indices(centres), idx, g, k,
+                            native.reals(frames), out, np.empty(k))
 
 
-@kernels.compiled()
 def _cleared_fits(t, threshold, cleared):
-    # The certificate of poor_fits for each (k, 2) tangent coordinates:
-    # whether the Cholesky factorization of G - 2 threshold² ‖G‖_F I
-    # succeeds, G = YᵀY the Gram matrix of the quadratic design.
-    g, k = t.shape[0], t.shape[1]
-    gram = np.empty((6, 6))
-    low = np.empty((6, 6))
-    row = np.empty(6)
-    for r in range(g):
-        gram[:] = 0.0
-        for i in range(k):
-            row[0], row[1], row[2], row[3], row[4], row[5] = _quadratic_row(t[r, i, 0], t[r, i, 1])
-            for a in range(6):
-                for b in range(a, 6):
-                    gram[a, b] += row[a] * row[b]
-        frobenius = 0.0
-        for a in range(6):
-            frobenius += gram[a, a] * gram[a, a]
-            for b in range(a + 1, 6):
-                frobenius += 2.0 * gram[a, b] * gram[a, b]
-        shift = 2.0 * threshold * threshold * np.sqrt(frobenius)
-        ok = True
-        for j in range(6):
-            pivot = gram[j, j] - shift
-            for m in range(j):
-                pivot -= low[j, m] * low[j, m]
-            if not pivot > 0.0:
-                ok = False
-                break
-            root = np.sqrt(pivot)
-            low[j, j] = root
-            for i in range(j + 1, 6):
-                value = gram[j, i]
-                for m in range(j):
-                    value -= low[i, m] * low[j, m]
-                low[i, j] = value / root
-        cleared[r] = ok
+    """The certificate of :func:`poor_fits` for each neighbourhood.
+
+    Whether the Cholesky factorization of ``G - 2 threshold² ‖G‖_F I``
+    succeeds, ``G = YᵀY`` the Gram matrix of the quadratic design ``Y`` of
+    the tangent coordinates (its upper triangle, the neighbours added in
+    turn).
+
+    Parameters
+    ----------
+    t : (g, k, 2) float
+    threshold : float
+    cleared : (g,) bool, C-ordered
+        Written in place.
+    """
+    t = native.reals(t)
+    _cleared_fits_loop(t, t.shape[0], t.shape[1], threshold, cleared)
 
 
 def tangent_frames(normals):

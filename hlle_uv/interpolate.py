@@ -13,7 +13,7 @@ import numpy as np
 import qdldl
 import scipy.sparse as sp
 
-from . import kernels, tolerances
+from . import native, tolerances
 from .errors import SolverError
 from .threads import second_core
 
@@ -150,8 +150,10 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
         diagonal = h.diagonal()[inside]
         if np.any(diagonal <= 0):
             raise SolverError("UV interpolation failed: a free vertex has no Hessian energy")
-        matrix = (kernels.unsigned(h.indptr), kernels.unsigned(h.indices), h.data)
-        rows = kernels.unsigned(inside.astype(np.int64))
+        # The loop's index types, converted once for every solve.
+        matrix = (native.indices(h.indptr), h.indices.astype(np.int32, copy=False),
+                  native.reals(h.data))
+        rows = native.indices(inside)
 
         def couple(fixed_uv):
             held = np.zeros((n, fixed_uv.shape[1]))
@@ -193,74 +195,52 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
     return extend
 
 
-@kernels.compiled(inline="always")
-def _row_product(indptr, indices, data, work, row):
-    # Row ``row`` of the CSR matrix times ``work``, summed in column order
-    # as scipy's product sums it.
-    total = 0.0
-    for k in range(indptr[row], indptr[row + 1]):
-        total += data[k] * work[indices[k]]
-    return total
+_masked_conjugate_gradient_loop = native.declare(
+    native.load("interpolate"), "masked_conjugate_gradient", native.INT,
+    native.INDICES, native.INDICES32, native.REALS, native.INDICES, native.INT, native.REALS,
+    native.REALS_OUT, native.REALS, native.REAL, native.INT, native.REALS_OUT, native.REALS_OUT)
 
 
-@kernels.compiled()
 def _masked_conjugate_gradient(indptr, indices, data, rows, b, x, diagonal, rtol,
                                max_iter, work):
     """Jacobi-preconditioned conjugate gradients on ``H[rows][:, rows]``.
 
     The product reads the rows of the whole CSR matrix ``H`` with the
     vector scattered into ``work`` (length n, zero at the other entries),
-    rather than a slice of ``H`` (2.4 s and 0.2 GB at a million vertices).
-    The iteration is scipy's ``cg`` (its residual test, ``rtol`` relative to
+    each row summed in column order as scipy's product sums it, rather than
+    a slice of ``H`` (2.4 s and 0.2 GB at a million vertices).  The
+    iteration is scipy's ``cg`` (its residual test, ``rtol`` relative to
     ``|b|``; the residual after the last step is tested too), as one loop
     without the interpreter: Igea's extension, both coordinates on both
     cores, medians of six alternations in one process, 873 / 689 ms with
-    scipy's against 536 / 456 ms.  ``x`` (the start) is updated in place.
+    scipy's against 536 / 456 ms.  A zero ``b`` is solved by zero.
+
+    Parameters
+    ----------
+    indptr : (n + 1,) int
+    indices : (nnz,) int
+        Column indices; int32 are read in place, others converted.
+    data : (nnz,) float
+    rows : (r,) int
+        The free rows.
+    b : (r,) float
+    x : (r,) float64, C-ordered
+        The start, updated in place.
+    diagonal : (r,) float
+        ``H``'s diagonal at ``rows`` (positive).
+    rtol : float
+    max_iter : int
+    work : (n,) float64, C-ordered
+        Zero at the entries not in ``rows``; overwritten at ``rows``.
 
     Returns
     -------
     x : (r,) float64
     converged : bool
     """
-    r = rows.shape[0]
-    residual = np.empty(r)
-    scaled = np.empty(r)  # the preconditioned residual
-    direction = np.empty(r)
-    product = np.empty(r)
-    for i in range(r):
-        work[rows[i]] = x[i]
-    bound = 0.0
-    for i in range(r):
-        residual[i] = b[i] - _row_product(indptr, indices, data, work, rows[i])
-        bound += b[i] * b[i]
-    bound = rtol * np.sqrt(bound)
-    if bound == 0.0:
-        x[:] = 0.0
-        return x, True
-    rho_previous = 1.0
-    for iteration in range(max_iter):
-        norm = 0.0
-        rho = 0.0
-        for i in range(r):
-            norm += residual[i] * residual[i]
-            scaled[i] = residual[i] / diagonal[i]
-            rho += residual[i] * scaled[i]
-        if np.sqrt(norm) < bound:
-            return x, True
-        beta = rho / rho_previous if iteration > 0 else 0.0
-        for i in range(r):
-            direction[i] = scaled[i] + beta * direction[i] if iteration > 0 else scaled[i]
-            work[rows[i]] = direction[i]
-        curvature = 0.0
-        for i in range(r):
-            product[i] = _row_product(indptr, indices, data, work, rows[i])
-            curvature += direction[i] * product[i]
-        alpha = rho / curvature
-        for i in range(r):
-            x[i] += alpha * direction[i]
-            residual[i] -= alpha * product[i]
-        rho_previous = rho
-    norm = 0.0
-    for i in range(r):
-        norm += residual[i] * residual[i]
-    return x, np.sqrt(norm) < bound
+    rows = native.indices(rows)
+    converged = _masked_conjugate_gradient_loop(
+        native.indices(indptr), np.ascontiguousarray(indices, dtype=np.int32),
+        native.reals(data), rows, len(rows), native.reals(b), x, native.reals(diagonal), rtol,
+        max_iter, work, np.empty((4, len(rows))))
+    return x, bool(converged)

@@ -19,15 +19,12 @@ from __future__ import annotations
 import json
 import re
 import struct
-import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
-from numba import types
 
-from . import checks
-from .kernels import compiled
+from . import checks, native
 from .checks import count_words
 from .atomic import write_files
 from .errors import InputError, UsageError
@@ -187,12 +184,11 @@ def _parse_obj_plain(data: bytes):
     """
     if b"/" in data or b"\\" in data:
         return None
-    if _SCAN_OBJ:
-        vertices, faces, status = _scan_obj_plain(np.frombuffer(data, dtype=np.uint8))
-        if status == _SCAN_READ:
-            return vertices, faces
-        if status == _SCAN_NOT_PLAIN:
-            return None
+    vertices, faces, status = _scan_obj_plain(np.frombuffer(data, dtype=np.uint8))
+    if status == _SCAN_READ:
+        return vertices, faces
+    if status == _SCAN_NOT_PLAIN:
+        return None
     if b"#" in data:
         data = re.sub(rb"(?m)^[ \t]*#[^\n]*", b"", data)
     other = data.translate(None, _PLAIN_BYTES)
@@ -205,40 +201,15 @@ def _parse_obj_plain(data: bytes):
 
 # What :func:`_scan_obj_plain` found.
 _SCAN_READ, _SCAN_NOT_PLAIN, _SCAN_UNSURE = 0, 1, 2
-# 10**k for k <= 22 are exact doubles: a mantissa below 2**53 times or over
-# one of them is a single rounding, strtod's correctly rounded value.
-_EXACT_POWERS = np.array([10.0 ** k for k in range(23)])
-_EXACT_MANTISSA = 2 ** 53
-# The C library's correctly rounded strtod, for the numbers beyond that
-# (6.123234e-17, 0.12345678901234567); glibc's, like Python's float(),
-# reads them to the nearest double.  Declared by name, so the compiled
-# scan stays cacheable (a ctypes pointer is not); its arguments are passed
-# as the address integers they are.  Where the C library's symbols are not
-# the process's own (Windows) the scan is not used.
-_strtod = types.ExternalFunction("strtod", types.float64(types.intp, types.intp))
-_SCAN_OBJ = sys.platform != "win32"
-# bytes.split()'s separators.
-_SPACE = np.zeros(256, dtype=np.bool_)
-_SPACE[list(b" \t\n\r\x0b\x0c")] = True
+
+_native = native.load("io")
+_scan_obj_plain_count = native.declare(
+    _native, "scan_obj_plain_count", native.INT, native.BYTES, native.INT, native.INDICES_OUT)
+_scan_obj_plain_read = native.declare(
+    _native, "scan_obj_plain_read", native.INT, native.BYTES, native.INT, native.INT,
+    native.INT, native.REALS_OUT, native.INDICES_OUT)
 
 
-@compiled(inline="always")
-def _skip_blank(data, i, n):
-    """The next position from ``i`` that is neither a separator nor in a comment
-    (the first pass has checked that every '#' starts a comment line)."""
-    while i < n:
-        c = data[i]
-        if c == 35:
-            while i < n and data[i] != 10:
-                i += 1
-        elif _SPACE[c]:
-            i += 1
-        else:
-            break
-    return i
-
-
-@compiled()
 def _scan_obj_plain(data):
     """Two compiled passes over a plain OBJ: (vertices, faces, status).
 
@@ -251,150 +222,36 @@ def _scan_obj_plain(data):
     decides, and words the errors.  A float is read as ``m × 10^e`` or ``m
     / 10^-e`` where ``m < 2^53`` and ``|e| <= 22``, which IEEE arithmetic
     rounds once, to the nearest double as strtod; others by the C
-    library's strtod itself.  An index is read as an integer.  Comment
-    lines (a '#' after nothing but spaces and tabs) are skipped as the
-    numpy reading removes them; a '#' anywhere else is not plain.  The
-    numpy reading of the 1M-vertex sheet took 1.3 s, ten passes over its
-    64 MB and two strtod sweeps holding the interpreter lock.
+    library's correctly rounded strtod itself (6.123234e-17,
+    0.12345678901234567), which reads them to the nearest double like
+    Python's float().  An index is read as an integer.  Comment lines (a
+    '#' after nothing but spaces and tabs) are skipped as the numpy reading
+    removes them; a '#' anywhere else is not plain.  The numpy reading of
+    the 1M-vertex sheet took 1.3 s, ten passes over its 64 MB and two
+    strtod sweeps holding the interpreter lock.
+
+    Parameters
+    ----------
+    data : (b,) uint8
+        The file's bytes.
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+        Both empty unless ``status`` is _SCAN_READ.
+    status : int
     """
-    n = data.shape[0]
-    n_v = 0
-    n_f = 0
-    start = True
-    # Only spaces and tabs since the line began: a '#' there starts a
-    # comment, which runs to the newline (the numpy reading's regex).
-    blank = True
-    i = 0
-    while i < n:
-        c = data[i]
-        if c == 35:  # '#'
-            if not blank:
-                return (np.empty((0, 3), dtype=np.float64), np.empty((0, 3), dtype=np.int64),
-                        _SCAN_NOT_PLAIN)
-            while i < n and data[i] != 10:
-                i += 1
-            continue
-        i += 1
-        if _SPACE[c]:
-            start = True
-            if c == 10:
-                blank = True
-            elif c != 32 and c != 9:
-                blank = False
-            continue
-        if c < 32 or c > 126:
-            return (np.empty((0, 3), dtype=np.float64), np.empty((0, 3), dtype=np.int64),
-                    _SCAN_NOT_PLAIN)
-        blank = False
-        if start:
-            if c == 118:  # v
-                n_v += 1
-            elif c == 102:  # f
-                n_f += 1
-        start = False
+    counts = np.zeros(2, dtype=np.int64)
+    status = _scan_obj_plain_count(data, len(data), counts)
+    n_v, n_f = (int(c) for c in counts)
     vertices = np.empty((n_v, 3), dtype=np.float64)
     faces = np.empty((n_f, 3), dtype=np.int64)
-    fail_plain = (vertices[:0], faces[:0], _SCAN_NOT_PLAIN)
-    fail_unsure = (vertices[:0], faces[:0], _SCAN_UNSURE)
-    if n_v == 0 or n_f == 0:
-        return fail_plain
-    base = data.ctypes.data
-    i = 0
-    row_v = 0
-    row_f = 0
-    while True:
-        i = _skip_blank(data, i, n)
-        if i == n:
-            break
-        keyword = data[i]
-        if i + 1 < n and not _SPACE[data[i + 1]]:
-            return fail_plain  # a longer word: vt, vn, usemtl...
-        i += 1
-        if keyword == 118:
-            if row_f > 0:
-                return fail_plain
-        elif keyword != 102:
-            return fail_plain
-        for k in range(3):
-            i = _skip_blank(data, i, n)
-            if i == n:
-                return fail_plain
-            c = data[i]
-            if c == 118 or c == 102:
-                return fail_plain  # fewer than three numbers
-            word = i
-            negative = False
-            if c == 43 or c == 45:  # + -
-                negative = c == 45
-                i += 1
-            mantissa = 0
-            digits = 0
-            exponent = 0
-            exact = True
-            while i < n and 48 <= data[i] <= 57:
-                if mantissa < _EXACT_MANTISSA:
-                    mantissa = mantissa * 10 + (data[i] - 48)
-                else:
-                    exact = False
-                digits += 1
-                i += 1
-            if keyword == 102:
-                if i < n and not _SPACE[data[i]]:
-                    return fail_unsure  # 1.0, 1e3 or a stray byte
-                if digits == 0 or not exact:
-                    return fail_unsure
-                index = -mantissa if negative else mantissa
-                if index < 1 or index > n_v:
-                    return fail_plain  # relative or out of range
-                faces[row_f, k] = index - 1
-                continue
-            if i < n and data[i] == 46:  # .
-                i += 1
-                while i < n and 48 <= data[i] <= 57:
-                    if mantissa < _EXACT_MANTISSA:
-                        mantissa = mantissa * 10 + (data[i] - 48)
-                        exponent -= 1
-                    elif data[i] != 48:
-                        exact = False
-                    digits += 1
-                    i += 1
-            if digits == 0:
-                return fail_unsure
-            if i < n and (data[i] == 101 or data[i] == 69):  # e E
-                i += 1
-                sign = 1
-                if i < n and (data[i] == 43 or data[i] == 45):
-                    sign = -1 if data[i] == 45 else 1
-                    i += 1
-                power = 0
-                power_digits = 0
-                while i < n and 48 <= data[i] <= 57:
-                    if power < 1000:
-                        power = power * 10 + (data[i] - 48)
-                    power_digits += 1
-                    i += 1
-                if power_digits == 0:
-                    return fail_unsure
-                exponent += sign * power
-            if i < n and not _SPACE[data[i]]:
-                return fail_unsure  # e.g. 1.2.3 or 1e5e5
-            if not exact or mantissa >= _EXACT_MANTISSA or (mantissa and abs(exponent) > 22):
-                # The word is a complete number that ends at a separator
-                # or the end of the bytes, which CPython ends with a NUL.
-                vertices[row_v, k] = _strtod(base + word, 0)
-                continue
-            if mantissa == 0:
-                value = 0.0
-            elif exponent >= 0:
-                value = mantissa * _EXACT_POWERS[exponent]
-            else:
-                value = mantissa / _EXACT_POWERS[-exponent]
-            vertices[row_v, k] = -value if negative else value
-        if keyword == 118:
-            row_v += 1
-        else:
-            row_f += 1
-    return vertices, faces, _SCAN_READ
+    if status == _SCAN_READ:
+        status = _scan_obj_plain_read(data, len(data), n_v, n_f, vertices, faces)
+    if status != _SCAN_READ:
+        return vertices[:0], faces[:0], status
+    return vertices, faces, status
 
 
 def _parse_obj_plain_bytes(data: bytes):

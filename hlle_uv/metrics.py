@@ -10,11 +10,9 @@ grid of the unit square (see :mod:`hlle_uv.raster`).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from . import kernels, tolerances
+from . import native, tolerances
 from .raster import coverage_counts
 from .threads import on_second_core
 
@@ -65,44 +63,41 @@ def triangle_singular_values(vertices, faces, uv):
     faces = np.asarray(faces, dtype=np.int64)
     tuv = _corner_uv(faces, uv)
     out = np.empty((5, len(faces)))
-    _singular_values(kernels.coordinates(vertices), kernels.vertex_indices(faces, len(vertices)),
-                     np.ascontiguousarray(tuv, dtype=np.float64), out)
+    faces = native.vertex_indices(faces, len(vertices))
+    _singular_values(vertices, faces, tuv, out)
     return tuple(out)
 
 
-@kernels.compiled(error_model="numpy")
+_library = native.load("metrics")
+_singular_values_loop = native.declare(
+    _library, "singular_values", None,
+    native.REALS, native.INDICES, native.INT, native.REALS, native.REALS_OUT)
+_angle_sums_loop = native.declare(
+    _library, "angle_sums", None, native.REALS, native.INDICES, native.INT, native.REALS_OUT)
+
+
 def _singular_values(vertices, faces, tuv, out):
-    # Per triangle, the numpy passes this loop replaced (a million
-    # vertices: 0.52 -> 0.03 s), term for term, so the numbers are the same
-    # (a test compares them); a triangle without 3D area gives nan/inf as
-    # they did.
-    for t in range(faces.shape[0]):
-        e1 = kernels.edge(vertices, faces[t, 0], faces[t, 1])
-        e2 = kernels.edge(vertices, faces[t, 0], faces[t, 2])
-        # The numpy passes' terms in their order (kernels.norm, dot).
-        nlen = kernels.norm(kernels.cross(e1, e2))
-        l1 = kernels.norm(e1)
-        d1u, d1v = tuv[t, 1, 0] - tuv[t, 0, 0], tuv[t, 1, 1] - tuv[t, 0, 1]
-        d2u, d2v = tuv[t, 2, 0] - tuv[t, 0, 0], tuv[t, 2, 1] - tuv[t, 0, 1]
-        # Orthonormal frame of the triangle's plane: x along e1, y = n x x,
-        # so the 3D triangle is counter-clockwise in its frame (the face
-        # order defines the orientation) and lies at q0 = 0, q1 = (l1, 0),
-        # q2 = (p, q).  J @ [[l1, p], [0, q]] = [d1 d2]  =>  J = [d1 d2] @ inv(Q).
-        p = kernels.dot(e1, e2) / l1
-        q = nlen / l1
-        j00 = d1u / l1
-        j10 = d1v / l1
-        j01 = (d2u - p * j00) / q
-        j11 = (d2v - p * j10) / q
-        # Closed-form SVD of a 2x2 matrix: J = similarity + anti-similarity,
-        # s1 = r1 + r2, s2 = |r1 - r2|, det = r1^2 - r2^2 (Blinn's decomposition).
-        similarity = math.hypot(0.5 * (j00 + j11), 0.5 * (j10 - j01))
-        anti = math.hypot(0.5 * (j00 - j11), 0.5 * (j10 + j01))
-        out[0, t] = similarity + anti
-        out[1, t] = abs(similarity - anti)
-        out[2, t] = j00 * j11 - j01 * j10
-        out[3, t] = 0.5 * nlen
-        out[4, t] = 0.5 * (d1u * d2v - d1v * d2u)
+    """:func:`triangle_singular_values` of every triangle into ``out``.
+
+    The numpy passes this loop replaced (a million vertices: 0.52 -> 0.03
+    s), term for term, so the numbers are the same (a test compares them);
+    a triangle without 3D area gives nan/inf as they did.  The frame of each
+    triangle's plane has x along its first edge and y = n × x, so the 3D
+    triangle is counter-clockwise in it; the closed-form SVD of the 2×2
+    Jacobian is Blinn's split into similarity and anti-similarity parts.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+        Indices below n (not checked).
+    tuv : (m, 3, 2) float
+        UVs per corner.
+    out : (5, m) float64, C-ordered
+        Written in place: sigma1, sigma2, det, 3D area, signed UV area.
+    """
+    faces = native.indices(faces)
+    _singular_values_loop(native.reals(vertices), faces, len(faces), native.reals(tuv), out)
 
 
 def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
@@ -227,7 +222,7 @@ def branch_vertices(uv, faces, boundary_loops):
     faces = np.asarray(faces, dtype=np.int64)
     n = len(uv)
     total = np.zeros(n)
-    _angle_sums(kernels.coordinates(uv), kernels.vertex_indices(faces, n), total)
+    _angle_sums(uv, native.vertex_indices(faces, n), total)
     interior = np.ones(n, dtype=bool)
     for loop in boundary_loops:
         interior[np.asarray(loop)] = False
@@ -236,22 +231,23 @@ def branch_vertices(uv, faces, boundary_loops):
     return int(np.count_nonzero(winding >= 2))
 
 
-@kernels.compiled()
 def _angle_sums(uv, faces, total):
-    """Add every triangle's UV angle at each corner to its vertex's ``total``,
-    corner 0 of every face first, then corner 1, then 2 (the order of the
+    """Add every triangle's UV angle at each corner to its vertex's ``total``.
+
+    Corner 0 of every face first, then corner 1, then 2 (the order of the
     whole-array sum this replaces; libm's atan2 may differ from numpy's in
-    the last bit).  branch_vertices at a million vertices: 0.22 -> 0.12 s."""
-    for k in range(3):
-        i = (k + 1) % 3
-        j = (k + 2) % 3
-        for f in range(faces.shape[0]):
-            a = faces[f, k]
-            au = uv[faces[f, i], 0] - uv[a, 0]
-            av = uv[faces[f, i], 1] - uv[a, 1]
-            bu = uv[faces[f, j], 0] - uv[a, 0]
-            bv = uv[faces[f, j], 1] - uv[a, 1]
-            total[a] += math.atan2(au * bv - av * bu, au * bu + av * bv)
+    the last bit).  branch_vertices at a million vertices: 0.22 -> 0.12 s.
+
+    Parameters
+    ----------
+    uv : (n, 2) float
+    faces : (m, 3) int
+        Indices below n (not checked).
+    total : (n,) float64, C-ordered
+        Added to in place.
+    """
+    faces = native.indices(faces)
+    _angle_sums_loop(native.reals(uv), faces, len(faces), total)
 
 
 def _orient(ax, ay, bx, by, cx, cy):

@@ -10,11 +10,9 @@ it in texture space.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from . import kernels, tolerances, topology
+from . import kernels, native, tolerances, topology
 from .errors import SolverError
 
 
@@ -48,8 +46,7 @@ def isometric_linear_fit(coords, vertices, edges, faces=None):
     # design matrix and its least-squares solve took 0.5-0.8 s at a million
     # vertices.  Its three columns are alike in scale (relative squared
     # lengths), so squaring its condition number costs nothing visible.
-    gram, rhs = kernels.edge_metric_equations(kernels.coordinates(coords), kernels.coordinates(vertices),
-                                              kernels.indices(edges))
+    gram, rhs = kernels.edge_metric_equations(coords, vertices, edges)
     m, *_ = np.linalg.lstsq(gram, rhs, rcond=None)
     metric = np.array([[m[0], m[1]], [m[1], m[2]]])
     w, q = np.linalg.eigh(metric)
@@ -156,7 +153,7 @@ def convex_hull(points):
         Fewer than 3 rows when the points are collinear, coincide or are
         not all finite.
     """
-    points = kernels.coordinates(points)
+    points = native.reals(points)
     if len(points) < 3 or not np.isfinite(points).all():
         return points[:0]
     outside = points[_outside_octagon(points)]
@@ -164,66 +161,61 @@ def convex_hull(points):
     return outside[_monotone_chain(outside)]
 
 
-@kernels.compiled()
+_native = native.load("normalize")
+_outside_octagon_loop = native.declare(
+    _native, "outside_octagon", None, native.REALS, native.INT, native.FLAGS_OUT)
+_monotone_chain_loop = native.declare(
+    _native, "monotone_chain", native.INT, native.REALS, native.INT, native.REAL,
+    native.INDICES_OUT)
+
+
 def _outside_octagon(points):
-    """Mask of the points not strictly inside the octagon of the extremes."""
-    n = points.shape[0]
-    corners = np.zeros(8, dtype=np.int64)
-    best = np.full(8, -np.inf)
-    for i in range(n):
-        x = points[i, 0]
-        y = points[i, 1]
-        # Directions at multiples of 45 degrees, counter-clockwise.
-        reach = (x, x + y, y, y - x, -x, -x - y, -y, x - y)
-        for k in range(8):
-            if reach[k] > best[k]:
-                best[k] = reach[k]
-                corners[k] = i
-    keep = np.ones(n, dtype=np.bool_)
-    for i in range(n):
-        x = points[i, 0]
-        y = points[i, 1]
-        inside = True
-        for k in range(8):
-            a = corners[k]
-            b = corners[(k + 1) % 8]
-            ex = points[b, 0] - points[a, 0]
-            ey = points[b, 1] - points[a, 1]
-            if ex == 0.0 and ey == 0.0:
-                continue  # two directions share an extreme: no side here
-            if ex * (y - points[a, 1]) - ey * (x - points[a, 0]) <= 0.0:
-                inside = False
-                break
-        keep[i] = not inside
+    """Mask of the points not strictly inside the octagon of the extremes.
+
+    The octagon's corners are the first points reaching furthest in the
+    eight directions at multiples of 45 degrees (x, x + y, y, y - x, ...,
+    counter-clockwise); a point is inside when it is strictly left of each
+    of the octagon's sides (sides between two directions that share an
+    extreme are skipped).
+
+    Parameters
+    ----------
+    points : (n, 2) float
+        Finite.
+
+    Returns
+    -------
+    keep : (n,) bool
+    """
+    points = native.reals(points)
+    keep = np.empty(len(points), dtype=np.bool_)
+    _outside_octagon_loop(points, len(points), keep)
     return keep
 
 
-@kernels.compiled()
 def _monotone_chain(points):
-    """Hull corners of points sorted by (x, y), counter-clockwise from the first."""
-    n = points.shape[0]
-    chain = np.empty(2 * n, dtype=np.int64)
-    size = 0
-    for sweep in range(2):
-        start = size
-        for step in range(n):
-            i = step if sweep == 0 else n - 1 - step
-            while size >= start + 2:
-                a = chain[size - 2]
-                b = chain[size - 1]
-                ux = points[b, 0] - points[a, 0]
-                uy = points[b, 1] - points[a, 1]
-                vx = points[i, 0] - points[a, 0]
-                vy = points[i, 1] - points[a, 1]
-                # A turn within rounding of a straight line is none, as for
-                # Qhull: the points of a turned grid's side are no corners.
-                if ux * vy - uy * vx > tolerances.HULL_TURN_TOL * math.sqrt((ux * ux + uy * uy) * (vx * vx + vy * vy)):
-                    break
-                size -= 1
-            chain[size] = i
-            size += 1
-        # The sweep's last point starts the next one.
-        size -= 1
+    """Hull corners of points sorted by (x, y), counter-clockwise from the first.
+
+    Andrew's two sweeps (lower hull forward, upper hull backward), each
+    popping the chain's last point while the turn to the new one is not to
+    the left by more than ``tolerances.HULL_TURN_TOL`` times the product of
+    the two edges' lengths: a turn within rounding of a straight line is
+    none, as for Qhull, so the points of a turned grid's side are no
+    corners.  The last point of each sweep starts the next.
+
+    Parameters
+    ----------
+    points : (n, 2) float
+        Sorted by x, then y.
+
+    Returns
+    -------
+    (h,) int64
+        Row indices of the corners, h <= 2n.
+    """
+    points = native.reals(points)
+    chain = np.empty(2 * len(points), dtype=np.int64)
+    size = _monotone_chain_loop(points, len(points), tolerances.HULL_TURN_TOL, chain)
     return chain[:size]
 
 

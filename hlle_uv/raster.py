@@ -21,17 +21,15 @@ The rasterizer works per (triangle, texel row) pair, not per texel: a row of
 a triangle is one span ``[c0, c1)``, added to a difference array and
 integrated with a cumulative sum.  Cost is linear in the number of covered
 rows, so a million tiny triangles and a few huge ones are both cheap; it
-is one compiled loop over the triangles (:mod:`hlle_uv.kernels`), with no
-temporary per triangle.
+is one compiled loop over the triangles (``hlle_uv/native/raster.c``), with
+no temporary per triangle.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from .kernels import compiled
+from . import native
 
 
 def coverage_counts(tri_uv, resolution):
@@ -62,77 +60,37 @@ def coverage_counts(tri_uv, resolution):
         raise ValueError(f"tri_uv must have shape (m, 3, 2), got {tri.shape}")
     width = res + 1  # one extra column catches spans ending at the border
     diff = np.zeros(res * width, dtype=np.int32)
-    _add_spans(np.ascontiguousarray(tri), res, diff)
+    _add_spans(tri, res, diff)
     counts = np.cumsum(diff.reshape(res, width), axis=1, dtype=np.int32)
     return np.ascontiguousarray(counts[:, :res])
 
 
-@compiled(inline="always")
-def _canonical_edge(xa, ya, xb, yb):
-    # Edge a-b, lower endpoint first: (x0, y0, y1, slope).  A horizontal
-    # edge is never active (its half-open row range is empty); a zero slope
-    # keeps it finite.
-    if yb < ya:
-        xa, ya, xb, yb = xb, yb, xa, ya
-    dy = yb - ya
-    return xa, ya, yb, (xb - xa) / dy if dy > 0 else 0.0
+_add_spans_loop = native.declare(
+    native.load("raster"), "add_spans", None,
+    native.REALS, native.INT, native.INT, native.INDICES32_OUT)
 
 
-@compiled(inline="always")
-def _cross(edge, rowf, left, right):
-    # Where the centre line y = rowf crosses the edge, if it does, widens
-    # the span [left, right).
-    x0, y0, y1, slope = edge
-    if y0 <= rowf and rowf < y1:
-        xs = x0 + (rowf - y0) * slope
-        return min(left, xs), max(right, xs)
-    return left, right
-
-
-@compiled(inline="always")
-def _texel_index(x, res):
-    # ceil(x) clipped to [0, res], also for x = ±inf; 0 for a NaN (from an
-    # overflowing slope), which must never become an index.
-    if x >= res:
-        return res
-    if x > 0.0:
-        return int(math.ceil(x))
-    return 0
-
-
-@compiled()
 def _add_spans(tri, res, diff):
-    # Each triangle's rows, each row one span [c0, c1) added to ``diff``
-    # (res rows of res + 1 columns) as +1 at c0 and -1 at c1.  One loop,
-    # not numpy passes per row offset as before: those took 0.17 s on
-    # Igea's 255k triangles, this about 0.03 s, with the same arithmetic.
-    width = res + 1
-    for t in range(tri.shape[0]):
-        # Texel space: the centre of texel (i, j) sits at integer (x, y) =
-        # (j, i).  Each corner is converted on its own, so corners shared
-        # by adjacent triangles stay bit-identical.
-        x0, y0 = tri[t, 0, 0] * res - 0.5, tri[t, 0, 1] * res - 0.5
-        x1, y1 = tri[t, 1, 0] * res - 0.5, tri[t, 1, 1] * res - 0.5
-        x2, y2 = tri[t, 2, 0] * res - 0.5, tri[t, 2, 1] * res - 0.5
-        if not (math.isfinite(x0) and math.isfinite(y0) and math.isfinite(x1)
-                and math.isfinite(y1) and math.isfinite(x2) and math.isfinite(y2)):
-            continue
-        # Rows whose centre line y = i satisfies ymin <= i < ymax.
-        row0 = _texel_index(min(min(y0, y1), y2), res)
-        row1 = _texel_index(max(max(y0, y1), y2), res)
-        if row1 <= row0:
-            continue
-        e0 = _canonical_edge(x0, y0, x1, y1)
-        e1 = _canonical_edge(x1, y1, x2, y2)
-        e2 = _canonical_edge(x2, y2, x0, y0)
-        for row in range(row0, row1):
-            rowf = float(row)
-            left, right = _cross(e0, rowf, math.inf, -math.inf)
-            left, right = _cross(e1, rowf, left, right)
-            left, right = _cross(e2, rowf, left, right)
-            # Centre j is in when left <= j < right.
-            c0 = _texel_index(left, res)
-            c1 = _texel_index(right, res)
-            if c1 > c0:
-                diff[row * width + c0] += 1
-                diff[row * width + c1] -= 1
+    """Add each triangle's rows to ``diff``, each row one span [c0, c1) as
+    +1 at c0 and -1 at c1.
+
+    In texel space, where the centre of texel (i, j) sits at integer
+    (x, y) = (j, i), a row i is one of a triangle's when ymin <= i < ymax,
+    and its span holds the centres j with left <= j < right, left and right
+    the least and greatest of the row's crossings with the triangle's
+    edges.  An edge's crossing is computed from its endpoints in canonical
+    order (lower first), so triangles sharing an edge find the same
+    intercepts; Python's min and max keep a NaN crossing (from an
+    overflowing slope) out of a span.  Triangles with a non-finite corner
+    add nothing.
+
+    Parameters
+    ----------
+    tri : (m, 3, 2) float64
+        UV corners.
+    res : int
+        Texels per side.
+    diff : (res * (res + 1),) int32
+        Written in place: ``res`` rows of ``res + 1`` columns.
+    """
+    _add_spans_loop(native.reals(tri), len(tri), res, diff)

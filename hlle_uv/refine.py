@@ -38,7 +38,7 @@ import scipy.linalg
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 import qdldl
 
-from . import kernels, tolerances, topology
+from . import kernels, native, tolerances, topology
 from .threads import second_core
 from .errors import SolverError
 from .metrics import boundary_crossings, boundary_self_intersections
@@ -82,8 +82,8 @@ class Reference:
 
     @functools.cached_property
     def corners(self):
-        """(m, 3) unsigned: ``faces`` as the kernels index with them (:func:`hlle_uv.kernels.indices`)."""
-        return kernels.indices(self.faces)
+        """(m, 3) int64, C-ordered: ``faces`` as the kernels take them."""
+        return native.indices(self.faces)
 
     @functools.cached_property
     def weights(self):
@@ -100,7 +100,7 @@ def reference_shapes(vertices, faces):
     # for the interpreter lock).
     m, n = len(faces), len(vertices)
     inverse, area = np.empty((4, m)), np.empty(m)
-    kernels.reference_frames(kernels.coordinates(vertices), kernels.vertex_indices(faces, n),
+    kernels.reference_frames(vertices, native.vertex_indices(faces, n),
                              inverse, area)
     return Reference(faces=faces, inverse_edges=inverse, area=area)
 
@@ -118,7 +118,7 @@ def _determinants(uv, ref):
     """``det J`` of every triangle, (m,): one compiled pass, without the
     Jacobians' four (m,) arrays."""
     out = np.empty(len(ref.faces))
-    kernels.determinants(kernels.coordinates(uv), ref.corners, ref.inverse_edges, out)
+    kernels.determinants(uv, ref.corners, ref.inverse_edges, out)
     return out
 
 
@@ -141,7 +141,7 @@ def untangle_energy(uv, ref, eps, *, theta=tolerances.UNTANGLE_AREA_WEIGHT):
     energy : float
     gradient : (n, 2) float64
     """
-    uv = kernels.coordinates(uv)
+    uv = native.reals(uv)
     gradient = np.empty_like(uv)
     energy = kernels.untangle_energy(uv, ref.corners, ref.inverse_edges, ref.weights,
                                      float(eps), float(theta), gradient)
@@ -167,7 +167,7 @@ def stretch_energy(uv, ref):
     energy : float
     gradient : (n, 2) float64 or None
     """
-    uv = kernels.coordinates(uv)
+    uv = native.reals(uv)
     q, s = kernels.stretch_sums(uv, ref.corners, ref.inverse_edges, ref.weights, True)
     if q == np.inf:
         return np.inf, None
@@ -178,7 +178,7 @@ def stretch_energy(uv, ref):
 
 def symmetric_dirichlet_energy(uv, ref):
     """Area-weighted mean of ``‖J‖² + ‖J⁻¹‖²`` (4 at an isometry), and its gradient."""
-    uv = kernels.coordinates(uv)
+    uv = native.reals(uv)
     gradient = np.empty_like(uv)
     energy = kernels.symmetric_dirichlet_energy(uv, ref.corners, ref.inverse_edges, ref.weights,
                                                 gradient)
@@ -194,7 +194,7 @@ def max_safe_step(uv, direction, ref):
     smallest positive root over the triangles (with positive 3D area) is
     returned, or ``inf`` (one compiled loop, :func:`hlle_uv.kernels.safe_step`).
     """
-    return kernels.safe_step(kernels.coordinates(uv), kernels.coordinates(direction), ref.corners, ref.weights)
+    return kernels.safe_step(uv, direction, ref.corners, ref.weights)
 
 
 class _Preconditioner:
@@ -481,7 +481,7 @@ def _cotangents(vertices, faces):
     core's Hessian.
     """
     cot = np.empty((len(faces), 3))
-    kernels.cotangents(kernels.coordinates(vertices), kernels.indices(faces), cot)
+    kernels.cotangents(vertices, faces, cot)
     return cot
 
 
@@ -505,7 +505,10 @@ class _WCycle:
     """
 
     def __init__(self, matrices, prolongators, restrictions):
-        csr = lambda a: (kernels.unsigned(a.indptr), kernels.unsigned(a.indices),  # noqa: E731
+        # int32 indices, as the loops take them: the finest level is built
+        # so, and scipy's products and transposes keep them.
+        csr = lambda a: (np.ascontiguousarray(a.indptr, dtype=np.int32),  # noqa: E731
+                         np.ascontiguousarray(a.indices, dtype=np.int32),
                          np.ascontiguousarray(a.data, dtype=np.float64))
         self._levels = [csr(a) for a in matrices[:-1]]
         self._up = [csr(p) for p in prolongators]
@@ -545,7 +548,7 @@ class _WCycle:
 def _symmetric_stencils(uv, ref):
     """Projected Newton stencils of :func:`symmetric_dirichlet_energy`, see :func:`_stretch_stencils`."""
     out = np.empty((2, 6, len(ref.faces)))
-    kernels.symmetric_stencils(kernels.coordinates(uv), ref.corners, ref.inverse_edges, ref.weights, out)
+    kernels.symmetric_stencils(uv, ref.corners, ref.inverse_edges, ref.weights, out)
     return out
 
 
@@ -568,7 +571,7 @@ def _stretch_stencils(uv, ref):
         row's index, then its diagonal (0, 0), (1, 1), (2, 2).
     """
     out = np.empty((2, 6, len(ref.faces)))
-    kernels.stretch_stencils(kernels.coordinates(uv), ref.corners, ref.inverse_edges, ref.weights, out)
+    kernels.stretch_stencils(uv, ref.corners, ref.inverse_edges, ref.weights, out)
     return out
 
 

@@ -7,14 +7,15 @@ two samples are neighbours when their cells touch across a mesh edge.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from . import kernels, topology
+from . import native, topology
+
+_library = native.load("sampling")
 
 
 @dataclass(frozen=True)
@@ -87,24 +88,27 @@ def _voxel_keys(cells):
     return (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]
 
 
-@kernels.compiled()
+_first_nearest_loop = native.declare(
+    _library, "first_nearest", native.INT,
+    native.INDICES, native.REALS, native.INT, native.INDICES_OUT)
+
+
 def _first_nearest(key, closeness):
-    """Positions of the first smallest ``closeness`` in each run of equal ``key``."""
-    n = key.shape[0]
-    out = np.empty(n, dtype=np.int64)
-    runs = 0
-    best = 0
-    for i in range(n):
-        if i == 0 or key[i] != key[i - 1]:
-            if i > 0:
-                out[runs] = best
-                runs += 1
-            best = i
-        elif closeness[i] < closeness[best]:
-            best = i
-    if n:
-        out[runs] = best
-        runs += 1
+    """Positions of the first smallest ``closeness`` in each run of equal ``key``.
+
+    Parameters
+    ----------
+    key : (k,) int
+    closeness : (k,) float
+
+    Returns
+    -------
+    (r,) int64
+        One position per run, ascending.
+    """
+    key = native.indices(key)
+    out = np.empty(len(key), dtype=np.int64)
+    runs = _first_nearest_loop(key, native.reals(closeness), len(key), out)
     return out[:runs]
 
 
@@ -119,8 +123,7 @@ def _voxel_count(points, spacing):
     # Marked in a grid over the bounding box in one compiled pass, instead
     # of np.unique's sort: the spacing's bisection counts eight times or so
     # (a million vertices: 1.2 s of the sample's 3 s).
-    count = _occupied_cells(np.ascontiguousarray(points, dtype=np.float64), float(spacing),
-                            _GRID_CELLS)
+    count = _occupied_cells(points, float(spacing), _GRID_CELLS)
     if count >= 0:
         return int(count)
     cells = np.floor(points / spacing).astype(np.int64)
@@ -130,36 +133,41 @@ def _voxel_count(points, spacing):
     return int(len(np.unique(cells, axis=0)))
 
 
-@kernels.compiled()
+_cell_bounds = native.declare(
+    _library, "cell_bounds", None,
+    native.REALS, native.INT, native.REAL, native.INDICES_OUT, native.INDICES_OUT)
+_count_cells = native.declare(
+    _library, "count_cells", native.INT,
+    native.REALS, native.INT, native.REAL, native.INDICES, native.INDICES, native.BYTES_OUT)
+
+
 def _occupied_cells(points, spacing, limit):
-    # Distinct floor(points / spacing) cells, or -1 when the bounding box
-    # has more than ``limit`` of them.  The same cells as numpy's floor of
-    # the same quotient.
-    n = points.shape[0]
+    """Distinct ``floor(points / spacing)`` cells (the same cells as numpy's
+    floor of the same quotient), or -1 when the cells' bounding box has more
+    than ``limit`` of them.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+    spacing : float
+    limit : int
+
+    Returns
+    -------
+    int
+    """
+    points = native.reals(points)
+    n = len(points)
     if n == 0:
         return 0
     low = np.empty(3, dtype=np.int64)
     high = np.empty(3, dtype=np.int64)
-    for k in range(3):
-        low[k] = high[k] = math.floor(points[0, k] / spacing)
-    for i in range(1, n):
-        for k in range(3):
-            cell = math.floor(points[i, k] / spacing)
-            low[k] = min(low[k], cell)
-            high[k] = max(high[k], cell)
+    _cell_bounds(points, n, spacing, low, high)
     extent = high - low + 1
     if float(extent[0]) * float(extent[1]) * float(extent[2]) > limit:
         return -1
-    occupied = np.zeros(extent[0] * extent[1] * extent[2], dtype=np.bool_)
-    count = 0
-    for i in range(n):
-        key = 0
-        for k in range(3):
-            key = key * extent[k] + (math.floor(points[i, k] / spacing) - low[k])
-        if not occupied[key]:
-            occupied[key] = True
-            count += 1
-    return count
+    occupied = np.zeros(int(extent[0] * extent[1] * extent[2]), dtype=np.uint8)
+    return _count_cells(points, n, spacing, low, extent, occupied)
 
 
 def _voxel_spacing(points, guess, n_samples):

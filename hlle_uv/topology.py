@@ -10,7 +10,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from . import kernels
+from . import native
+
+_library = native.load("topology")
 
 
 def index_dtype(largest):
@@ -81,8 +83,6 @@ def unique_pairs(major, minor, n_major):
     inverse : (k,) int64
     counts : (u,) int64
     """
-    major = np.ascontiguousarray(major, dtype=np.int64)
-    minor = np.ascontiguousarray(minor, dtype=np.int64)
     inverse = np.empty(len(major), dtype=np.int64)
     unique = np.empty((len(major), 2), dtype=np.int64)
     counts = np.empty(len(major), dtype=np.int64)
@@ -90,46 +90,36 @@ def unique_pairs(major, minor, n_major):
     return unique[:u], inverse, counts[:u]
 
 
-@kernels.compiled()
+_bucket_pairs_loop = native.declare(
+    _library, "bucket_pairs", native.INT,
+    native.INDICES, native.INDICES, native.INT, native.INT, native.INDICES_OUT,
+    native.INDICES_OUT, native.INDICES_OUT, native.INDICES_OUT, native.INDICES_OUT)
+
+
 def _bucket_pairs(major, minor, n_major, inverse, unique, counts):
-    k = major.shape[0]
-    start = np.zeros(n_major + 1, dtype=np.int64)
-    for i in range(k):
-        start[major[i] + 1] += 1
-    for m in range(n_major):
-        start[m + 1] += start[m]
-    fill = start[:-1].copy()
-    order = np.empty(k, dtype=np.int64)
-    for i in range(k):
-        order[fill[major[i]]] = i
-        fill[major[i]] += 1
-    u = 0
-    for m in range(n_major):
-        lo, hi = start[m], start[m + 1]
-        if hi - lo > 16:
-            bucket = order[lo:hi].copy()
-            by_minor = np.argsort(minor[bucket])
-            for j in range(hi - lo):
-                order[lo + j] = bucket[by_minor[j]]
-        else:
-            for j in range(lo + 1, hi):  # insertion sort by minor
-                item = order[j]
-                key = minor[item]
-                at = j - 1
-                while at >= lo and minor[order[at]] > key:
-                    order[at + 1] = order[at]
-                    at -= 1
-                order[at + 1] = item
-        for j in range(lo, hi):
-            item = order[j]
-            if j == lo or minor[item] != minor[order[j - 1]]:
-                unique[u, 0] = m
-                unique[u, 1] = minor[item]
-                counts[u] = 0
-                u += 1
-            inverse[item] = u - 1
-            counts[u - 1] += 1
-    return u
+    """:func:`unique_pairs` into ``inverse``, ``unique`` and ``counts``.
+
+    Parameters
+    ----------
+    major, minor : (k,) int
+    n_major : int
+    inverse : (k,) int64, written
+    unique : (k, 2) int64
+        Its first ``u`` rows written.
+    counts : (k,) int64
+        Its first ``u`` entries written.
+
+    Returns
+    -------
+    u : int
+        The number of distinct pairs.
+    """
+    major = native.indices(major)
+    # Scratch for the counting sort: bucket starts, and the keys in bucket order.
+    start = np.empty(n_major + 1, dtype=np.int64)
+    order = np.empty(len(major), dtype=np.int64)
+    return _bucket_pairs_loop(major, native.indices(minor), len(major), n_major,
+                              inverse, unique, counts, start, order)
 
 
 def boundary_edges(faces, *, edges=None):
@@ -313,34 +303,37 @@ def edge_length_graph(vertices, faces, *, edges=None):
     indptr = np.empty(n + 1, dtype=index)
     indices = np.empty(2 * len(edges), dtype=index)
     data = np.empty(2 * len(edges))
-    _symmetric_rows(kernels.indices(edges), length, indptr, indices, data)
+    _symmetric_rows(edges, length, indptr, indices, data)
     return sp.csr_matrix((data, indices, indptr), shape=(n, n))
 
 
-@kernels.compiled()
+_symmetric_rows_loops = {
+    np.dtype(np.int64): native.declare(
+        _library, "symmetric_rows", None, native.INDICES, native.REALS, native.INT, native.INT,
+        native.INDICES_OUT, native.INDICES_OUT, native.REALS_OUT),
+    np.dtype(np.int32): native.declare(
+        _library, "symmetric_rows_int32", None, native.INDICES, native.REALS, native.INT,
+        native.INT, native.INDICES32_OUT, native.INDICES32_OUT, native.REALS_OUT),
+}
+
+
 def _symmetric_rows(pairs, weight, indptr, indices, data):
     """CSR rows of the symmetric matrix with ``weight[k]`` at ``pairs[k]`` and
     its mirror, for (low, high) pairs sorted by (low, high): each row's
     entries come out sorted, those below the diagonal (from earlier pairs)
-    first."""
-    n = indptr.shape[0] - 1
-    fill = np.zeros(n + 1, dtype=np.int64)
-    for k in range(pairs.shape[0]):
-        fill[pairs[k, 0] + 1] += 1
-        fill[pairs[k, 1] + 1] += 1
-    for i in range(n):
-        fill[i + 1] += fill[i]
-    for i in range(n + 1):
-        indptr[i] = fill[i]
-    for k in range(pairs.shape[0]):
-        a = pairs[k, 0]
-        b = pairs[k, 1]
-        indices[fill[b]] = a
-        data[fill[b]] = weight[k]
-        fill[b] += 1
-        indices[fill[a]] = b
-        data[fill[a]] = weight[k]
-        fill[a] += 1
+    first.
+
+    Parameters
+    ----------
+    pairs : (e, 2) int
+    weight : (e,) float
+    indptr : (n + 1,) int32 or int64, written
+    indices : (2e,) of indptr's type, written
+    data : (2e,) float64, written
+    """
+    pairs = native.indices(pairs)
+    _symmetric_rows_loops[indptr.dtype](pairs, native.reals(weight), len(pairs),
+                                        len(indptr) - 1, indptr, indices, data)
 
 
 def connected_components(faces, n_vertices):
@@ -422,9 +415,14 @@ def face_normals(vertices, faces):
     (m, 3) float64
     """
     normal = np.empty((len(faces), 3))
-    _face_normals(kernels.coordinates(vertices), kernels.vertex_indices(faces, len(vertices)),
-                  normal)
+    _face_normals(vertices, _face_indices(faces, len(vertices)), normal)
     return normal
+
+
+def _face_indices(faces, n):
+    """``faces`` as int64 for the loops, checked to index ``n`` vertices
+    (:func:`hlle_uv.native.vertex_indices`)."""
+    return native.vertex_indices(faces, n)
 
 
 def face_areas(vertices, faces, *, normals=None):
@@ -432,25 +430,44 @@ def face_areas(vertices, faces, *, normals=None):
     if the caller has them."""
     normals = face_normals(vertices, faces) if normals is None else normals
     area = np.empty(len(normals))
-    _half_lengths(np.ascontiguousarray(normals, dtype=np.float64), area)
+    _half_lengths(normals, area)
     return area
 
 
-@kernels.compiled()
+_face_normals_loop = native.declare(
+    _library, "face_normals", None, native.REALS, native.INDICES, native.INT, native.REALS_OUT)
+_half_lengths_loop = native.declare(
+    _library, "half_lengths", None, native.REALS, native.INT, native.REALS_OUT)
+_accumulate_normals_loop = native.declare(
+    _library, "accumulate_normals", None, native.REALS, native.INDICES, native.INT, native.INT,
+    native.REALS_OUT)
+
+
 def _face_normals(vertices, faces, out):
-    # np.cross of the edges b - a and c - a, term for term, one face at a
-    # time (a million vertices: 0.3 -> 0.02 s; the same numbers).
-    for f in range(faces.shape[0]):
-        out[f, 0], out[f, 1], out[f, 2] = kernels.cross(
-            kernels.edge(vertices, faces[f, 0], faces[f, 1]),
-            kernels.edge(vertices, faces[f, 0], faces[f, 2]))
+    """np.cross of the edges b - a and c - a of each face, term for term
+    (a million vertices: 0.3 -> 0.02 s; the same numbers).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+        Checked to index ``vertices`` (:func:`_face_indices`).
+    out : (m, 3) float64, written
+    """
+    faces = native.indices(faces)
+    _face_normals_loop(native.reals(vertices), faces, len(faces), out)
 
 
-@kernels.compiled()
 def _half_lengths(vectors, out):
-    # 0.5 * np.linalg.norm(vectors, axis=1), summed as it sums.
-    for i in range(vectors.shape[0]):
-        out[i] = 0.5 * kernels.norm((vectors[i, 0], vectors[i, 1], vectors[i, 2]))
+    """0.5 * np.linalg.norm(vectors, axis=1), summed as it sums.
+
+    Parameters
+    ----------
+    vectors : (m, 3) float
+    out : (m,) float64, written
+    """
+    vectors = native.reals(vectors)
+    _half_lengths_loop(vectors, len(vectors), out)
 
 
 def _interior_pairs(counts, inverse):
@@ -619,26 +636,26 @@ def vertex_normals(vertices, faces, *, normals=None):
     """
     fn = face_normals(vertices, faces) if normals is None else normals
     out = np.zeros((len(vertices), 3))
-    _accumulate_normals(np.ascontiguousarray(fn, dtype=np.float64),
-                        kernels.vertex_indices(faces, len(vertices)), out)
+    _accumulate_normals(fn, _face_indices(faces, len(vertices)), out)
     return out
 
 
-@kernels.compiled()
 def _accumulate_normals(face_normals, faces, out):
-    # Corner by corner in column order (every face's first corner, then
-    # its second, its third), the order of np.add.at and of the bincounts
-    # this replaced; lengths summed as np.linalg.norm sums; the same numbers
-    # (a million vertices: 0.27 -> 0.02 s, between the check and the sample).
-    for k in range(3):
-        for f in range(faces.shape[0]):
-            v = faces[f, k]
-            for d in range(3):
-                out[v, d] += face_normals[f, d]
-    for v in range(out.shape[0]):
-        length = kernels.norm((out[v, 0], out[v, 1], out[v, 2]))
-        if length == 0.0:
-            out[v, 0], out[v, 1], out[v, 2] = 0.0, 0.0, 1.0
-        else:
-            for d in range(3):
-                out[v, d] /= length
+    """Unit sums of the normals of each vertex's faces, into ``out``; (0, 0, 1)
+    where they sum to zero.
+
+    Corner by corner in column order (every face's first corner, then its
+    second, its third), the order of np.add.at and of the bincounts this
+    replaced; lengths summed as np.linalg.norm sums; the same numbers (a
+    million vertices: 0.27 -> 0.02 s, between the check and the sample).
+
+    Parameters
+    ----------
+    face_normals : (m, 3) float
+    faces : (m, 3) int
+        Checked to index ``out``'s rows (:func:`_face_indices`).
+    out : (n, 3) float64
+        Zeros; written.
+    """
+    faces = native.indices(faces)
+    _accumulate_normals_loop(native.reals(face_normals), faces, len(faces), len(out), out)

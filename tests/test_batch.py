@@ -128,14 +128,9 @@ def test_same_stem_twice_is_usage(runner, tmp_path):
     assert result.exit_code == EXIT_USAGE
 
 
-@pytest.mark.parametrize("numba_cache", ["kept", "cold"])
-def test_ctrl_c_stops_cleanly(tmp_path, numba_cache):
-    """Ctrl-C stops a batch with exit 130, no traceback, no partial file; also
-    while a worker is still compiling the numba loops (a first run), where
-    the interrupt can land in one of llvmlite's callbacks."""
+def test_ctrl_c_stops_cleanly(tmp_path):
+    """Ctrl-C stops a batch with exit 130, no traceback, no partial file."""
     env = dict(os.environ)
-    if numba_cache == "cold":
-        env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
     folder = tmp_path / "in"
     folder.mkdir()
     for i in range(30):

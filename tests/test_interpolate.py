@@ -46,11 +46,8 @@ def _masked_system(seed=3, n=400):
 
 
 def _compiled_cg(h, rows, b, x0, rtol, max_iter):
-    from hlle_uv import kernels
-
     return interpolate._masked_conjugate_gradient(
-        kernels.unsigned(h.indptr), kernels.unsigned(h.indices), h.data,
-        kernels.unsigned(rows.astype(np.int64)), b.copy(), x0.copy(), h.diagonal()[rows],
+        h.indptr, h.indices, h.data, rows, b.copy(), x0.copy(), h.diagonal()[rows],
         rtol, max_iter, np.zeros(h.shape[0]))
 
 

@@ -1,0 +1,55 @@
+/* Shared by every C file of hlle-uv's compiled loops (see hlle_uv/native.py).
+ *
+ * Conventions: arrays arrive C-contiguous, float64 as double, indices as
+ * int64_t (idx_t) unless a function's name says otherwise; shapes are
+ * passed as int64_t.  No function allocates memory it returns, keeps state
+ * between calls, or touches Python: ctypes releases the interpreter lock
+ * around every call, so the second core runs these loops in parallel.
+ *
+ * Compiled with -ffp-contract=off (no fused multiply-adds), so every sum is
+ * evaluated as written, in the order written: the maps are reproducible to
+ * the bit across compilers and CPUs.
+ */
+#ifndef HLLE_UV_COMMON_H
+#define HLLE_UV_COMMON_H
+
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+
+typedef int64_t idx_t;
+
+#if defined(_WIN32)
+#define EXPORT __declspec(dllexport)
+#else
+#define EXPORT __attribute__((visibility("default")))
+#endif
+
+/* Each library is built as an extension module so that setuptools compiles
+ * and installs it; Python never imports it (ctypes loads it), but the
+ * linker of some platforms wants the module's init symbol to exist. */
+#define MODULE(name) EXPORT void *PyInit__native_##name(void) { return NULL; }
+
+/* 3D edge, cross product, norm and dot product over (n, 3) points, in the
+ * order of the numpy expressions they replaced: norm sums x, y, z as
+ * np.linalg.norm(axis=1) does; dot sums (x + z) + y, as the einsum of the
+ * reference frames did. */
+typedef struct { double x, y, z; } vec3;
+
+static inline vec3 edge3(const double *points, idx_t origin, idx_t to) {
+    vec3 e = {points[3 * to] - points[3 * origin],
+              points[3 * to + 1] - points[3 * origin + 1],
+              points[3 * to + 2] - points[3 * origin + 2]};
+    return e;
+}
+
+static inline vec3 cross3(vec3 a, vec3 b) {
+    vec3 c = {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
+    return c;
+}
+
+static inline double norm3(vec3 a) { return sqrt(a.x * a.x + a.y * a.y + a.z * a.z); }
+
+static inline double dot3(vec3 a, vec3 b) { return a.x * b.x + a.z * b.z + a.y * b.y; }
+
+#endif

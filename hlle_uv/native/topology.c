@@ -1,0 +1,136 @@
+/* Loops of hlle_uv/topology.py. */
+#include "common.h"
+
+MODULE(topology)
+
+/* Heapsort of items by key[item]: in place, O(k log k) for the rare big
+ * bucket (a high-valence vertex).  The order among equal keys does not
+ * matter, since only the runs of equal keys are read. */
+static void sort_by_key(idx_t *restrict items, idx_t k, const idx_t *restrict key) {
+    for (idx_t end = k, start = k / 2; end > 1;) {
+        idx_t root;
+        if (start > 0) {
+            root = --start;
+        } else {
+            idx_t top = items[0];
+            items[0] = items[--end];
+            items[end] = top;
+            root = 0;
+        }
+        idx_t item = items[root];
+        for (idx_t child; (child = 2 * root + 1) < end; root = child) {
+            if (child + 1 < end && key[items[child + 1]] > key[items[child]]) child++;
+            if (key[items[child]] <= key[item]) break;
+            items[root] = items[child];
+        }
+        items[root] = item;
+    }
+}
+
+/* start (n_major + 1,) and order (k,) are scratch.  The counting sort
+ * places with start[m]++, which leaves start[m] at the end of bucket m, so
+ * it needs no second copy of the starts. */
+EXPORT idx_t bucket_pairs(const idx_t *restrict major, const idx_t *restrict minor, idx_t k,
+                          idx_t n_major, idx_t *restrict inverse, idx_t *restrict unique,
+                          idx_t *restrict counts, idx_t *restrict start, idx_t *restrict order) {
+    for (idx_t m = 0; m <= n_major; m++) start[m] = 0;
+    for (idx_t i = 0; i < k; i++) start[major[i] + 1]++;
+    for (idx_t m = 0; m < n_major; m++) start[m + 1] += start[m];
+    for (idx_t i = 0; i < k; i++) order[start[major[i]]++] = i;
+    idx_t u = 0;
+    for (idx_t m = 0, lo = 0; m < n_major; lo = start[m], m++) {
+        idx_t hi = start[m];
+        if (hi - lo > 16) {
+            sort_by_key(order + lo, hi - lo, minor);
+        } else {
+            for (idx_t j = lo + 1; j < hi; j++) {
+                idx_t item = order[j], key = minor[item], at = j - 1;
+                for (; at >= lo && minor[order[at]] > key; at--) order[at + 1] = order[at];
+                order[at + 1] = item;
+            }
+        }
+        for (idx_t j = lo; j < hi; j++) {
+            idx_t item = order[j];
+            if (j == lo || minor[item] != minor[order[j - 1]]) {
+                unique[2 * u] = m;
+                unique[2 * u + 1] = minor[item];
+                counts[u++] = 0;
+            }
+            inverse[item] = u - 1;
+            counts[u - 1]++;
+        }
+    }
+    return u;
+}
+
+/* CSR indptr and indices of int32 or int64, as the matrix's size needs:
+ * the counts go straight into indptr, each entry is placed with
+ * indptr[row]++, which leaves indptr[row] at the start of row + 1, and a
+ * shift by one restores the starts. */
+#define SYMMETRIC_ROWS(name, index_t)                                                       \
+    EXPORT void name(const idx_t *restrict pairs, const double *restrict weight, idx_t e,   \
+                     idx_t n, index_t *restrict indptr, index_t *restrict indices,          \
+                     double *restrict data) {                                               \
+        for (idx_t i = 0; i <= n; i++) indptr[i] = 0;                                       \
+        for (idx_t k = 0; k < e; k++) {                                                     \
+            indptr[pairs[2 * k] + 1]++;                                                     \
+            indptr[pairs[2 * k + 1] + 1]++;                                                 \
+        }                                                                                   \
+        for (idx_t i = 1; i < n; i++) indptr[i + 1] += indptr[i];                           \
+        for (idx_t k = 0; k < e; k++) {                                                     \
+            idx_t a = pairs[2 * k], b = pairs[2 * k + 1];                                   \
+            index_t at = indptr[b]++;                                                       \
+            indices[at] = (index_t)a;                                                       \
+            data[at] = weight[k];                                                           \
+            at = indptr[a]++;                                                               \
+            indices[at] = (index_t)b;                                                       \
+            data[at] = weight[k];                                                           \
+        }                                                                                   \
+        for (idx_t i = n; i > 0; i--) indptr[i] = indptr[i - 1];                            \
+        indptr[0] = 0;                                                                      \
+    }
+
+SYMMETRIC_ROWS(symmetric_rows, idx_t)
+SYMMETRIC_ROWS(symmetric_rows_int32, int32_t)
+
+EXPORT void face_normals(const double *restrict vertices, const idx_t *restrict faces, idx_t m,
+                         double *restrict out) {
+    for (idx_t f = 0; f < m; f++) {
+        vec3 c = cross3(edge3(vertices, faces[3 * f], faces[3 * f + 1]),
+                        edge3(vertices, faces[3 * f], faces[3 * f + 2]));
+        out[3 * f] = c.x;
+        out[3 * f + 1] = c.y;
+        out[3 * f + 2] = c.z;
+    }
+}
+
+EXPORT void half_lengths(const double *restrict vectors, idx_t m, double *restrict out) {
+    for (idx_t i = 0; i < m; i++) {
+        vec3 a = {vectors[3 * i], vectors[3 * i + 1], vectors[3 * i + 2]};
+        out[i] = 0.5 * norm3(a);
+    }
+}
+
+/* Corner by corner in column order (every face's first corner, then its
+ * second, its third): the order of the np.add.at and bincounts this
+ * replaced. */
+EXPORT void accumulate_normals(const double *restrict face_normals, const idx_t *restrict faces,
+                               idx_t m, idx_t n, double *restrict out) {
+    for (int k = 0; k < 3; k++) {
+        for (idx_t f = 0; f < m; f++) {
+            idx_t v = faces[3 * f + k];
+            for (int d = 0; d < 3; d++) out[3 * v + d] += face_normals[3 * f + d];
+        }
+    }
+    for (idx_t v = 0; v < n; v++) {
+        vec3 a = {out[3 * v], out[3 * v + 1], out[3 * v + 2]};
+        double length = norm3(a);
+        if (length == 0.0) {
+            out[3 * v] = 0.0;
+            out[3 * v + 1] = 0.0;
+            out[3 * v + 2] = 1.0;
+        } else {
+            for (int d = 0; d < 3; d++) out[3 * v + d] /= length;
+        }
+    }
+}
