@@ -20,6 +20,7 @@ A run that exceeds ``--timeout`` seconds is killed and reported as such.
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import math
 import os
@@ -39,8 +40,7 @@ sys.path.insert(0, str(HERE))
 import report  # noqa: E402
 
 # The reference loads the mesh with libigl's own reader: a peer process
-# that imports nothing of hlle-uv (whose reader would add numba's start-up,
-# about 0.3 s, to the reference's time at every size).
+# that imports nothing of hlle-uv.
 LSCM_SCRIPT = """
 import sys, time
 sys.path.insert(0, {bench!r})
@@ -95,6 +95,12 @@ def main():
     from hlle_uv import synthetic
 
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    # Both processes read compiled bytecode, as after a regular pip install:
+    # an editable install compiles hlle-uv's modules on first use, and a
+    # shell with PYTHONDONTWRITEBYTECODE set (this workplace's) would have
+    # every run compile them from source again (60-80 ms at every size).
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    compileall.compile_dir(str(REPO / "hlle_uv"), quiet=1)
     hlle = str(Path(sys.executable).with_name("hlle-uv"))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

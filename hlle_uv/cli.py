@@ -38,6 +38,47 @@ PLOT_COLORS = ("stretch", "conformal", "area")
 PLOT_VIEWS = ("three-quarter", "front", "back", "left", "right", "top", "bottom")
 
 
+#: numpy submodules that nothing of a run uses, but that scipy.sparse's
+#: import loads: its array-API layer copies every public name of numpy,
+#: which imports these (70 ms of a 0.33 s import; numpy.f2py alone
+#: compiles dozens of regular expressions).
+UNUSED_NUMPY_MODULES = ("numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial")
+
+
+def _defer_unused_numpy_modules():
+    """Register :data:`UNUSED_NUMPY_MODULES` as lazy modules (importlib's
+    LazyLoader): each still imports, in full, on its first attribute access.
+
+    Only in a process of the command's own (:func:`run`), before scipy is
+    imported, and only for modules not loaded yet; anything unexpected
+    leaves numpy as it is.
+    """
+    import importlib.util
+
+    if "scipy" in sys.modules:
+        return
+
+    import numpy
+
+    for name in UNUSED_NUMPY_MODULES:
+        if name in sys.modules:
+            continue
+        try:
+            spec = importlib.util.find_spec(name)
+            if spec is None or spec.loader is None:
+                continue
+            loader = importlib.util.LazyLoader(spec.loader)
+            spec.loader = loader
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[name] = module
+            loader.exec_module(module)
+            # numpy imports these on attribute access; set, it no longer does.
+            setattr(numpy, name.rpartition(".")[2], module)
+        except Exception:  # noqa: BLE001 - an optimization only
+            sys.modules.pop(name, None)
+            log.debug("%s imported as usual", name, exc_info=True)
+
+
 def _configure_logging(verbose, quiet):
     level = logging.INFO + 10 * (quiet - verbose)
     level = min(max(level, logging.DEBUG), logging.CRITICAL)
@@ -635,7 +676,11 @@ def run():
     data, so they are flushed first. An exception other than ``SystemExit``
     (none is expected: the commands turn every failure into an exit code)
     keeps Python's own exit and traceback.
+
+    Before :data:`main`, the numpy modules that no run uses are made lazy
+    (:func:`_defer_unused_numpy_modules`).
     """
+    _defer_unused_numpy_modules()
     try:
         main()
         code = 0

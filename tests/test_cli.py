@@ -1,6 +1,8 @@
 """Exact exit codes and file behaviour of the hlle-uv command."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -194,3 +196,17 @@ def test_console_script_exit_code_and_streams(tmp_path, case):
     assert last.startswith("hlle-uv: wrote ") and last.endswith(" s")
     if case == "verbose":
         assert "hlle-uv: refine: " in proc.stderr
+
+
+def test_command_defers_numpy_modules_it_does_not_use():
+    """The console script makes numpy's unused submodules lazy before scipy
+    loads them; each still works, in full, when something touches it."""
+    code = ("import sys\n"
+            "from hlle_uv import cli\n"
+            "cli._defer_unused_numpy_modules()\n"
+            "import scipy.sparse, numpy\n"
+            "print(all(type(sys.modules[m]).__name__ == '_LazyModule' for m in cli.UNUSED_NUMPY_MODULES))\n"
+            "print(int(numpy.ma.masked_array([1, 2], mask=[0, 1]).sum()))\n"
+            "print(type(sys.modules['numpy.ma']).__name__)\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert run.stdout.split() == ["True", "1", "module"]
