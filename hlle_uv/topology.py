@@ -336,27 +336,56 @@ def _symmetric_rows(pairs, weight, indptr, indices, data):
                                         len(indptr) - 1, indptr, indices, data)
 
 
+_components_loop = native.declare(
+    _library, "components", native.INT, native.INT, native.INDICES, native.INDICES, native.INT,
+    native.INDICES_OUT, native.INDICES_OUT)
+
+
+def graph_components(n, a, b):
+    """Connected components of the undirected graph with edges ``(a[i], b[i])``.
+
+    One union-find pass (scipy's csgraph took 29 ms of the 100k check
+    beside its sparse matrix's construction).
+
+    Parameters
+    ----------
+    n : int
+        Number of nodes.
+    a, b : (k,) int
+        Edge ends, in ``[0, n)``.
+
+    Returns
+    -------
+    n_components : int
+    labels : (n,) int64
+        Component of each node, numbered by each component's lowest node
+        (as scipy's ``connected_components`` numbers them).
+    """
+    a, b = native.indices(a), native.indices(b)
+    if len(a) != len(b):
+        raise ValueError("edge ends of different lengths")
+    if len(a) and (min(a.min(), b.min()) < 0 or max(a.max(), b.max()) >= n):
+        raise IndexError(f"edge end out of range for {n} nodes")
+    labels = np.empty(n, dtype=np.int64)
+    count = _components_loop(n, a, b, len(a), np.empty(n, dtype=np.int64), labels)
+    return int(count), labels
+
+
 def connected_components(faces, n_vertices):
     """Connected components of the faces (through shared vertices).
 
     Returns
     -------
     n_components : int
-    labels : (n,) int
-        Component of each vertex (unreferenced vertices get their own).
+    labels : (n,) int64
+        Component of each vertex (unreferenced vertices get their own),
+        numbered by each component's lowest vertex.
     """
     faces = np.asarray(faces, dtype=np.int64)
     # Two edges per face (0-1, 1-2) connect its three vertices just as well
-    # as the full adjacency, at a third of the graph.  scipy numbers the
-    # undirected components by their lowest vertex, so the labels depend
-    # only on the partition and match the adjacency's exactly.
-    rows = np.concatenate([faces[:, 0], faces[:, 1]])
-    cols = np.concatenate([faces[:, 1], faces[:, 2]])
-    graph = sp.coo_matrix(
-        (np.ones(len(rows), dtype=np.int8), (rows, cols)),
-        shape=(n_vertices, n_vertices),
-    )
-    return csgraph.connected_components(graph, directed=False)
+    # as the full adjacency, at a third of the graph.
+    return graph_components(n_vertices, np.concatenate([faces[:, 0], faces[:, 1]]),
+                            np.concatenate([faces[:, 1], faces[:, 2]]))
 
 
 def orientation_consistent(faces):
@@ -536,11 +565,7 @@ def nonmanifold_vertices(faces, n_vertices, *, edges=None):
     if degenerate.any():
         a += [start1[degenerate], end1[degenerate]]
         b += [to_end1[degenerate], to_start1[degenerate]]
-    a, b = np.concatenate(a), np.concatenate(b)
-    graph = sp.coo_matrix(
-        (np.ones(len(a), dtype=np.int8), (a, b)), shape=(3 * m, 3 * m)
-    )
-    n_fans, labels = csgraph.connected_components(graph, directed=False)
+    n_fans, labels = graph_components(3 * m, np.concatenate(a), np.concatenate(b))
     # Links only join corners on the same vertex, so every fan lies at one
     # vertex: one corner per fan gives its vertex (np.unique over
     # (vertex, label) pairs took longer than the components).
@@ -593,12 +618,7 @@ def orientation_flips(faces, *, weights=None, edges=None):
 
     # A virtual root (node m) linked to one face of every patch makes a
     # single BFS cover all patches.
-    n_patch, patch = csgraph.connected_components(
-        sp.coo_matrix(
-            (np.ones(len(f1), dtype=np.int8), (f1, f2)), shape=(m, m)
-        ),
-        directed=False,
-    )
+    n_patch, patch = graph_components(m, f1, f2)
     first = np.full(n_patch, m, dtype=np.int64)
     np.minimum.at(first, patch, np.arange(m))
     rows = np.concatenate([f1, f2, np.full(n_patch, m), first])

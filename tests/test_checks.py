@@ -326,7 +326,33 @@ def test_connected_components_labels_match_full_adjacency():
     got = topology.connected_components(faces, n)
     assert got[0] == ref[0] == 10
     np.testing.assert_array_equal(got[1], ref[1])
-    assert got[1].dtype == ref[1].dtype
+    assert got[1].dtype == np.int64
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_graph_components_number_them_as_scipy_does(seed):
+    """Union-find labels every component by its lowest node, as scipy's
+    connected_components does, on random sparse graphs with isolated nodes,
+    self-loops and repeated edges."""
+    from scipy import sparse
+    from scipy.sparse import csgraph
+
+    rng = np.random.default_rng(seed)
+    n, k = 500, int(rng.integers(0, 600))
+    a, b = rng.integers(0, n, k), rng.integers(0, n, k)
+    ref = csgraph.connected_components(
+        sparse.coo_matrix((np.ones(k), (a, b)), shape=(n, n)), directed=False)
+    got = topology.graph_components(n, a, b)
+    assert got[0] == ref[0]
+    np.testing.assert_array_equal(got[1], ref[1])
+
+
+def test_graph_components_refuse_out_of_range_ends():
+    with pytest.raises(IndexError):
+        topology.graph_components(3, [0, 1], [1, 3])
+    with pytest.raises(IndexError):
+        topology.graph_components(3, [-1], [1])
+    assert topology.graph_components(0, [], [])[0] == 0
 
 
 def _nonmanifold_reference(faces, n_vertices):

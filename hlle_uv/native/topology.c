@@ -134,3 +134,34 @@ EXPORT void accumulate_normals(const double *restrict face_normals, const idx_t 
         }
     }
 }
+
+/* Root of item's set, halving the path on the way. */
+static inline idx_t find_root(idx_t *parent, idx_t item) {
+    while (parent[item] != item) {
+        parent[item] = parent[parent[item]];
+        item = parent[item];
+    }
+    return item;
+}
+
+/* Connected components of the undirected graph on n nodes with the k edges
+ * (a[i], b[i]): labels (n,) numbered by each component's lowest node, as
+ * scipy's connected_components numbers them; returns their count.  The
+ * higher root always joins the lower, so a root is its set's lowest node
+ * and one pass in node order labels every set before its other members.
+ * parent (n,) is scratch. */
+EXPORT idx_t components(idx_t n, const idx_t *restrict a, const idx_t *restrict b, idx_t k,
+                        idx_t *restrict parent, idx_t *restrict labels) {
+    for (idx_t v = 0; v < n; v++) parent[v] = v;
+    for (idx_t i = 0; i < k; i++) {
+        idx_t ra = find_root(parent, a[i]), rb = find_root(parent, b[i]);
+        if (ra < rb) parent[rb] = ra;
+        else if (rb < ra) parent[ra] = rb;
+    }
+    idx_t count = 0;
+    for (idx_t v = 0; v < n; v++) {
+        idx_t root = find_root(parent, v);
+        labels[v] = root == v ? count++ : labels[root];
+    }
+    return count;
+}
