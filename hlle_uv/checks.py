@@ -23,12 +23,6 @@ from .threads import on_second_core
 from .tolerances import ZERO_AREA_RELATIVE
 
 
-def count_words(n, singular, plural=None):
-    """``"1 face"`` / ``"1,113 faces"``."""
-    word = singular if n == 1 else (plural or singular + "s")
-    return f"{n:,} {word}"
-
-
 def _fewer_than_three_positions(points):
     """True when ``points`` (k, 3) hold at most two distinct positions."""
     differs = np.any(points != points[0], axis=1)

@@ -315,10 +315,15 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     # On a large mesh the second core touches the heap's pages while this
     # thread imports, reads and checks (hlle_uv.allocator.prefault_heap).
     prefault_for(input_path)
-    # Imported here so that --help and --version stay instant.
+    # Imported here so that --help and --version stay instant.  The
+    # pipeline's modules (scipy, 0.15-0.2 s of imports) load on the second
+    # core while this thread reads the mesh, whose scan releases the lock.
+    import importlib
+
     from . import io, texture
-    from .pipeline import unwrap
     from .threads import second_core
+
+    pipeline = second_core().submit(importlib.import_module, "hlle_uv.pipeline")
 
     out = _output_path(input_path, output)
     if texture_path is not None:
@@ -337,9 +342,9 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     progress("load", 0.0)
     # Cleaned once, by unwrap's check, which words the same repair notes.
     mesh = io.load_mesh(input_path, clean=False)
-    result = unwrap(mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin,
-                    seed=seed, name=Path(input_path).name, repairs=mesh.repairs,
-                    progress=progress)
+    result = pipeline.result().unwrap(
+        mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin, seed=seed,
+        name=Path(input_path).name, repairs=mesh.repairs, progress=progress)
     # Reported only once the mesh is accepted, so a refusal stays one line.
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)

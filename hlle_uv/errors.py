@@ -41,3 +41,9 @@ class SolverError(HlleUvError):
     """A numerical stage failed; the message says which and why."""
 
     exit_code = EXIT_SOLVER
+
+
+def count_words(n, singular, plural=None):
+    """``"1 face"`` / ``"1,113 faces"``, as the messages count things."""
+    word = singular if n == 1 else (plural or singular + "s")
+    return f"{n:,} {word}"

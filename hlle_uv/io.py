@@ -24,10 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import checks, native
-from .checks import count_words
+from . import native
 from .atomic import write_files
-from .errors import InputError, UsageError
+from .errors import InputError, UsageError, count_words
 from .mesh import Mesh
 
 #: Suffixes :func:`load_mesh` accepts.
@@ -740,6 +739,10 @@ def load_mesh(path, *, clean=True) -> Mesh:
                 repairs.append(
                     f"merged {count_words(merged, 'coincident STL vertex', 'coincident STL vertices')}"
                 )
+    # Imported only now (it brings scipy): the command imports the pipeline
+    # on the second core while this thread reads the file.
+    from . import checks
+
     vertices, faces = checks.validate_arrays(vertices, faces)
     mesh = Mesh(vertices=vertices, faces=faces, name=path.name, repairs=tuple(repairs))
     return checks.clean(mesh) if clean else mesh
@@ -781,6 +784,8 @@ def load_uv_mesh(path):
     InputError
         As :func:`load_mesh`, or when the file has no texture coordinates.
     """
+    from . import checks
+
     path, data = _read_input(path)
     suffix = path.suffix.lower()
     if suffix == ".obj":
