@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from . import native, tolerances, topology
-from .errors import InputError
+from .errors import InputError, count_words
 from .mesh import Mesh
 from .threads import on_second_core
 from .tolerances import ZERO_AREA_RELATIVE
