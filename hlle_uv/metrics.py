@@ -135,10 +135,16 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
     tuv = _corner_uv(faces, uv)
     if not np.all(np.isfinite(tuv)):
         raise ValueError("uv contains non-finite values")
-    # The coverage raster is independent of the rest: on the second core
-    # (a million vertices: 1.3 -> 0.85 s for both).
-    coverage = on_second_core(len(faces) >= tolerances.PARALLEL_CHECK_MIN_FACES,
-                              coverage_counts, tuv, coverage_resolution)
+    # The coverage raster and the branch vertices are independent of the
+    # rest: on the second core (a million vertices: 1.3 -> 0.85 s for the
+    # raster and the rest; 100k: the branch vertices, 20 ms of 40).
+    parallel = len(faces) >= tolerances.PARALLEL_CHECK_MIN_FACES
+    coverage = on_second_core(parallel, coverage_counts, tuv, coverage_resolution)
+    if boundary_loops is not None:
+        uvv = np.asarray(uv, dtype=np.float64)
+        if uvv.ndim != 2:
+            raise ValueError("boundary_loops needs per-vertex uv of shape (n, 2)")
+        branches = on_second_core(parallel, branch_vertices, uvv, faces, boundary_loops)
     s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, tuv)
 
     n_faces = len(faces)
@@ -191,11 +197,8 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         "n_faces": int(n_faces),
     }
     if boundary_loops is not None:
-        uvv = np.asarray(uv, dtype=np.float64)
-        if uvv.ndim != 2:
-            raise ValueError("boundary_loops needs per-vertex uv of shape (n, 2)")
         out["boundary_intersections"] = boundary_self_intersections(uvv, boundary_loops)
-        out["branch_vertices"] = branch_vertices(uvv, faces, boundary_loops)
+        out["branch_vertices"] = branches.result()
     return out
 
 

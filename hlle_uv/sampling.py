@@ -266,17 +266,24 @@ def geodesic_sample(vertices, faces, *, n_samples, graph=None, areas=None, max_r
 
 
 def _cell_adjacency(faces, cell, n_cells):
-    """Cells that share a mesh edge, as a symmetric boolean matrix."""
+    """Cells that share a mesh edge, as a symmetric boolean matrix.
+
+    The distinct cell pairs, then their rows written straight in canonical
+    CSR order (the arrays scipy's COO conversion gave; 100k vertices: 30 ->
+    8 ms).
+    """
     half = topology.directed_edges(faces)
     a, b = cell[half[:, 0]], cell[half[:, 1]]
     cross = a != b
-    adj = sp.coo_matrix(
-        (np.ones(int(cross.sum()) * 2, dtype=bool),
-         (np.concatenate([a[cross], b[cross]]), np.concatenate([b[cross], a[cross]]))),
-        shape=(n_cells, n_cells),
-    ).tocsr()
-    adj.sum_duplicates()
-    return adj
+    a, b = a[cross], b[cross]
+    pairs, _, _ = topology.unique_pairs(np.minimum(a, b), np.maximum(a, b), n_cells)
+    index = topology.index_dtype(max(n_cells, 2 * len(pairs)) + 1)
+    indptr = np.empty(n_cells + 1, dtype=index)
+    indices = np.empty(2 * len(pairs), dtype=index)
+    topology._symmetric_rows(pairs, np.ones(len(pairs)), indptr, indices,
+                             np.empty(2 * len(pairs)))
+    return sp.csr_matrix((np.ones(len(indices), dtype=bool), indices, indptr),
+                         shape=(n_cells, n_cells))
 
 
 def cell_normals(vertices, faces, sample):
