@@ -366,30 +366,29 @@ def _nearest_of_ring(grown, previous, centres, points, target):
 
 
 def _scatter_rows(dst, dst_indptr, dst_rows, src_indptr, src_indices, src_rows=None):
-    """Copy CSR rows ``src_rows`` of a source into rows ``dst_rows`` of dst."""
+    """Copy CSR rows ``src_rows`` of a source into rows ``dst_rows`` of dst.
+
+    One compiled pass (numpy's repeat, then a cumulative sum of steps, took
+    31 ms of the 100k full-resolution energy, holding the interpreter
+    lock for most of it).
+
+    Parameters
+    ----------
+    dst : (nnz,) int64, written
+    dst_indptr : (n + 1,) int
+        Final row starts of ``dst``.
+    dst_rows : (r,) int
+    src_indptr, src_indices : the source's CSR arrays
+    src_rows : (r,) int, optional
+        Default ``dst_rows``.
+    """
     if src_rows is None:
         src_rows = dst_rows
-    lengths = src_indptr[src_rows + 1] - src_indptr[src_rows]
-    total = int(lengths.sum())
-    if total == 0:
-        return
-    # Flattened position of every copied entry, without a loop over rows:
-    # the running sum of steps that are 1 within a row and jump to the next
-    # row's start.  (Three np.repeat calls did this before; numpy's repeat
-    # holds the interpreter lock, 0.45 s per million-vertex energy while the
-    # main thread waited for it.)
-    rows = lengths > 0
-    lengths = lengths[rows]
-    first = np.cumsum(lengths) - lengths
-
-    def positions(indptr, selected):
-        start = indptr[selected][rows].astype(np.int64)
-        step = np.ones(total, dtype=np.int64)
-        step[0] = start[0]
-        step[first[1:]] = start[1:] - start[:-1] - lengths[:-1] + 1
-        return np.cumsum(step)
-
-    dst[positions(dst_indptr, dst_rows)] = src_indices[positions(src_indptr, src_rows)]
+    dst_rows, src_rows = native.indices(dst_rows), native.indices(src_rows)
+    if len(dst_rows) != len(src_rows):
+        raise ValueError("as many source rows as destination rows are needed")
+    _scatter_rows_loop(dst, native.indices(dst_indptr), dst_rows, native.indices(src_indptr),
+                       native.indices(src_indices), src_rows, len(dst_rows))
 
 
 def _coordinates(points, centres, idx, normals, tangents=None, unbend=False):
@@ -552,6 +551,9 @@ def local_hessian_estimators(points, centres, idx, *, normals=None, degree=2, un
 
 
 _library = native.load("hessian")
+_scatter_rows_loop = native.declare(
+    _library, "scatter_rows", None, native.INDICES_OUT, native.INDICES, native.INDICES,
+    native.INDICES, native.INDICES, native.INDICES, native.INT)
 _quadratic_directions_loop = native.declare(
     _library, "quadratic_directions", None,
     native.REALS, native.INT, native.INT, native.REALS_OUT, native.REALS_OUT)

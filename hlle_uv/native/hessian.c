@@ -151,3 +151,16 @@ EXPORT void frame_coordinates(const double *points, const idx_t *centres, const 
         }
     }
 }
+
+/* Rows src_rows of the source CSR copied into rows dst_rows of dst, whose
+ * row starts dst_indptr are final; the rows' lengths agree. */
+EXPORT void scatter_rows(idx_t *dst, const idx_t *dst_indptr, const idx_t *dst_rows,
+                         const idx_t *src_indptr, const idx_t *src_indices,
+                         const idx_t *src_rows, idx_t count) {
+    for (idx_t r = 0; r < count; r++) {
+        const idx_t *from = src_indices + src_indptr[src_rows[r]];
+        idx_t *to = dst + dst_indptr[dst_rows[r]];
+        idx_t length = src_indptr[src_rows[r] + 1] - src_indptr[src_rows[r]];
+        for (idx_t i = 0; i < length; i++) to[i] = from[i];
+    }
+}
