@@ -537,42 +537,27 @@ def nonmanifold_vertices(faces, n_vertices, *, edges=None):
     (k,) int64
         Indices of the non-manifold vertices, sorted.
     """
-    faces = np.asarray(faces, dtype=np.int64)
+    faces = native.vertex_indices(faces, n_vertices)
     m = len(faces)
     if m == 0:
         return np.zeros(0, dtype=np.int64)
     _, counts, inverse = edge_counts(faces) if edges is None else edges
-    h1, h2 = _interior_pairs(counts, inverse)
-    # Corner ids f*3 + k; half-edge j*m + f starts at corner (f, j) and ends
-    # at corner (f, (j+1) % 3) -- the layout of directed_edges.
-    j1, f1 = np.divmod(h1, m)
-    j2, f2 = np.divmod(h2, m)
-    start1, start2 = f1 * 3 + j1, f2 * 3 + j2
-    end1 = np.where(j1 == 2, start1 - 2, start1 + 1)
-    end2 = np.where(j2 == 2, start2 - 2, start2 + 1)
-    corner_vertex = faces.reshape(-1)
-    # The two half-edges of an edge share both end vertices; link the
-    # corners that sit on the same vertex, whichever the orientation: start
-    # to start and end to end when they run the same way, crosswise
-    # otherwise.  Only a degenerate edge (a, a) also links the other two
-    # pairs; testing all four pairs for every edge costs twice the gathers.
-    same = corner_vertex[start1] == corner_vertex[start2]
-    to_start1 = np.where(same, start2, end2)
-    to_end1 = np.where(same, end2, start2)
-    a = [start1, end1]
-    b = [to_start1, to_end1]
-    degenerate = corner_vertex[start1] == corner_vertex[end1]
-    if degenerate.any():
-        a += [start1[degenerate], end1[degenerate]]
-        b += [to_end1[degenerate], to_start1[degenerate]]
-    n_fans, labels = graph_components(3 * m, np.concatenate(a), np.concatenate(b))
-    # Links only join corners on the same vertex, so every fan lies at one
-    # vertex: one corner per fan gives its vertex (np.unique over
-    # (vertex, label) pairs took longer than the components).
-    fan_vertex = np.zeros(n_fans, dtype=np.int64)
-    fan_vertex[labels] = corner_vertex
-    fans_per_vertex = np.bincount(fan_vertex, minlength=n_vertices)
-    return np.flatnonzero(fans_per_vertex > 1).astype(np.int64)
+    # One compiled pass: each interior edge links the corners of its two
+    # faces that sit on the same vertex, union-find joins the links into
+    # fans, and a vertex with more than one fan is a bowtie (as numpy
+    # passes and scipy's components: 100k 35 -> 6 ms).
+    out = np.empty(n_vertices, dtype=np.int64)
+    count = _nonmanifold_loop(faces, m, native.indices(counts), native.indices(inverse),
+                              len(counts), n_vertices, np.empty(len(counts), dtype=np.int64),
+                              np.empty(3 * m, dtype=np.int64),
+                              np.empty(n_vertices, dtype=np.int64), out)
+    return out[:count].copy()
+
+
+_nonmanifold_loop = native.declare(
+    _library, "nonmanifold_vertices", native.INT, native.INDICES, native.INT, native.INDICES,
+    native.INDICES, native.INT, native.INT, native.INDICES_OUT, native.INDICES_OUT,
+    native.INDICES_OUT, native.INDICES_OUT)
 
 
 def orientation_flips(faces, *, weights=None, edges=None):

@@ -165,3 +165,53 @@ EXPORT idx_t components(idx_t n, const idx_t *restrict a, const idx_t *restrict 
     }
     return count;
 }
+
+static inline void join(idx_t *parent, idx_t a, idx_t b) {
+    idx_t ra = find_root(parent, a), rb = find_root(parent, b);
+    if (ra < rb) parent[rb] = ra;
+    else if (rb < ra) parent[ra] = rb;
+}
+
+/* Corner of half-edge h = j*m + f (the layout of directed_edges): corner
+ * f*3 + j starts it, the next corner of the face ends it. */
+static inline void half_edge_corners(idx_t h, idx_t m, idx_t *start, idx_t *end) {
+    idx_t j = h / m, f = h - j * m;
+    *start = f * 3 + j;
+    *end = j == 2 ? *start - 2 : *start + 1;
+}
+
+/* Vertices whose corners form more than one fan (see nonmanifold_vertices
+ * in topology.py), ascending into out; returns their count.  first
+ * (n_edges,), parent (3m,) and fans (n_vertices,) are scratch. */
+EXPORT idx_t nonmanifold_vertices(const idx_t *faces, idx_t m, const idx_t *counts,
+                                  const idx_t *inverse, idx_t n_edges, idx_t n_vertices,
+                                  idx_t *first, idx_t *parent, idx_t *fans, idx_t *out) {
+    for (idx_t e = 0; e < n_edges; e++) first[e] = -1;
+    for (idx_t c = 0; c < 3 * m; c++) parent[c] = c;
+    for (idx_t h = 0; h < 3 * m; h++) {
+        idx_t e = inverse[h];
+        if (counts[e] != 2) continue;
+        if (first[e] < 0) { first[e] = h; continue; }
+        idx_t start1, end1, start2, end2;
+        half_edge_corners(first[e], m, &start1, &end1);
+        half_edge_corners(h, m, &start2, &end2);
+        /* The two half-edges share both end vertices; the corners on the
+         * same vertex are linked, whichever way the edges run.  A
+         * degenerate edge (a, a) links all four. */
+        int same = faces[start1] == faces[start2];
+        idx_t to_start1 = same ? start2 : end2, to_end1 = same ? end2 : start2;
+        join(parent, start1, to_start1);
+        join(parent, end1, to_end1);
+        if (faces[start1] == faces[end1]) {
+            join(parent, start1, to_end1);
+            join(parent, end1, to_start1);
+        }
+    }
+    for (idx_t v = 0; v < n_vertices; v++) fans[v] = 0;
+    for (idx_t c = 0; c < 3 * m; c++)
+        if (find_root(parent, c) == c) fans[faces[c]]++;
+    idx_t count = 0;
+    for (idx_t v = 0; v < n_vertices; v++)
+        if (fans[v] > 1) out[count++] = v;
+    return count;
+}
