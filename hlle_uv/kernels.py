@@ -58,6 +58,9 @@ _determinants = native.declare(_native, "determinants", None, native.REALS, nati
 _edge_metric_equations = native.declare(
     _native, "edge_metric_equations", None, native.REALS, native.REALS, native.INDICES,
     native.INT, native.REALS_OUT, native.REALS_OUT)
+_symmetric_pattern = native.declare(
+    _native, "symmetric_pattern", None, native.INDICES, native.INDICES, native.INT,
+    native.INDICES_OUT, native.INDICES_OUT, native.INDICES_OUT, native.INDICES_OUT)
 _CSR = (native.INDICES32, native.INDICES32, native.REALS, native.INT)
 _gauss_seidel = native.declare(_native, "gauss_seidel_int32", None, *_CSR, native.REALS_OUT,
                                native.REALS, native.INT)
@@ -342,3 +345,32 @@ def multiply_add(indptr, indices, data, x, out, sign):
     sign : float
     """
     _multiply_add(indptr, indices, data, len(out), x, out, sign)
+
+
+def symmetric_pattern(upper_indptr, upper_rows, n):
+    """The full symmetric matrix's canonical CSR pattern from its upper triangle.
+
+    Parameters
+    ----------
+    upper_indptr : (n + 1,) int
+    upper_rows : (nnz,) int
+        The upper triangle (diagonal included, no duplicates) in CSC:
+        column by column, rows ascending.
+    n : int
+
+    Returns
+    -------
+    source : (2 nnz - n,) int64
+        For each entry of the full matrix, its position in the upper
+        triangle's data.
+    indices : (2 nnz - n,) int64
+        Columns, ascending within each row.
+    indptr : (n + 1,) int64
+    """
+    upper_indptr, upper_rows = native.indices(upper_indptr), native.indices(upper_rows)
+    size = 2 * len(upper_rows) - n
+    source, indices = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
+    indptr = np.empty(n + 1, dtype=np.int64)
+    _symmetric_pattern(upper_indptr, upper_rows, n, indptr, indices, source,
+                       np.empty(n, dtype=np.int64))
+    return source, indices, indptr

@@ -269,17 +269,14 @@ class _Preconditioner:
         self._per_coordinate = False
         self._multigrid = pinned is None and n >= tolerances.MULTIGRID_MIN_VERTICES
         if self._multigrid:
-            # The full symmetric matrix in CSR, entry by entry from the upper
-            # triangle's data: scipy's conversions carry each entry's
-            # position (exact in float64) into canonical CSR order.
-            position = np.arange(1, len(self._indices) + 1, dtype=np.float64)
-            upper = sp.csc_matrix((position, self._indices, self._indptr), shape=(n, n))
-            strict = sp.triu(upper, k=1, format="csr")
-            full = (upper.tocsr() + strict.T.tocsr()).tocsr()
-            full.sort_indices()
-            self._full_source = (full.data - 1).astype(index)
-            self._full_indices = full.indices.astype(np.int32)
-            self._full_indptr = full.indptr.astype(np.int32)
+            # The full symmetric matrix in canonical CSR, entry by entry from
+            # the upper triangle's data, in one compiled pass (the arrays
+            # scipy's conversions gave; this setup, 1M: 1.5 -> 0.5 s, 100k:
+            # 97 -> 30 ms).
+            source, indices, indptr = kernels.symmetric_pattern(self._indptr, self._indices, n)
+            self._full_source = source.astype(index)
+            self._full_indices = indices.astype(np.int32)
+            self._full_indptr = indptr.astype(np.int32)
             self._prolongators = self._restrictions = None
 
     def exact_laplacian(self):

@@ -420,3 +420,37 @@ EXPORT void multiply_add_int32(const int32_t *indptr, const int32_t *indices, co
         out[i] += sign * total;
     }
 }
+
+/* The full symmetric matrix's canonical CSR pattern from its upper
+ * triangle's (CSC by column, rows ascending, diagonal included, no
+ * duplicates): for each entry, the position in the upper triangle's data
+ * it takes its value from.  Row r lists first the strictly lower entries
+ * (column r of the CSC, mirrored), then the diagonal and upper ones
+ * (every CSC column c >= r that holds row r, in column order): ascending
+ * columns, as scipy's conversions give them.  cursor (n,) is scratch;
+ * indices and source have 2 nnz - n entries. */
+EXPORT void symmetric_pattern(const idx_t *upper_indptr, const idx_t *upper_rows, idx_t n,
+                              idx_t *indptr, idx_t *indices, idx_t *source, idx_t *cursor) {
+    for (idx_t r = 0; r <= n; r++) indptr[r] = 0;
+    for (idx_t c = 0; c < n; c++)
+        for (idx_t k = upper_indptr[c]; k < upper_indptr[c + 1]; k++) {
+            idx_t r = upper_rows[k];
+            indptr[r + 1]++;                 /* (r, c) in row r */
+            if (r < c) indptr[c + 1]++;      /* its mirror (c, r) in row c */
+        }
+    for (idx_t r = 0; r < n; r++) indptr[r + 1] += indptr[r];
+    for (idx_t r = 0; r < n; r++) {
+        idx_t at = indptr[r];
+        for (idx_t k = upper_indptr[r]; k < upper_indptr[r + 1] && upper_rows[k] < r; k++) {
+            indices[at] = upper_rows[k];
+            source[at++] = k;
+        }
+        cursor[r] = at;
+    }
+    for (idx_t c = 0; c < n; c++)
+        for (idx_t k = upper_indptr[c]; k < upper_indptr[c + 1]; k++) {
+            idx_t at = cursor[upper_rows[k]]++;
+            indices[at] = c;
+            source[at] = k;
+        }
+}
