@@ -63,3 +63,14 @@ EXPORT idx_t monotone_chain(const double *points, idx_t n, double turn_tol, idx_
     }
     return size > 0 ? size : 0; /* no points: two pops of an empty chain */
 }
+
+/* Half the cross product of each face's UV edges b - a and c - a, into
+ * out (m,). */
+EXPORT void signed_areas(const double *uv, const idx_t *faces, idx_t m, double *out) {
+    for (idx_t t = 0; t < m; t++) {
+        idx_t a = faces[3 * t], b = faces[3 * t + 1], c = faces[3 * t + 2];
+        double u1 = uv[2 * b] - uv[2 * a], v1 = uv[2 * b + 1] - uv[2 * a + 1];
+        double u2 = uv[2 * c] - uv[2 * a], v2 = uv[2 * c + 1] - uv[2 * a + 1];
+        out[t] = 0.5 * (u1 * v2 - v1 * u2);
+    }
+}
