@@ -26,6 +26,8 @@ or int64); outputs must be C-ordered float64 and are written in place.
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 
 from . import native
@@ -374,3 +376,65 @@ def symmetric_pattern(upper_indptr, upper_rows, n):
     _symmetric_pattern(upper_indptr, upper_rows, n, indptr, indices, source,
                        np.empty(n, dtype=np.int64))
     return source, indices, indptr
+
+
+class _Matrix(ctypes.Structure):
+    # One level's CSR matrix, as native/kernels.c's csr_matrix.
+    _fields_ = [("indptr", ctypes.c_void_p), ("indices", ctypes.c_void_p),
+                ("data", ctypes.c_void_p), ("rows", ctypes.c_int64)]
+
+
+_COARSE_SOLVE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
+_w_cycle = native.declare(_native, "w_cycle", None, native.INT, ctypes.c_void_p, ctypes.c_void_p,
+                          ctypes.c_void_p, native.REALS_OUT, native.REALS, native.REALS_OUT,
+                          _COARSE_SOLVE)
+
+
+class WCycle:
+    """A multigrid W-cycle run as one compiled call (see :class:`hlle_uv.refine._WCycle`).
+
+    Each level's two symmetric Gauss-Seidel sweeps, residual, restriction
+    and prolongation are :func:`gauss_seidel` and :func:`multiply_add`, in
+    the order the cycle written in Python called them; only the coarsest
+    level's product with its pseudo-inverse comes back to Python, so that
+    numpy computes it as before.  The two coordinates' cycles then run on
+    both cores without handing the interpreter lock back and forth about
+    fifty times a cycle (100k vertices: 15.7 ms for both, against 10 ms for
+    one alone).
+
+    Parameters
+    ----------
+    matrices, down, up : lists of L (indptr int32, indices int32, data float64)
+        Each smoothed level's matrix, its restriction to the next level and
+        the prolongation back, as C-ordered CSR arrays (kept referenced).
+    coarse : (k, k) float64
+        Pseudo-inverse of the last level's restriction target.
+    """
+
+    def __init__(self, matrices, down, up, coarse):
+        self._arrays = (matrices, down, up, coarse)
+
+        def table(levels):
+            rows = (_Matrix * len(levels))()
+            for row, (indptr, indices, data) in zip(rows, levels):
+                row.indptr, row.indices = indptr.ctypes.data, indices.ctypes.data
+                row.data, row.rows = data.ctypes.data, len(indptr) - 1
+            return rows
+
+        self._tables = (table(matrices), table(down), table(up))
+        self._scratch = sum(len(a[0]) - 1 + 2 * (len(r[0]) - 1) for a, r in zip(matrices, down))
+        size = coarse.shape[0]
+
+        def coarse_solve(b_address, x_address):
+            # b copied into an array of numpy's own, as the Python cycle's was.
+            b = np.array(np.frombuffer((ctypes.c_double * size).from_address(b_address)))
+            np.frombuffer((ctypes.c_double * size).from_address(x_address))[:] = coarse @ b
+
+        self._coarse_solve = _COARSE_SOLVE(coarse_solve)  # alive as long as the cycle
+
+    def solve(self, b):
+        """One cycle from zero for ``b``, (n,) float64; returns x, (n,)."""
+        x = np.zeros_like(b)
+        _w_cycle(len(self._tables[0]), *(ctypes.addressof(t) for t in self._tables), x, b,
+                 np.empty(self._scratch), self._coarse_solve)
+        return x

@@ -490,8 +490,9 @@ class _WCycle:
     the coarsest level, as its preconditioner (``aspreconditioner``) runs
     it from a zero start, but without the two residual norms on the finest
     level that only its stopping test reads (two matrix products of four
-    per level), and on compiled loops that release the interpreter lock,
-    so that the two coordinates' solves run on both cores.
+    per level), and as one compiled call that releases the interpreter lock
+    (:class:`hlle_uv.kernels.WCycle`), so that the two coordinates' solves
+    run on both cores.
 
     Parameters
     ----------
@@ -513,33 +514,13 @@ class _WCycle:
         coarsest = matrices[-1]
         self._coarse = (scipy.linalg.pinv(coarsest.toarray()) if coarsest.nnz
                         else np.zeros(coarsest.shape))
+        self._cycle = kernels.WCycle(self._levels, self._down, self._up, self._coarse)
 
     def solve(self, b):
         b = np.ascontiguousarray(b, dtype=np.float64)
-        x = np.zeros_like(b)
         if not self._levels:
             return self._coarse @ b
-        self._cycle(0, x, b)
-        return x
-
-    def _cycle(self, level, x, b):
-        matrix = self._levels[level]
-        kernels.gauss_seidel(*matrix, x, b, True)
-        kernels.gauss_seidel(*matrix, x, b, False)
-        r = b.copy()
-        kernels.multiply_add(*matrix, x, r, -1.0)
-        down = self._down[level]
-        coarse_b = np.zeros(len(down[0]) - 1)
-        kernels.multiply_add(*down, r, coarse_b, 1.0)
-        if level == len(self._levels) - 1:
-            coarse_x = self._coarse @ coarse_b
-        else:
-            coarse_x = np.zeros_like(coarse_b)
-            self._cycle(level + 1, coarse_x, coarse_b)
-            self._cycle(level + 1, coarse_x, coarse_b)
-        kernels.multiply_add(*self._up[level], coarse_x, x, 1.0)
-        kernels.gauss_seidel(*matrix, x, b, True)
-        kernels.gauss_seidel(*matrix, x, b, False)
+        return self._cycle.solve(b)
 
 
 def _symmetric_stencils(uv, ref):

@@ -454,3 +454,52 @@ EXPORT void symmetric_pattern(const idx_t *upper_indptr, const idx_t *upper_rows
             source[at] = k;
         }
 }
+
+/* One level's CSR matrix as the W-cycle reads it. */
+typedef struct {
+    const int32_t *indptr, *indices;
+    const double *data;
+    idx_t rows;
+} csr_matrix;
+
+/* The coarsest level's solve, x = pinv(A) b, which Python computes (numpy's
+ * own product, so the numbers are those of the cycle written in Python). */
+typedef void (*coarse_solve)(const double *b, double *x);
+
+static void w_cycle_level(idx_t level, idx_t levels, const csr_matrix *matrices,
+                          const csr_matrix *down, const csr_matrix *up, double *x, const double *b,
+                          double *scratch, coarse_solve coarse) {
+    const csr_matrix *a = matrices + level;
+    idx_t coarse_rows = down[level].rows;
+    double *r = scratch, *coarse_b = r + a->rows, *coarse_x = coarse_b + coarse_rows;
+    double *deeper = coarse_x + coarse_rows;
+    gauss_seidel_int32(a->indptr, a->indices, a->data, a->rows, x, b, 1);
+    gauss_seidel_int32(a->indptr, a->indices, a->data, a->rows, x, b, 0);
+    memcpy(r, b, (size_t)a->rows * sizeof(double));
+    multiply_add_int32(a->indptr, a->indices, a->data, a->rows, x, r, -1.0);
+    memset(coarse_b, 0, (size_t)coarse_rows * sizeof(double));
+    multiply_add_int32(down[level].indptr, down[level].indices, down[level].data, coarse_rows, r,
+                       coarse_b, 1.0);
+    if (level == levels - 1) {
+        coarse(coarse_b, coarse_x);
+    } else {
+        memset(coarse_x, 0, (size_t)coarse_rows * sizeof(double));
+        w_cycle_level(level + 1, levels, matrices, down, up, coarse_x, coarse_b, deeper, coarse);
+        w_cycle_level(level + 1, levels, matrices, down, up, coarse_x, coarse_b, deeper, coarse);
+    }
+    multiply_add_int32(up[level].indptr, up[level].indices, up[level].data, a->rows, coarse_x, x,
+                       1.0);
+    gauss_seidel_int32(a->indptr, a->indices, a->data, a->rows, x, b, 1);
+    gauss_seidel_int32(a->indptr, a->indices, a->data, a->rows, x, b, 0);
+}
+
+/* One W-cycle from x (zero on entry for a preconditioner) for b: the cycle
+ * of refine._WCycle, each level's sweeps, residual, restriction, two visits
+ * of the next level (one solve on the last) and prolongation, without
+ * coming back to Python between them.  scratch holds, level by level, the
+ * residual and the next level's right-hand side and correction. */
+EXPORT void w_cycle(idx_t levels, const csr_matrix *matrices, const csr_matrix *down,
+                    const csr_matrix *up, double *x, const double *b, double *scratch,
+                    coarse_solve coarse) {
+    if (levels > 0) w_cycle_level(0, levels, matrices, down, up, x, b, scratch, coarse);
+}
