@@ -70,6 +70,14 @@ _multiply_add = native.declare(_native, "multiply_add_int32", None, *_CSR, nativ
                                native.REALS_OUT, native.REAL)
 
 
+def _into_gradient(loop, uv, faces, inverse_edges, weights, gradient, *scalars):
+    # The loops that write a gradient take (uv, n, faces, m, inverse_edges,
+    # weights, scalars..., gradient).
+    faces = native.indices(faces)
+    return loop(native.reals(uv), len(gradient), faces, len(faces), native.reals(inverse_edges),
+                native.reals(weights), *scalars, gradient)
+
+
 def stretch_sums(uv, faces, inverse_edges, weights, positive):
     """``(q, s)``: the weighted means of ``‖J‖²/2det²`` and of ``det J``.
 
@@ -79,10 +87,8 @@ def stretch_sums(uv, faces, inverse_edges, weights, positive):
 
     Parameters
     ----------
-    uv : (n, 2) float
-    faces : (m, 3) int
-    inverse_edges : (4, m) float
-    weights : (m,) float
+    uv, faces, inverse_edges, weights
+        As in the module's conventions.
     positive : bool
 
     Returns
@@ -106,10 +112,8 @@ def untangle_energy(uv, faces, inverse_edges, weights, eps, theta, gradient):
 
     Parameters
     ----------
-    uv : (n, 2) float
-    faces : (m, 3) int
-    inverse_edges : (4, m) float
-    weights : (m,) float
+    uv, faces, inverse_edges, weights
+        As in the module's conventions.
     eps, theta : float
     gradient : (n, 2) float64, C-ordered
         Output.
@@ -118,10 +122,8 @@ def untangle_energy(uv, faces, inverse_edges, weights, eps, theta, gradient):
     -------
     float
     """
-    faces = native.indices(faces)
-    return _untangle_energy(native.reals(uv), len(gradient), faces, len(faces),
-                            native.reals(inverse_edges), native.reals(weights), eps, theta,
-                            gradient)
+    return _into_gradient(_untangle_energy, uv, faces, inverse_edges, weights, gradient,
+                          eps, theta)
 
 
 def symmetric_dirichlet_energy(uv, faces, inverse_edges, weights, gradient):
@@ -132,10 +134,8 @@ def symmetric_dirichlet_energy(uv, faces, inverse_edges, weights, gradient):
 
     Parameters
     ----------
-    uv : (n, 2) float
-    faces : (m, 3) int
-    inverse_edges : (4, m) float
-    weights : (m,) float
+    uv, faces, inverse_edges, weights
+        As in the module's conventions.
     gradient : (n, 2) float64, C-ordered
         Output.
 
@@ -143,10 +143,8 @@ def symmetric_dirichlet_energy(uv, faces, inverse_edges, weights, gradient):
     -------
     float
     """
-    faces = native.indices(faces)
-    return _symmetric_dirichlet_energy(native.reals(uv), len(gradient), faces, len(faces),
-                                       native.reals(inverse_edges), native.reals(weights),
-                                       gradient)
+    return _into_gradient(_symmetric_dirichlet_energy, uv, faces, inverse_edges, weights,
+                          gradient)
 
 
 def stretch_gradient(uv, faces, inverse_edges, weights, q, s, gradient):
@@ -158,17 +156,13 @@ def stretch_gradient(uv, faces, inverse_edges, weights, q, s, gradient):
 
     Parameters
     ----------
-    uv : (n, 2) float
-    faces : (m, 3) int
-    inverse_edges : (4, m) float
-    weights : (m,) float
+    uv, faces, inverse_edges, weights
+        As in the module's conventions.
     q, s : float
     gradient : (n, 2) float64, C-ordered
         Output.
     """
-    faces = native.indices(faces)
-    _stretch_gradient(native.reals(uv), len(gradient), faces, len(faces),
-                      native.reals(inverse_edges), native.reals(weights), q, s, gradient)
+    _into_gradient(_stretch_gradient, uv, faces, inverse_edges, weights, gradient, q, s)
 
 
 def safe_step(uv, direction, faces, weights):
