@@ -437,6 +437,42 @@ def test_w_cycle_is_pyamgs_preconditioner_bit_for_bit():
     np.testing.assert_allclose(small @ alone.solve(c), c, rtol=1e-8, atol=1e-10 * np.abs(c).max())
 
 
+def test_w_cycle_on_two_threads_at_once_gives_each_its_own_numbers():
+    """One hierarchy solved from two threads at once (the refinement's two
+    coordinates before the first per-coordinate factorization): each call
+    has its own scratch, and the coarsest level's callback its own arrays."""
+    import threading
+
+    import scipy.sparse as sp
+
+    vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
+    ref = refine.reference_shapes(vertices, faces)
+    laplacian = refine._Preconditioner(vertices, faces, ref).exact_laplacian()
+    matrix = sp.csr_array(laplacian + 1e-3 * sp.identity(len(vertices), format="csr"))
+    prolongators = refine._Preconditioner._aggregate(None, matrix.copy())
+    restrictions = [p.T.tocsr() for p in prolongators]
+    matrices = [matrix]
+    for p, r in zip(prolongators, restrictions):
+        matrices.append(sp.csr_array(r @ matrices[-1] @ p))
+    cycle = refine._WCycle(matrices, prolongators, restrictions)
+    rng = np.random.default_rng(3)
+    rhs = [rng.normal(size=len(vertices)) for _ in range(2)]
+    alone = [cycle.solve(b) for b in rhs]
+    for _ in range(5):
+        together = [None, None]
+
+        def solve(k):
+            for _ in range(20):
+                together[k] = cycle.solve(rhs[k])
+
+        threads = [threading.Thread(target=solve, args=(k,)) for k in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert all(np.array_equal(a, t) for a, t in zip(alone, together))
+
+
 def test_canonical_flag_only_without_duplicates():
     import scipy.sparse as sp
 
