@@ -676,8 +676,8 @@ def run():
     By the time :data:`main` exits, every output is written, renamed into
     place and closed, and the worker processes have been joined. What Python
     would still do is free every module of numpy, scipy (and numba, which
-    hlle-uv used then) object by object, all of it in C: 0.2-0.8 s of a 6-8
-    s run on Igea, 0.01-0.04 s without. Only the standard streams still hold
+    hlle-uv used then) object by object, all of it in C: 0.2-0.8 s of an
+    Igea run of 6-8 s, 0.01-0.04 s without. Only the standard streams still hold
     data, so they are flushed first. An exception other than ``SystemExit``
     (none is expected: the commands turn every failure into an exit code)
     keeps Python's own exit and traceback.

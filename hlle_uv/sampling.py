@@ -270,7 +270,7 @@ def _cell_adjacency(faces, cell, n_cells):
 
     The distinct cell pairs, then their rows written straight in canonical
     CSR order (the arrays scipy's COO conversion gave; 100k vertices: 30 ->
-    8 ms).
+    19 ms).
     """
     half = topology.directed_edges(faces)
     a, b = cell[half[:, 0]], cell[half[:, 1]]

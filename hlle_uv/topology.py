@@ -444,14 +444,8 @@ def face_normals(vertices, faces):
     (m, 3) float64
     """
     normal = np.empty((len(faces), 3))
-    _face_normals(vertices, _face_indices(faces, len(vertices)), normal)
+    _face_normals(vertices, native.vertex_indices(faces, len(vertices)), normal)
     return normal
-
-
-def _face_indices(faces, n):
-    """``faces`` as int64 for the loops, checked to index ``n`` vertices
-    (:func:`hlle_uv.native.vertex_indices`)."""
-    return native.vertex_indices(faces, n)
 
 
 def face_areas(vertices, faces, *, normals=None):
@@ -480,7 +474,7 @@ def _face_normals(vertices, faces, out):
     ----------
     vertices : (n, 3) float
     faces : (m, 3) int
-        Checked to index ``vertices`` (:func:`_face_indices`).
+        Checked to index ``vertices`` (:func:`hlle_uv.native.vertex_indices`).
     out : (m, 3) float64, written
     """
     faces = native.indices(faces)
@@ -641,7 +635,7 @@ def vertex_normals(vertices, faces, *, normals=None):
     """
     fn = face_normals(vertices, faces) if normals is None else normals
     out = np.zeros((len(vertices), 3))
-    _accumulate_normals(fn, _face_indices(faces, len(vertices)), out)
+    _accumulate_normals(fn, native.vertex_indices(faces, len(vertices)), out)
     return out
 
 
@@ -658,7 +652,7 @@ def _accumulate_normals(face_normals, faces, out):
     ----------
     face_normals : (m, 3) float
     faces : (m, 3) int
-        Checked to index ``out``'s rows (:func:`_face_indices`).
+        Checked to index ``out``'s rows (:func:`hlle_uv.native.vertex_indices`).
     out : (n, 3) float64
         Zeros; written.
     """

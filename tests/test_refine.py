@@ -401,12 +401,11 @@ def test_multigrid_hierarchy_is_pyamgs_bit_for_bit():
             assert np.array_equal(getattr(a, name), getattr(b, name))
 
 
-def test_w_cycle_is_pyamgs_preconditioner_bit_for_bit():
-    """The compiled W-cycle gives the numbers of pyamg's MultilevelSolver
-    preconditioner on the same levels (symmetric Gauss-Seidel, pinv)."""
+def _strip_hierarchy():
+    """A smoothed-aggregation hierarchy of a 6k-vertex strip's shifted
+    Laplacian: its levels' matrices (finest first), prolongators and
+    restrictions."""
     import scipy.sparse as sp
-    from pyamg.multilevel import MultilevelSolver
-    from pyamg.relaxation.smoothing import change_smoothers
 
     vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
     ref = refine.reference_shapes(vertices, faces)
@@ -414,12 +413,25 @@ def test_w_cycle_is_pyamgs_preconditioner_bit_for_bit():
     matrix = sp.csr_array(laplacian + 1e-3 * sp.identity(len(vertices), format="csr"))
     prolongators = refine._Preconditioner._aggregate(None, matrix.copy())
     restrictions = [p.T.tocsr() for p in prolongators]
-    levels, matrices = [], [matrix]
+    matrices = [matrix]
     for p, r in zip(prolongators, restrictions):
-        level = MultilevelSolver.Level()
-        level.A, level.P, level.R = matrices[-1], p, r
-        levels.append(level)
         matrices.append(sp.csr_array(r @ matrices[-1] @ p))
+    return matrices, prolongators, restrictions
+
+
+def test_w_cycle_is_pyamgs_preconditioner_bit_for_bit():
+    """The compiled W-cycle gives the numbers of pyamg's MultilevelSolver
+    preconditioner on the same levels (symmetric Gauss-Seidel, pinv)."""
+    import scipy.sparse as sp
+    from pyamg.multilevel import MultilevelSolver
+    from pyamg.relaxation.smoothing import change_smoothers
+
+    matrices, prolongators, restrictions = _strip_hierarchy()
+    levels = []
+    for a, p, r in zip(matrices, prolongators, restrictions):
+        level = MultilevelSolver.Level()
+        level.A, level.P, level.R = a, p, r
+        levels.append(level)
     levels.append(MultilevelSolver.Level())
     levels[-1].A = matrices[-1]
     hierarchy = MultilevelSolver(levels, coarse_solver="pinv")
@@ -428,7 +440,7 @@ def test_w_cycle_is_pyamgs_preconditioner_bit_for_bit():
     theirs = hierarchy.aspreconditioner(cycle="W")
     ours = refine._WCycle(matrices, prolongators, restrictions)
     assert len(matrices) >= 3  # a W-cycle visits the middle level twice
-    b = np.random.default_rng(8).normal(size=len(vertices))
+    b = np.random.default_rng(8).normal(size=matrices[0].shape[0])
     assert np.array_equal(ours.solve(b), theirs.matvec(b))
     # One level only: the pseudo-inverse solve.
     small = sp.csr_array(matrices[-1])
@@ -443,20 +455,10 @@ def test_w_cycle_on_two_threads_at_once_gives_each_its_own_numbers():
     has its own scratch, and the coarsest level's callback its own arrays."""
     import threading
 
-    import scipy.sparse as sp
-
-    vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
-    ref = refine.reference_shapes(vertices, faces)
-    laplacian = refine._Preconditioner(vertices, faces, ref).exact_laplacian()
-    matrix = sp.csr_array(laplacian + 1e-3 * sp.identity(len(vertices), format="csr"))
-    prolongators = refine._Preconditioner._aggregate(None, matrix.copy())
-    restrictions = [p.T.tocsr() for p in prolongators]
-    matrices = [matrix]
-    for p, r in zip(prolongators, restrictions):
-        matrices.append(sp.csr_array(r @ matrices[-1] @ p))
+    matrices, prolongators, restrictions = _strip_hierarchy()
     cycle = refine._WCycle(matrices, prolongators, restrictions)
     rng = np.random.default_rng(3)
-    rhs = [rng.normal(size=len(vertices)) for _ in range(2)]
+    rhs = [rng.normal(size=matrices[0].shape[0]) for _ in range(2)]
     alone = [cycle.solve(b) for b in rhs]
     for _ in range(5):
         together = [None, None]
