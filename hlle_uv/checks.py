@@ -12,7 +12,7 @@ that does not name the file (the CLI adds ``PATH: ``).
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -20,7 +20,7 @@ from . import native, tolerances, topology
 from .errors import InputError, count_words
 from .mesh import Mesh
 from .threads import on_second_core
-from .tolerances import ZERO_AREA_RELATIVE
+from .tolerances import DEGENERATE_FACE_RELATIVE
 
 
 def _fewer_than_three_positions(points):
@@ -170,6 +170,171 @@ def validate_arrays(vertices, faces):
     return vertices, faces.astype(np.int64)
 
 
+def degenerate_faces(vertices, faces, area=None):
+    """Faces whose area is negligible against their own longest edge.
+
+    ``area <= DEGENERATE_FACE_RELATIVE * longest_edge²``: scale-free and
+    local, so a far vertex elsewhere in the mesh changes nothing here (a
+    threshold relative to the mesh's mean area or bounding box removed
+    nearly every face of a mesh with one vertex at 1e18).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    area : (m,) float64, optional
+        :func:`hlle_uv.topology.face_areas`, if the caller has them.
+
+    Returns
+    -------
+    (m,) bool
+    """
+    if area is None:
+        area = topology.face_areas(vertices, faces)
+    longest = np.zeros(len(faces))
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        edge = vertices[faces[:, b]] - vertices[faces[:, a]]
+        np.maximum(longest, np.einsum("ij,ij->i", edge, edge), out=longest)
+    # A zero-length longest edge (three coincident corners) is degenerate too.
+    return area <= DEGENERATE_FACE_RELATIVE * longest
+
+
+#: See :func:`frame_of`: a mesh whose centre is within 2^(_CENTRE_STEP - 1)
+#: extents of the origin is not moved.
+_CENTRE_STEP = 20
+
+
+@dataclass(frozen=True)
+class Frame:
+    """Where and how large the mesh is: working positions are
+    ``ldexp(ldexp(x, -exponent) - centre, -scale_exponent)``.
+
+    Powers of two scale exactly, and the centre is a coarse multiple of the
+    extent (zero unless the mesh lies far from the origin), so the rest of
+    the mesh (without its outliers) spans about one unit, within a million
+    units of the origin, whatever the input's units (1e-300 or 1e308: no
+    stage can overflow).
+
+    Attributes
+    ----------
+    exponent : int
+        Of the largest coordinate magnitude (``ldexp(x, -exponent)`` is
+        below 1 in magnitude).
+    centre : (3,) float64
+        In those units.
+    scale_exponent : int
+    outliers : tuple of (int, float)
+        Vertex index and distance from the rest in extents of the rest.
+    """
+
+    exponent: int
+    centre: np.ndarray
+    scale_exponent: int
+    outliers: tuple = ()
+
+    def apply(self, vertices):
+        """Working positions of ``vertices`` (n, 3)."""
+        q = np.ldexp(vertices, -self.exponent)
+        q -= self.centre
+        return np.ldexp(q, -self.scale_exponent, out=q)
+
+
+def frame_of(vertices, faces, *, refuse=True):
+    """The :class:`Frame` of checked arrays: centre, scale and far outliers.
+
+    An outlier is a vertex more than OUTLIER_GAP times farther from the
+    vertices' median than every nearer vertex, among the farther half of
+    them; its distance is reported in extents (bounding-box diagonals) of
+    the rest, which sets the centre and scale.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64, finite
+    faces : (m, 3) int64
+    refuse : bool
+        Raise for an outlier too far away (else only report it).
+
+    Returns
+    -------
+    Frame
+
+    Raises
+    ------
+    InputError
+        With ``refuse``, an outlier farther than OUTLIER_MAX_RATIO extents
+        of the rest.
+    """
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces.reshape(-1)] = True
+    index = np.flatnonzero(used)
+    largest = float(np.max(np.abs(vertices[index]))) if len(index) else 0.0
+    exponent = int(np.frexp(largest)[1]) if largest > 0 else 0
+    q = np.ldexp(vertices[index], -exponent)
+    rest = np.ones(len(index), dtype=bool)
+    outliers = ()
+    if len(index) >= tolerances.OUTLIER_MIN_VERTICES:
+        far = _far_vertices(q)
+        if far is not None:
+            rest[far] = False
+            lo, hi = q[rest].min(axis=0), q[rest].max(axis=0)
+            extent = float(np.linalg.norm(hi - lo))
+            mid = 0.5 * lo + 0.5 * hi
+            ratio = np.linalg.norm(q[far] - mid, axis=1) / max(extent, 1e-300)
+            outliers = tuple((int(index[i]), float(r)) for i, r in zip(far, ratio))
+            worst = int(np.argmax(ratio))
+            if refuse and ratio[worst] > tolerances.OUTLIER_MAX_RATIO:
+                raise InputError(
+                    f"vertex {outliers[worst][0]} lies {ratio[worst]:.3g} times the extent of "
+                    f"the rest of the mesh away from it (more than "
+                    f"{tolerances.OUTLIER_MAX_RATIO:g}: no texture map resolves both)"
+                )
+    lo, hi = q[rest].min(axis=0), q[rest].max(axis=0)
+    extent = float(np.linalg.norm(hi - lo))
+    scale_exponent = int(np.frexp(extent)[1]) if extent > 0 else 0
+    # Rounded to a multiple of 2^CENTRE_STEP extents: a mesh near the
+    # origin is then only scaled, by a power of two, which is exact (the
+    # stages see the same numbers at any scale of 2^k, and the map is that
+    # of the input to the bit), while one far from it is brought near.
+    step = scale_exponent + _CENTRE_STEP
+    centre = np.ldexp(np.round(np.ldexp(0.5 * lo + 0.5 * hi, -step)), step)
+    return Frame(exponent=exponent, centre=centre, scale_exponent=scale_exponent,
+                 outliers=outliers)
+
+
+def _far_vertices(q):
+    """Positions in ``q`` (k, 3) of the outliers :func:`frame_of` describes, or None.
+
+    Linear time unless some vertex is OUTLIER_GAP median distances away:
+    only those candidates are sorted.
+    """
+    centre = np.median(q, axis=0)
+    d = np.linalg.norm(q - centre, axis=1)
+    half = np.partition(d, len(d) // 2)[len(d) // 2]
+    if half <= 0:
+        return None
+    candidate = np.flatnonzero(d > tolerances.OUTLIER_GAP * half)
+    if len(candidate) == 0:
+        return None
+    inner = np.ones(len(d), dtype=bool)
+    inner[candidate] = False
+    previous = float(d[inner].max())
+    order = candidate[np.argsort(d[candidate], kind="stable")]
+    for k, i in enumerate(order):
+        if d[i] > tolerances.OUTLIER_GAP * previous:
+            return np.sort(order[k:])
+        previous = float(d[i])
+    return None
+
+
+def outlier_notes(frame):
+    """Repair notes naming each outlier of ``frame`` (kept, not removed)."""
+    return tuple(
+        f"vertex {i} lies {ratio:.3g} times the extent of the rest of the mesh away from it"
+        " (kept: the map may be distorted)"
+        for i, ratio in frame.outliers
+    )
+
+
 def clean(mesh: Mesh) -> Mesh:
     """Remove zero-area faces, duplicate faces and unreferenced vertices.
 
@@ -189,7 +354,12 @@ def clean(mesh: Mesh) -> Mesh:
     Mesh
         A new mesh (the input is returned as is when nothing changed).
     """
-    return _clean(mesh)[0]
+    vertices = mesh.vertices
+    given = replace(mesh, vertices=frame_of(vertices, mesh.faces, refuse=False).apply(vertices))
+    work, _, _, kept = _clean(given)
+    if work is given:
+        return mesh
+    return replace(work, vertices=vertices if kept is None else np.ascontiguousarray(vertices[kept]))
 
 
 def _clean(mesh: Mesh):
@@ -204,6 +374,8 @@ def _clean(mesh: Mesh):
         vertices does not move the others, so it need not be recomputed).
     normals : (m', 3) float64
         :func:`hlle_uv.topology.face_normals` of the kept faces.
+    kept : (n',) int64 or None
+        Which vertices were kept (None: all of them).
     """
     vertices, faces = mesh.vertices, mesh.faces
     notes = list(mesh.repairs)
@@ -211,7 +383,7 @@ def _clean(mesh: Mesh):
     normals = topology.face_normals(vertices, faces)
     area = topology.face_areas(vertices, faces, normals=normals)
     # Repeated indices give exactly zero area, so this also removes them.
-    zero = area <= ZERO_AREA_RELATIVE * area.mean()
+    zero = degenerate_faces(vertices, faces, area)
     if zero.any():
         faces, area, normals = faces[~zero], area[~zero], normals[~zero]
         notes.append(f"removed {count_words(int(zero.sum()), 'zero-area face')}")
@@ -226,8 +398,10 @@ def _clean(mesh: Mesh):
     used = np.zeros(len(vertices), dtype=bool)
     used[faces.reshape(-1)] = True
     n_unused = int((~used).sum())
+    kept = None
     if n_unused:
         remap = np.cumsum(used) - 1
+        kept = np.flatnonzero(used)
         vertices = vertices[used]
         faces = remap[faces]
         notes.append(
@@ -235,13 +409,13 @@ def _clean(mesh: Mesh):
         )
 
     if len(notes) == len(mesh.repairs):
-        return mesh, area, normals
+        return mesh, area, normals, kept
     return replace(
         mesh,
         vertices=np.ascontiguousarray(vertices, dtype=np.float64),
         faces=np.ascontiguousarray(faces, dtype=np.int64),
         repairs=tuple(notes),
-    ), area, normals
+    ), area, normals, kept
 
 
 def check_open_surface(mesh: Mesh) -> Mesh:
@@ -256,6 +430,9 @@ def check_open_surface(mesh: Mesh) -> Mesh:
 def checked_surface(mesh: Mesh):
     """Refuse what hlle-uv cannot flatten; repair face orientation.
 
+    Every test runs on working positions (:class:`Frame`), so coordinates
+    of any finite magnitude are checked alike.
+
     Checks run cheap-first: array sanity, distinct vertices, cleaning,
     connected components, non-manifold edges, non-manifold (bowtie)
     vertices, boundary, orientability.
@@ -268,8 +445,11 @@ def checked_surface(mesh: Mesh):
     Returns
     -------
     mesh : Mesh
-        A new, clean, consistently oriented mesh: vertices (n, 3) float64,
-        faces (m, 3) int64, ``repairs`` extended with what was changed.
+        A new, clean, consistently oriented mesh: vertices (n, 3) float64
+        (the input's own positions), faces (m, 3) int64, ``repairs``
+        extended with what was changed and with any outlier vertex.
+    work : Mesh
+        The same mesh at its working positions (:meth:`Frame.apply`).
     edges : tuple or None
         :func:`hlle_uv.topology.edge_counts` of the returned faces, or None
         when faces were re-oriented (its half-edge index would be stale).
@@ -285,13 +465,18 @@ def checked_surface(mesh: Mesh):
     ------
     InputError
         No faces; NaN/inf coordinates; out-of-range indices; fewer than 3
-        distinct vertices; several connected components; non-manifold edges
-        or vertices; no boundary (closed surface); non-orientable surface.
+        distinct vertices; a vertex too far from the rest; several connected
+        components; non-manifold edges or vertices; no boundary (closed
+        surface); non-orientable surface.
     """
     vertices, faces = validate_arrays(mesh.vertices, mesh.faces)
     if _fewer_than_three_referenced(vertices, faces):
         raise InputError("the mesh has fewer than 3 distinct vertices")
-    mesh, area, normals = _clean(replace(mesh, vertices=vertices, faces=faces))
+    frame = frame_of(vertices, faces)
+    original = vertices
+    mesh, area, normals, kept = _clean(replace(
+        mesh, vertices=frame.apply(vertices), faces=faces,
+        repairs=tuple(mesh.repairs) + outlier_notes(frame)))
     vertices, faces = mesh.vertices, mesh.faces
     if len(faces) == 0:
         raise InputError("the mesh has no faces left after removing zero-area faces")
@@ -351,4 +536,6 @@ def checked_surface(mesh: Mesh):
             + (f"re-oriented {count_words(n_flip, 'face')} for consistent orientation",),
         )
         edges = area = normals = None
-    return mesh, edges, area, normals
+    source = replace(mesh, vertices=original if kept is None else
+                     np.ascontiguousarray(original[kept]))
+    return source, mesh, edges, area, normals

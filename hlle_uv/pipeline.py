@@ -440,8 +440,10 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         raise UsageError(f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {refine!r}")
     start = time.perf_counter()
     stages = _Stages(progress)
-    mesh = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))
-    mesh, edges, areas, face_normals = stages.run("check", checks.checked_surface, mesh)
+    given = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))
+    # Every stage runs on the working positions (centred, about one unit
+    # across); the result carries the input's own.
+    source, mesh, edges, areas, face_normals = stages.run("check", checks.checked_surface, given)
     n_samples = resolve_samples(samples, mesh.n_vertices)
 
     normals = topology.vertex_normals(mesh.vertices, mesh.faces, normals=face_normals)
@@ -459,7 +461,12 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     uv, report, sample, evals, coarse = _map(
         mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress)
     uv, scale = stages.run("place", _place, uv, margin=margin)
-    measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
+    # Of the input's own positions, as `hlle-uv metrics` measures the output,
+    # scaled by a power of two: the same numbers to the bit (the metrics are
+    # scale-free), and no overflow from coordinates near 1e308.
+    largest = float(np.max(np.abs(source.vertices)))
+    scale_free = np.ldexp(source.vertices, -int(np.frexp(largest)[1]))
+    measured = stages.run("metrics", metrics.distortion_metrics, scale_free, mesh.faces, uv,
                           boundary_loops=loops)
     measured.update(
         name=name,
@@ -479,5 +486,5 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         seconds=dict(sorted(stages.seconds.items(), key=lambda item: STAGES.index(item[0])),
                      total=round(time.perf_counter() - start, 4)),
     )
-    return UnwrapResult(mesh=mesh, uv=uv, metrics=measured,
+    return UnwrapResult(mesh=source, uv=uv, metrics=measured,
                         samples=sample.vertices, eigenvalues=evals)

@@ -1,8 +1,27 @@
 """Every numerical tolerance of hlle-uv, in one place."""
 
 #: Triangles whose 3D area is below this fraction of the mean area are
-#: treated as zero-area and removed at load time.
+#: treated as zero-area by the metrics and the UV plot.
 ZERO_AREA_RELATIVE = 1e-14
+
+#: The check removes a triangle as degenerate when its area is at most this
+#: fraction of its longest edge squared (an equilateral one has 0.43): a
+#: test of the triangle's own shape, so no other vertex, however far away,
+#: changes which triangles are removed.  Rounding leaves a collinear
+#: triangle some 1e-16 of it.
+DEGENERATE_FACE_RELATIVE = 1e-14
+
+#: A vertex whose distance from the median of the mesh's vertices exceeds
+#: this many times the distance of every nearer vertex (among the farther
+#: half) is an outlier, reported by the check with its distance in units of
+#: the extent of the rest.
+OUTLIER_GAP = 100.0
+#: An outlier farther than this many extents of the rest is refused: the
+#: rest would cover less than one texel of a 16,384-pixel texture, and the
+#: float32 UVs of the output could not resolve it anyway.
+OUTLIER_MAX_RATIO = 1e4
+#: Meshes with fewer vertices have no "rest" to measure an outlier against.
+OUTLIER_MIN_VERTICES = 8
 
 #: A UV triangle whose signed area is within this fraction of the mean UV
 #: area of zero counts as degenerate in the metrics.

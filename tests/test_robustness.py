@@ -1,0 +1,133 @@
+"""Hostile inputs: far outliers, extreme magnitudes, tiny and thin meshes,
+numerical failures, large textures.  Each either gives a correct map or a
+one-line refusal, never an internal error."""
+
+import warnings
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import hlle_uv
+from hlle_uv import checks
+from hlle_uv.cli import main
+from hlle_uv.errors import EXIT_INPUT, EXIT_OK, InputError
+from hlle_uv.mesh import Mesh
+
+
+def grid(rows, cols, h=1.0):
+    """A flat rows × cols grid of vertices, each quad split in two."""
+    x, y = np.meshgrid(np.arange(cols) * h, np.arange(rows) * h)
+    vertices = np.c_[x.ravel(), y.ravel(), np.zeros(x.size)]
+    r, c = np.meshgrid(np.arange(rows - 1), np.arange(cols - 1), indexing="ij")
+    a = (r * cols + c).ravel()
+    faces = np.concatenate([np.c_[a, a + 1, a + cols + 1], np.c_[a, a + cols + 1, a + cols]])
+    return vertices, faces
+
+
+def write_obj(path, vertices, faces):
+    with open(path, "w") as fh:
+        for p in vertices:
+            fh.write("v %r %r %r\n" % tuple(float(x) for x in p))
+        for t in faces:
+            fh.write("f %d %d %d\n" % tuple(int(i) + 1 for i in t))
+    return path
+
+
+def isometry_error(vertices, faces, uv):
+    """Largest relative deviation of UV edge lengths from the 3D ones after the
+    best uniform scale (zero for a similarity)."""
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    d3 = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
+    d2 = np.linalg.norm(uv[edges[:, 0]] - uv[edges[:, 1]], axis=1)
+    scale = np.sum(d2 * d3) / np.sum(d3 * d3)
+    return float(np.max(np.abs(d2 - scale * d3) / (scale * d3)))
+
+
+def run_cli(args):
+    result = CliRunner().invoke(main, [str(a) for a in args])
+    return result.exit_code, result.stderr.strip()
+
+
+@pytest.fixture()
+def sheet():
+    return grid(20, 33)
+
+
+# -- 1. cleanup relative to each face, outliers, extreme magnitudes ---------
+
+
+def test_a_far_outlier_deletes_no_face(sheet):
+    vertices, faces = sheet
+    vertices = vertices.copy()
+    vertices[5] = [1e18, 0.0, 0.0]
+    # Only the faces of the outlier itself may be judged degenerate (their
+    # height is 1e-18 of their length); a threshold relative to the mean area
+    # or the bounding box removed nearly all the others.
+    degenerate = checks.degenerate_faces(vertices, faces)
+    assert not degenerate[~np.any(faces == 5, axis=1)].any()
+    cleaned = checks.clean(Mesh(vertices, faces))
+    assert cleaned.n_faces >= len(faces) - np.count_nonzero(np.any(faces == 5, axis=1))
+
+
+def test_a_far_outlier_is_refused_in_one_line_naming_it(sheet, tmp_path):
+    vertices, faces = sheet
+    vertices = vertices.copy()
+    vertices[5] = [1e18, 0.0, 0.0]
+    # Refused before any cleanup: nothing is deleted, the user is told which
+    # vertex it is.
+    with pytest.raises(InputError, match="vertex 5 lies") as refusal:
+        hlle_uv.unwrap(vertices, faces)
+    assert "\n" not in str(refusal.value)
+    code, err = run_cli([write_obj(tmp_path / "far.obj", vertices, faces), "-o",
+                         tmp_path / "far.glb", "-q"])
+    assert code == EXIT_INPUT
+    assert len(err.splitlines()) == 1 and "vertex 5 lies" in err
+
+
+def test_a_moderate_outlier_is_reported_and_mapped_without_deleting_faces(sheet):
+    vertices, faces = sheet
+    vertices = vertices.copy()
+    vertices[0] = [-3e4, -1e4, 5.0]
+    result = hlle_uv.unwrap(vertices, faces)
+    assert result.mesh.n_faces == len(faces)
+    assert np.array_equal(result.mesh.vertices, vertices)
+    notes = [n for n in result.mesh.repairs if n.startswith("vertex 0 lies")]
+    assert len(notes) == 1 and "times the extent of the rest" in notes[0]
+    assert result.metrics["flipped"] == 0
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e300])
+def test_extreme_magnitudes_map_as_the_unit_mesh(sheet, scale):
+    vertices, faces = sheet
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = hlle_uv.unwrap(vertices * scale, faces)
+    assert result.mesh.n_faces == len(faces)
+    assert isometry_error(vertices, faces, result.uv) < 1e-6
+
+
+def test_coordinates_near_the_float_limit_give_a_map_through_the_cli(sheet, tmp_path):
+    vertices, faces = sheet
+    vertices = vertices * (1.7e308 / vertices.max())
+    code, err = run_cli([write_obj(tmp_path / "huge.obj", vertices, faces), "-o",
+                         tmp_path / "huge_flat.obj", "-q"])
+    assert code == EXIT_OK, err
+
+
+def test_mixed_magnitudes_are_refused_without_overflow(sheet):
+    vertices, faces = sheet
+    vertices = vertices * 1e-3
+    vertices[7] = [1e39, -1e39, 1e39]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError, match="vertex 7 lies"):
+            hlle_uv.unwrap(vertices, faces)
+
+
+def test_degenerate_faces_are_judged_by_their_own_size():
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1e-9, 0], [0.5, 1e-20, 0],
+                         [1e12, 0, 0], [1e12, 1e12, 0]], dtype=float)
+    faces = np.array([[0, 1, 2], [0, 1, 3], [1, 4, 5]])
+    assert checks.degenerate_faces(vertices, faces).tolist() == [False, True, False]
+    assert checks.degenerate_faces(vertices * 1e-50, faces).tolist() == [False, True, False]
