@@ -31,6 +31,8 @@ from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
 
 from . import __version__, checks, hessian, interpolate, metrics, normalize, sampling, tolerances, topology
 from . import refine as refinement
@@ -43,7 +45,7 @@ log = logging.getLogger("hlle_uv")
 #: Every stage name of :func:`unwrap`, in the order they run (all but
 #: check, place and metrics are skipped on some inputs), for progress
 #: displays and the ``seconds`` of the metrics.
-STAGES = ("check", "sample", "hlle", "prepare", "extend", "normalize", "coarse_level", "coarse",
+STAGES = ("check", "sample", "unfold", "hlle", "prepare", "extend", "normalize", "coarse_level", "coarse",
           "refine", "refine_direct", "place", "metrics")
 
 #: Meshes up to this many vertices are flattened at full resolution by
@@ -81,7 +83,8 @@ class UnwrapResult:
     samples : (s,) int64
         The vertices HLLE ran on.
     eigenvalues : (3,) float64
-        The three smallest eigenvalues of the sample's Hessian energy.
+        The three smallest eigenvalues of the sample's Hessian energy (nan
+        where the mesh was unfolded face by face instead).
     """
 
     mesh: Mesh
@@ -299,6 +302,76 @@ def _coarse_start(mesh, sample, uv, extender, loops, progress):
     return prolonged, record
 
 
+def _unfolds(mesh, boundary):
+    """Whether the start is :func:`_unfolded` instead of HLLE.
+
+    HLLE estimates Hessians from quadratic fits on neighbourhoods of at
+    least MIN_NEIGHBOURHOOD points; without interior vertices (a strip one
+    quad wide, a fan, one or two triangles) every neighbourhood lies on a
+    conic (two rows of points: v² = v), so the fits cannot tell a flat
+    coordinate from a curved one and the null space is not the flat
+    coordinates.  Below HLLE_MIN_VERTICES, no neighbourhood is more than
+    the whole mesh.  Such a mesh has no Gaussian curvature to flatten
+    either: laying its faces out one by one is exact.
+    """
+    return bool(boundary.all()) or mesh.n_vertices < tolerances.HLLE_MIN_VERTICES
+
+
+def _unfolded(vertices, faces, edges):
+    """Faces laid flat one by one, each beside the face it was reached from.
+
+    A breadth-first walk of the faces across their shared edges; each face
+    places its third corner, to the left of the shared edge (faces are
+    consistently oriented), from its 3D edge lengths.  Where the faces
+    form no cycle (no interior vertex) the layout is an exact isometry; a
+    cycle's last face takes what its neighbours placed, and refinement
+    evens it out.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    edges : tuple
+        :func:`hlle_uv.topology.edge_counts` of ``faces``.
+
+    Returns
+    -------
+    (n, 2) float64
+    """
+    m = len(faces)
+    inverse = edges[2]
+    order = np.argsort(inverse, kind="stable")
+    pair = np.flatnonzero(inverse[order][1:] == inverse[order][:-1])
+    dual = sp.coo_matrix((np.ones(len(pair)), (order[pair] % m, order[pair + 1] % m)),
+                         shape=(m, m)).tocsr()
+    reached = csgraph.breadth_first_order(dual, 0, directed=False, return_predecessors=False)
+    uv = np.zeros((len(vertices), 2))
+    placed = np.zeros(len(vertices), dtype=bool)
+    a, b = faces[0, 0], faces[0, 1]
+    uv[b] = [np.linalg.norm(vertices[b] - vertices[a]), 0.0]
+    placed[[a, b]] = True
+    for f in reached:
+        tri = faces[f]
+        for k in np.flatnonzero(~placed[tri]):
+            a, b, c = tri[(k + 1) % 3], tri[(k + 2) % 3], tri[k]
+            if not (placed[a] and placed[b]):
+                continue
+            lab = np.linalg.norm(vertices[b] - vertices[a])
+            lac = np.linalg.norm(vertices[c] - vertices[a])
+            lbc = np.linalg.norm(vertices[c] - vertices[b])
+            d = uv[b] - uv[a]
+            length = np.hypot(d[0], d[1])
+            if lab == 0 or length == 0:
+                uv[c] = uv[a]
+            else:
+                x = (lac * lac - lbc * lbc + lab * lab) / (2 * lab)
+                y = np.sqrt(max(lac * lac - x * x, 0.0))
+                e = d / length
+                uv[c] = uv[a] + (x * e + y * np.array([-e[1], e[0]])) * (length / lab)
+            placed[c] = True
+    return uv
+
+
 def _place(uv, *, margin):
     """Best box, then the unit square with a margin."""
     uv = uv @ normalize.min_area_rectangle_rotation(uv)
@@ -307,6 +380,15 @@ def _place(uv, *, margin):
 
 def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress):
     """Stages 2-7 of :func:`unwrap`."""
+    if _unfolds(mesh, boundary):
+        sample = stages.run("sample", sampling.geodesic_sample, mesh.vertices, mesh.faces,
+                            n_samples=mesh.n_vertices)
+        coords = stages.run("unfold", _unfolded, mesh.vertices, mesh.faces, edges)
+        uv = stages.run("normalize", _metric_layout, mesh, coords, edges[0], areas)
+        uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv,
+                                mode=refine, progress=None if progress is None else (
+                                    lambda text: progress("refine", 0.5, text)))
+        return uv, report, sample, np.full(3, np.nan), None
     extender = None
     # The full-resolution Hessian depends on the mesh only and its
     # factorization on the sample only, not on the flat coordinates:

@@ -31,6 +31,11 @@ DEGENERATE_UV_RELATIVE = 1e-12
 #: has 6 monomials; one more point makes it over-determined.
 MIN_NEIGHBOURHOOD = 7
 
+#: Meshes of fewer vertices are laid flat face by face instead of by HLLE
+#: (see hlle_uv.pipeline._unfolds): a cubic neighbourhood
+#: (MIN_CUBIC_NEIGHBOURHOOD) would be the whole mesh.
+HLLE_MIN_VERTICES = 12
+
 #: A low-valence interior vertex of the full-resolution extension grows its
 #: 1-ring by the nearest points of its 2-ring up to this many points (a
 #: whole 2-ring is about 20; see hlle_uv.hessian.ring_neighbourhoods).

@@ -131,3 +131,61 @@ def test_degenerate_faces_are_judged_by_their_own_size():
     faces = np.array([[0, 1, 2], [0, 1, 3], [1, 4, 5]])
     assert checks.degenerate_faces(vertices, faces).tolist() == [False, True, False]
     assert checks.degenerate_faces(vertices * 1e-50, faces).tolist() == [False, True, False]
+
+
+# -- 2. tiny and thin meshes ------------------------------------------------
+
+
+def fan(n):
+    """A half disc of n - 1 triangles around its centre (all on the boundary)."""
+    t = np.linspace(0, np.pi, n)
+    return np.r_[[[0.0, 0, 0]], np.c_[np.cos(t), np.sin(t), np.zeros(n)]], \
+        np.array([[0, i, i + 1] for i in range(1, n)])
+
+
+def rolled(vertices, radius=1.0):
+    """``vertices`` of the plane z = 0 rolled onto a cylinder (an isometry)."""
+    x, y = vertices[:, 0], vertices[:, 1]
+    return np.c_[radius * np.sin(x / radius), y, radius * (1 - np.cos(x / radius))]
+
+
+TINY_AND_THIN = {
+    "one triangle": (np.array([[0.0, 0, 0], [1, 0, 0], [0.2, 0.7, 0.1]]), np.array([[0, 1, 2]])),
+    "two triangles": (np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.3]]),
+                      np.array([[0, 1, 2], [0, 2, 3]])),
+    "2x200 strip": grid(2, 200),
+    "3x200 strip": grid(3, 200),
+    "2x200 strip, rolled": (rolled(grid(2, 200, 0.05)[0]), grid(2, 200)[1]),
+    "fan of 49 triangles": fan(50),
+}
+
+
+@pytest.mark.parametrize("name", list(TINY_AND_THIN))
+def test_tiny_and_thin_developable_meshes_map_isometrically(name):
+    vertices, faces = TINY_AND_THIN[name]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = hlle_uv.unwrap(vertices, faces)
+    assert result.mesh.n_faces == len(faces)
+    assert result.metrics["flipped"] == 0
+    assert isometry_error(vertices, faces, result.uv) < 1e-6
+    assert result.uv.min() >= 0 and result.uv.max() <= 1
+
+
+@pytest.mark.parametrize("name", ["one triangle", "two triangles", "2x200 strip",
+                                  "fan of 49 triangles"])
+@pytest.mark.parametrize("refine", ["isometric", "none"])
+def test_tiny_and_thin_meshes_through_the_cli(name, refine, tmp_path):
+    vertices, faces = TINY_AND_THIN[name]
+    path = write_obj(tmp_path / "tiny.obj", vertices, faces)
+    code, err = run_cli([path, "-o", tmp_path / "tiny.glb", "--refine", refine, "-q"])
+    assert code == EXIT_OK, err
+    assert (tmp_path / "tiny.glb").stat().st_size > 0
+
+
+def test_a_long_strip_is_unfolded_on_the_main_thread_alone():
+    # Above FULL_RESOLUTION_LIMIT vertices the extension is set up on the
+    # second core; an unfolded mesh must not leave it waiting for a sample.
+    vertices, faces = grid(2, 4000)
+    result = hlle_uv.unwrap(vertices, faces)
+    assert isometry_error(vertices, faces, result.uv) < 1e-6
