@@ -410,7 +410,9 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
     fid_sorted = render.rasterize(screen[order], None, res, res)
     fid = np.where(fid_sorted >= 0, order[np.maximum(fid_sorted, 0)], -1)
 
-    tex = render.texture_array(texture)
+    # The texture is shown at the plot's resolution (below it, for maps
+    # inside the unit square): a larger copy only costs memory.
+    tex = render.texture_array(texture, max_side=res)
     canvas = np.empty((res, res, 3), dtype=np.float32)
     canvas[:] = np.asarray(_EMPTY_RGB, dtype=np.float32)
     # Unit square: the texture, faded so that the covered part stands out.

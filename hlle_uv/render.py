@@ -23,12 +23,15 @@ cracks however small its triangles are.
 from __future__ import annotations
 
 import io as _io
+import logging
 
 import numpy as np
 from PIL import Image
 
 from .atomic import write_bytes
 from .errors import UsageError
+
+log = logging.getLogger("hlle_uv")
 
 #: Candidate (triangle, pixel) pairs per block; bounds the peak memory at
 #: roughly 100 bytes per candidate.
@@ -213,18 +216,30 @@ def barycentric(screen, face, rows, cols):
 # ------------------------------------------------------------------ texture
 
 
-def texture_array(texture):
-    """A texture as an RGB float image.
+def texture_array(texture, *, max_side=None):
+    """A texture as an RGB float image, at most ``max_side`` pixels a side.
 
     Parameters
     ----------
     texture : hlle_uv.texture.Texture, PIL.Image.Image, (h, w, 3|4) array or None
         ``None`` gives the default 8 x 8 checker at 1024 px.
+    max_side : int, optional
+        A larger texture is reduced (box filter, aspect kept) to the
+        resolution the picture can show: a picture of ``s`` pixels never
+        needs a float copy of 16,384² texels (3 GB), and JPEGs decode at
+        that resolution directly.
 
     Returns
     -------
     (h, w, 3) float32
         Values in ``[0, 255]``; row 0 is the top of the image (v = 1).
+
+    Raises
+    ------
+    UsageError
+        An array of the wrong shape or an unsupported type.
+    InputError
+        Encoded bytes above hlle_uv.texture.MAX_TEXTURE_PIXELS.
     """
     if texture is None:
         from .texture import checker_texture
@@ -236,12 +251,30 @@ def texture_array(texture):
             arr = np.repeat(arr[:, :, None], 3, axis=2)
         if arr.ndim != 3 or arr.shape[2] not in (3, 4):
             raise UsageError(f"texture array must have shape (h, w, 3) or (h, w, 4), got {arr.shape}")
+        if max_side is not None and max(arr.shape[:2]) > max_side:
+            step = -(-max(arr.shape[:2]) // int(max_side))
+            arr = arr[::step, ::step]
         return arr[:, :, :3].astype(np.float32)
     if not isinstance(texture, Image.Image):
         data = getattr(texture, "data", None)
         if data is None:
             raise UsageError(f"unsupported texture type {type(texture).__name__}")
-        texture = Image.open(_io.BytesIO(data))
+        from .texture import open_image
+
+        texture = open_image(data)
+    if max_side is not None and max(texture.size) > max_side:
+        factor = -(-max(texture.size) // int(max_side))
+        if texture.format == "JPEG":
+            # Decoded at 1/2, 1/4 or 1/8 scale by the JPEG decoder itself.
+            texture.draft("RGB", (texture.width // factor, texture.height // factor))
+            factor = -(-max(texture.size) // int(max_side))
+        if factor > 1:
+            if texture.mode not in ("RGB", "RGBA", "L", "LA"):
+                texture = texture.convert("RGB")
+            # reduce() in the image's own mode: convert() of a decoded RGB
+            # image would first copy all of it.
+            texture = texture.reduce(factor)
+        log.debug("texture sampled at %d x %d pixels for a picture of %d", *texture.size, max_side)
     return np.asarray(texture.convert("RGB"), dtype=np.float32)
 
 
@@ -436,9 +469,11 @@ def preview(vertices, faces, uv, texture=None, *, view="three-quarter", size=102
     if size < 16:
         raise UsageError(f"preview size must be at least 16, not {size}")
     tuv = _corner_uv(faces, uv)
-    image_tex = texture_array(texture)
     ss = (2 if size <= 600 else 1) if supersample == "auto" else int(supersample)
     res = size * max(ss, 1)
+    # The surface fills at most the picture; texels twice as fine as its
+    # pixels leave bilinear sampling nothing to miss.
+    image_tex = texture_array(texture, max_side=2 * res)
 
     rotation, eye, focal = camera(vertices, faces, view=view, frame=frame)
     cam = (vertices - eye) @ rotation.T

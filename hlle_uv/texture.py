@@ -7,6 +7,9 @@ GLB or to write beside an OBJ.
 from __future__ import annotations
 
 import io
+import threading
+import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,6 +17,18 @@ import numpy as np
 from PIL import Image
 
 from .errors import InputError, UsageError
+
+#: The largest texture hlle-uv embeds or draws, per side and in all: what
+#: glTF viewers commonly support.  Pillow's own decompression-bomb limit
+#: (89M pixels, an error above twice that) would refuse a 16,384-pixel
+#: checker and warn on stderr for a 12,000-pixel photograph; this budget
+#: replaces it, checked from the file's header before anything is decoded.
+#: Pictures (UV plot, preview) sample the texture at their own resolution,
+#: never from a full-size copy (see hlle_uv.render.texture_array).
+MAX_TEXTURE_SIDE = 16_384
+MAX_TEXTURE_PIXELS = MAX_TEXTURE_SIDE * MAX_TEXTURE_SIDE
+
+_PILLOW_LIMIT = threading.Lock()
 
 # glTF 2.0 core only allows these two; anything else is converted to PNG.
 _KEEP = {"PNG": ("image/png", ".png"), "JPEG": ("image/jpeg", ".jpg")}
@@ -42,6 +57,40 @@ class Texture:
     height: int
 
 
+@contextmanager
+def _budgeted():
+    """Pillow without its decompression-bomb check and warnings: the budget
+    above is checked instead (:func:`open_image`)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+        yield
+
+
+def open_image(data) -> Image.Image:
+    """``Image.open`` of encoded bytes, refused above MAX_TEXTURE_PIXELS.
+
+    Only the header is read; the pixels are decoded on first use.
+
+    Raises
+    ------
+    InputError
+        The image is larger than the budget, or not an image Pillow opens.
+    """
+    with _PILLOW_LIMIT, _budgeted():
+        # Pillow reads its limit at open time from a module global.
+        limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None
+        try:
+            image = Image.open(io.BytesIO(data))
+        finally:
+            Image.MAX_IMAGE_PIXELS = limit
+    width, height = image.size
+    if max(width, height) > MAX_TEXTURE_SIDE or width * height > MAX_TEXTURE_PIXELS:
+        image.close()
+        raise InputError(f"texture is {width:,} x {height:,} pixels, above hlle-uv's budget of "
+                         f"{MAX_TEXTURE_SIDE:,} x {MAX_TEXTURE_SIDE:,}")
+    return image
+
+
 def _png(image: Image.Image) -> bytes:
     buffer = io.BytesIO()
     # Fixed settings and no metadata: identical pixels give identical bytes.
@@ -66,7 +115,8 @@ def load_texture(path) -> Texture:
     Raises
     ------
     InputError
-        Missing, unreadable, truncated or non-image file (one line, no path).
+        Missing, unreadable, truncated or non-image file, or one above
+        MAX_TEXTURE_PIXELS (one line, no path).
     """
     path = Path(path)
     if not path.exists():
@@ -80,16 +130,18 @@ def load_texture(path) -> Texture:
     if not data:
         raise InputError("empty texture file")
     try:
-        with Image.open(io.BytesIO(data)) as probe:
+        with open_image(data) as probe:
             fmt = probe.format
             probe.verify()
         # verify() checks structure only; decoding catches truncated data.
-        with Image.open(io.BytesIO(data)) as image:
+        with open_image(data) as image, _budgeted():
             image.load()
             width, height = image.size
             if fmt not in _KEEP:
                 mode = "RGBA" if ("A" in image.getbands() or "transparency" in image.info) else "RGB"
                 data = _png(image.convert(mode))
+    except InputError:
+        raise
     except Exception as exc:  # noqa: BLE001 -- Pillow raises many kinds
         if isinstance(exc, Image.UnidentifiedImageError):
             reason = "unknown image format; PNG or JPEG expected"
@@ -114,6 +166,8 @@ def checker_options(*, squares, size):
             raise UsageError(f"{name} must be an integer, got {value!r}")
         if value < low:
             raise UsageError(f"{name} must be at least {low}, got {value}")
+    if size > MAX_TEXTURE_SIDE:
+        raise UsageError(f"size must be at most {MAX_TEXTURE_SIDE}, got {size}")
     if squares > size:
         raise UsageError(f"squares ({squares}) cannot exceed size ({size})")
     return int(squares), int(size)
@@ -141,7 +195,8 @@ def checker_texture(*, squares: int = 8, size: int = 1024) -> Texture:
     Raises
     ------
     UsageError
-        ``squares`` < 1, ``size`` < 8, or more squares than pixels.
+        ``squares`` < 1, ``size`` < 8 or above MAX_TEXTURE_SIDE, or more
+        squares than pixels.
     """
     squares, size = checker_options(squares=squares, size=size)
     # Row 0 is the top of the image, i.e. v = 1.
@@ -149,7 +204,8 @@ def checker_texture(*, squares: int = 8, size: int = 1024) -> Texture:
     v = 1.0 - u
     cell_u = np.minimum((u * squares).astype(int), squares - 1)
     cell_v = np.minimum((v * squares).astype(int), squares - 1)
-    dark = (cell_v[:, None] + cell_u[None, :]) % 2 == 0
+    even_u = (cell_u % 2 == 0)[None, :]
+    even_v = (cell_v % 2 == 0)[:, None]
     light_rgb = np.array([225.0, 225.0, 220.0])
     dark_rgb = np.array([40.0, 62.0, 120.0])
     # Red varies along u only and green along v only: each channel is one of
@@ -158,11 +214,24 @@ def checker_texture(*, squares: int = 8, size: int = 1024) -> Texture:
     def channel(shade):
         return np.clip(np.rint(shade), 0, 255).astype(np.uint8)
 
-    pixels = np.empty((size, size, 3), dtype=np.uint8)
-    pixels[..., 0] = np.where(dark, channel(dark_rgb[0] + 30.0 * (u - 0.5))[None, :],
-                              channel(light_rgb[0] + 30.0 * (u - 0.5))[None, :])
-    pixels[..., 1] = np.where(dark, channel(dark_rgb[1] + 30.0 * (v - 0.5))[:, None],
-                              channel(light_rgb[1] + 30.0 * (v - 0.5))[:, None])
-    pixels[..., 2] = np.where(dark, channel(dark_rgb[2]), channel(light_rgb[2]))
-    data = _png(Image.fromarray(pixels, mode="RGB"))
+    red = (channel(dark_rgb[0] + 30.0 * (u - 0.5))[None, :],
+           channel(light_rgb[0] + 30.0 * (u - 0.5))[None, :])
+    green = (channel(dark_rgb[1] + 30.0 * (v - 0.5))[:, None],
+             channel(light_rgb[1] + 30.0 * (v - 0.5))[:, None])
+    blue = (channel(dark_rgb[2]), channel(light_rgb[2]))
+    # Drawn in bands of rows into the image Pillow encodes: a whole-size
+    # pixel array beside Pillow's own copy would double the 1 GB of a
+    # 16,384-pixel checker.
+    image = Image.new("RGB", (size, size))
+    band = max(1, (1 << 22) // size)
+    for top in range(0, size, band):
+        rows = slice(top, min(top + band, size))
+        # Dark where the square's row and column have the same parity.
+        dark = even_v[rows] == even_u
+        pixels = np.empty(dark.shape + (3,), dtype=np.uint8)
+        pixels[..., 0] = np.where(dark, *red)
+        pixels[..., 1] = np.where(dark, green[0][rows], green[1][rows])
+        pixels[..., 2] = np.where(dark, *blue)
+        image.paste(Image.fromarray(pixels, mode="RGB"), (0, top))
+    data = _png(image)
     return Texture(data=data, mime="image/png", suffix=".png", width=size, height=size)

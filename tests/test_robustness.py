@@ -189,3 +189,84 @@ def test_a_long_strip_is_unfolded_on_the_main_thread_alone():
     vertices, faces = grid(2, 4000)
     result = hlle_uv.unwrap(vertices, faces)
     assert isometry_error(vertices, faces, result.uv) < 1e-6
+
+
+# -- 4. pixel budget of textures and pictures --------------------------------
+
+
+def _png_header_only(width, height):
+    """A PNG that claims ``width`` x ``height`` pixels but holds almost none:
+    the shape of a decompression bomb, cheap to make."""
+    import struct
+    import zlib
+
+    def chunk(kind, body):
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr)
+            + chunk(b"IDAT", zlib.compress(b"\0" * 64)) + chunk(b"IEND", b""))
+
+
+@pytest.mark.parametrize("width, height", [(30_000, 30_000), (16_385, 1)])
+def test_textures_above_the_budget_are_refused_in_one_line(tmp_path, width, height):
+    from hlle_uv import texture
+
+    path = tmp_path / "bomb.png"
+    path.write_bytes(_png_header_only(width, height))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError, match="above hlle-uv's budget") as refusal:
+            texture.load_texture(path)
+    assert "\n" not in str(refusal.value)
+    code, err = run_cli([TINY_OBJ(tmp_path), "--texture", path, "-o", tmp_path / "t.glb", "-q"])
+    assert code == EXIT_INPUT and len(err.splitlines()) == 1 and "budget" in err
+
+
+def TINY_OBJ(tmp_path):
+    return write_obj(tmp_path / "sheet.obj", *grid(4, 5))
+
+
+def test_pictures_decode_textures_within_budget_whatever_pillows_limit(monkeypatch, tmp_path):
+    # The picture of a --texture-size 16384 run failed with Pillow's
+    # DecompressionBombError (268M pixels > twice its 89M limit) after the
+    # GLB was written; the same with a limit below a 256-pixel checker.
+    from PIL import Image
+
+    from hlle_uv import plot, texture
+
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 10_000)
+    vertices, faces = grid(4, 5)
+    result = hlle_uv.unwrap(vertices, faces)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        written = plot.save_pictures(vertices, faces, result.uv,
+                                     texture=texture.checker_texture(squares=4, size=256),
+                                     uv_plot_path=tmp_path / "u.png",
+                                     preview_path=tmp_path / "p.png", size=64)
+    assert [p.name for p in written] == ["u.png", "p.png"]
+    assert Image.MAX_IMAGE_PIXELS == 10_000
+
+
+def test_pictures_sample_a_large_texture_at_their_own_resolution():
+    from PIL import Image
+
+    from hlle_uv import render, texture
+
+    big = Image.new("RGB", (3000, 1500), (10, 200, 30))
+    buffer = __import__("io").BytesIO()
+    big.save(buffer, format="PNG")
+    tex = texture.Texture(buffer.getvalue(), "image/png", ".png", 3000, 1500)
+    arr = render.texture_array(tex, max_side=1024)
+    assert max(arr.shape[:2]) <= 1024 and arr.shape[1] == 2 * arr.shape[0]
+    assert np.all(arr == np.array([10, 200, 30], dtype=np.float32))
+    assert render.texture_array(tex).shape == (1500, 3000, 3)
+
+
+def test_the_checker_is_refused_above_the_budget():
+    from hlle_uv import texture
+    from hlle_uv.errors import UsageError
+
+    with pytest.raises(UsageError, match="at most 16384"):
+        texture.checker_options(squares=8, size=16385)
