@@ -746,6 +746,11 @@ def flat_coordinates(h, *, seed=0):
     n = h.shape[0]
     if n < 4:
         raise SolverError("too few points for an HLLE embedding (need at least 4)")
+    if not np.all(np.isfinite(h.data)):
+        # LAPACK would print "DLASCL parameter number 4 had an illegal value"
+        # on stdout before failing.
+        raise SolverError("HLLE eigensolve failed: the Hessian energy has non-finite entries "
+                          "(coincident points in a neighbourhood)")
     scale = float(abs(h).sum()) / n
     shift = -tolerances.EIGEN_SHIFT_RELATIVE * max(scale, 1e-300)
     v0 = np.random.default_rng(seed).uniform(0.5, 1.5, n)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import logging
 import time
 import queue
+import warnings
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 
@@ -36,7 +37,7 @@ from scipy.sparse import csgraph
 
 from . import __version__, checks, hessian, interpolate, metrics, normalize, sampling, tolerances, topology
 from . import refine as refinement
-from .errors import UsageError
+from .errors import HlleUvError, SolverError, UsageError
 from .mesh import Mesh
 from .threads import second_core
 
@@ -132,12 +133,45 @@ class _Stages:
         if self._progress is not None:
             self._progress(name, 0.0)
         start = time.perf_counter()
-        out = fn(*args, **kwargs)
+        out = numerical(name, fn, *args, **kwargs)
         self.seconds[name] = round(time.perf_counter() - start, 4)
         log.debug("%s: %.3f s", name, self.seconds[name])
         if self._progress is not None:
             self._progress(name, 1.0)
         return out
+
+
+#: What a numerical stage raises when its numbers fail it, as opposed to a
+#: programming error: LinAlgError (a singular factorization), ARPACK's
+#: errors (RuntimeError), FloatingPointError and the other arithmetic
+#: errors, ValueError (scipy's "array must not contain infs or NaNs") and
+#: AssertionError (from a library's internal checks).
+_NUMERICAL_ERRORS = (np.linalg.LinAlgError, ArithmeticError, RuntimeError, ValueError,
+                     AssertionError)
+
+
+def numerical(name, fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` as stage ``name``: its numerical failures raised
+    as one-line SolverErrors (chained), its floating-point warnings logged.
+
+    numpy's RuntimeWarnings would otherwise reach stderr with a source line;
+    an operation that makes inf or nan on purpose says so with np.errstate,
+    and one that does not is caught by the finiteness checks of the stages'
+    results (:func:`unwrap`), not by the warning.
+    """
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        try:
+            out = fn(*args, **kwargs)
+        except HlleUvError:
+            raise
+        except _NUMERICAL_ERRORS as exc:
+            text = str(exc).strip().splitlines()
+            reason = f"{type(exc).__name__}: {text[0][:160]}" if text else type(exc).__name__
+            raise SolverError(f"{name} stage failed ({reason})") from exc
+    for warning in caught:
+        log.debug("%s: %s: %s", name, warning.category.__name__, warning.message)
+    return out
 
 
 def _timed(seconds, name, fn, *args, **kwargs):
@@ -451,7 +485,7 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
     # it, and the futures would keep it alive.
     extender = setup = None
     if isinstance(prepared, Future):
-        prepared = prepared.result()
+        prepared = numerical("prepare", prepared.result)
     detail = None if progress is None else (lambda text: progress("refine", 0.5, text))
     direct = uv
     if coarse is not None and coarse["used"]:
@@ -542,6 +576,9 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     loops = topology.boundary_loops(mesh.faces, edges=edges)
     uv, report, sample, evals, coarse = _map(
         mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress)
+    if not np.all(np.isfinite(uv)):
+        raise SolverError(f"{'refine' if refine != 'none' else 'normalize'} stage failed "
+                          "(the map has non-finite coordinates)")
     uv, scale = stages.run("place", _place, uv, margin=margin)
     # Of the input's own positions, as `hlle-uv metrics` measures the output,
     # scaled by a power of two: the same numbers to the bit (the metrics are

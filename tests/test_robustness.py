@@ -270,3 +270,86 @@ def test_the_checker_is_refused_above_the_budget():
 
     with pytest.raises(UsageError, match="at most 16384"):
         texture.checker_options(squares=8, size=16385)
+
+
+# -- 3. numerical failures become one-line SolverErrors ----------------------
+
+
+def _arpack_failure(*args, **kwargs):
+    import scipy.sparse.linalg as spla
+
+    raise spla.ArpackNoConvergence("ARPACK error -1: No convergence (301 iterations)", [], [])
+
+
+def _assertion_failure(*args, **kwargs):
+    raise AssertionError("internal consistency\nsecond line")
+
+
+def _linalg_failure(*args, **kwargs):
+    raise np.linalg.LinAlgError("Singular matrix")
+
+
+@pytest.mark.parametrize("failure", [_arpack_failure, _assertion_failure, _linalg_failure])
+def test_numerical_failures_are_chained_one_line_solver_errors(monkeypatch, tmp_path, failure):
+    from hlle_uv import hessian
+    from hlle_uv.errors import EXIT_SOLVER, SolverError
+
+    monkeypatch.setattr(hessian, "flat_coordinates", failure)
+    vertices, faces = grid(6, 7)
+    with pytest.raises(SolverError, match=r"^hlle stage failed \(") as caught:
+        hlle_uv.unwrap(vertices, faces)
+    assert "\n" not in str(caught.value)
+    assert caught.value.__cause__ is not None
+    code, err = run_cli([write_obj(tmp_path / "m.obj", vertices, faces), "-o",
+                         tmp_path / "m.glb", "-q"])
+    assert code == EXIT_SOLVER
+    assert err.startswith("hlle-uv: error:") and "hlle stage failed" in err
+    assert len(err.splitlines()) == 1
+
+
+def test_floating_point_warnings_do_not_reach_stderr(monkeypatch, capfd):
+    from hlle_uv import normalize
+
+    real = normalize.orient_counter_clockwise
+
+    def noisy(*args, **kwargs):
+        np.float64(1e308) * np.float64(10.0)  # an overflow warning, handled or not
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(normalize, "orient_counter_clockwise", noisy)
+    vertices, faces = grid(6, 7)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        hlle_uv.unwrap(vertices, faces)
+    assert "RuntimeWarning" not in capfd.readouterr().err
+
+
+def test_a_non_finite_map_is_a_solver_error(monkeypatch):
+    from hlle_uv import refine
+    from hlle_uv.errors import SolverError
+
+    real = refine.refine
+
+    def broken(*args, **kwargs):
+        uv, report = real(*args, **kwargs)
+        uv = uv.copy()
+        uv[3] = np.nan
+        return uv, report
+
+    monkeypatch.setattr(refine, "refine", broken)
+    vertices, faces = grid(6, 7)
+    with pytest.raises(SolverError, match="non-finite"):
+        hlle_uv.unwrap(vertices, faces)
+
+
+def test_nan_in_the_hessian_is_refused_before_lapack(capfd):
+    import scipy.sparse as sp
+
+    from hlle_uv import hessian
+    from hlle_uv.errors import SolverError
+
+    h = sp.csr_matrix(np.array([[1.0, np.nan, 0, 0], [np.nan, 1, 0, 0], [0, 0, 1, 0],
+                                [0, 0, 0, 1]]))
+    with pytest.raises(SolverError, match="non-finite"):
+        hessian.flat_coordinates(h)
+    assert "DLASCL" not in capfd.readouterr().out
