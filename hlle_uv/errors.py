@@ -47,3 +47,13 @@ def count_words(n, singular, plural=None):
     """``"1 face"`` / ``"1,113 faces"``, as the messages count things."""
     word = singular if n == 1 else (plural or singular + "s")
     return f"{n:,} {word}"
+
+
+def shown(value):
+    """``repr`` of a value for a message, numpy scalars as the Python values
+    they hold: ``'fast'`` and ``nan``, not ``np.str_('fast')`` and
+    ``np.float64(nan)`` (numpy 2's reprs)."""
+    item = getattr(value, "item", None)
+    if callable(item) and getattr(value, "shape", None) == ():
+        value = item()
+    return repr(value)

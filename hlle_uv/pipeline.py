@@ -37,7 +37,7 @@ from scipy.sparse import csgraph
 
 from . import __version__, checks, hessian, interpolate, metrics, normalize, sampling, tolerances, topology
 from . import refine as refinement
-from .errors import HlleUvError, SolverError, UsageError
+from .errors import HlleUvError, SolverError, UsageError, shown
 from .mesh import Mesh
 from .threads import second_core
 
@@ -116,7 +116,7 @@ def resolve_samples(samples, n_vertices):
     try:
         count = int(samples)
     except (TypeError, ValueError):
-        raise UsageError(f"samples must be a whole number, 'all' or 'auto', not {samples!r}") from None
+        raise UsageError(f"samples must be a whole number, 'all' or 'auto', not {shown(samples)}") from None
     if count < 50:
         raise UsageError(f"samples must be at least 50, not {count}")
     return min(count, n_vertices)
@@ -553,7 +553,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     if not (0.0 <= float(margin) < 0.5):
         raise UsageError(f"margin must be in [0, 0.5), not {margin}")
     if refine not in refinement.REFINE_MODES:
-        raise UsageError(f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {refine!r}")
+        raise UsageError(f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {shown(refine)}")
     start = time.perf_counter()
     stages = _Stages(progress)
     given = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))

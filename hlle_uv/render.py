@@ -29,7 +29,7 @@ import numpy as np
 from PIL import Image
 
 from .atomic import write_bytes
-from .errors import UsageError
+from .errors import UsageError, shown
 
 log = logging.getLogger("hlle_uv")
 
@@ -334,7 +334,7 @@ def view_frame(vertices, faces, *, frame="auto"):
         Rows: right, up, front (unit, right-handed).
     """
     if frame not in ("auto", "model"):
-        raise UsageError(f"frame must be 'auto' or 'model', not {frame!r}")
+        raise UsageError(f"frame must be 'auto' or 'model', not {shown(frame)}")
     front = np.array([0.0, 0.0, 1.0])
     if frame == "auto" and len(faces):
         p = np.asarray(vertices, dtype=np.float64)[faces]
@@ -360,7 +360,7 @@ def _parse_view(view):
             az, el = (float(s) for s in view.split(","))
         except ValueError:
             raise UsageError(
-                f"unknown view {view!r} (expected {', '.join(VIEWS)} or 'AZIMUTH,ELEVATION')"
+                f"unknown view {shown(view)} (expected {', '.join(VIEWS)} or 'AZIMUTH,ELEVATION')"
             ) from None
         return az, el
     az, el = view

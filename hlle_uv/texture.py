@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from .errors import InputError, UsageError
+from .errors import InputError, UsageError, shown
 
 #: The largest texture hlle-uv embeds or draws, per side and in all: what
 #: glTF viewers commonly support.  Pillow's own decompression-bomb limit
@@ -163,7 +163,7 @@ def checker_options(*, squares, size):
     """
     for name, value, low in (("squares", squares, 1), ("size", size, 8)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-            raise UsageError(f"{name} must be an integer, got {value!r}")
+            raise UsageError(f"{name} must be an integer, got {shown(value)}")
         if value < low:
             raise UsageError(f"{name} must be at least {low}, got {value}")
     if size > MAX_TEXTURE_SIDE:

@@ -353,3 +353,28 @@ def test_nan_in_the_hessian_is_refused_before_lapack(capfd):
     with pytest.raises(SolverError, match="non-finite"):
         hessian.flat_coordinates(h)
     assert "DLASCL" not in capfd.readouterr().out
+
+
+# -- 5. numpy scalars in messages ---------------------------------------------
+
+
+def _calls_with_numpy_values():
+    from hlle_uv import plot, render, texture
+
+    triangle = (np.eye(3), np.array([[0, 1, 2]]))
+    return [
+        lambda: hlle_uv.unwrap(*triangle, refine=np.str_("fast")),
+        lambda: hlle_uv.unwrap(*triangle, samples=np.str_("12x")),
+        lambda: render._parse_view(np.str_("sideways")),
+        lambda: texture.checker_options(squares=np.float64(2.5), size=64),
+        lambda: plot.face_distortion(*triangle, np.zeros((3, 2)), np.str_("bogus")),
+    ]
+
+
+@pytest.mark.parametrize("call", range(5))
+def test_messages_show_numpy_values_as_python_ones(call):
+    from hlle_uv.errors import UsageError
+
+    with pytest.raises(UsageError) as caught:
+        _calls_with_numpy_values()[call]()
+    assert "np." not in str(caught.value)
