@@ -85,7 +85,7 @@ class UnwrapResult:
         The vertices HLLE ran on.
     eigenvalues : (3,) float64
         The three smallest eigenvalues of the sample's Hessian energy (nan
-        where the mesh was unfolded face by face instead).
+        where the mesh was laid flat face by face instead, see _unfolds).
     """
 
     mesh: Mesh
@@ -340,15 +340,17 @@ def _unfolds(mesh, boundary):
     """Whether the start is :func:`_unfolded` instead of HLLE.
 
     HLLE estimates Hessians from quadratic fits on neighbourhoods of at
-    least MIN_NEIGHBOURHOOD points; without interior vertices (a strip one
+    least MIN_NEIGHBOURHOOD points.  Without interior vertices (a strip one
     quad wide, a fan, one or two triangles) every neighbourhood lies on a
     conic (two rows of points: v² = v), so the fits cannot tell a flat
     coordinate from a curved one and the null space is not the flat
-    coordinates.  Below HLLE_MIN_VERTICES, no neighbourhood is more than
-    the whole mesh.  Such a mesh has no Gaussian curvature to flatten
-    either: laying its faces out one by one is exact.
+    coordinates; with a few interior vertices, the few fits that can are
+    outweighed.  Below HLLE_MIN_INTERIOR_VERTICES, the faces are laid out
+    one by one instead, exact on a developable mesh (no Gaussian curvature
+    to flatten) and a start for refinement otherwise.
     """
-    return bool(boundary.all()) or mesh.n_vertices < tolerances.HLLE_MIN_VERTICES
+    interior = mesh.n_vertices - int(np.count_nonzero(boundary))
+    return interior < tolerances.HLLE_MIN_INTERIOR_VERTICES
 
 
 def _unfolded(vertices, faces, edges):

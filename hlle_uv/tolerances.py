@@ -31,10 +31,16 @@ DEGENERATE_UV_RELATIVE = 1e-12
 #: has 6 monomials; one more point makes it over-determined.
 MIN_NEIGHBOURHOOD = 7
 
-#: Meshes of fewer vertices are laid flat face by face instead of by HLLE
-#: (see hlle_uv.pipeline._unfolds): a cubic neighbourhood
-#: (MIN_CUBIC_NEIGHBOURHOOD) would be the whole mesh.
-HLLE_MIN_VERTICES = 12
+#: Meshes with fewer interior vertices are laid flat face by face instead
+#: of by HLLE (see hlle_uv.pipeline._unfolds).  HLLE's Hessian estimates
+#: hold at interior vertices, whose neighbourhoods surround them; a
+#: boundary vertex's is one-sided and, where the boundary is a conic (the
+#: two rows of a strip, the arc of a fan), cannot tell flat from curved.
+#: With one interior vertex the null space was wrong however many
+#: boundary vertices surrounded it (a cone of 45 triangles: stretch_l2
+#: 3.1 from HLLE, 1.001 unfolded); 12 is a cubic neighbourhood's size
+#: (MIN_CUBIC_NEIGHBOURHOOD).
+HLLE_MIN_INTERIOR_VERTICES = 12
 
 #: A low-valence interior vertex of the full-resolution extension grows its
 #: 1-ring by the nearest points of its 2-ring up to this many points (a

@@ -183,6 +183,24 @@ def test_tiny_and_thin_meshes_through_the_cli(name, refine, tmp_path):
     assert (tmp_path / "tiny.glb").stat().st_size > 0
 
 
+def cone_fan(k, height):
+    """k triangles around one interior vertex raised by ``height``."""
+    t = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    vertices = np.r_[[[0.0, 0, height]], np.c_[np.cos(t), np.sin(t), np.zeros(k)]]
+    return vertices, np.array([[0, 1 + i, 1 + (i + 1) % k] for i in range(k)])
+
+
+@pytest.mark.parametrize("k", [6, 30])
+def test_a_fan_around_one_interior_vertex_is_nearly_isometric(k):
+    # Its boundary points lie on a circle (a conic): HLLE's fits there are
+    # rank-deficient, and its map of the 30-triangle cone had stretch_l2 4.3.
+    vertices, faces = cone_fan(k, 0.0)
+    flat = hlle_uv.unwrap(vertices, faces)
+    assert isometry_error(vertices, faces, flat.uv) < 1e-6
+    cone = hlle_uv.unwrap(*cone_fan(k, 0.4))
+    assert cone.metrics["flipped"] == 0 and cone.metrics["stretch_l2"] < 1.01
+
+
 def test_a_long_strip_is_unfolded_on_the_main_thread_alone():
     # Above FULL_RESOLUTION_LIMIT vertices the extension is set up on the
     # second core; an unfolded mesh must not leave it waiting for a sample.
