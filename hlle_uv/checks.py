@@ -191,12 +191,25 @@ def degenerate_faces(vertices, faces, area=None):
     """
     if area is None:
         area = topology.face_areas(vertices, faces)
-    longest = np.zeros(len(faces))
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        edge = vertices[faces[:, b]] - vertices[faces[:, a]]
-        np.maximum(longest, np.einsum("ij,ij->i", edge, edge), out=longest)
-    # A zero-length longest edge (three coincident corners) is degenerate too.
-    return area <= DEGENERATE_FACE_RELATIVE * longest
+    # No edge is longer than the bounding box's diagonal, so only faces
+    # below the threshold for that length need their own edges (at a
+    # million vertices: a few faces instead of 0.4 s of gathers).
+    if len(vertices):
+        lo, hi = _bounds(vertices)
+        diagonal2 = float(np.sum((hi - lo) ** 2))
+    else:
+        diagonal2 = 0.0
+    degenerate = np.zeros(len(faces), dtype=bool)
+    doubtful = np.flatnonzero(area <= DEGENERATE_FACE_RELATIVE * diagonal2)
+    if len(doubtful):
+        corners = faces[doubtful]
+        longest = np.zeros(len(doubtful))
+        for a, b in ((0, 1), (1, 2), (2, 0)):
+            edge = vertices[corners[:, b]] - vertices[corners[:, a]]
+            np.maximum(longest, np.einsum("ij,ij->i", edge, edge), out=longest)
+        # A zero-length longest edge (three coincident corners) counts too.
+        degenerate[doubtful] = area[doubtful] <= DEGENERATE_FACE_RELATIVE * longest
+    return degenerate
 
 
 #: See :func:`frame_of`: a mesh whose centre is within 2^(_CENTRE_STEP - 1)
@@ -234,9 +247,26 @@ class Frame:
 
     def apply(self, vertices):
         """Working positions of ``vertices`` (n, 3)."""
-        q = np.ldexp(vertices, -self.exponent)
+        q = _times_power_of_two(vertices, -self.exponent)
         q -= self.centre
-        return np.ldexp(q, -self.scale_exponent, out=q)
+        return _times_power_of_two(q, -self.scale_exponent, out=q)
+
+
+def _times_power_of_two(x, exponent, out=None):
+    """``np.ldexp(x, exponent)``: a product by 2^exponent where that is a
+    normal float (as exact, ten times faster on a million points)."""
+    if -1000 < exponent < 1000:
+        return np.multiply(x, 2.0 ** exponent, out=out)
+    return np.ldexp(x, exponent, out=out)
+
+
+def _bounds(points):
+    """Per-coordinate minimum and maximum of (k, 3) points (column by
+    column: numpy's axis-0 reduction of a C-ordered (k, 3) array is several
+    times slower)."""
+    lo = np.array([points[:, j].min() for j in range(points.shape[1])])
+    hi = np.array([points[:, j].max() for j in range(points.shape[1])])
+    return lo, hi
 
 
 def frame_of(vertices, faces, *, refuse=True):
@@ -267,16 +297,17 @@ def frame_of(vertices, faces, *, refuse=True):
     used = np.zeros(len(vertices), dtype=bool)
     used[faces.reshape(-1)] = True
     index = np.flatnonzero(used)
-    largest = float(np.max(np.abs(vertices[index]))) if len(index) else 0.0
+    referenced = vertices if len(index) == len(vertices) else vertices[index]
+    largest = max(float(referenced.max()), -float(referenced.min())) if len(index) else 0.0
     exponent = int(np.frexp(largest)[1]) if largest > 0 else 0
-    q = np.ldexp(vertices[index], -exponent)
+    q = _times_power_of_two(referenced, -exponent)
     rest = np.ones(len(index), dtype=bool)
     outliers = ()
     if len(index) >= tolerances.OUTLIER_MIN_VERTICES:
         far = _far_vertices(q)
         if far is not None:
             rest[far] = False
-            lo, hi = q[rest].min(axis=0), q[rest].max(axis=0)
+            lo, hi = _bounds(q[rest])
             extent = float(np.linalg.norm(hi - lo))
             mid = 0.5 * lo + 0.5 * hi
             ratio = np.linalg.norm(q[far] - mid, axis=1) / max(extent, 1e-300)
@@ -288,7 +319,7 @@ def frame_of(vertices, faces, *, refuse=True):
                     f"the rest of the mesh away from it (more than "
                     f"{tolerances.OUTLIER_MAX_RATIO:g}: no texture map resolves both)"
                 )
-    lo, hi = q[rest].min(axis=0), q[rest].max(axis=0)
+    lo, hi = _bounds(q if rest.all() else q[rest])
     extent = float(np.linalg.norm(hi - lo))
     scale_exponent = int(np.frexp(extent)[1]) if extent > 0 else 0
     # Rounded to a multiple of 2^CENTRE_STEP extents: a mesh near the
@@ -305,14 +336,20 @@ def _far_vertices(q):
     """Positions in ``q`` (k, 3) of the outliers :func:`frame_of` describes, or None.
 
     Linear time unless some vertex is OUTLIER_GAP median distances away:
-    only those candidates are sorted.
+    only those candidates are sorted.  The median and the median distance
+    are those of a strided subset of a few thousand vertices: outliers are
+    few, so they are as robust, and a million-vertex median took 0.2 s.
     """
-    centre = np.median(q, axis=0)
-    d = np.linalg.norm(q - centre, axis=1)
-    half = np.partition(d, len(d) // 2)[len(d) // 2]
+    sub = q[::max(1, len(q) // 4096)]
+    centre = np.median(sub, axis=0)
+    half = float(np.median(np.linalg.norm(sub - centre, axis=1)))
     if half <= 0:
         return None
-    candidate = np.flatnonzero(d > tolerances.OUTLIER_GAP * half)
+    offset = q - centre
+    # Squared distances: the gaps compare the same, without the roots.
+    d = np.einsum("ij,ij->i", offset, offset)
+    gap = tolerances.OUTLIER_GAP ** 2
+    candidate = np.flatnonzero(d > gap * half * half)
     if len(candidate) == 0:
         return None
     inner = np.ones(len(d), dtype=bool)
@@ -320,7 +357,7 @@ def _far_vertices(q):
     previous = float(d[inner].max())
     order = candidate[np.argsort(d[candidate], kind="stable")]
     for k, i in enumerate(order):
-        if d[i] > tolerances.OUTLIER_GAP * previous:
+        if d[i] > gap * previous:
             return np.sort(order[k:])
         previous = float(d[i])
     return None

@@ -145,7 +145,8 @@ class _Stages:
 #: programming error: LinAlgError (a singular factorization), ARPACK's
 #: errors (RuntimeError), FloatingPointError and the other arithmetic
 #: errors, ValueError (scipy's "array must not contain infs or NaNs") and
-#: AssertionError (from a library's internal checks).
+#: AssertionError (from a library's internal checks); not RecursionError,
+#: which the command line reports as the resource failure it is.
 _NUMERICAL_ERRORS = (np.linalg.LinAlgError, ArithmeticError, RuntimeError, ValueError,
                      AssertionError)
 
@@ -163,7 +164,7 @@ def numerical(name, fn, *args, **kwargs):
         warnings.simplefilter("always", RuntimeWarning)
         try:
             out = fn(*args, **kwargs)
-        except HlleUvError:
+        except (HlleUvError, RecursionError):
             raise
         except _NUMERICAL_ERRORS as exc:
             text = str(exc).strip().splitlines()
