@@ -407,8 +407,11 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
     # Painter's order: flipped triangles last, so they stay visible where
     # they fold under their neighbours.
     order = np.argsort(flipped, kind="stable")
-    fid_sorted = render.rasterize(screen[order], None, res, res)
-    fid = np.where(fid_sorted >= 0, order[np.maximum(fid_sorted, 0)], -1)
+    # Mapped back in place: at --size 8192 each pixel-sized int64 temporary
+    # is 0.5 GB.
+    fid = render.rasterize(screen[order], None, res, res)
+    covered = fid >= 0
+    fid[covered] = order[fid[covered]]
 
     # The texture is shown at the plot's resolution (below it, for maps
     # inside the unit square): a larger copy only costs memory.
@@ -420,11 +423,15 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
     q1 = to_pixels(np.array([1.0, 0.0]))
     c0, r0 = np.floor(q0 + 0.5).astype(int)
     c1, r1 = np.floor(q1 + 0.5).astype(int)
+    # Kept as bytes (a float copy is 0.8 GB at --size 8192); the products
+    # are float32 all the same.
     tex_img = np.asarray(Image.fromarray(np.clip(tex, 0, 255).astype(np.uint8)).resize(
-        (max(c1 - c0, 1), max(r1 - r0, 1)), Image.BILINEAR), dtype=np.float32)
-    canvas[r0:r1, c0:c1] = 0.35 * tex_img + 0.65 * 255.0
+        (max(c1 - c0, 1), max(r1 - r0, 1)), Image.BILINEAR))
+    square = canvas[r0:r1, c0:c1]
+    np.multiply(tex_img, np.float32(0.35), out=square)
+    square += 0.65 * 255.0
 
-    rows, cols = np.nonzero(fid >= 0)
+    rows, cols = np.nonzero(covered)
     fpix = fid[rows, cols]
     colorbar = None
     if color is not None:
@@ -438,8 +445,8 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
         # A pixel's UV is its position, so covered pixels inside the unit
         # square take the resized texture as is (no per-pixel lookup); the
         # few outside it (maps leaving the square) sample with wrapping.
+        np.copyto(square, tex_img, where=covered[r0:r1, c0:c1, None])
         inside = (rows >= r0) & (rows < r1) & (cols >= c0) & (cols < c1)
-        canvas[rows[inside], cols[inside]] = tex_img[rows[inside] - r0, cols[inside] - c0]
         out_r, out_c = rows[~inside], cols[~inside]
         if len(out_r):
             uvp = np.stack([(out_c + 0.5) / scale + lo[0], (res - out_r - 0.5) / scale + lo[1]], axis=1)
@@ -486,7 +493,10 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
         inside = (centres[:, 0] >= 0) & (centres[:, 0] < res) & (centres[:, 1] >= 0) & (centres[:, 1] < res)
         dots = centres[inside, 1] * res + centres[inside, 0]
         flat[_dilate(dots, 3.0 * ss, res, res)] = FLIP_RGB
-    img = Image.fromarray(np.clip(np.rint(canvas), 0, 255).astype(np.uint8), mode="RGB")
+    np.rint(canvas, out=canvas)
+    np.clip(canvas, 0, 255, out=canvas)
+    img = Image.fromarray(canvas.astype(np.uint8), mode="RGB")
+    del canvas, flat
     if ss > 1:
         img = img.reduce(ss)
 
