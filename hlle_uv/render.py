@@ -484,45 +484,62 @@ def preview(vertices, faces, uv, texture=None, *, view="three-quarter", size=102
     screen = np.stack([sx, sy], axis=1)[faces]
     inv_z = 1.0 / z
     # 1/z is affine in screen space; the nearest surface has the largest.
-    fid = rasterize(screen, -inv_z[faces], res, res)
+    face_at = rasterize(screen, -inv_z[faces], res, res)
 
     out = np.empty((res, res, 3), dtype=np.float32)
     out[:] = np.asarray(background, dtype=np.float32)
-    rows, cols = np.nonzero(fid >= 0)
+    rows, cols = np.nonzero(face_at >= 0)
     if len(rows):
-        fpix = fid[rows, cols]
-        w = barycentric(screen, fpix, rows, cols)
-        # Perspective-correct weights: screen weights times 1/z, renormalised.
-        w = w * inv_z[faces[fpix]]
-        w /= w.sum(axis=1, keepdims=True)
-        uvp = np.einsum("kc,kcd->kd", w, tuv[fpix])
-        color = sample_bilinear(image_tex, uvp)
-
         p = vertices[faces]
         fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
         vn = np.zeros_like(vertices)
         for corner in range(3):
             np.add.at(vn, faces[:, corner], fn)
         vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
-        normal = np.einsum("kc,kcd->kd", w, vn[faces[fpix]]) @ rotation.T
-        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
-        # Two-sided: a face whose normal points away from the eye is seen
-        # from behind; shade it with the flipped normal.
-        centroid = p[fpix].mean(axis=1)
-        toward = np.einsum("kd,kd->k", eye - centroid, fn[fpix])
-        back = toward < 0
-        normal[back] *= -1.0
         light = np.array([-0.45, 0.55, -1.0])  # camera space, from upper left
         light /= np.linalg.norm(light)
-        lambert = np.clip(normal @ light, 0.0, 1.0)
-        shade = 0.28 + 0.72 * lambert
-        shade[back] *= 0.8
-        out[rows, cols] = color * shade[:, None].astype(np.float32)
-    pixels = np.clip(np.rint(out), 0, 255).astype(np.uint8)
+        # Covered pixels a block at a time: each carries some 200 bytes of
+        # weights, normals and colours, gigabytes for a large picture.
+        for first in range(0, len(rows), _PIXELS_PER_BLOCK):
+            r = rows[first:first + _PIXELS_PER_BLOCK]
+            c = cols[first:first + _PIXELS_PER_BLOCK]
+            out[r, c] = _shaded_pixels(r, c, face_at[r, c], screen, inv_z, faces, tuv,
+                                       image_tex, p, fn, vn, eye, rotation, light)
+    np.rint(out, out=out)
+    np.clip(out, 0, 255, out=out)
+    pixels = out.astype(np.uint8)
+    del out
     img = Image.fromarray(pixels, mode="RGB")
     if ss > 1:
         img = img.reduce(ss)
     return img
+
+
+#: Covered pixels shaded per block by :func:`preview`.
+_PIXELS_PER_BLOCK = 1 << 20
+
+
+def _shaded_pixels(rows, cols, fpix, screen, inv_z, faces, tuv, image_tex, p, fn, vn, eye,
+                   rotation, light):
+    """Colours of the pixels ``rows, cols`` showing faces ``fpix`` in :func:`preview`."""
+    w = barycentric(screen, fpix, rows, cols)
+    # Perspective-correct weights: screen weights times 1/z, renormalised.
+    w = w * inv_z[faces[fpix]]
+    w /= w.sum(axis=1, keepdims=True)
+    uvp = np.einsum("kc,kcd->kd", w, tuv[fpix])
+    color = sample_bilinear(image_tex, uvp)
+    normal = np.einsum("kc,kcd->kd", w, vn[faces[fpix]]) @ rotation.T
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    # Two-sided: a face whose normal points away from the eye is seen
+    # from behind; shade it with the flipped normal.
+    centroid = p[fpix].mean(axis=1)
+    toward = np.einsum("kd,kd->k", eye - centroid, fn[fpix])
+    back = toward < 0
+    normal[back] *= -1.0
+    lambert = np.clip(normal @ light, 0.0, 1.0)
+    shade = 0.28 + 0.72 * lambert
+    shade[back] *= 0.8
+    return color * shade[:, None].astype(np.float32)
 
 
 # ------------------------------------------------------------------ writing
