@@ -396,3 +396,18 @@ def test_messages_show_numpy_values_as_python_ones(call):
     with pytest.raises(UsageError) as caught:
         _calls_with_numpy_values()[call]()
     assert "np." not in str(caught.value)
+
+
+def test_a_large_jpeg_is_decoded_at_the_picture_resolution():
+    import io as _io
+
+    from PIL import Image
+
+    from hlle_uv import render, texture
+
+    buffer = _io.BytesIO()
+    Image.new("RGB", (4000, 3000), (200, 100, 50)).save(buffer, format="JPEG", quality=90)
+    tex = texture.Texture(buffer.getvalue(), "image/jpeg", ".jpg", 4000, 3000)
+    arr = render.texture_array(tex, max_side=600)
+    assert max(arr.shape[:2]) <= 600 and abs(arr.shape[1] / arr.shape[0] - 4 / 3) < 0.02
+    assert np.abs(arr.mean(axis=(0, 1)) - [200, 100, 50]).max() < 3
