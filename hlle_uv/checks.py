@@ -174,9 +174,9 @@ def degenerate_faces(vertices, faces, area=None):
     """Faces whose area is negligible against their own longest edge.
 
     ``area <= DEGENERATE_FACE_RELATIVE * longest_edge²``: scale-free and
-    local, so a far vertex elsewhere in the mesh changes nothing here (a
-    threshold relative to the mesh's mean area or bounding box removed
-    nearly every face of a mesh with one vertex at 1e18).
+    local, so a far vertex elsewhere in the mesh changes nothing here (with
+    a threshold relative to the mesh's mean area or bounding box, one vertex
+    at 1e18 would remove nearly every face).
 
     Parameters
     ----------
@@ -192,8 +192,8 @@ def degenerate_faces(vertices, faces, area=None):
     if area is None:
         area = topology.face_areas(vertices, faces)
     # No edge is longer than the bounding box's diagonal, so only faces
-    # below the threshold for that length need their own edges (at a
-    # million vertices: a few faces instead of 0.4 s of gathers).
+    # below the threshold for that length need their own edges (gathering
+    # every face's takes 0.4 s at a million vertices).
     if len(vertices):
         lo, hi = _bounds(vertices)
         diagonal2 = float(np.sum((hi - lo) ** 2))
@@ -319,7 +319,8 @@ def frame_of(vertices, faces, *, refuse=True):
                     f"the rest of the mesh away from it (more than "
                     f"{tolerances.OUTLIER_MAX_RATIO:g}: no texture map resolves both)"
                 )
-    lo, hi = _bounds(q if rest.all() else q[rest])
+    every = _bounds(q)
+    lo, hi = every if rest.all() else _bounds(q[rest])
     extent = float(np.linalg.norm(hi - lo))
     scale_exponent = int(np.frexp(extent)[1]) if extent > 0 else 0
     # Rounded to a multiple of 2^CENTRE_STEP extents: a mesh near the
@@ -328,6 +329,11 @@ def frame_of(vertices, faces, *, refuse=True):
     # of the input to the bit), while one far from it is brought near.
     step = scale_exponent + _CENTRE_STEP
     centre = np.ldexp(np.round(np.ldexp(0.5 * lo + 0.5 * hi, -step)), step)
+    # An outlier that is only reported (refuse=False) stays below 2^500
+    # working units, so that squares of its coordinates are finite.
+    reach = float(max(np.abs(every[0] - centre).max(), np.abs(every[1] - centre).max()))
+    if reach > 0:
+        scale_exponent = max(scale_exponent, int(np.frexp(reach)[1]) - 500)
     return Frame(exponent=exponent, centre=centre, scale_exponent=scale_exponent,
                  outliers=outliers)
 
@@ -338,7 +344,7 @@ def _far_vertices(q):
     Linear time unless some vertex is OUTLIER_GAP median distances away:
     only those candidates are sorted.  The median and the median distance
     are those of a strided subset of a few thousand vertices: outliers are
-    few, so they are as robust, and a million-vertex median took 0.2 s.
+    few, so they are as robust, and a million-vertex median takes 0.2 s.
     """
     sub = q[::max(1, len(q) // 4096)]
     centre = np.median(sub, axis=0)
