@@ -402,7 +402,8 @@ def clean(mesh: Mesh) -> Mesh:
     work, _, _, kept = _clean(given)
     if work is given:
         return mesh
-    return replace(work, vertices=vertices if kept is None else np.ascontiguousarray(vertices[kept]))
+    positions = vertices if kept is None else np.ascontiguousarray(vertices[kept])
+    return replace(work, vertices=positions)
 
 
 def _clean(mesh: Mesh):

@@ -46,8 +46,8 @@ log = logging.getLogger("hlle_uv")
 #: Every stage name of :func:`unwrap`, in the order they run (all but
 #: check, place and metrics are skipped on some inputs), for progress
 #: displays and the ``seconds`` of the metrics.
-STAGES = ("check", "sample", "unfold", "hlle", "prepare", "extend", "normalize", "coarse_level", "coarse",
-          "refine", "refine_direct", "place", "metrics")
+STAGES = ("check", "sample", "unfold", "hlle", "prepare", "extend", "normalize", "coarse_level",
+          "coarse", "refine", "refine_direct", "place", "metrics")
 
 #: Meshes up to this many vertices are flattened at full resolution by
 #: default; larger ones through a sample of DEFAULT_SAMPLES vertices.
@@ -116,7 +116,8 @@ def resolve_samples(samples, n_vertices):
     try:
         count = int(samples)
     except (TypeError, ValueError):
-        raise UsageError(f"samples must be a whole number, 'all' or 'auto', not {shown(samples)}") from None
+        raise UsageError(
+            f"samples must be a whole number, 'all' or 'auto', not {shown(samples)}") from None
     if count < 50:
         raise UsageError(f"samples must be at least 50, not {count}")
     return min(count, n_vertices)
@@ -556,7 +557,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     if not (0.0 <= float(margin) < 0.5):
         raise UsageError(f"margin must be in [0, 0.5), not {margin}")
     if refine not in refinement.REFINE_MODES:
-        raise UsageError(f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {shown(refine)}")
+        raise UsageError(
+            f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {shown(refine)}")
     start = time.perf_counter()
     stages = _Stages(progress)
     given = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))

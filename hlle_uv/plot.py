@@ -144,7 +144,8 @@ def face_distortion(vertices, faces, uv, measure, *, singular=None):
     label : str
     """
     if measure not in COLOR_MEASURES:
-        raise UsageError(f"unknown colour measure {shown(measure)} (expected {', '.join(COLOR_MEASURES)})")
+        raise UsageError(
+            f"unknown colour measure {shown(measure)} (expected {', '.join(COLOR_MEASURES)})")
     if singular is None:
         singular = triangle_singular_values(vertices, faces, uv)
     s1, s2, _, area3d, area_uv = singular
@@ -580,7 +581,8 @@ def save_pictures(vertices, faces, uv, *, uv_plot_path=None, preview_path=None, 
         if path is not None and Path(path).suffix.lower() != ".png":
             raise UsageError(f"pictures are written as PNG: '{path}' does not end in .png")
     if color is not None and color not in COLOR_MEASURES:
-        raise UsageError(f"unknown colour measure {shown(color)} (expected {', '.join(COLOR_MEASURES)})")
+        raise UsageError(
+            f"unknown colour measure {shown(color)} (expected {', '.join(COLOR_MEASURES)})")
     if preview_path is not None:
         # Checked before the (slower) plot, so a bad view fails fast.
         render._parse_view(view)
