@@ -365,7 +365,7 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
     PIL.Image.Image
         RGB.
     """
-    vertices = np.asarray(vertices, dtype=np.float64)
+    vertices = render.moderate_scale(np.asarray(vertices, dtype=np.float64))
     faces = np.asarray(faces, dtype=np.int64)
     size = int(size)
     if size < 64:

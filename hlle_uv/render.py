@@ -426,6 +426,19 @@ def _corner_uv(faces, uv):
     return corner(faces, uv)
 
 
+def moderate_scale(vertices):
+    """``vertices`` times a power of two when their magnitude would make
+    squares and cross products overflow or underflow (beyond 1e±150), so a
+    picture of a mesh in any units is drawn; as they are otherwise.  The
+    pictures do not depend on the mesh's scale."""
+    if len(vertices) == 0:
+        return vertices
+    largest = max(float(vertices.max()), -float(vertices.min()))
+    if 1e-150 < largest < 1e150 or largest == 0 or not np.isfinite(largest):
+        return vertices
+    return np.ldexp(vertices, -int(np.frexp(largest)[1]))
+
+
 def preview(vertices, faces, uv, texture=None, *, view="three-quarter", size=1024,
             frame="auto", supersample="auto", background=BACKGROUND):
     """Shaded rendering of the textured surface.
@@ -463,7 +476,7 @@ def preview(vertices, faces, uv, texture=None, *, view="three-quarter", size=102
     PIL.Image.Image
         RGB, ``size x size``.
     """
-    vertices = np.asarray(vertices, dtype=np.float64)
+    vertices = moderate_scale(np.asarray(vertices, dtype=np.float64))
     faces = np.asarray(faces, dtype=np.int64)
     size = int(size)
     if size < 16:

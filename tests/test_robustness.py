@@ -411,3 +411,20 @@ def test_a_large_jpeg_is_decoded_at_the_picture_resolution():
     arr = render.texture_array(tex, max_side=600)
     assert max(arr.shape[:2]) <= 600 and abs(arr.shape[1] / arr.shape[0] - 4 / 3) < 0.02
     assert np.abs(arr.mean(axis=(0, 1)) - [200, 100, 50]).max() < 3
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e300])
+def test_pictures_of_extreme_magnitudes_draw_without_overflow(tmp_path, scale):
+    from PIL import Image
+
+    from hlle_uv import plot
+
+    vertices, faces = grid(6, 9)
+    result = hlle_uv.unwrap(vertices * scale, faces)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plot.save_pictures(vertices * scale, faces, result.uv, uv_plot_path=tmp_path / "u.png",
+                           preview_path=tmp_path / "p.png", size=128)
+    preview = np.asarray(Image.open(tmp_path / "p.png"))
+    # The sheet is drawn: many pixels differ from the background.
+    assert np.count_nonzero(np.any(preview != preview[0, 0], axis=2)) > 0.1 * 128 * 128
