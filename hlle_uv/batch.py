@@ -25,7 +25,6 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .allocator import tune_process
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -250,8 +249,6 @@ def _init_worker():
     # process group); a worker stops when the parent terminates it.
     global _POOL_WORKER
     _POOL_WORKER = True
-    # A worker is a process of hlle-uv's own, like the command's.
-    tune_process()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _interrupted)
 

@@ -25,7 +25,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import click  # noqa: E402
 
 from . import __version__  # noqa: E402
-from .allocator import prefault_for, tune_process  # noqa: E402
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_SOLVER, EXIT_USAGE, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -36,47 +35,6 @@ OUTPUT_SUFFIXES = (".glb", ".obj")
 # checks they match hlle_uv.plot.COLOR_MEASURES and hlle_uv.render.VIEWS.
 PLOT_COLORS = ("stretch", "conformal", "area")
 PLOT_VIEWS = ("three-quarter", "front", "back", "left", "right", "top", "bottom")
-
-
-#: numpy submodules that nothing of a run uses, but that scipy.sparse's
-#: import loads: its array-API layer copies every public name of numpy,
-#: which imports these (70 ms of a 0.33 s import; numpy.f2py alone
-#: compiles dozens of regular expressions).
-UNUSED_NUMPY_MODULES = ("numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial")
-
-
-def _defer_unused_numpy_modules():
-    """Register :data:`UNUSED_NUMPY_MODULES` as lazy modules (importlib's
-    LazyLoader): each still imports, in full, on its first attribute access.
-
-    Only in a process of the command's own (:func:`run`), before scipy is
-    imported, and only for modules not loaded yet; anything unexpected
-    leaves numpy as it is.
-    """
-    import importlib.util
-
-    if "scipy" in sys.modules:
-        return
-
-    import numpy
-
-    for name in UNUSED_NUMPY_MODULES:
-        if name in sys.modules:
-            continue
-        try:
-            spec = importlib.util.find_spec(name)
-            if spec is None or spec.loader is None:
-                continue
-            loader = importlib.util.LazyLoader(spec.loader)
-            spec.loader = loader
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[name] = module
-            loader.exec_module(module)
-            # numpy imports these on attribute access; set, it no longer does.
-            setattr(numpy, name.rpartition(".")[2], module)
-        except Exception:  # noqa: BLE001 - an optimization only
-            sys.modules.pop(name, None)
-            log.debug("%s imported as usual", name, exc_info=True)
 
 
 def _configure_logging(verbose, quiet):
@@ -140,7 +98,12 @@ def write_json(target, data):
     """Write JSON to a path atomically, or to stdout for ``-``."""
     text = json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n"
     if target == "-":
-        click.echo(text, nl=False)
+        try:
+            sys.stdout.write(text)
+            sys.stdout.flush()
+        except OSError as exc:
+            sys.stdout = open(os.devnull, "w")  # see run(): stdout is gone
+            raise InputError(f"cannot write to standard output: {exc.strerror or exc}") from exc
         return
     from .atomic import write_bytes
 
@@ -197,7 +160,7 @@ def gate_options(command):
                 type=click.Path(path_type=str))
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
               help="Output .glb or .obj (default: <input stem>.glb here).")
-@click.option("--texture", type=click.Path(dir_okay=False), default=None,
+@click.option("--texture", default=None,
               help="PNG or JPEG to attach (default: a generated checker).")
 @click.option("--checker", type=click.IntRange(min=1), default=8, show_default=True,
               help="Squares per side of the generated checker.")
@@ -312,45 +275,44 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     dict
         The metrics (also written to ``metrics_path`` when given).
     """
-    # On a large mesh the second core touches the heap's pages while this
-    # thread imports, reads and checks (hlle_uv.allocator.prefault_heap).
-    prefault_for(input_path)
-    # Imported here so that --help and --version stay instant.  The
-    # pipeline's modules (scipy, 0.15-0.2 s of imports) load on the second
-    # core while this thread reads the mesh, whose scan releases the lock.
-    import importlib
-
-    from . import io, texture
-    from .threads import second_core
-
-    pipeline = second_core().submit(importlib.import_module, "hlle_uv.pipeline")
+    # Imported here so that --help and --version stay instant.
+    from . import files, io, texture
 
     out = _output_path(input_path, output)
     if texture_path is not None:
         try:
+            files.check_input_file(texture_path, "texture")
             image = texture.load_texture(texture_path)
         except HlleUvError as exc:
             exc.path = texture_path
             raise
     else:
-        # Drawn and encoded on the second core while the mesh is read
-        # (Pillow's encoder releases the lock): 0.04 s off the critical
-        # path.  Its options are checked first, so a bad one is still
-        # reported before anything is read.
         texture.checker_options(squares=checker, size=texture_size)
-        image = second_core().submit(texture.checker_texture, squares=checker, size=texture_size)
+        image = None  # drawn once the plan holds: a mistake should cost nothing
+    pictures = pictures or {}
+    plan = (files.Plan().read(input_path, "mesh").read(texture_path, "texture"))
+    suffix = image.suffix if image is not None else ".png"  # the checker's
+    for path, role in zip(files.textured_mesh_files(out, suffix),
+                          ("output mesh", "material file", "texture image")):
+        plan.write(path, role)
+    plan.write(pictures.get("uv_plot_path"), "UV plot")
+    plan.write(pictures.get("preview_path"), "preview")
+    plan.write(metrics_path, "metrics file")
+    files.check_plan(plan)
+    if image is None:
+        image = texture.checker_texture(squares=checker, size=texture_size)
+    from . import pipeline
+
     progress("load", 0.0)
     # Cleaned once, by unwrap's check, which words the same repair notes.
     mesh = io.load_mesh(input_path, clean=False)
-    result = pipeline.result().unwrap(
+    result = pipeline.unwrap(
         mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin, seed=seed,
         name=Path(input_path).name, repairs=mesh.repairs, progress=progress)
     # Reported only once the mesh is accepted, so a refusal stays one line.
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
     progress("write", 0.0)
-    if not isinstance(image, texture.Texture):
-        image = image.result()
     written = io.write_textured(out, result.mesh.vertices, result.mesh.faces, result.uv, image)
     m = result.metrics
     if pictures and (pictures.get("uv_plot_path") or pictures.get("preview_path")):
@@ -471,17 +433,39 @@ class _Cli(click.Group):
         super().__init__(**kwargs)
         self.default_command = default
 
-    def main(self, args=None, prog_name=None, **extra):
-        tune_process()
+    def main(self, args=None, prog_name=None, standalone_mode=True, **extra):
+        """Dispatch, and report click's own errors in one line, like ours.
+
+        Returns the exit code where ``standalone_mode`` is false; otherwise
+        exits with it.
+        """
         argv = list(sys.argv[1:] if args is None else args)
         prog_name = prog_name or self.name
         if argv and argv[0] in self.commands:
-            return super().main(argv, prog_name=prog_name, **extra)
-        # --help and --version go to the map command too, whose help lists
-        # the subcommands.
-        names = ", ".join(f"'hlle-uv {n}'" for n in self.list_commands(None))
-        self.default_command.epilog = f"Other commands: {names} (each has --help)."
-        return self.default_command.main(argv, prog_name=prog_name, **extra)
+            command, call = self, super().main
+        else:
+            # --help and --version go to the map command too, whose help
+            # lists the subcommands.
+            names = ", ".join(f"'hlle-uv {n}'" for n in self.list_commands(None))
+            self.default_command.epilog = f"Other commands: {names} (each has --help)."
+            command, call = self.default_command, self.default_command.main
+        try:
+            code = call(argv, prog_name=prog_name, standalone_mode=False, **extra)
+        except click.exceptions.UsageError as exc:
+            hint = " (see 'hlle-uv --help')" if exc.ctx is None or exc.ctx.command is command \
+                else f" (see 'hlle-uv {exc.ctx.command.name} --help')"
+            click.echo(f"hlle-uv: error: {exc.format_message()}{hint}", err=True)
+            code = exc.exit_code
+        except click.ClickException as exc:
+            click.echo(f"hlle-uv: error: {exc.format_message()}", err=True)
+            code = exc.exit_code
+        except click.exceptions.Abort:
+            click.echo("hlle-uv: interrupted", err=True)
+            code = 130
+        code = code if isinstance(code, int) else 0
+        if standalone_mode:
+            sys.exit(code)
+        return code
 
 
 _SETTINGS = {"help_option_names": ["-h", "--help"]}
@@ -504,10 +488,18 @@ def metrics_command(meshes, output, coverage_resolution, max_flipped, max_stretc
     meshes a summary that 'hlle-uv compare' reads.  Exit codes: 0, 1 bad
     input, 3 gate exceeded, 4 internal failure (the largest over meshes).
     """
-    from . import batch, io, uvstats
+    from . import batch, files, io, uvstats
 
     _configure_logging(0, quiet)
     gates = dict(max_flipped=max_flipped, max_stretch=max_stretch, max_overlap=max_overlap)
+    plan = files.Plan().write(output, "metrics file")
+    for path in meshes:
+        plan.read(path, "mesh")
+    try:
+        files.check_plan(plan)
+    except HlleUvError as exc:
+        click.echo(f"hlle-uv: error: {exc}", err=True)
+        sys.exit(exc.exit_code)
     records = []
     for path in meshes:
         record = {"input": path, "output": None, "status": "error", "error": None,
@@ -597,7 +589,7 @@ def compare_command(baseline, current, rtol, atol, tolerance_specs, ignore, show
 
 
 @click.command("plot", context_settings=_SETTINGS)
-@click.argument("mesh", metavar="MESH_WITH_UVS", type=click.Path(dir_okay=False, path_type=str))
+@click.argument("mesh", metavar="MESH_WITH_UVS", type=str)
 @click.option("--uv-plot", "uv_plot_path", type=click.Path(dir_okay=False), default=None,
               metavar="FILE.png", callback=_png_path,
               help="UV layout picture (default: <mesh stem>.uv.png here, unless --preview alone).")
@@ -608,7 +600,7 @@ def compare_command(baseline, current, rtol, atol, tolerance_specs, ignore, show
               help="Textured rendering (default: <mesh stem>.preview.png here, unless --uv-plot alone).")
 @click.option("--view", type=click.Choice(PLOT_VIEWS), default="three-quarter",
               show_default=True, help="Camera of --preview.")
-@click.option("--texture", type=click.Path(dir_okay=False), default=None,
+@click.option("--texture", default=None,
               help="PNG or JPEG to show (default: a generated checker).")
 @click.option("--checker", type=click.IntRange(min=1), default=8, show_default=True,
               help="Squares per side of the generated checker.")
@@ -634,8 +626,14 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
         uv_plot_path, preview_path = f"{stem}.uv.png", f"{stem}.preview.png"
     where = mesh
     try:
+        from . import files
+
+        plan = files.Plan().read(mesh, "mesh").read(texture, "texture")
+        plan.write(uv_plot_path, "UV plot").write(preview_path, "preview")
+        files.check_plan(plan)
         if texture is not None:
             where = texture
+            files.check_input_file(texture, "texture")
             image = textures.load_texture(texture)
         else:
             image = textures.checker_texture(squares=checker, size=1024)
@@ -670,39 +668,26 @@ main.add_command(plot_command)
 
 
 def run():
-    """The console script (pyproject ``hlle-uv = "hlle_uv.cli:run"``): :data:`main`,
-    then leave without the interpreter's teardown.
+    """The console script (pyproject ``hlle-uv = "hlle_uv.cli:run"``).
 
-    By the time :data:`main` exits, every output is written, renamed into
-    place and closed, and the worker processes have been joined. What Python
-    would still do is free every module of numpy, scipy (and numba, which
-    hlle-uv used then) object by object, all of it in C: 0.2-0.8 s of an
-    Igea run of 6-8 s, 0.01-0.04 s without. Only the standard streams still hold
-    data, so they are flushed first. An exception other than ``SystemExit``
-    (none is expected: the commands turn every failure into an exit code)
-    keeps Python's own exit and traceback.
-
-    Before :data:`main`, the numpy modules that no run uses are made lazy
-    (:func:`_defer_unused_numpy_modules`).
+    :data:`main`, then the standard streams flushed here, so that a full
+    disk or a closed pipe on stdout is one line and exit code 1 rather than
+    Python's "Exception ignored" at shutdown.
     """
-    _defer_unused_numpy_modules()
     try:
         main()
         code = 0
     except SystemExit as exc:
-        code = exc.code
-    if code is None:
-        code = 0
-    elif not isinstance(code, int):
-        print(code, file=sys.stderr)
-        code = 1
-    logging.shutdown()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):  # a closed pipe: nothing more can be said there
-            pass
-    os._exit(code)
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    try:
+        sys.stdout.flush()
+    except OSError as exc:
+        # Nothing more can go to stdout; Python's own flush at exit must not try again.
+        sys.stdout = open(os.devnull, "w")
+        click.echo(f"hlle-uv: error: cannot write to standard output: {exc.strerror or exc}",
+                   err=True)
+        code = max(code, EXIT_INPUT)
+    sys.exit(code)
 
 
 __all__ = ["main", "run", "map_command", "write_json", "jsonable", "EXIT_USAGE", "EXIT_INPUT"]

@@ -167,8 +167,7 @@ def test_progress_line_names_the_stage_with_a_rising_share(capsys, tmp_path):
 
 @pytest.mark.parametrize("case", ["ok", "bad input", "usage", "verbose"])
 def test_console_script_exit_code_and_streams(tmp_path, case):
-    """The installed script leaves through ``os._exit``: its exit code and
-    everything written to stdout and stderr must survive that."""
+    """The console script's exit code and streams, as scripts see them."""
     import subprocess
     import sys
 
@@ -198,15 +197,3 @@ def test_console_script_exit_code_and_streams(tmp_path, case):
         assert "hlle-uv: refine: " in proc.stderr
 
 
-def test_command_defers_numpy_modules_it_does_not_use():
-    """The console script makes numpy's unused submodules lazy before scipy
-    loads them; each still works, in full, when something touches it."""
-    code = ("import sys\n"
-            "from hlle_uv import cli\n"
-            "cli._defer_unused_numpy_modules()\n"
-            "import scipy.sparse, numpy\n"
-            "print(all(type(sys.modules[m]).__name__ == '_LazyModule' for m in cli.UNUSED_NUMPY_MODULES))\n"
-            "print(int(numpy.ma.masked_array([1, 2], mask=[0, 1]).sum()))\n"
-            "print(type(sys.modules['numpy.ma']).__name__)\n")
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert run.stdout.split() == ["True", "1", "module"]

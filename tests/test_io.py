@@ -548,29 +548,17 @@ def test_failed_replace_leaves_nothing(tmp_path, monkeypatch, small_texture, fai
 def test_failed_write_leaves_nothing(tmp_path, monkeypatch, small_texture):
     v, f = grid(3)
     uv = grid_uv(v)
-    real_fdopen = os.fdopen
+    real_write_all = atomic._write_all
     calls = {"n": 0}
 
-    class Failing:
-        def __init__(self, handle):
-            self.handle = handle
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            self.handle.close()
-
-        def write(self, blob):
-            self.handle.write(blob[: len(blob) // 2])
-            raise OSError(5, "Input/output error")
-
-    def fdopen(fd, mode="r", *args, **kwargs):
+    def write_all(fd, blob):
         calls["n"] += 1
-        handle = real_fdopen(fd, mode, *args, **kwargs)
-        return Failing(handle) if calls["n"] == 2 else handle
+        if calls["n"] == 2:
+            real_write_all(fd, blob[: len(blob) // 2])
+            raise OSError(5, "Input/output error")
+        real_write_all(fd, blob)
 
-    monkeypatch.setattr(atomic.os, "fdopen", fdopen)
+    monkeypatch.setattr(atomic, "_write_all", write_all)
     with pytest.raises(InputError, match="Input/output error"):
         hio.write_textured(tmp_path / "m.obj", v, f, uv, small_texture)
     assert list(tmp_path.iterdir()) == []
