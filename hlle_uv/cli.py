@@ -279,6 +279,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     from . import files, io, texture
 
     out = _output_path(input_path, output)
+    files.check_input_file(input_path, "mesh")
     if texture_path is not None:
         try:
             files.check_input_file(texture_path, "texture")
