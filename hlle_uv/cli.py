@@ -45,6 +45,21 @@ def _configure_logging(verbose, quiet):
     log.handlers[:] = [handler]
     log.setLevel(level)
     log.propagate = False
+    # Library warnings (numpy's RuntimeWarning, trimesh's notes) are not
+    # for users: with -vv they are one debug line each, otherwise silent.
+    # Failures are reported by the stages themselves.
+    logging.captureWarnings(True)
+    warnings_log = logging.getLogger("py.warnings")
+    warnings_handler = logging.StreamHandler(sys.stderr)
+    warnings_handler.setFormatter(logging.Formatter("hlle-uv: debug: %(message)s"))
+    warnings_log.handlers[:] = [warnings_handler]
+    warnings_log.setLevel(logging.DEBUG if level <= logging.DEBUG else logging.CRITICAL + 1)
+    warnings_log.propagate = False
+    # trimesh logs to its own logger: the same treatment.
+    trimesh_log = logging.getLogger("trimesh")
+    trimesh_log.handlers[:] = [warnings_handler]
+    trimesh_log.setLevel(logging.DEBUG if level <= logging.DEBUG else logging.CRITICAL + 1)
+    trimesh_log.propagate = False
     return level
 
 
