@@ -39,7 +39,7 @@ def check_input_file(path, what="file"):
     try:
         mode = os.stat(path).st_mode
     except FileNotFoundError:
-        raise InputError(f"{what} does not exist") from None
+        raise InputError("file not found") from None
     except OSError as exc:
         raise InputError(f"cannot read the {what}: {exc.strerror or exc}") from exc
     if stat.S_ISREG(mode):
