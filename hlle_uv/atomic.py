@@ -125,6 +125,7 @@ class _Pending:
         self.mode = mode
         self.fd = None
         self.named = None  # the temporary name, once it has one
+        self.old = None  # the replaced file's second name, until the write holds
 
     def write_anonymous(self):
         folder = str(self.target.parent) or "."
@@ -164,6 +165,37 @@ class _Pending:
         os.close(self.fd)
         self.fd = None
 
+    def keep_old(self):
+        """Keep the file about to be replaced under a second name (a hard link)."""
+        old = self.target.parent / _temp_name(self.target.name + ".old")
+        try:
+            os.unlink(old)
+        except FileNotFoundError:
+            pass
+        try:
+            os.link(self.target, old, follow_symlinks=False)
+        except OSError:  # nothing there, or no hard links here: nothing to restore
+            return
+        self.old = old
+
+    def restore_old(self):
+        try:
+            if self.old is not None:
+                os.replace(self.old, self.target)
+                self.old = None
+            else:
+                os.unlink(self.target)
+        except OSError:
+            pass
+
+    def drop_old(self):
+        if self.old is not None:
+            try:
+                os.unlink(self.old)
+            except OSError:
+                pass
+            self.old = None
+
     def discard(self):
         if self.fd is not None:
             try:
@@ -187,13 +219,29 @@ def _write_all(fd: int, data: bytes):
 
 
 def write_files(folder, files):
-    """Write all files or none.
+    """Write all files of one folder or none; see :func:`write_all`.
 
     Parameters
     ----------
     folder : path
     files : dict of str to bytes
         File name inside ``folder`` to its content.
+
+    Returns
+    -------
+    list of Path
+    """
+    folder = Path(folder) if str(folder) else Path(".")
+    return write_all({folder / name: blob for name, blob in files.items()})
+
+
+def write_all(files):
+    """Write all files or none.
+
+    Parameters
+    ----------
+    files : dict of path to bytes
+        Each file's path (in any folder) to its content.
 
     Returns
     -------
@@ -205,20 +253,19 @@ def write_files(folder, files):
     ------
     InputError
         A file cannot be written (the message names it).  Temporary files
-        are removed, and so are files of this call already moved into place
-        (a file they overwrote is not restored).
+        are removed, and so are files of this call already moved into place;
+        the files they replaced are restored.
     """
-    folder = Path(folder) if str(folder) else Path(".")
     # The result files get the usual permissions of a new file.
     mode = 0o666 & ~_umask()
     pending: list[_Pending] = []
     direct: list[tuple[Path, bytes]] = []
     given: list[Path] = []
     placed: list[Path] = []
-    current = folder
+    current = None
     try:
-        for name, blob in files.items():
-            current = folder / name
+        for path, blob in files.items():
+            current = Path(path)
             given.append(current)
             target, in_place = resolve_target(current)
             if in_place:
@@ -235,9 +282,10 @@ def write_files(folder, files):
             item.give_name()
         for item in pending:
             current = item.target
+            item.keep_old()
             os.replace(item.named, item.target)
             item.named = None
-            placed.append(item.target)
+            placed.append(item)
         for target, blob in direct:
             current = target
             with open(target, "wb") as handle:
@@ -245,13 +293,18 @@ def write_files(folder, files):
     except BaseException as exc:
         for item in pending:
             item.discard()
+            if item not in placed:
+                item.drop_old()
         # A half-written result (an OBJ without its MTL...) is worse than
-        # none, so files already moved into place go too.
-        for final in placed:
-            final.unlink(missing_ok=True)
+        # none: files already moved into place go again, and the files they
+        # replaced come back.
+        for item in placed:
+            item.restore_old()
         if isinstance(exc, OSError):
             raise InputError(f"cannot write {current}: {exc.strerror or exc}") from exc
         raise
+    for item in pending:
+        item.drop_old()
     return given
 
 

@@ -104,3 +104,31 @@ def test_a_missing_folder_is_one_clear_error(tmp_path):
     with pytest.raises(InputError, match="^cannot write .*No such file or directory$"):
         atomic.write_bytes(tmp_path / "missing" / "a.json", b"{}")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_write_restores_the_files_it_replaced(tmp_path, monkeypatch):
+    (tmp_path / "a.obj").write_bytes(b"old a")
+    (tmp_path / "a.mtl").write_bytes(b"old mtl")
+    real_replace = os.replace
+    calls = {"n": 0}
+
+    def flaky(src, dst):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError(28, "No space left on device")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(atomic.os, "replace", flaky)
+    with pytest.raises(InputError, match="No space left on device"):
+        atomic.write_files(tmp_path, {"a.obj": b"new a", "a.mtl": b"new mtl", "a.png": b"png"})
+    monkeypatch.undo()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mtl", "a.obj"]
+    assert (tmp_path / "a.obj").read_bytes() == b"old a"
+    assert (tmp_path / "a.mtl").read_bytes() == b"old mtl"
+
+
+def test_files_in_several_folders_are_written_together(tmp_path):
+    (tmp_path / "x").mkdir()
+    written = atomic.write_all({tmp_path / "m.glb": b"mesh", tmp_path / "x" / "m.json": b"{}"})
+    assert written == [tmp_path / "m.glb", tmp_path / "x" / "m.json"]
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["m.glb", "m.json", "x"]
