@@ -25,9 +25,9 @@ def affine_guess(vertices, normals, fixed, cell, adjacency):
     fits the UV differences to its neighbours; each vertex then takes the
     value of that map of its cell's fixed vertex.  On a developable surface
     this is exact to second order in the cell size, where the cell value
-    alone is off by the cell size itself: on a million-vertex sheet the
-    extension's conjugate gradients need 80 iterations from it instead of
-    350 from the cell values.
+    alone is off by the cell size itself, so the extension's conjugate
+    gradients need several times fewer iterations from it than from the
+    cell values.
 
     Parameters
     ----------
@@ -87,10 +87,10 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
 
     Up to ``tolerances.DIRECT_EXTENSION_LIMIT`` free vertices ``H_ff`` is
     factorized once and every call is a pair of triangular solves.  Above
-    it, a factorization's fill grows faster than the mesh (Igea, 123k free
-    vertices: 13.5 s), while conjugate gradients with a Jacobi
-    preconditioner converge in a few hundred iterations (1.7 s there),
-    because every free vertex is within a Voronoi cell of a fixed one.
+    it, a factorization's fill grows faster than the mesh, while conjugate
+    gradients with a Jacobi preconditioner converge in a few hundred
+    iterations, because every free vertex is within a Voronoi cell of a
+    fixed one.
 
     Parameters
     ----------
@@ -126,8 +126,8 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
         del rows  # a copy of nearly all of h: not kept while the solves run
         # H_ff is symmetric positive definite once the sample pins the
         # affine null space: an LDLᵀ factorization (QDLDL, approximate
-        # minimum degree) of its upper triangle, 25% faster than SuperLU's
-        # LU with a symmetric ordering (beetle_20k: 0.12 -> 0.09 s).
+        # minimum degree) of its upper triangle, which uses the symmetry
+        # that an LU (SuperLU's, even with a symmetric ordering) ignores.
         try:
             ldl = qdldl.Solver(sp.triu(h_ff, format="csc"), upper=True)
         except ValueError as exc:
@@ -143,8 +143,8 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
     elif free.any():
         # The iterative solve works on H itself, with the fixed entries of
         # every vector held at zero, instead of on slices of it: slicing out
-        # H_ff took 2.4 s and 0.2 GB at a million vertices, on the critical
-        # path (see _masked_conjugate_gradient).  The products add the same
+        # H_ff would copy nearly all of H, on the critical path (see
+        # _masked_conjugate_gradient).  The products add the same
         # terms in the same order as the slices', plus exact zeros.
         inside = np.flatnonzero(free)
         diagonal = h.diagonal()[inside]
@@ -208,12 +208,11 @@ def _masked_conjugate_gradient(indptr, indices, data, rows, b, x, diagonal, rtol
     The product reads the rows of the whole CSR matrix ``H`` with the
     vector scattered into ``work`` (length n, zero at the other entries),
     each row summed in column order as scipy's product sums it, rather than
-    a slice of ``H`` (2.4 s and 0.2 GB at a million vertices).  The
-    iteration is scipy's ``cg`` (its residual test, ``rtol`` relative to
-    ``|b|``; the residual after the last step is tested too), as one loop
-    without the interpreter: Igea's extension, both coordinates on both
-    cores, medians of six alternations in one process, 873 / 689 ms with
-    scipy's against 536 / 456 ms.  A zero ``b`` is solved by zero.
+    a slice of ``H``, which would copy nearly all of it.  The iteration is
+    scipy's ``cg`` (its residual test, ``rtol`` relative to ``|b|``; the
+    residual after the last step is tested too), as one compiled loop that
+    releases the interpreter lock, so the two coordinates' solves run on
+    both cores at once.  A zero ``b`` is solved by zero.
 
     Parameters
     ----------

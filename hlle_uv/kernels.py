@@ -2,18 +2,17 @@
 
 The stretch stage evaluates its energy, its flip-free step bound and its
 projected Newton blocks over every triangle at each iteration.  As numpy
-passes these cost tens of whole-array temporaries each, and they hold the
-interpreter lock, so the second core's speculative evaluation waited for
-the main thread.  Here each is one loop over the triangles that reads the
-layout in place, allocates nothing per triangle and releases the lock.
-Measured on a million-vertex sheet (2M triangles), one evaluation: energy
-and gradient 0.19-0.23 -> 0.05-0.06 s, step bound 0.11-0.15 -> 0.03 s.
+passes these would cost tens of whole-array temporaries each and hold the
+interpreter lock, so the second core's speculative evaluation would wait
+for the main thread.  Here each is one loop over the triangles that reads
+the layout in place, allocates nothing per triangle and releases the lock.
 The multigrid W-cycle's Gauss-Seidel sweeps and matrix products are loops
 here too, for the same reason.
 
 Every loop runs over the triangles (or rows) in order, one thread, so its
-result is deterministic: the same arithmetic in the same order as the numba
-loops these replaced, the same maps to the bit.
+result is deterministic: every expression keeps the grouping and order
+written (see ``hlle_uv/native/kernels.c``), so its numbers are the same,
+to the bit, on every CPU.
 
 Conventions, as in :mod:`hlle_uv.refine`: ``uv`` is (n, 2) float64,
 ``faces`` (m, 3) int, ``inverse_edges`` (4, m) with the entries ``b00, b01,
@@ -389,12 +388,11 @@ class WCycle:
 
     Each level's two symmetric Gauss-Seidel sweeps, residual, restriction
     and prolongation are :func:`gauss_seidel` and :func:`multiply_add`, in
-    the order the cycle written in Python called them; only the coarsest
-    level's product with its pseudo-inverse comes back to Python, so that
-    numpy computes it as before.  The two coordinates' cycles then run on
-    both cores without handing the interpreter lock back and forth about
-    fifty times a cycle (100k vertices: 15.7 ms for both, against 10 ms for
-    one alone).
+    the order of pyamg's cycle; only the coarsest level's product with its
+    pseudo-inverse comes back to Python, where numpy computes it as
+    :class:`hlle_uv.refine._WCycle` does when there is no level to smooth.
+    The two coordinates' cycles then run on both cores without handing the
+    interpreter lock back and forth at every sweep and product.
 
     Parameters
     ----------
@@ -420,7 +418,8 @@ class WCycle:
         size = coarse.shape[0]
 
         def coarse_solve(b_address, x_address):
-            # b copied into an array of numpy's own, as the Python cycle's was.
+            # b copied into an array of numpy's own, not a view of the C
+            # scratch, so the product's operand is like any other numpy array.
             b = np.array(np.frombuffer((ctypes.c_double * size).from_address(b_address)))
             np.frombuffer((ctypes.c_double * size).from_address(x_address))[:] = coarse @ b
 

@@ -79,9 +79,10 @@ _angle_sums_loop = native.declare(
 def _singular_values(vertices, faces, tuv, out):
     """:func:`triangle_singular_values` of every triangle into ``out``.
 
-    The numpy passes this loop replaced (a million vertices: 0.52 -> 0.03
-    s), term for term, so the numbers are the same (a test compares them);
-    a triangle without 3D area gives nan/inf as they did.  The frame of each
+    Term for term the arithmetic of the numpy whole-array formulas, in one
+    pass without their temporaries, so the numbers are the same (a test
+    compares them); a triangle without 3D area gives nan/inf as they do.
+    The frame of each
     triangle's plane has x along its first edge and y = n × x, so the 3D
     triangle is counter-clockwise in it; the closed-form SVD of the 2×2
     Jacobian is Blinn's split into similarity and anti-similarity parts.
@@ -136,8 +137,7 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
     if not np.all(np.isfinite(tuv)):
         raise ValueError("uv contains non-finite values")
     # The coverage raster and the branch vertices are independent of the
-    # rest: on the second core (a million vertices: 1.3 -> 0.85 s for the
-    # raster and the rest; 100k: the branch vertices, 20 ms of 40).
+    # rest: on the second core, while the main thread computes the rest.
     parallel = len(faces) >= tolerances.PARALLEL_CHECK_MIN_FACES
     coverage = on_second_core(parallel, coverage_counts, tuv, coverage_resolution)
     if boundary_loops is not None:
@@ -237,9 +237,9 @@ def branch_vertices(uv, faces, boundary_loops):
 def _angle_sums(uv, faces, total):
     """Add every triangle's UV angle at each corner to its vertex's ``total``.
 
-    Corner 0 of every face first, then corner 1, then 2 (the order of the
-    whole-array sum this replaces; libm's atan2 may differ from numpy's in
-    the last bit).  branch_vertices at a million vertices: 0.22 -> 0.12 s.
+    Corner 0 of every face first, then corner 1, then 2 (the order of a
+    bincount over the corner columns, the whole-array formula a test
+    compares with; libm's atan2 may differ from numpy's in the last bit).
 
     Parameters
     ----------

@@ -5,13 +5,9 @@ Each module with loops over vertices, faces or matrix rows has its C file,
 ``hlle_uv/_native_<module>`` (an extension module in name only: setuptools
 builds and installs it, and ctypes loads it).  ctypes releases the
 interpreter lock around every call, so the second core runs these loops in
-parallel with the main thread.
-
-Measured against the numba loops they replaced (the same arithmetic in the
-same order, the same maps to the bit): numba's import and first call cost
-every process 0.25-0.3 s and a few ms per loop, and a new installation 8-13 s
-of compilation on its first run; loading a library here takes well under a
-millisecond.
+parallel with the main thread.  The loops are compiled once, at install:
+a process only loads the libraries, with nothing to compile at import or
+at a loop's first call.
 
 Developers who edit a C file rebuild in place with
 ``python -m hlle_uv.native [module ...]`` (all modules by default), which

@@ -1,4 +1,4 @@
-"""Vectorized scanline rasterization of UV triangles onto a texel grid.
+"""Scanline rasterization of UV triangles onto a texel grid.
 
 Texel convention
 ----------------

@@ -410,8 +410,8 @@ def cone_patch_with_holes(*, n=3000, seed=0, jitter=0.2):
 def wave_sheet_with_holes(*, n=3000, holes=2, seed=0, amplitude=0.5):
     """A non-developable heightfield ``z = a sin(x) cos(y)`` with round holes.
 
-    A structured grid over ``[0, 2 pi]^2`` (no Delaunay: a million vertices
-    take well under a second or two), each square split along the same
+    A structured grid over ``[0, 2 pi]^2`` (no Delaunay, so even a million
+    vertices are quick to make), each square split along the same
     diagonal; triangles whose centroid falls in a hole are dropped, then
     unreferenced vertices.  Hole ``k`` sits in its own cell of a
     ``ceil(sqrt(holes))``-square layout (cells picked and centres offset by

@@ -32,10 +32,9 @@ def on_second_core(parallel, fn, *args, **kwargs):
     """``fn(*args, **kwargs)`` on the second core if ``parallel``, else right here.
 
     Either way a future: its ``result()`` gives the value or raises what
-    ``fn`` raised.  Small inputs stay on the calling thread, because waking
-    the second core costs milliseconds on a busy machine (the check and
-    metrics of a 6k-vertex mesh took 8 -> 12 ms and 33 -> 37-55 ms when
-    handed over).
+    ``fn`` raised.  Small inputs stay on the calling thread, because handing
+    work over and waking the second core costs more than a small mesh's
+    work saves, the more so on a busy machine.
     """
     if parallel:
         return second_core().submit(fn, *args, **kwargs)

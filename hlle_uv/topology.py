@@ -68,8 +68,7 @@ def unique_pairs(major, minor, n_major):
     A counting sort by ``major`` (``0 <= major < n_major``) and a sort of
     each bucket by ``minor``, in one compiled pass: mesh edges and matrix
     patterns have a handful of entries per vertex, so the buckets are tiny
-    and this is linear (a million vertices: the 6M-key argsorts of the edge
-    table and of the preconditioner's pattern took 0.3-0.5 s each).
+    and this is linear, where an argsort of all the keys is not.
 
     Parameters
     ----------
@@ -298,7 +297,7 @@ def edge_length_graph(vertices, faces, *, edges=None):
     if len(edges) and (edges[:, 0] >= edges[:, 1]).any():
         raise ValueError("edges must be pairs (low, high), as edge_counts gives them")
     # Written straight in canonical CSR order (what scipy's COO conversion
-    # gave, array for array): the 1M sheet's graph 0.50 -> 0.20 s.
+    # would give, array for array), with no COO matrix to build and convert.
     index = index_dtype(max(n, 2 * len(edges)) + 1)
     indptr = np.empty(n + 1, dtype=index)
     indices = np.empty(2 * len(edges), dtype=index)
@@ -344,8 +343,8 @@ _components_loop = native.declare(
 def graph_components(n, a, b):
     """Connected components of the undirected graph with edges ``(a[i], b[i])``.
 
-    One union-find pass (scipy's csgraph took 29 ms of the 100k check
-    beside its sparse matrix's construction).
+    One union-find pass over the edges, with no sparse matrix to build
+    first (as scipy's csgraph would need).
 
     Parameters
     ----------
@@ -402,8 +401,8 @@ def orientation_consistent(faces):
 def corner_coordinates(points, faces):
     """``[x, y, z]`` of each corner of every face: three lists of (m,) arrays.
 
-    Elementwise work on these runs at several times the speed of the same
-    on (m, 3) rows (a million vertices: face normals 0.33 -> 0.17 s).
+    Elementwise work on these contiguous columns runs faster than the same
+    on the strided columns of (m, 3) rows.
     """
     columns = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
     return [[column[faces[:, k]] for column in columns] for k in range(3)]
@@ -413,8 +412,8 @@ def edge_vectors(points, faces):
     """Edges ``b - a`` and ``c - a`` of every face, one (m,) array per coordinate.
 
     The same numbers as from :func:`corner_coordinates`, with six (m,)
-    arrays alive at the end instead of nine plus six (a million vertices:
-    0.2 GB less at the peak).
+    arrays alive at the end instead of nine plus six: a lower peak of
+    memory on a big mesh.
 
     Parameters
     ----------
@@ -468,7 +467,7 @@ _accumulate_normals_loop = native.declare(
 
 def _face_normals(vertices, faces, out):
     """np.cross of the edges b - a and c - a of each face, term for term
-    (a million vertices: 0.3 -> 0.02 s; the same numbers).
+    (the same numbers), in one pass without numpy's temporaries.
 
     Parameters
     ----------
@@ -538,8 +537,7 @@ def nonmanifold_vertices(faces, n_vertices, *, edges=None):
     _, counts, inverse = edge_counts(faces) if edges is None else edges
     # One compiled pass: each interior edge links the corners of its two
     # faces that sit on the same vertex, union-find joins the links into
-    # fans, and a vertex with more than one fan is a bowtie (as numpy
-    # passes and scipy's components: 100k 35 -> 6 ms).
+    # fans, and a vertex with more than one fan is a bowtie.
     out = np.empty(n_vertices, dtype=np.int64)
     count = _nonmanifold_loop(faces, m, native.indices(counts), native.indices(inverse),
                               len(counts), n_vertices, np.empty(len(counts), dtype=np.int64),
@@ -591,8 +589,8 @@ def orientation_flips(faces, *, weights=None, edges=None):
     # Same direction along the shared edge means the two faces disagree.
     parity = (start_vertex[h1] == start_vertex[h2]).astype(np.int8)
     if not parity.any():
-        # Already consistent, as nearly every file is: nothing to propagate
-        # (a million vertices: 0.8 s of graph searches).
+        # Already consistent, as nearly every file is: nothing to propagate,
+        # and the graph searches below, the costly part, are skipped.
         return np.zeros(m, dtype=bool)
 
     # A virtual root (node m) linked to one face of every patch makes a
@@ -644,9 +642,9 @@ def _accumulate_normals(face_normals, faces, out):
     where they sum to zero.
 
     Corner by corner in column order (every face's first corner, then its
-    second, its third), the order of np.add.at and of the bincounts this
-    replaced; lengths summed as np.linalg.norm sums; the same numbers (a
-    million vertices: 0.27 -> 0.02 s, between the check and the sample).
+    second, its third), the order np.add.at sums in; lengths summed as
+    np.linalg.norm sums them: the numbers of those numpy formulas, in one
+    compiled pass.
 
     Parameters
     ----------

@@ -4,7 +4,8 @@
 MODULE(checks)
 
 /* (a * n + b) * n + c of each face's indices sorted, a <= b <= c, into
- * code (m,): np.sort along the rows took 8 ms of 16 at 100k vertices. */
+ * code (m,): three compare-and-swaps per face in one pass, where np.sort
+ * along the rows runs a general sort for every row of three. */
 EXPORT void sorted_triple_codes(const idx_t *faces, idx_t m, idx_t n, idx_t *code) {
     for (idx_t f = 0; f < m; f++) {
         idx_t a = faces[3 * f], b = faces[3 * f + 1], c = faces[3 * f + 2], swap;

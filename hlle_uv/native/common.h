@@ -30,10 +30,11 @@ typedef int64_t idx_t;
  * linker of some platforms wants the module's init symbol to exist. */
 #define MODULE(name) EXPORT void *PyInit__native_##name(void) { return NULL; }
 
-/* 3D edge, cross product, norm and dot product over (n, 3) points, in the
- * order of the numpy expressions they replaced: norm sums x, y, z as
- * np.linalg.norm(axis=1) does; dot sums (x + z) + y, as the einsum of the
- * reference frames did. */
+/* 3D edge, cross product, norm and dot product over (n, 3) points, each
+ * summed in one fixed order, shared by every loop so that a quantity is the
+ * same number wherever it is computed: norm sums x, y, z as
+ * np.linalg.norm(axis=1) does; dot sums (x + z) + y, as the numpy
+ * references of the tests write it. */
 typedef struct { double x, y, z; } vec3;
 
 static inline vec3 edge3(const double *points, idx_t origin, idx_t to) {

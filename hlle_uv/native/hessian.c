@@ -4,9 +4,9 @@
 MODULE(hessian)
 
 /* GCC's vectorizer turns the loops of these two, a few to a few dozen terms
- * long, into in-order vector reductions behind alias checks: twice the time
- * of the scalar loops (16,384 neighbourhoods of 7 points: Gram–Schmidt 5.0
- * -> 2.7 ms, the certificate 4.1 -> 1.7 ms), the same numbers either way. */
+ * long, into in-order vector reductions behind alias checks, which on loops
+ * this short cost more than they save; the numbers are the same either way,
+ * so it is off here. */
 #if defined(__GNUC__) && !defined(__clang__)
 #pragma GCC push_options
 #pragma GCC optimize("no-tree-vectorize")
@@ -124,8 +124,8 @@ static inline double pairwise_sum(const double *values, idx_t n) {
 }
 
 /* Offsets added as _in_frame adds them (x and z first) and the mean square
- * summed as numpy sums it, so the numbers are those of the numpy passes to
- * the bit.  squares is (k,) scratch. */
+ * summed as numpy sums it, so the numbers are those of the same numpy
+ * formulas to the bit (a test compares them).  squares is (k,) scratch. */
 EXPORT void frame_coordinates(const double *points, const idx_t *centres, const idx_t *idx,
                               idx_t g, idx_t k, const double *frames, double *out,
                               double *squares) {

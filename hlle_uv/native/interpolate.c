@@ -5,9 +5,9 @@ MODULE(interpolate)
 
 /* Summed in column order, as scipy's product sums a row.  Column indices
  * are int32: scipy's, read in place (they are below n, so an int64 matrix
- * converts losslessly once per extension).  Unrolled, more rows' chains of
- * additions overlap: Igea's extension 94 -> 86 ms per solve, as fast as
- * numba's loop (GCC does not unroll at -O3 by itself). */
+ * converts losslessly once per extension).  Unrolled, so that more of the
+ * loads and products overlap the chain of additions (GCC does not unroll
+ * at -O3 by itself). */
 static inline double row_product(const idx_t *indptr, const int32_t *indices,
                                  const double *data, const double *work, idx_t row) {
     double total = 0.0;

@@ -2,10 +2,11 @@
  * gradients, step bounds and Newton stencils, and its multigrid smoother.
  *
  * The stretch stage is chaotic under rounding (one ulp anywhere changes the
- * final map), so every expression keeps the grouping and order of the numba
- * loops these replaced: Python's left-to-right evaluation of a * b * c and
- * a + b + c, its max(a, b) (a unless b > a, so a NaN first argument stays),
- * and the triangles, rows and scatters in the same order. */
+ * final map), so every expression keeps one fixed grouping and order, that
+ * of Python's left-to-right evaluation of a * b * c and a + b + c, its
+ * max(a, b) (a unless b > a, so a NaN first argument stays), and the
+ * triangles, rows and scatters in index order: each loop's numbers are
+ * then the same to the bit on every CPU. */
 #include <string.h>
 
 #include "common.h"
@@ -16,8 +17,8 @@ MODULE(kernels)
 static inline double max_of(double a, double b) { return b > a ? b : a; }
 
 /* keep ? x : -x without a branch (negation flips the sign bit), for a
- * condition no predictor can guess, as numba's masked moves did: a
- * mispredicted branch per triangle made safe_step 1.7 times slower. */
+ * condition no predictor can guess: as a branch it would be mispredicted
+ * for a large share of the triangles of safe_step's loop. */
 static inline double negated_unless(int keep, double x) {
     uint64_t bits;
     memcpy(&bits, &x, sizeof bits);
@@ -55,7 +56,7 @@ static inline double frobenius2(jacobian j) {
 }
 
 /* dF/dU = dF/dJ Bᵀ, dF/dJ = a J + c cof(J), whose columns belong to the
- * edges b - a and c - a; the corners' updates in the numba loops' order,
+ * edges b - a and c - a; the corners' updates in the fixed order b, c, a,
  * which matters where a degenerate face repeats a corner. */
 static inline void scatter_gradient(double *gradient, const double *inverse_edges, idx_t m,
                                     const idx_t *faces, idx_t t, jacobian j, double a, double c) {
@@ -79,7 +80,7 @@ static inline void clear(double *array, idx_t size) {
 }
 
 /* A zero determinant of a weighted triangle (positive = 0) divides by zero
- * to inf or NaN here, where numba raised ZeroDivisionError. */
+ * to inf or NaN, which the sums carry: IEEE division, no error raised. */
 EXPORT void stretch_sums(const double *uv, const idx_t *faces, idx_t m, const double *inverse_edges,
                          const double *weights, int64_t positive, double *sums) {
     double q = 0.0, s = 0.0;
@@ -289,8 +290,8 @@ static inline void stencil(const double *h, double g00, double g01, double g02, 
     out[5 * m] = g02 * a2 + g12 * c2;
 }
 
-/* A zero determinant of a weighted triangle divides by zero to inf or NaN
- * here, where numba raised ZeroDivisionError. */
+/* A zero determinant of a weighted triangle divides by zero to inf or NaN,
+ * which the stencils carry: IEEE division, no error raised. */
 EXPORT void stencils(const double *uv, const idx_t *faces, idx_t m, const double *inverse_edges,
                      const double *weights, int64_t kind, double mu, double *out) {
     for (idx_t t = 0; t < m; t++) {
@@ -322,8 +323,8 @@ EXPORT void stencils(const double *uv, const idx_t *faces, idx_t m, const double
 }
 
 /* A nearly collinear triangle can keep a nonzero area through rounding and
- * still have e2·y == 0: its 1/e11 is inf here, where numba raised
- * ZeroDivisionError. */
+ * still have e2·y == 0: its 1/e11 is inf (IEEE division, no error
+ * raised). */
 EXPORT void reference_frames(const double *vertices, const idx_t *faces, idx_t m,
                              double *inverse_edges, double *area) {
     for (idx_t t = 0; t < m; t++) {
@@ -462,8 +463,8 @@ typedef struct {
     idx_t rows;
 } csr_matrix;
 
-/* The coarsest level's solve, x = pinv(A) b, which Python computes (numpy's
- * own product, so the numbers are those of the cycle written in Python). */
+/* The coarsest level's solve, x = pinv(A) b, which Python computes: numpy's
+ * own product, as refine._WCycle uses when there is no level to smooth. */
 typedef void (*coarse_solve)(const double *b, double *x);
 
 static void w_cycle_level(idx_t level, idx_t levels, const csr_matrix *matrices,

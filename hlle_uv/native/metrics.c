@@ -3,8 +3,8 @@
 
 MODULE(metrics)
 
-/* The numpy passes this replaced, term for term (a test compares them);
- * a triangle without 3D area divides by zero into nan/inf as they did.
+/* Term for term the numpy whole-array formulas (a test compares the two);
+ * a triangle without 3D area divides by zero into nan/inf as they do.
  * out is (5, m): sigma1, sigma2, det, 3D area, signed UV area. */
 EXPORT void singular_values(const double *vertices, const idx_t *faces, idx_t m,
                             const double *tuv, double *out) {
@@ -38,8 +38,8 @@ EXPORT void singular_values(const double *vertices, const idx_t *faces, idx_t m,
     }
 }
 
-/* Corner 0 of every face first, then corner 1, then 2: the order of the
- * whole-array sum this replaced. */
+/* Corner 0 of every face first, then corner 1, then 2: the order of a
+ * bincount over the corner columns (the whole-array formula). */
 EXPORT void angle_sums(const double *uv, const idx_t *faces, idx_t m, double *total) {
     for (int k = 0; k < 3; k++) {
         int i = (k + 1) % 3, j = (k + 2) % 3;

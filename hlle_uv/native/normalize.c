@@ -4,8 +4,8 @@
 MODULE(normalize)
 
 /* Akl and Toussaint's octagon: the points strictly inside it are no hull
- * corners, and on a layout of a million vertices a few thousand are not
- * inside. */
+ * corners, and on a big layout nearly all points are inside, so the hull's
+ * sweeps see few of them. */
 EXPORT void outside_octagon(const double *points, idx_t n, uint8_t *keep) {
     idx_t corners[8] = {0};
     double best[8];

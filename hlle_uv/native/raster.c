@@ -25,9 +25,9 @@ static inline idx_t texel_index(double x, idx_t res) {
     return 0;
 }
 
-/* Python's min and max, as numba's were: the first argument unless the
- * second is strictly beyond it, so a NaN crossing (from an overflowing
- * slope) leaves a span as it was. */
+/* Python's min and max: the first argument unless the second is strictly
+ * beyond it, so a NaN crossing (from an overflowing slope) leaves a span
+ * as it was. */
 static inline double min2(double a, double b) { return b < a ? b : a; }
 static inline double max2(double a, double b) { return b > a ? b : a; }
 
@@ -41,9 +41,8 @@ static inline void cross(edge e, double rowf, double *left, double *right) {
     }
 }
 
-/* One loop, not numpy passes per row offset as before: those took 0.17 s
- * on Igea's 255k triangles, the numba loop this replaced about 0.03 s,
- * with the same arithmetic. */
+/* One loop over the triangles and their rows, rather than numpy passes
+ * per row offset: no temporary per triangle or per row. */
 EXPORT void add_spans(const double *tri, idx_t m, idx_t res, int32_t *diff) {
     idx_t width = res + 1;
     double scale = (double)res;

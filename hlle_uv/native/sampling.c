@@ -4,7 +4,7 @@
 MODULE(sampling)
 
 /* The run's nearest closeness is kept, not read back through best: a load
- * less in the chain from one key to the next (a million keys: 1.9 -> 1.0 ms). */
+ * less in the chain from one key to the next. */
 EXPORT idx_t first_nearest(const idx_t *restrict key, const double *restrict closeness, idx_t n,
                            idx_t *restrict out) {
     if (n == 0) return 0;

@@ -112,8 +112,8 @@ EXPORT void half_lengths(const double *restrict vectors, idx_t m, double *restri
 }
 
 /* Corner by corner in column order (every face's first corner, then its
- * second, its third): the order of the np.add.at and bincounts this
- * replaced. */
+ * second, its third): the order np.add.at sums in, so the sums are its
+ * numbers to the bit. */
 EXPORT void accumulate_normals(const double *restrict face_normals, const idx_t *restrict faces,
                                idx_t m, idx_t n, double *restrict out) {
     for (int k = 0; k < 3; k++) {
