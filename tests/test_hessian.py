@@ -246,7 +246,7 @@ def test_row_scatter_copies_rows_with_empty_ones_and_any_order():
 
 
 def _numpy_frame_coordinates(points, centres, idx, normals):
-    # The numpy passes the compiled loop replaced (session 11).
+    # A numpy reference of the compiled loop.
     rel = points[idx] - points[centres][:, None, :]
     t = hessian._in_frame(rel, hessian.tangent_frames(normals[centres]))
     scale = np.sqrt(np.mean(np.sum(t * t, axis=2), axis=1))
@@ -274,7 +274,7 @@ def test_compiled_tangent_coordinates_are_numpys_to_the_bit(k):
 
 
 def _numpy_quadratic_directions(t):
-    # Modified Gram-Schmidt as numpy passes over (k, g) columns, as it was.
+    # A numpy reference: modified Gram-Schmidt over (k, g) columns.
     u, v = np.ascontiguousarray(t[..., 0].T), np.ascontiguousarray(t[..., 1].T)
     basis = []
     for col in (np.ones_like(u), u.copy(), v.copy(), u * u, u * v, v * v):

@@ -426,7 +426,7 @@ def test_branch_vertices_count_interior_vertices_wound_around_twice():
 
 
 def _numpy_singular_values(vertices, faces, tuv):
-    # The numpy passes the compiled loop replaced (session 11), term for term.
+    # A numpy reference of the compiled loop, term for term.
     e1, e2 = (vertices[faces[:, k]] - vertices[faces[:, 0]] for k in (1, 2))
     n = np.cross(e1, e2)
     nlen = np.sqrt((n[:, 0] * n[:, 0] + n[:, 1] * n[:, 1]) + n[:, 2] * n[:, 2])

@@ -45,9 +45,8 @@ def test_a_missing_library_says_how_to_build_it(monkeypatch):
         native.load("checks")
 
 
-def test_the_map_needs_no_numba():
-    """numba's import and first call cost every process 0.25-0.3 s; nothing on
-    the command's path may bring it back."""
+def test_the_map_needs_no_jit_compiler():
+    """The compiled loops are the package's own C: a run imports no JIT compiler."""
     code = ("import sys, hlle_uv, hlle_uv.cli, hlle_uv.pipeline, hlle_uv.io, hlle_uv.refine;"
             "print('numba' in sys.modules, 'llvmlite' in sys.modules)")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
