@@ -20,6 +20,7 @@ import json
 import re
 import struct
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -760,6 +761,28 @@ def _merge_stl(vertices, faces):
     return unique[order], rank[inverse.reshape(-1)][faces], len(vertices) - len(unique)
 
 
+@dataclass(frozen=True)
+class UVMesh:
+    """What :func:`read_uv_mesh` reads.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64
+        World positions: glTF node transforms applied, in float64.
+    faces : (m, 3) int64
+    corner_uv : (m, 3, 2) float64
+        UV of each face corner in the OBJ convention (v up).
+    texture : hlle_uv.texture.Texture or None
+        The base-colour image the file refers to (embedded in a GLB, or an
+        OBJ's ``map_Kd``), when there is one and it can be read.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    corner_uv: np.ndarray
+    texture: object = None
+
+
 def load_uv_mesh(path):
     """Read a mesh with texture coordinates, as per-corner UVs.
 
@@ -774,6 +797,9 @@ def load_uv_mesh(path):
     Returns
     -------
     vertices : (n, 3) float64
+        glTF node transforms (translation, rotation, scale or matrix) are
+        applied in float64, so a file that stores positions relative to a
+        far-away origin reads back at full precision.
     faces : (m, 3) int64
     corner_uv : (m, 3, 2) float64
         UV of each face corner in the OBJ convention (v up): glTF's
@@ -784,23 +810,38 @@ def load_uv_mesh(path):
     InputError
         As :func:`load_mesh`, or when the file has no texture coordinates.
     """
+    read = read_uv_mesh(path, texture=False)
+    return read.vertices, read.faces, read.corner_uv
+
+
+def read_uv_mesh(path, *, texture=True) -> UVMesh:
+    """:func:`load_uv_mesh` plus the file's base-colour texture.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    texture : bool
+        Also read the texture (an image that cannot be read gives None).
+
+    Returns
+    -------
+    UVMesh
+    """
     from . import checks
 
     path, data = _read_input(path)
     suffix = path.suffix.lower()
+    image = None
     if suffix == ".obj":
         vertices, faces, corner_uv = _parse_obj(data, want_uv=True)
+        if texture:
+            image = _obj_texture(path, data)
     elif suffix in (".glb", ".gltf"):
         _check_gltf(data, suffix)
-        parts = _trimesh_parts(_trimesh_load(path, suffix))
-        uvs = [getattr(p.visual, "uv", None) for p in parts]
-        if any(uv is None or len(uv) != len(p.vertices) for uv, p in zip(uvs, parts)):
-            raise InputError("no texture coordinates (TEXCOORD_0) in the file")
-        vertices, faces = _concatenate(parts)
-        vertices, faces = checks.validate_arrays(vertices, faces)
-        # trimesh already flips glTF's v to the OBJ convention on load.
-        uv = np.concatenate([np.asarray(u, np.float64)[:, :2] for u in uvs])
-        corner_uv = uv[faces]
+        try:
+            vertices, faces, corner_uv, image = _read_gltf(path, data, suffix, texture)
+        except _NotRead:
+            vertices, faces, corner_uv = _trimesh_uv_mesh(path, suffix)
     else:
         raise InputError(
             f"no texture coordinates: {suffix} files carry none hlle-uv reads "
@@ -809,22 +850,402 @@ def load_uv_mesh(path):
     vertices, faces = checks.validate_arrays(vertices, faces)
     if not np.all(np.isfinite(corner_uv)):
         raise InputError("NaN or infinite texture coordinates")
-    return vertices, faces, corner_uv
+    return UVMesh(vertices, faces, corner_uv, image)
+
+
+def _trimesh_uv_mesh(path, suffix):
+    """Vertices, faces and per-corner UVs of a glTF through trimesh (what
+    :func:`_read_gltf` leaves to it: compressed or sparse data, extensions)."""
+    from . import checks
+
+    parts = _trimesh_parts(_trimesh_load(path, suffix))
+    uvs = [getattr(p.visual, "uv", None) for p in parts]
+    if any(uv is None or len(uv) != len(p.vertices) for uv, p in zip(uvs, parts)):
+        raise InputError("no texture coordinates (TEXCOORD_0) in the file")
+    vertices, faces = _concatenate(parts)
+    vertices, faces = checks.validate_arrays(vertices, faces)
+    # trimesh already flips glTF's v to the OBJ convention on load.
+    uv = np.concatenate([np.asarray(u, np.float64)[:, :2] for u in uvs])
+    return vertices, faces, uv[faces]
+
+
+def _obj_texture(path, data):
+    """The first ``map_Kd`` image of an OBJ's first material library, or None."""
+    from .texture import texture_from_bytes
+
+    found = re.search(rb"(?m)^[ \t]*mtllib[ \t]+([^\r\n#]+?)[ \t]*$", data)
+    if found is None:
+        return None
+    try:
+        mtl = (path.parent / found.group(1).decode("utf-8")).read_bytes()
+        image = re.search(rb"(?m)^[ \t]*map_Kd[ \t]+(?:-\S+[ \t]+\S+[ \t]+)*([^\r\n#]+?)[ \t]*$", mtl)
+        if image is None:
+            return None
+        return texture_from_bytes((path.parent / image.group(1).decode("utf-8")).read_bytes())
+    except (OSError, UnicodeDecodeError, InputError):
+        return None
+
+
+# ------------------------------------------------------------------ glTF
+
+
+class _NotRead(Exception):
+    """A glTF feature :func:`_read_gltf` leaves to trimesh."""
+
+
+# componentType -> numpy dtype, and the divisor of normalized integers.
+_GLTF_COMPONENTS = {5120: ("i1", 127.0), 5121: ("u1", 255.0), 5122: ("<i2", 32767.0),
+                    5123: ("<u2", 65535.0), 5125: ("<u4", None), 5126: ("<f4", None)}
+_GLTF_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+def _gltf_document(path, data, suffix):
+    """(JSON document, GLB binary chunk or None) of a glTF or GLB file."""
+    if suffix == ".gltf":
+        try:
+            return json.loads(data), None
+        except (UnicodeDecodeError, ValueError) as exc:
+            raise InputError(f"not a glTF file (invalid JSON: {_one_line(exc)})") from exc
+    total = struct.unpack_from("<I", data, 8)[0]
+    offset, document, binary = 12, None, None
+    while offset + 8 <= total:
+        length, kind = struct.unpack_from("<I4s", data, offset)
+        chunk = data[offset + 8:offset + 8 + length]
+        if len(chunk) != length:
+            raise InputError("truncated GLB: a chunk runs past the end of the file")
+        if kind == b"JSON" and document is None:
+            try:
+                document = json.loads(chunk)
+            except (UnicodeDecodeError, ValueError) as exc:
+                raise InputError(f"corrupt GLB: invalid JSON chunk ({_one_line(exc)})") from exc
+        elif kind == b"BIN\x00" and binary is None:
+            binary = chunk
+        offset += 8 + length + (-length) % 4
+    if not isinstance(document, dict):
+        raise InputError("corrupt GLB: no JSON chunk")
+    return document, binary
+
+
+def _uri_bytes(path, uri):
+    """Bytes of a glTF ``uri``: a data URI or a file beside the glTF."""
+    import base64
+    from urllib.parse import unquote
+
+    if uri.startswith("data:"):
+        head, _, body = uri.partition(",")
+        if not head.endswith(";base64"):
+            raise _NotRead
+        return base64.b64decode(body)
+    try:
+        return (path.parent / unquote(uri)).read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read the glTF resource '{uri}': "
+                         f"{exc.strerror or _one_line(exc)}") from exc
+
+
+def _read_gltf(path, data, suffix, want_texture):
+    """Vertices, faces, per-corner UVs and base-colour texture of a glTF.
+
+    Node transforms are composed and applied in float64.  Triangle
+    primitives of every mesh node of the default scene are concatenated in
+    scene order; a primitive without TEXCOORD_0 is an error.
+
+    Raises
+    ------
+    _NotRead
+        Compressed, sparse or otherwise unusual data, for trimesh.
+    """
+    doc, binary = _gltf_document(path, data, suffix)
+    if doc.get("extensionsRequired"):
+        raise _NotRead
+    buffers = {}
+
+    def buffer(index):
+        if index not in buffers:
+            spec = doc["buffers"][index]
+            if "uri" in spec:
+                buffers[index] = _uri_bytes(path, spec["uri"])
+            elif binary is not None and index == 0:
+                buffers[index] = binary
+            else:
+                raise InputError("corrupt GLB: a buffer has no data")
+        return buffers[index]
+
+    def view_bytes(index):
+        view = doc["bufferViews"][index]
+        start = int(view.get("byteOffset", 0))
+        raw = buffer(view["buffer"])[start:start + int(view["byteLength"])]
+        if len(raw) != int(view["byteLength"]):
+            raise InputError("corrupt glTF: a buffer view runs past its buffer")
+        return raw, view.get("byteStride")
+
+    def accessor(index):
+        acc = doc["accessors"][index]
+        if "sparse" in acc or "bufferView" not in acc:
+            raise _NotRead
+        dtype, divisor = _GLTF_COMPONENTS[acc["componentType"]]
+        width = _GLTF_WIDTH[acc["type"]]
+        count = int(acc["count"])
+        raw, stride = view_bytes(acc["bufferView"])
+        item = np.dtype(dtype).itemsize * width
+        stride = int(stride or item)
+        start = int(acc.get("byteOffset", 0))
+        if count and start + stride * (count - 1) + item > len(raw):
+            raise InputError("corrupt glTF: an accessor runs past its buffer view")
+        rows = np.ndarray((count, width), dtype=dtype, buffer=raw, offset=start,
+                          strides=(stride, np.dtype(dtype).itemsize))
+        if acc.get("normalized") and divisor is not None:
+            return np.maximum(rows / divisor, -1.0)
+        return rows.astype(np.float64 if divisor is None and dtype == "<f4" else rows.dtype)
+
+    try:
+        scenes = doc.get("scenes") or []
+        nodes = doc.get("nodes") or []
+        if scenes:
+            roots = scenes[int(doc.get("scene", 0))].get("nodes", [])
+        else:
+            children = {c for n in nodes for c in n.get("children", [])}
+            roots = [k for k in range(len(nodes)) if k not in children]
+        parts, materials = [], []
+        stack = [(int(k), np.eye(4)) for k in reversed(roots)]
+        seen = 0
+        while stack:
+            k, parent = stack.pop()
+            seen += 1
+            if seen > 1_000_000:
+                raise InputError("corrupt glTF: the node hierarchy has a cycle")
+            node = nodes[k]
+            world = parent @ _node_matrix(node)
+            if "mesh" in node:
+                for prim in doc["meshes"][node["mesh"]]["primitives"]:
+                    if prim.get("mode", 4) != 4 or prim.get("extensions"):
+                        raise _NotRead
+                    attributes = prim["attributes"]
+                    if "TEXCOORD_0" not in attributes:
+                        raise InputError("no texture coordinates (TEXCOORD_0) in the file")
+                    points = accessor(attributes["POSITION"])
+                    uv = accessor(attributes["TEXCOORD_0"])[:, :2].astype(np.float64)
+                    if "indices" in prim:
+                        faces = accessor(prim["indices"]).astype(np.int64).reshape(-1, 3)
+                    else:
+                        faces = np.arange(len(points) - len(points) % 3).reshape(-1, 3)
+                    if len(uv) != len(points) or (len(faces) and faces.max() >= len(points)):
+                        raise InputError("corrupt glTF: attribute counts or indices disagree")
+                    parts.append((_transformed(points, world), faces, uv))
+                    materials.append(prim.get("material"))
+            for child in reversed(node.get("children", [])):
+                stack.append((int(child), world))
+    except (KeyError, IndexError, TypeError, ValueError) as exc:
+        raise InputError(f"corrupt glTF: {type(exc).__name__} {_one_line(exc)}") from exc
+    if not parts:
+        raise InputError("no faces: the file holds no triangle geometry")
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    vertices = np.concatenate([p[0] for p in parts])
+    faces = np.concatenate([p[1] + o for p, o in zip(parts, offsets)])
+    uv = np.concatenate([p[2] for p in parts])
+    # glTF's v points down; 1 - v in float64 is what the writer inverts.
+    uv[:, 1] = 1.0 - uv[:, 1]
+    image = _gltf_texture(doc, materials, view_bytes, path) if want_texture else None
+    return vertices, faces, uv[faces], image
+
+
+def _node_matrix(node):
+    """A glTF node's local transform (column-major ``matrix`` or T R S), float64."""
+    if "matrix" in node:
+        return np.asarray(node["matrix"], dtype=np.float64).reshape(4, 4).T
+    matrix = np.eye(4)
+    x, y, z, w = (float(c) for c in node.get("rotation", (0.0, 0.0, 0.0, 1.0)))
+    if (x, y, z, w) != (0.0, 0.0, 0.0, 1.0):
+        matrix[:3, :3] = [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    matrix[:3, :3] *= np.asarray(node.get("scale", (1.0, 1.0, 1.0)), dtype=np.float64)
+    matrix[:3, 3] = np.asarray(node.get("translation", (0.0, 0.0, 0.0)), dtype=np.float64)
+    return matrix
+
+
+def _transformed(points, matrix):
+    """``points`` (float64) under a 4×4 affine ``matrix``.
+
+    A pure translation is one float64 addition per coordinate, the sum
+    :func:`store_output` predicts, so a GLB of ours reads back bit for bit
+    as the run measured it.
+    """
+    linear, shift = matrix[:3, :3], matrix[:3, 3]
+    if np.array_equal(linear, np.eye(3)):
+        return points + shift if shift.any() else points.copy()
+    return points @ linear.T + shift
+
+
+def _gltf_texture(doc, materials, view_bytes, path):
+    """The base-colour image of the first textured material used, or None."""
+    from .texture import texture_from_bytes
+
+    try:
+        for index in materials:
+            if index is None:
+                continue
+            pbr = doc["materials"][index].get("pbrMetallicRoughness", {})
+            if "baseColorTexture" not in pbr:
+                continue
+            source = doc["textures"][pbr["baseColorTexture"]["index"]].get("source")
+            if source is None:
+                continue
+            image = doc["images"][source]
+            raw = (view_bytes(image["bufferView"])[0] if "bufferView" in image
+                   else _uri_bytes(path, image["uri"]))
+            return texture_from_bytes(raw)
+    except (KeyError, IndexError, TypeError, InputError, _NotRead):
+        return None
+    return None
 
 
 # ------------------------------------------------------------------ writing
 
 
-def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
+@dataclass(frozen=True)
+class StoredOutput:
+    """The numbers an output file holds, and what reading it back gives.
+
+    Made by :func:`store_output`; :func:`write_stored` writes exactly these
+    numbers, and :func:`load_uv_mesh` of the file gives back ``vertices``
+    and ``uv`` bit for bit, so metrics measured on them are the file's.
+
+    Attributes
+    ----------
+    suffix : str
+        ``".glb"`` or ``".obj"``.
+    vertices : (n, 3) float64
+        Positions as read back: ``offsets + origin``, exactly.
+    uv : (n, 2) float64
+        Texture coordinates as read back (OBJ convention, v up).
+    origin : (3,) float64
+        The GLB node's translation; zeros for OBJ.
+    offsets : (n, 3) float64
+        Positions relative to ``origin``; for GLB float32 values (its
+        POSITION data).
+    texcoords : (n, 2) float64
+        The file's texture coordinates: for GLB float32 values, v down.
+    """
+
+    suffix: str
+    vertices: np.ndarray
+    uv: np.ndarray
+    origin: np.ndarray
+    offsets: np.ndarray
+    texcoords: np.ndarray
+
+
+def _suffix_of(path):
+    suffix = Path(path).suffix.lower()
+    if suffix not in OUTPUT_SUFFIXES:
+        raise UsageError(
+            f"unknown output format '{suffix or '(none)'}' (expected .glb or .obj)"
+        )
+    return suffix
+
+
+def _position_grid(vertices):
+    """Origin and positions of a GLB: float32 offsets from a float64 origin.
+
+    Absolute float32 positions lose a georeferenced scan (1e6 m from the
+    origin: steps of 6 cm).  Per axis the offsets are put on a grid of a
+    power of two ``step`` no finer than float32 resolves at the farthest
+    vertex from the bounding box's centre, nor finer than float64 resolves
+    at the origin, and the origin is a multiple of ``step``: then every
+    offset is a float32 number (at most 2^23 + 1 steps), and ``offset +
+    origin`` is exact in float64, so the file's positions and what a
+    reader computes from them are one set of numbers.  The error is at
+    most half a step: about 6e-8 of the extent.
+
+    Returns
+    -------
+    origin : (3,) float64
+    offsets : (n, 3) float64
+    """
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    centre = 0.5 * lo + 0.5 * hi
+    reach = np.maximum(hi - centre, centre - lo)
+    exponent = np.maximum(np.frexp(reach)[1] - 23, np.frexp(np.abs(centre))[1] - 52)
+    # Below float32's normal range its numbers lose bits.
+    step = np.ldexp(1.0, np.maximum(exponent, -126))
+    origin = np.rint(centre / step) * step
+    offsets = np.rint((vertices - origin) / step) * step
+    if not np.all(np.isfinite(offsets.astype(np.float32))):
+        raise ValueError("positions beyond float32's range")
+    return origin, offsets
+
+
+def store_output(path, vertices, uv) -> StoredOutput:
+    """The numbers ``path`` (.glb or .obj) will hold for these vertices and UVs.
+
+    GLB stores float32: positions relative to an origin
+    (:func:`_position_grid`), UVs with v flipped; OBJ stores float64 text
+    that reads back exactly.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Only its suffix matters.
+    vertices : (n, 3) float
+    uv : (n, 2) float
+        OBJ convention (v up).
+
+    Returns
+    -------
+    StoredOutput
+
+    Raises
+    ------
+    UsageError
+        The suffix is neither ``.glb`` nor ``.obj``.
+    """
+    suffix = _suffix_of(path)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    uv = np.asarray(uv, dtype=np.float64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
+        raise ValueError(f"vertices must have shape (n, 3), n > 0, got {vertices.shape}")
+    if uv.shape != (len(vertices), 2):
+        raise ValueError(f"uv must have shape ({len(vertices)}, 2), got {uv.shape}")
+    if suffix == ".obj":
+        return StoredOutput(suffix, vertices, uv, np.zeros(3), vertices, uv)
+    origin, offsets = _position_grid(vertices)
+    texcoords = np.empty_like(uv)
+    texcoords[:, 0] = uv[:, 0].astype(np.float32)
+    # glTF puts the texture origin top-left: v points down.  1 - v in
+    # float64, rounded once to float32; the reader's 1 - v undoes it.
+    texcoords[:, 1] = (1.0 - uv[:, 1]).astype(np.float32)
+    back = texcoords.copy()
+    back[:, 1] = 1.0 - texcoords[:, 1]
+    return StoredOutput(suffix, _transformed(offsets, _translation(origin)), back, origin,
+                        offsets, texcoords)
+
+
+def _translation(origin):
+    matrix = np.eye(4)
+    matrix[:3, 3] = origin
+    return matrix
+
+
+def _normals(offsets, faces):
+    """Area-weighted unit vertex normals; (0, 0, 1) where a vertex's faces
+    have no area or cancel (every vector is a unit vector, as glTF requires)."""
+    from . import topology
+
+    return topology.vertex_normals(offsets, faces)
+
+
+def _glb_bytes(stored, faces, texture) -> bytearray:
     """A complete binary glTF 2.0 file (deterministic bytes).
 
     Parameters
     ----------
-    vertices : (n, 3) float64
+    stored : StoredOutput
+        Of a ``.glb`` path.
     faces : (m, 3) int64
         Indices in 0..n-1.
-    uv : (n, 2) float64
-        OBJ convention (v up).
     texture : hlle_uv.texture.Texture
 
     Returns
@@ -835,15 +1256,15 @@ def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
         instead of four (astype, tobytes, padding, two joins), which on a
         million vertices takes 0.04 s instead of 0.13 s.
     """
-    n, m = len(vertices), len(faces)
-    uv = np.asarray(uv, dtype=np.float64)
+    n, m = len(stored.offsets), len(faces)
     image = bytes(texture.data)
-    # The bounds below are those of the float32 data, not of the float64
-    # input (rounding could turn a -0.0 minimum into 0.0 or back).
-    pos = np.asarray(vertices, dtype="<f4")
-    sizes = [4 * 3 * m, 4 * 3 * n, 4 * 2 * n, len(image)]
+    # The offsets are float32 numbers: the cast is exact, and the bounds
+    # are those of the data (-0.0 included).
+    pos = stored.offsets.astype("<f4")
+    normals = _normals(stored.offsets, faces)
+    sizes = [4 * 3 * m, 4 * 3 * n, 4 * 3 * n, 4 * 2 * n, len(image)]
     views, starts, offset = [], [], 0
-    targets = [34963, 34962, 34962, None]  # ELEMENT_ARRAY_BUFFER, ARRAY_BUFFER
+    targets = [34963, 34962, 34962, 34962, None]  # ELEMENT_ARRAY_BUFFER, ARRAY_BUFFER
     for size, target in zip(sizes, targets):
         view = {"buffer": 0, "byteOffset": offset, "byteLength": size}
         if target is not None:
@@ -853,14 +1274,18 @@ def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
         offset += size + (-size) % 4
     binary_length = offset
 
+    node = {"mesh": 0}
+    if stored.origin.any():
+        # float64 in the JSON (repr is exact), the offsets float32.
+        node["translation"] = [float(x) for x in stored.origin]
     gltf = {
         "asset": {"version": "2.0", "generator": "hlle-uv"},
         "scene": 0,
         "scenes": [{"nodes": [0]}],
-        "nodes": [{"mesh": 0}],
+        "nodes": [node],
         "meshes": [{
             "primitives": [{
-                "attributes": {"POSITION": 1, "TEXCOORD_0": 2},
+                "attributes": {"POSITION": 1, "NORMAL": 2, "TEXCOORD_0": 3},
                 "indices": 0,
                 "material": 0,
                 "mode": 4,
@@ -876,7 +1301,7 @@ def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
             "doubleSided": True,
         }],
         "textures": [{"sampler": 0, "source": 0}],
-        "images": [{"bufferView": 3, "mimeType": texture.mime}],
+        "images": [{"bufferView": 4, "mimeType": texture.mime}],
         "samplers": [{
             "magFilter": 9729, "minFilter": 9729,  # LINEAR
             "wrapS": 33071, "wrapT": 33071,  # CLAMP_TO_EDGE
@@ -893,6 +1318,8 @@ def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
              "min": [float(x) for x in pos.min(axis=0)],
              "max": [float(x) for x in pos.max(axis=0)]},
             {"bufferView": 2, "componentType": 5126, "count": int(n),
+             "type": "VEC3"},
+            {"bufferView": 3, "componentType": 5126, "count": int(n),
              "type": "VEC2"},
         ],
         "bufferViews": views,
@@ -914,29 +1341,33 @@ def _glb_bytes(vertices, faces, uv, texture) -> bytearray:
 
     place(0, "<u4", (m, 3))[...] = faces
     place(1, "<f4", (n, 3))[...] = pos
-    tex = place(2, "<f4", (n, 2))
-    tex[:, 0] = uv[:, 0]
-    # glTF puts the texture origin top-left: v points down.  1 - v is taken
-    # in float64 and then rounded to float32, like the float64 copy it was.
-    np.subtract(1.0, uv[:, 1], out=tex[:, 1], casting="same_kind")
-    place(3, np.uint8, sizes[3])[...] = np.frombuffer(image, dtype=np.uint8)
+    place(2, "<f4", (n, 3))[...] = normals
+    place(3, "<f4", (n, 2))[...] = stored.texcoords
+    place(4, np.uint8, sizes[4])[...] = np.frombuffer(image, dtype=np.uint8)
     return out
 
 
-def _obj_files(stem: str, vertices, faces, uv, texture) -> dict[str, bytes]:
+def _obj_files(stem: str, stored, faces, texture) -> dict[str, bytes]:
     """File name -> bytes of an OBJ + MTL + image triple."""
     image_name = stem + texture.suffix
+    vertices, uv = stored.vertices, stored.uv
     n, m = len(vertices), len(faces)
     # %r gives the shortest text that reads back to the same float64, so
-    # coordinates survive a round trip exactly and bytes are deterministic.
-    v_text = ("v %r %r %r\n" * n) % tuple(np.asarray(vertices, np.float64).reshape(-1).tolist())
-    vt_text = ("vt %r %r\n" * n) % tuple(np.asarray(uv, np.float64).reshape(-1).tolist())
-    one = np.repeat(np.asarray(faces, np.int64) + 1, 2, axis=1)
-    f_text = ("f %d/%d %d/%d %d/%d\n" * m) % tuple(one.reshape(-1).tolist())
+    # coordinates survive a round trip exactly (georeferenced offsets
+    # included) and bytes are deterministic.
+    v_text = ("v %r %r %r\n" * n) % tuple(vertices.reshape(-1).tolist())
+    vt_text = ("vt %r %r\n" * n) % tuple(uv.reshape(-1).tolist())
+    # Normals from positions relative to the centre: differences of
+    # georeferenced coordinates are exact there.  Nine digits hold a float32.
+    centre = 0.5 * vertices.min(axis=0) + 0.5 * vertices.max(axis=0)
+    normals = _normals(vertices - centre, faces)
+    vn_text = ("vn %.9g %.9g %.9g\n" * n) % tuple(normals.reshape(-1).tolist())
+    one = np.repeat(np.asarray(faces, np.int64) + 1, 3, axis=1)
+    f_text = ("f %d/%d/%d %d/%d/%d %d/%d/%d\n" * m) % tuple(one.reshape(-1).tolist())
     obj = "".join([
         "# written by hlle-uv\n",
         f"mtllib {stem}.mtl\n",
-        v_text, vt_text,
+        v_text, vt_text, vn_text,
         "usemtl hlle_uv\n",
         f_text,
     ])
@@ -955,6 +1386,8 @@ def _obj_files(stem: str, vertices, faces, uv, texture) -> dict[str, bytes]:
 
 def write_textured(path, vertices, faces, uv, texture) -> list[Path]:
     """Write a textured mesh as GLB or OBJ+MTL+image, atomically.
+
+    :func:`write_stored` of :func:`store_output`.
 
     Parameters
     ----------
@@ -983,29 +1416,50 @@ def write_textured(path, vertices, faces, uv, texture) -> list[Path]:
         message names the path, since it is not an input file.  Nothing
         is left behind on failure.
     """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in OUTPUT_SUFFIXES:
-        raise UsageError(
-            f"unknown output format '{suffix or '(none)'}' (expected .glb or .obj)"
-        )
+    _suffix_of(path)
     vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64)
     uv = np.asarray(uv, dtype=np.float64)
     # Bad arrays here are a programming error, not bad user input.
     if vertices.ndim != 2 or vertices.shape[1] != 3:
         raise ValueError(f"vertices must have shape (n, 3), got {vertices.shape}")
-    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
-        raise ValueError(f"faces must have shape (m, 3), m > 0, got {faces.shape}")
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise ValueError("face indices out of range")
     if uv.shape != (len(vertices), 2):
         raise ValueError(f"uv must have shape ({len(vertices)}, 2), got {uv.shape}")
+    return write_stored(path, store_output(path, vertices, uv), faces, texture)
+
+
+def write_stored(path, stored, faces, texture) -> list[Path]:
+    """Write the numbers of :func:`store_output` as a textured mesh, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        With the suffix ``stored`` was made for.
+    stored : StoredOutput
+    faces : (m, 3) int
+    texture : hlle_uv.texture.Texture
+
+    Returns
+    -------
+    list of Path
+
+    Raises
+    ------
+    As :func:`write_textured`.
+    """
+    path = Path(path)
+    suffix = _suffix_of(path)
+    if suffix != stored.suffix:
+        raise ValueError(f"numbers stored for {stored.suffix}, written to {suffix}")
+    faces = np.asarray(faces, dtype=np.int64)
+    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
+        raise ValueError(f"faces must have shape (m, 3), m > 0, got {faces.shape}")
+    if faces.min() < 0 or faces.max() >= len(stored.vertices):
+        raise ValueError("face indices out of range")
     folder = path.parent
     if not folder.is_dir():
         raise InputError(f"cannot write {path}: folder {folder} does not exist")
     if suffix == ".glb":
-        files = {path.name: _glb_bytes(vertices, faces, uv, texture)}
+        files = {path.name: _glb_bytes(stored, faces, texture)}
     else:
-        files = _obj_files(path.stem, vertices, faces, uv, texture)
+        files = _obj_files(path.stem, stored, faces, texture)
     return write_files(folder, files)

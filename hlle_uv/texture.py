@@ -41,6 +41,12 @@ class Texture:
     width: int
     height: int
 
+    @property
+    def aspect(self) -> float:
+        """Width over height: what :func:`hlle_uv.unwrap`'s ``aspect`` takes
+        for texels that are square on the surface."""
+        return self.width / self.height
+
 
 def _png(image: Image.Image) -> bytes:
     buffer = io.BytesIO()
@@ -77,6 +83,23 @@ def load_texture(path) -> Texture:
         data = path.read_bytes()
     except OSError as exc:
         raise InputError(f"cannot read texture: {exc.strerror or exc}") from exc
+    if not data:
+        raise InputError("empty texture file")
+    return texture_from_bytes(data)
+
+
+def texture_from_bytes(data) -> Texture:
+    """An encoded image (a file's bytes, or an image embedded in a GLB) as a Texture.
+
+    PNG and JPEG are kept byte for byte; any other format Pillow reads is
+    converted to PNG.
+
+    Raises
+    ------
+    InputError
+        Not a readable image (one line).
+    """
+    data = bytes(data)
     if not data:
         raise InputError("empty texture file")
     try:

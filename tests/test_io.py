@@ -458,7 +458,7 @@ def test_glb_layout(tmp_path, small_texture):
     assert gltf["asset"]["version"] == "2.0"
     assert all(view["byteOffset"] % 4 == 0 for view in gltf["bufferViews"])
     prim = gltf["meshes"][0]["primitives"][0]
-    assert set(prim["attributes"]) == {"POSITION", "TEXCOORD_0"}
+    assert set(prim["attributes"]) == {"POSITION", "NORMAL", "TEXCOORD_0"}
 
     def accessor(i, dtype, width):
         acc = gltf["accessors"][i]
@@ -469,6 +469,11 @@ def test_glb_layout(tmp_path, small_texture):
     acc, pos = accessor(prim["attributes"]["POSITION"], "<f4", 3)
     np.testing.assert_array_equal(acc["min"], pos.min(axis=0))
     np.testing.assert_array_equal(acc["max"], pos.max(axis=0))
+    # Positions are relative to the node's translation (the box's centre).
+    shift = np.array(gltf["nodes"][0].get("translation", [0.0, 0.0, 0.0]))
+    np.testing.assert_allclose(pos + shift, v, atol=1e-6, rtol=0)
+    _, normals = accessor(prim["attributes"]["NORMAL"], "<f4", 3)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-6)
     _, tex = accessor(prim["attributes"]["TEXCOORD_0"], "<f4", 2)
     # glTF's v axis points down.
     np.testing.assert_allclose(tex[:, 0], uv[:, 0], atol=1e-7)
@@ -491,10 +496,11 @@ def test_glb_bounds_keep_the_sign_of_zero(small_texture):
              np.array([[-0.0, -0.0, 0.0]] * 7), np.array([[1e-50, -1e-50, 2.0]] * 3)]
     for points in cases:
         faces = np.zeros((1, 3), dtype=np.int64)
-        data = bytes(hio._glb_bytes(points, faces, np.zeros((len(points), 2)), small_texture))
+        stored = hio.store_output("m.glb", points, np.zeros((len(points), 2)))
+        data = bytes(hio._glb_bytes(stored, faces, small_texture))
         length = struct.unpack_from("<I", data, 12)[0]
         accessor = json.loads(data[20:20 + length])["accessors"][1]
-        points = points.astype("<f4")
+        points = stored.offsets.astype("<f4")
         for got, want in ((accessor["min"], points.min(axis=0)), (accessor["max"], points.max(axis=0))):
             assert np.array(got, dtype="<f4").tobytes() == want.tobytes()
 
@@ -511,7 +517,8 @@ def test_obj_layout(tmp_path):
     assert sum(line.startswith("vt ") for line in lines) == len(v)
     faces = [line for line in lines if line.startswith("f ")]
     a, b, c = f[0] + 1
-    assert faces[0] == f"f {a}/{a} {b}/{b} {c}/{c}"
+    assert faces[0] == f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}"
+    assert sum(line.startswith("vn ") for line in lines) == len(v)
     assert "map_Kd x.jpg" in (tmp_path / "x.mtl").read_text().splitlines()
     assert (tmp_path / "x.jpg").read_bytes() == jpeg.data
 
