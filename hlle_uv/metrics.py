@@ -101,7 +101,7 @@ def _singular_values(vertices, faces, tuv, out):
 
 
 def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
-                       boundary_loops=None):
+                       boundary_loops=None, aspect=1.0):
     """Distortion, flip, degeneracy and coverage metrics of a UV map.
 
     Parameters
@@ -119,6 +119,12 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         boundary edges is reported as ``boundary_intersections``, and the
         number of interior vertices the UV triangles wind around twice or
         more as ``branch_vertices``.
+    aspect : float
+        Width over height of the image the UVs address.  The distortion
+        fields are measured in texel space (``v`` divided by ``aspect``),
+        where a texel is square: on a non-square image, UVs whose texels
+        cover squares of the surface are distortion-free.  The coverage
+        fields count the texels of the image covered, whatever its shape.
 
     Returns
     -------
@@ -145,7 +151,8 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         if uvv.ndim != 2:
             raise ValueError("boundary_loops needs per-vertex uv of shape (n, 2)")
         branches = on_second_core(parallel, branch_vertices, uvv, faces, boundary_loops)
-    s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, tuv)
+    texel_uv = tuv if aspect == 1.0 else tuv * np.array([1.0, 1.0 / float(aspect)])
+    s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, texel_uv)
 
     n_faces = len(faces)
     abs_uv = np.abs(area_uv)
@@ -195,6 +202,7 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         "overlap": float(overlap),
         "n_vertices": int(len(vertices)),
         "n_faces": int(n_faces),
+        "texture_aspect": float(aspect),
     }
     if boundary_loops is not None:
         out["boundary_intersections"] = boundary_self_intersections(uvv, boundary_loops)

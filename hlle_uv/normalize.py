@@ -271,29 +271,52 @@ def min_area_rectangle_rotation(uv):
     return np.array([[c, -s], [s, c]])
 
 
-def fit_unit_square(uv, *, margin=tolerances.DEFAULT_MARGIN):
-    """Uniformly scale and centre the layout inside ``[margin, 1 - margin]²``.
+def fit_unit_square(uv, *, margin=tolerances.DEFAULT_MARGIN, aspect=1.0):
+    """Scale and centre the layout inside ``[margin, 1 - margin]²`` of an image.
+
+    The texture square stands for an image ``aspect`` times as wide as it
+    is tall, so one texel is ``1/aspect`` as tall in ``v`` as it is wide in
+    ``u``: ``v`` is scaled ``aspect`` times as much as ``u``, and each
+    texel covers a square of the surface (Blender's "correct aspect").  A
+    layout with its long side along ``u`` is turned a quarter when that
+    lets it fill the image better (an image taller than wide).
 
     Parameters
     ----------
     uv : (n, 2) float
+        Metric-correct layout (layout units are surface lengths).
     margin : float
         Fraction of the square left free on each side, ``0 <= margin < 0.5``.
+    aspect : float
+        Image width over height, > 0.
 
     Returns
     -------
     uv : (n, 2) float64
     scale : float
-        UV units per layout unit (the layout being metric-correct, this is
-        UV units per unit of surface length).
+        ``u`` units per layout unit (the layout being metric-correct, this
+        is ``u`` units per unit of surface length; ``v`` has ``aspect``
+        times as many).
     """
+    aspect = float(aspect)
+    if not (np.isfinite(aspect) and aspect > 0):
+        raise ValueError(f"aspect must be a positive number, got {aspect!r}")
     lo, hi = uv.min(axis=0), uv.max(axis=0)
-    extent = float(np.max(hi - lo))
-    if not np.isfinite(extent) or extent <= 0:
+    extent = hi - lo
+    if aspect != 1.0 and (max(extent[1], aspect * extent[0])
+                          < max(extent[0], aspect * extent[1])):
+        # A quarter turn counter-clockwise keeps the orientation.
+        uv = uv @ np.array([[0.0, 1.0], [-1.0, 0.0]])
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        extent = hi - lo
+    size = float(max(extent[0], aspect * extent[1]))
+    if not np.isfinite(size) or size <= 0:
         raise SolverError("the layout collapsed to a point")
-    scale = (1.0 - 2.0 * margin) / extent
+    scale = (1.0 - 2.0 * margin) / size
     centre = 0.5 * (lo + hi)
-    return (uv - centre) * scale + 0.5, scale
+    if aspect == 1.0:
+        return (uv - centre) * scale + 0.5, scale
+    return (uv - centre) * np.array([scale, scale * aspect]) + 0.5, scale
 
 
 def similarity_align(uv, target, *, allow_reflection=False):

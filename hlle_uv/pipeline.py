@@ -299,10 +299,10 @@ def _coarse_start(mesh, sample, uv, extender, loops, progress):
     return prolonged, record
 
 
-def _place(uv, *, margin):
-    """Best box, then the unit square with a margin."""
+def _place(uv, *, margin, aspect):
+    """Best box, then the unit square with a margin, texels square on the surface."""
     uv = uv @ normalize.min_area_rectangle_rotation(uv)
-    return normalize.fit_unit_square(uv, margin=margin)
+    return normalize.fit_unit_square(uv, margin=margin, aspect=aspect)
 
 
 def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress):
@@ -389,7 +389,8 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
 
 
 def unwrap(vertices, faces, *, samples="auto", refine="isometric",
-           margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None):
+           margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None,
+           aspect=1.0):
     """Flatten an open triangle mesh into the unit texture square.
 
     Parameters
@@ -420,6 +421,11 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         ``progress(stage, fraction, detail=None)`` is called as stages start
         (fraction 0) and end (1), and in between with a short ``detail``
         text during long stages (refinement).
+    aspect : float
+        Width over height of the texture image: the layout fills the
+        texture square so that every texel covers a square of the surface
+        (``v`` scaled ``aspect`` times as much as ``u``), and the metrics
+        measure distortion in texel space (``texture_aspect``).
 
     Returns
     -------
@@ -436,6 +442,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     """
     if not (0.0 <= float(margin) < 0.5):
         raise UsageError(f"margin must be in [0, 0.5), not {margin}")
+    if not (np.isfinite(float(aspect)) and float(aspect) > 0):
+        raise UsageError(f"aspect must be a positive number, not {aspect}")
     if refine not in refinement.REFINE_MODES:
         raise UsageError(f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {refine!r}")
     start = time.perf_counter()
@@ -458,9 +466,9 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     loops = topology.boundary_loops(mesh.faces, edges=edges)
     uv, report, sample, evals, coarse = _map(
         mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress)
-    uv, scale = stages.run("place", _place, uv, margin=margin)
+    uv, scale = stages.run("place", _place, uv, margin=margin, aspect=float(aspect))
     measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
-                          boundary_loops=loops)
+                          boundary_loops=loops, aspect=float(aspect))
     measured.update(
         name=name,
         version=__version__,
@@ -474,7 +482,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         refine={"mode": report.mode, "flip_free": report.flip_free,
                 "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
                 "conformal_polish": report.conformal_polish, "coarse": coarse},
-        options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed)},
+        options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed),
+                 "aspect": float(aspect)},
         # (in stage order: a stage of the second core ends out of turn)
         seconds=dict(sorted(stages.seconds.items(), key=lambda item: STAGES.index(item[0])),
                      total=round(time.perf_counter() - start, 4)),

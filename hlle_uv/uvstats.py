@@ -127,7 +127,8 @@ def per_vertex_uv(faces, corner_uv, n_vertices):
     return uv if np.array_equal(uv[flat], corners) else None
 
 
-def uv_mesh_metrics(vertices, faces, corner_uv, *, name="mesh", coverage_resolution=1024):
+def uv_mesh_metrics(vertices, faces, corner_uv, *, name="mesh", coverage_resolution=1024,
+                    aspect=1.0):
     """The ``--metrics`` fields of a mesh with arbitrary per-corner UVs.
 
     Parameters
@@ -139,6 +140,10 @@ def uv_mesh_metrics(vertices, faces, corner_uv, *, name="mesh", coverage_resolut
     name : str
         File name, reported as ``name``.
     coverage_resolution : int
+    aspect : float
+        Width over height of the file's texture: distortion is measured in
+        texel space, as the run that made the map measures it
+        (``texture_aspect``; see :func:`hlle_uv.metrics.distortion_metrics`).
 
     Returns
     -------
@@ -151,7 +156,8 @@ def uv_mesh_metrics(vertices, faces, corner_uv, *, name="mesh", coverage_resolut
     """
     wv, wf = weld(vertices, faces)
     corner_uv = np.asarray(corner_uv, dtype=np.float64)
-    out = metrics.distortion_metrics(wv, wf, corner_uv, coverage_resolution=coverage_resolution)
+    out = metrics.distortion_metrics(wv, wf, corner_uv, coverage_resolution=coverage_resolution,
+                                     aspect=aspect)
     seams, charts, _ = seams_and_charts(wf, corner_uv)
     out.update(seams=seams, charts=charts, name=str(name), version=__version__)
     uv = per_vertex_uv(wf, corner_uv, len(wv)) if seams == 0 else None

@@ -12,7 +12,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from hlle_uv import topology
+import hlle_uv
+from hlle_uv import topology, uvstats
 from hlle_uv import io as hio
 from hlle_uv.texture import Texture, checker_texture
 
@@ -21,6 +22,7 @@ from conftest import REPO
 NODE_MODULES = REPO / ".ci" / "node" / "node_modules"
 VALIDATOR_SCRIPT = REPO / ".ci" / "validate_gltf.mjs"
 THREE_SCRIPT = REPO / "tests" / "js" / "read_glb.mjs"
+STRIP = REPO / "sample_meshes" / "strip_7holes.obj"
 
 # Georeferenced offsets: a national grid (1e6 m) and UTM northings (5e6 m).
 OFFSETS = [np.array([1e6, -1e6, 250.0]), np.array([4.5e5, 5e6, 1200.0])]
@@ -282,3 +284,48 @@ def test_read_uv_mesh_without_texture(tmp_path):
     lines += ["f " + " ".join(f"{i + 1}/{i + 1}" for i in face) for face in f.tolist()]
     path.write_text("\n".join(lines) + "\n")
     assert hio.read_uv_mesh(path).texture is None
+
+
+# ------------------------------------------------------------------ texel aspect
+
+
+def texel_side_ratio(vertices, faces, uv, width, height):
+    """Area-weighted mean over faces of |surface length of a texel's u side| /
+    |surface length of its v side|, from each face's Jacobian in pixels."""
+    pixels = uv * np.array([width, height], dtype=np.float64)
+    p = pixels[faces]
+    x = vertices[faces]
+    jac = np.stack([p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]], axis=1)   # (m, 2, 2) pixel edges
+    edges = np.stack([x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]], axis=1)  # (m, 2, 3) surface edges
+    # A pixel step d is d @ inv(jac) in edge coordinates, d @ inv(jac) @ edges on the surface.
+    sides = np.linalg.inv(jac) @ edges
+    ratio = np.linalg.norm(sides[:, 0], axis=1) / np.linalg.norm(sides[:, 1], axis=1)
+    weights = areas(vertices, faces)
+    return float(np.sum(weights * ratio) / weights.sum())
+
+
+@pytest.mark.parametrize("width, height", [(1024, 512), (384, 512)])
+def test_texels_are_square_on_the_surface(width, height):
+    """A 2:1 (or 3:4) texture: v is scaled by the aspect, so a texel covers
+    a square of the strip; distortion is measured in texel space."""
+    mesh = hio.load_mesh(STRIP)
+    aspect = width / height
+    result = hlle_uv.unwrap(mesh.vertices, mesh.faces, aspect=aspect)
+    ratio = texel_side_ratio(result.mesh.vertices, result.mesh.faces, result.uv, width, height)
+    assert abs(ratio - 1.0) < 0.01
+    square = hlle_uv.unwrap(mesh.vertices, mesh.faces)
+    # Unaware of the aspect, a texel's u side is 1/aspect of its v side.
+    squeezed = texel_side_ratio(square.mesh.vertices, square.mesh.faces, square.uv, width, height)
+    assert abs(squeezed * aspect - 1.0) < 0.01
+    m = result.metrics
+    assert m["texture_aspect"] == aspect
+    assert m["stretch_l2"] == pytest.approx(square.metrics["stretch_l2"], rel=1e-6)
+    assert m["flipped"] == 0
+    # hlle-uv metrics of the map, told the file's aspect, measures the same.
+    measured = uvstats.uv_mesh_metrics(result.mesh.vertices, result.mesh.faces,
+                                       result.uv[result.mesh.faces], aspect=aspect)
+    assert measured["stretch_l2"] == m["stretch_l2"]
+    assert result.uv.min() >= 0.02 - 1e-12 and result.uv.max() <= 0.98 + 1e-12
+    # The long side of the strip lies along the image's long side.
+    extent = np.ptp(result.uv, axis=0) * np.array([width, height])
+    assert (extent[0] > extent[1]) == (width > height)
