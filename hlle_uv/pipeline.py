@@ -82,6 +82,9 @@ class UnwrapResult:
         The vertices HLLE ran on.
     eigenvalues : (3,) float64
         The three smallest eigenvalues of the sample's Hessian energy.
+    stored : object or None
+        What ``unwrap``'s ``store`` made of ``mesh.vertices`` and ``uv``
+        (the numbers the metrics describe), or None without ``store``.
     """
 
     mesh: Mesh
@@ -89,6 +92,7 @@ class UnwrapResult:
     metrics: dict
     samples: np.ndarray
     eigenvalues: np.ndarray = field(repr=False)
+    stored: object = field(default=None, repr=False)
 
 
 def resolve_samples(samples, n_vertices):
@@ -390,7 +394,7 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
 
 def unwrap(vertices, faces, *, samples="auto", refine="isometric",
            margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None,
-           aspect=1.0):
+           aspect=1.0, store=None):
     """Flatten an open triangle mesh into the unit texture square.
 
     Parameters
@@ -426,6 +430,12 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         texture square so that every texel covers a square of the surface
         (``v`` scaled ``aspect`` times as much as ``u``), and the metrics
         measure distortion in texel space (``texture_aspect``).
+    store : callable, optional
+        ``store(vertices, uv)`` returns the numbers an output file will hold
+        (e.g. :func:`hlle_uv.io.store_output` of the output path): an
+        object with ``vertices`` and ``uv`` as a reader gets them back.
+        The metrics are then measured on those, so they describe the file
+        as written; the object is the result's ``stored``.
 
     Returns
     -------
@@ -467,8 +477,14 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     uv, report, sample, evals, coarse = _map(
         mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress)
     uv, scale = stages.run("place", _place, uv, margin=margin, aspect=float(aspect))
-    measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
-                          boundary_loops=loops, aspect=float(aspect))
+
+    def measure():
+        stored = None if store is None else store(mesh.vertices, uv)
+        points, coords = (mesh.vertices, uv) if stored is None else (stored.vertices, stored.uv)
+        return stored, metrics.distortion_metrics(points, mesh.faces, coords,
+                                                  boundary_loops=loops, aspect=float(aspect))
+
+    stored, measured = stages.run("metrics", measure)
     measured.update(
         name=name,
         version=__version__,
@@ -489,4 +505,4 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
                      total=round(time.perf_counter() - start, 4)),
     )
     return UnwrapResult(mesh=mesh, uv=uv, metrics=measured,
-                        samples=sample.vertices, eigenvalues=evals)
+                        samples=sample.vertices, eigenvalues=evals, stored=stored)

@@ -4,6 +4,7 @@ embedded texture, and metrics that describe the file as written."""
 
 from __future__ import annotations
 
+import functools
 import json
 import shutil
 import struct
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 
 import hlle_uv
-from hlle_uv import topology, uvstats
+from hlle_uv import compare, topology, uvstats
 from hlle_uv import io as hio
 from hlle_uv.texture import Texture, checker_texture
 
@@ -284,6 +285,55 @@ def test_read_uv_mesh_without_texture(tmp_path):
     lines += ["f " + " ".join(f"{i + 1}/{i + 1}" for i in face) for face in f.tolist()]
     path.write_text("\n".join(lines) + "\n")
     assert hio.read_uv_mesh(path).texture is None
+
+
+# ------------------------------------------------------------------ metrics
+
+
+def _stored_run(tmp_path, suffix, *, offset=np.zeros(3), aspect=1.0):
+    mesh = hio.load_mesh(STRIP)
+    out = tmp_path / f"strip{suffix}"
+    result = hlle_uv.unwrap(mesh.vertices + offset, mesh.faces, name=STRIP.name, aspect=aspect,
+                            store=functools.partial(hio.store_output, out))
+    hio.write_stored(out, result.stored, result.mesh.faces, checker_texture(squares=2, size=16))
+    return result, out
+
+
+@pytest.mark.parametrize("suffix, offset", [(".glb", np.zeros(3)), (".glb", OFFSETS[1]),
+                                            (".obj", OFFSETS[0])], ids=["glb", "glb-5e6", "obj-1e6"])
+def test_run_metrics_describe_the_written_file(tmp_path, suffix, offset):
+    """The run's metrics, measured on the numbers the file stores, equal
+    `hlle-uv metrics` of the file: compare finds no regression at its
+    default tolerances."""
+    result, out = _stored_run(tmp_path, suffix, offset=offset)
+    read = hio.read_uv_mesh(out)
+    np.testing.assert_array_equal(read.vertices, result.stored.vertices)
+    np.testing.assert_array_equal(read.corner_uv, result.stored.uv[read.faces])
+    measured = uvstats.uv_mesh_metrics(read.vertices, read.faces, read.corner_uv,
+                                       name=STRIP.name, aspect=read.texture.aspect)
+    for name in compare.DIRECTIONS:
+        assert measured[name] == result.metrics[name], name
+    base = [compare.Entry(STRIP.name, result.metrics)]
+    rows = compare.compare(base, [compare.Entry(STRIP.name, measured)],
+                           rtol=compare.DEFAULT_RTOL, atol=compare.DEFAULT_ATOL, single=True)
+    assert not any(r.regressed for r in rows)
+    # The stored numbers stay close to the run's own float64 map.
+    diagonal = np.linalg.norm(np.ptp(result.mesh.vertices, axis=0))
+    assert np.abs(result.stored.vertices - result.mesh.vertices).max() <= 1e-6 * diagonal
+    assert np.abs(result.stored.uv - result.uv).max() <= 1e-7
+
+
+def test_store_output_is_what_write_stored_writes(tmp_path):
+    v, f, uv = sheet()
+    stored = hio.store_output("x.glb", v + OFFSETS[0], uv)
+    hio.write_stored(tmp_path / "x.glb", stored, f, checker_texture(squares=2, size=16))
+    _, attributes, _ = parse_glb((tmp_path / "x.glb").read_bytes())
+    np.testing.assert_array_equal(attributes["POSITION"], stored.offsets)
+    np.testing.assert_array_equal(attributes["TEXCOORD_0"], stored.texcoords)
+    # The read-back numbers store as themselves: writing them again changes nothing.
+    again = hio.store_output("x.glb", stored.vertices, stored.uv)
+    np.testing.assert_array_equal(again.vertices, stored.vertices)
+    np.testing.assert_array_equal(again.uv, stored.uv)
 
 
 # ------------------------------------------------------------------ texel aspect
