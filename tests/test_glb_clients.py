@@ -164,6 +164,20 @@ def test_node_transforms_are_applied_in_float64(tmp_path):
     np.testing.assert_allclose(np.asarray(scene.vertices), expected, rtol=0, atol=1e-3)
 
 
+@pytest.mark.parametrize("offset", OFFSETS, ids=["1e6", "5e6"])
+def test_pipeline_loses_nothing_far_from_the_origin(offset):
+    """Every stage works on differences of positions: the map of a mesh
+    far from the origin is the map of the same (rounded) mesh moved to it."""
+    mesh = hio.load_mesh(STRIP)
+    far = mesh.vertices + offset
+    near = far - offset  # exact: the same numbers, at the origin
+    a = hlle_uv.unwrap(far, mesh.faces)
+    b = hlle_uv.unwrap(near, mesh.faces)
+    assert np.abs(a.uv - b.uv).max() <= 1e-9
+    for name in ("stretch_l2", "stretch_linf", "conformal", "area", "uv_fill"):
+        assert a.metrics[name] == pytest.approx(b.metrics[name], rel=1e-9, abs=1e-12), name
+
+
 # ------------------------------------------------------------------ normals
 
 

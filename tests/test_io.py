@@ -622,6 +622,10 @@ def test_khronos_validator_reports_no_errors(tmp_path, image):
     report = json.loads(run.stdout)
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
     assert report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+    # Infos and hints too; the JPEG's 48x32 is not a power of two (the
+    # user's image, kept as it is), which the validator notes as an info.
+    notes = [m["code"] for m in report["issues"]["messages"] if m["severity"] >= 2]
+    assert notes == ([] if image == "png" else ["IMAGE_NPOT_DIMENSIONS"])
     assert run.returncode == 0
 
 
