@@ -2,8 +2,9 @@
 
 The UVs may come from any tool, so they are per-corner and may have seams:
 xatlas, Blender and glTF exporters split a 3D vertex into one vertex per UV.
-The mesh is welded back by exact 3D position first, so that seams and charts
-are counted on the surface itself, and the distortion fields are those of
+The mesh is welded back by exact 3D position first (where the copies belong to
+one surface: :func:`weld`), so that seams and charts are counted on the
+surface itself, and the distortion fields are those of
 :func:`hlle_uv.metrics.distortion_metrics` on the welded mesh with the file's
 per-corner UVs (welding changes no triangle, so it changes no distortion
 field; it only makes ``n_vertices`` the surface's vertex count).
@@ -19,7 +20,14 @@ from . import __version__, metrics, topology
 
 
 def weld(vertices, faces):
-    """Merge vertices with bit-identical 3D positions.
+    """Merge vertices with bit-identical 3D positions that one surface shares.
+
+    Exporters split a vertex at every UV seam; its copies have the same
+    position and their faces meet along edges at it, so merged they form
+    one fan.  Two vertices that only touch (a pinch: separate fans, such as
+    two boundary points of a scan that coincide) are the surface's own and
+    stay apart, so a file of hlle-uv's keeps the run's vertex count and
+    boundary.
 
     Parameters
     ----------
@@ -29,18 +37,44 @@ def weld(vertices, faces):
     Returns
     -------
     vertices : (k, 3) float64
-        Unique positions, numbered by first appearance (so a mesh without
-        duplicates keeps its vertex order).
+        Numbered by the first vertex of each merged group (so a mesh
+        without duplicates keeps its vertex order).
     faces : (m, 3) int64
         ``faces`` re-indexed into the welded vertices.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    if len(vertices) == 0:
+    n, m = len(vertices), len(faces)
+    if n == 0:
         return vertices.reshape(0, 3), faces.reshape(-1, 3)
     # +0.0 turns -0.0 into 0.0, which compare equal but differ in bits.
-    _, first, inverse = np.unique(vertices + 0.0, axis=0, return_index=True,
-                                  return_inverse=True)
+    _, first_at, position = np.unique(vertices + 0.0, axis=0, return_index=True,
+                                      return_inverse=True)
+    position = position.reshape(-1)
+    if len(first_at) == n:
+        return vertices, faces
+    # Graph on the n vertices and the 3m corners (node n + 3f + k): each
+    # corner joins its vertex, and two corners at one position join when
+    # their faces share the edge from it to one other position.
+    shared = position[faces]
+    corner = n + np.arange(3 * m).reshape(m, 3)
+    at = np.concatenate([shared.reshape(-1)] * 2)
+    other = np.concatenate([shared[:, [1, 2, 0]].reshape(-1), shared[:, [2, 0, 1]].reshape(-1)])
+    node = np.concatenate([corner.reshape(-1)] * 2)
+    order = np.lexsort((other, at))
+    at, other, node = at[order], other[order], node[order]
+    same = (at[1:] == at[:-1]) & (other[1:] == other[:-1])
+    # A vertex no face uses joins the first vertex at its position.
+    unused = np.ones(n, dtype=bool)
+    unused[faces.reshape(-1)] = False
+    loose = np.flatnonzero(unused)
+    a = np.concatenate([corner.reshape(-1), node[:-1][same], loose])
+    b = np.concatenate([faces.reshape(-1), node[1:][same], first_at[position[loose]]])
+    graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(n + 3 * m, n + 3 * m))
+    _, labels = connected_components(graph, directed=False)
+    group = labels[:n]
+    # Each group is numbered by its first vertex, in vertex order.
+    _, first, inverse = np.unique(group, return_index=True, return_inverse=True)
     order = np.argsort(first, kind="stable")
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))

@@ -393,3 +393,31 @@ def test_texels_are_square_on_the_surface(width, height):
     # The long side of the strip lies along the image's long side.
     extent = np.ptp(result.uv, axis=0) * np.array([width, height])
     assert (extent[0] > extent[1]) == (width > height)
+
+
+# ------------------------------------------------------------------ welding
+
+
+def test_weld_merges_seam_copies_but_not_pinches():
+    """Copies of a vertex split at a UV seam share edges once merged and are
+    welded; distinct vertices that only touch stay distinct (beetle_20k has
+    two such pairs, and hlle-uv metrics of its map counted 2 vertices fewer
+    and no boundary)."""
+    v, f, _ = sheet(4, 3)  # 12 vertices, rows of 4
+    # Split along the column x = 1/3: faces right of it use copies.
+    column = np.flatnonzero(np.isclose(v[:, 0], 1.0 / 3.0))
+    copies = {int(c): len(v) + k for k, c in enumerate(column)}
+    right = v[f].mean(axis=1)[:, 0] > 1.0 / 3.0
+    split = f.copy()
+    for old, new in copies.items():
+        split[right] = np.where(split[right] == old, new, split[right])
+    vertices = np.concatenate([v, v[column]])
+    wv, wf = uvstats.weld(vertices, split)
+    np.testing.assert_array_equal(wv, v)
+    np.testing.assert_array_equal(wf, f)
+    # Two triangles touching at one point through two vertices: kept apart.
+    pinch = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0], [-1, 0, 0], [0, -1, 0]], float)
+    faces = np.array([[0, 1, 2], [3, 4, 5]])
+    wv, wf = uvstats.weld(pinch, faces)
+    np.testing.assert_array_equal(wv, pinch)
+    np.testing.assert_array_equal(wf, faces)
