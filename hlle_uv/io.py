@@ -996,7 +996,8 @@ def _read_gltf(path, data, suffix, want_texture):
                           strides=(stride, np.dtype(dtype).itemsize))
         if acc.get("normalized") and divisor is not None:
             return np.maximum(rows / divisor, -1.0)
-        return rows.astype(np.float64 if divisor is None and dtype == "<f4" else rows.dtype)
+        # float32 widens exactly; integers (indices) stay integers.
+        return rows.astype(np.float64) if rows.dtype.kind == "f" else rows.copy()
 
     try:
         scenes = doc.get("scenes") or []
@@ -1008,12 +1009,14 @@ def _read_gltf(path, data, suffix, want_texture):
             roots = [k for k in range(len(nodes)) if k not in children]
         parts, materials = [], []
         stack = [(int(k), np.eye(4)) for k in reversed(roots)]
-        seen = 0
+        visits = 0
         while stack:
             k, parent = stack.pop()
-            seen += 1
-            if seen > 1_000_000:
-                raise InputError("corrupt glTF: the node hierarchy has a cycle")
+            # glTF nodes form trees: more visits than nodes means a cycle
+            # (or a shared child), which would never end.
+            visits += 1
+            if visits > len(nodes):
+                raise InputError("corrupt glTF: the node hierarchy is not a tree")
             node = nodes[k]
             world = parent @ _node_matrix(node)
             if "mesh" in node:

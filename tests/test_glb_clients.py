@@ -421,3 +421,32 @@ def test_weld_merges_seam_copies_but_not_pinches():
     wv, wf = uvstats.weld(pinch, faces)
     np.testing.assert_array_equal(wv, pinch)
     np.testing.assert_array_equal(wf, faces)
+
+
+def test_corrupt_gltf_is_one_line(tmp_path):
+    """A node cycle and an accessor past its buffer are input errors."""
+    from hlle_uv.errors import InputError
+
+    v, f, uv = sheet(4, 3)
+    (path,) = hio.write_textured(tmp_path / "ok.glb", v, f, uv, checker_texture(squares=2, size=16))
+    data = path.read_bytes()
+    json_len = struct.unpack_from("<I", data, 12)[0]
+    gltf = json.loads(data[20:20 + json_len])
+
+    def rewrite(name, change):
+        doc = json.loads(json.dumps(gltf))
+        change(doc)
+        text = json.dumps(doc, separators=(",", ":")).encode()
+        text += b" " * (-len(text) % 4)
+        binary = data[20 + json_len:]
+        out = struct.pack("<4sII", b"glTF", 2, 20 + len(text) + len(binary))
+        out += struct.pack("<I4s", len(text), b"JSON") + text + binary
+        (tmp_path / name).write_bytes(out)
+        return tmp_path / name
+
+    cycle = rewrite("cycle.glb", lambda d: d["nodes"][0].update(children=[0]))
+    past = rewrite("past.glb", lambda d: d["accessors"][1].update(count=10 ** 6))
+    for bad, pattern in ((cycle, "not a tree"), (past, "runs past")):
+        with pytest.raises(InputError, match=pattern) as info:
+            hio.load_uv_mesh(bad)
+        assert "\n" not in str(info.value)
