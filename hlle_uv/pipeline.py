@@ -82,6 +82,9 @@ class UnwrapResult:
         The vertices HLLE ran on.
     eigenvalues : (3,) float64
         The three smallest eigenvalues of the sample's Hessian energy.
+    stored : object or None
+        What ``unwrap``'s ``store`` made of ``mesh.vertices`` and ``uv``
+        (the numbers the metrics describe), or None without ``store``.
     """
 
     mesh: Mesh
@@ -89,6 +92,7 @@ class UnwrapResult:
     metrics: dict
     samples: np.ndarray
     eigenvalues: np.ndarray = field(repr=False)
+    stored: object = field(default=None, repr=False)
 
 
 def resolve_samples(samples, n_vertices):
@@ -299,10 +303,10 @@ def _coarse_start(mesh, sample, uv, extender, loops, progress):
     return prolonged, record
 
 
-def _place(uv, *, margin):
-    """Best box, then the unit square with a margin."""
+def _place(uv, *, margin, aspect):
+    """Best box, then the unit square with a margin, texels square on the surface."""
     uv = uv @ normalize.min_area_rectangle_rotation(uv)
-    return normalize.fit_unit_square(uv, margin=margin)
+    return normalize.fit_unit_square(uv, margin=margin, aspect=aspect)
 
 
 def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress):
@@ -389,7 +393,8 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
 
 
 def unwrap(vertices, faces, *, samples="auto", refine="isometric",
-           margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None):
+           margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None,
+           aspect=1.0, store=None):
     """Flatten an open triangle mesh into the unit texture square.
 
     Parameters
@@ -420,6 +425,17 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         ``progress(stage, fraction, detail=None)`` is called as stages start
         (fraction 0) and end (1), and in between with a short ``detail``
         text during long stages (refinement).
+    aspect : float
+        Width over height of the texture image: the layout fills the
+        texture square so that every texel covers a square of the surface
+        (``v`` scaled ``aspect`` times as much as ``u``), and the metrics
+        measure distortion in texel space (``texture_aspect``).
+    store : callable, optional
+        ``store(vertices, uv)`` returns the numbers an output file will hold
+        (e.g. :func:`hlle_uv.io.store_output` of the output path): an
+        object with ``vertices`` and ``uv`` as a reader gets them back.
+        The metrics are then measured on those, so they describe the file
+        as written; the object is the result's ``stored``.
 
     Returns
     -------
@@ -436,6 +452,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     """
     if not (0.0 <= float(margin) < 0.5):
         raise UsageError(f"margin must be in [0, 0.5), not {margin}")
+    if not (np.isfinite(float(aspect)) and float(aspect) > 0):
+        raise UsageError(f"aspect must be a positive number, not {aspect}")
     if refine not in refinement.REFINE_MODES:
         raise UsageError(f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {refine!r}")
     start = time.perf_counter()
@@ -458,9 +476,15 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     loops = topology.boundary_loops(mesh.faces, edges=edges)
     uv, report, sample, evals, coarse = _map(
         mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress)
-    uv, scale = stages.run("place", _place, uv, margin=margin)
-    measured = stages.run("metrics", metrics.distortion_metrics, mesh.vertices, mesh.faces, uv,
-                          boundary_loops=loops)
+    uv, scale = stages.run("place", _place, uv, margin=margin, aspect=float(aspect))
+
+    def measure():
+        stored = None if store is None else store(mesh.vertices, uv)
+        points, coords = (mesh.vertices, uv) if stored is None else (stored.vertices, stored.uv)
+        return stored, metrics.distortion_metrics(points, mesh.faces, coords,
+                                                  boundary_loops=loops, aspect=float(aspect))
+
+    stored, measured = stages.run("metrics", measure)
     measured.update(
         name=name,
         version=__version__,
@@ -474,10 +498,11 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         refine={"mode": report.mode, "flip_free": report.flip_free,
                 "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
                 "conformal_polish": report.conformal_polish, "coarse": coarse},
-        options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed)},
+        options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed),
+                 "aspect": float(aspect)},
         # (in stage order: a stage of the second core ends out of turn)
         seconds=dict(sorted(stages.seconds.items(), key=lambda item: STAGES.index(item[0])),
                      total=round(time.perf_counter() - start, 4)),
     )
     return UnwrapResult(mesh=mesh, uv=uv, metrics=measured,
-                        samples=sample.vertices, eigenvalues=evals)
+                        samples=sample.vertices, eigenvalues=evals, stored=stored)
