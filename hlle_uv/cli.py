@@ -322,14 +322,17 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     progress("load", 0.0)
     # Cleaned once, by unwrap's check, which words the same repair notes.
     mesh = io.load_mesh(input_path, clean=False)
+    # Texels square on the surface; the metrics are measured on the
+    # numbers the output file stores.
     result = pipeline.unwrap(
         mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin, seed=seed,
-        name=Path(input_path).name, repairs=mesh.repairs, progress=progress)
+        name=Path(input_path).name, repairs=mesh.repairs, progress=progress,
+        aspect=image.aspect, store=lambda vertices, uv: io.store_output(out, vertices, uv))
     # Reported only once the mesh is accepted, so a refusal stays one line.
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
     progress("write", 0.0)
-    written = io.write_textured(out, result.mesh.vertices, result.mesh.faces, result.uv, image)
+    written = io.write_stored(out, result.stored, result.mesh.faces, image)
     m = result.metrics
     if pictures and (pictures.get("uv_plot_path") or pictures.get("preview_path")):
         from .plot import save_pictures
@@ -522,9 +525,11 @@ def metrics_command(meshes, output, coverage_resolution, max_flipped, max_stretc
                   "metrics": None, "exit_code": EXIT_SOLVER}
         start = time.perf_counter()
         try:
-            vertices, faces, corner_uv = io.load_uv_mesh(path)
-            m = uvstats.uv_mesh_metrics(vertices, faces, corner_uv, name=Path(path).name,
-                                        coverage_resolution=coverage_resolution)
+            read = io.read_uv_mesh(path)
+            m = uvstats.uv_mesh_metrics(read.vertices, read.faces, read.corner_uv,
+                                        name=Path(path).name,
+                                        coverage_resolution=coverage_resolution,
+                                        aspect=read.texture.aspect if read.texture else 1.0)
             m["input"] = str(path)
             failures = batch.gate_failures(m, **gates)
             record.update(metrics=m, status="gate" if failures else "ok",
@@ -617,7 +622,7 @@ def compare_command(baseline, current, rtol, atol, tolerance_specs, ignore, show
 @click.option("--view", type=click.Choice(PLOT_VIEWS), default="three-quarter",
               show_default=True, help="Camera of --preview.")
 @click.option("--texture", default=None,
-              help="PNG or JPEG to show (default: a generated checker).")
+              help="PNG or JPEG to show (default: the file's own texture, else a checker).")
 @click.option("--checker", type=click.IntRange(min=1), default=8, show_default=True,
               help="Squares per side of the generated checker.")
 @click.option("--size", type=click.IntRange(min=64, max=8192), default=1024, show_default=True,
@@ -651,15 +656,17 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
             where = texture
             files.check_input_file(texture, "texture")
             image = textures.load_texture(texture)
-        else:
-            image = textures.checker_texture(squares=checker, size=1024)
         where = mesh
-        vertices, faces, corner_uv = io.load_uv_mesh(mesh)
+        read = io.read_uv_mesh(mesh)
+        if texture is None:
+            # The file's own image (a GLB's, an OBJ's map_Kd), else a checker.
+            image = read.texture or textures.checker_texture(squares=checker, size=1024)
+        vertices, faces, corner_uv = read.vertices, read.faces, read.corner_uv
         # Other tools split vertices at seams; welding restores the surface,
         # so normals are smooth across seams and seams show as UV cuts only.
         vertices, faces = uvstats.weld(vertices, faces)
         metrics = uvstats.uv_mesh_metrics(vertices, faces, corner_uv, name=Path(mesh).name,
-                                          coverage_resolution=256)
+                                          coverage_resolution=256, aspect=image.aspect)
         written = save_pictures(vertices, faces, corner_uv, uv_plot_path=uv_plot_path,
                                 preview_path=preview_path, texture=image, color=uv_plot_color,
                                 view=view, name=Path(mesh).name, metrics=metrics, size=size)

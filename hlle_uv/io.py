@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from . import native
-from .atomic import write_files
+from .atomic import write_all
 from .errors import InputError, UsageError, count_words
 from .mesh import Mesh
 
@@ -1461,8 +1461,23 @@ def write_stored(path, stored, faces, texture) -> list[Path]:
     folder = path.parent
     if not folder.is_dir():
         raise InputError(f"cannot write {path}: folder {folder} does not exist")
-    if suffix == ".glb":
-        files = {path.name: _glb_bytes(stored, faces, texture)}
+    return write_all(stored_files(path, stored, faces, texture))
+
+
+def stored_files(path, stored, faces, texture) -> dict[Path, bytes]:
+    """The files :func:`write_stored` writes, by path, without writing them.
+
+    For a caller that places them together with other outputs
+    (:func:`hlle_uv.atomic.write_all`).  Arguments as :func:`write_stored`,
+    already checked.
+
+    Returns
+    -------
+    dict of Path to bytes
+    """
+    path = Path(path)
+    if _suffix_of(path) == ".glb":
+        files = {path.name: _glb_bytes(stored, np.asarray(faces, dtype=np.int64), texture)}
     else:
-        files = _obj_files(path.stem, stored, faces, texture)
-    return write_files(folder, files)
+        files = _obj_files(path.stem, stored, np.asarray(faces, dtype=np.int64), texture)
+    return {path.parent / name: blob for name, blob in files.items()}

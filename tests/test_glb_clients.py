@@ -450,3 +450,35 @@ def test_corrupt_gltf_is_one_line(tmp_path):
         with pytest.raises(InputError, match=pattern) as info:
             hio.load_uv_mesh(bad)
         assert "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("texture", [None, (512, 384)], ids=["checker", "512x384"])
+def test_cli_run_metrics_match_hlle_uv_metrics_of_the_glb(tmp_path, texture):
+    from click.testing import CliRunner
+    from PIL import Image
+
+    from hlle_uv.cli import main
+
+    mesh = hio.load_mesh(STRIP)
+    source = tmp_path / "geo.obj"
+    far = mesh.vertices + OFFSETS[1]
+    source.write_text("".join(f"v {a!r} {b!r} {c!r}\n" for a, b, c in far.tolist())
+                      + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in mesh.faces.tolist()))
+    args = [str(source), "-o", str(tmp_path / "geo.glb"), "--metrics", str(tmp_path / "run.json"),
+            "-q"]
+    if texture is not None:
+        Image.new("RGB", texture, (90, 160, 60)).save(tmp_path / "tex.png")
+        args += ["--texture", str(tmp_path / "tex.png")]
+    runner = CliRunner()
+    assert runner.invoke(main, args).exit_code == 0
+    assert runner.invoke(main, ["metrics", str(tmp_path / "geo.glb"), "-o",
+                                str(tmp_path / "m.json")]).exit_code == 0
+    compared = runner.invoke(main, ["compare", str(tmp_path / "run.json"), str(tmp_path / "m.json")])
+    assert compared.exit_code == 0, compared.output
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["texture_aspect"] == (1.0 if texture is None else 512 / 384)
+    assert runner.invoke(main, ["plot", str(tmp_path / "geo.glb"), "--uv-plot",
+                                str(tmp_path / "uv.png"), "-q"]).exit_code == 0
+    if texture is not None:
+        with Image.open(tmp_path / "uv.png") as picture:
+            assert (90, 160, 60) in {c for _, c in picture.convert("RGB").getcolors(1 << 20)}
