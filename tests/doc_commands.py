@@ -22,6 +22,9 @@ Conventions in the Markdown (so that the docs stay readable):
   for a script, a whole-line ``# exit N`` comment anywhere in it.
 * ``<!-- doc-commands: skip -->`` on the line before a fence marks the block
   as illustrative only (never run, still parsed by the tests).
+* ``<!-- doc-commands: file PATH -->`` before a block: the reader is told
+  to save the block as PATH; the checker writes it there (relative to the
+  work folder) and later commands run it (``bash PATH``).
 * ``<!-- doc-commands: setup -->`` marks the README's quick start: it runs
   in the repository root of a fresh clone, not in the empty folder.  It is
   run only with ``--fresh-clone``; otherwise it is listed as skipped and the
@@ -59,7 +62,7 @@ REPO = Path(__file__).resolve().parent.parent
 SHELL_LANGS = {"sh", "bash", "shell", "console"}
 PYTHON_LANGS = {"python", "py"}
 FENCE = re.compile(r"^(\s*)(`{3,}|~{3,})\s*([\w+-]*)")
-MARKER = re.compile(r"<!--\s*doc-commands:\s*([\w-]+)\s*-->")
+MARKER = re.compile(r"<!--\s*doc-commands:\s*([\w-]+)(?:\s+(\S+))?\s*-->")
 EXPECT = re.compile(r"(?:^|\s)#\s*exit\s+(\d+)\b")
 EXPECT_LINE = re.compile(r"^\s*#\s*exit\s+(\d+)\b")
 
@@ -68,10 +71,11 @@ EXPECT_LINE = re.compile(r"^\s*#\s*exit\s+(\d+)\b")
 class Command:
     file: str          # path relative to the repository
     line: int          # 1-based line of the command's first line
-    kind: str          # "sh", "script" or "python"
+    kind: str          # "sh", "script", "python" or "file"
     text: str          # what is run
     expected: int = 0
     role: str = "run"  # "run", "setup" or "skip"
+    path: str = ""     # kind "file": where the block is saved
 
     @property
     def where(self):
@@ -79,6 +83,8 @@ class Command:
 
     def short(self, width=80):
         first = self.text.strip().splitlines()[0] if self.text.strip() else ""
+        if self.kind == "file":
+            return f"[saved as {self.path}, {len(self.text.strip().splitlines())} lines]"
         if self.kind != "sh" or "\n" in self.text.strip():
             first = f"[{self.kind}, {len(self.text.strip().splitlines())} lines] {first}"
         return first if len(first) <= width else first[: width - 3] + "..."
@@ -107,7 +113,7 @@ def blocks(path, repo=REPO):
             j -= 1
         if j >= 0:
             mm = MARKER.search(lines[j])
-            marker = mm.group(1) if mm else None
+            marker = (mm.group(1), mm.group(2)) if mm else None
         body = []
         k = i + 1
         while k < len(lines) and not lines[k].strip().startswith(fence[0] * len(fence)):
@@ -151,7 +157,11 @@ def commands(files=None, repo=REPO):
     for path in files or doc_files(repo):
         rel = str(Path(path).resolve().relative_to(repo))
         for lang, first, body, marker in blocks(path, repo):
-            role = {"skip": "skip", "setup": "setup"}.get(marker, "run")
+            name, arg = marker or (None, None)
+            role = {"skip": "skip", "setup": "setup"}.get(name, "run")
+            if name == "file":
+                result.append(Command(rel, first, "file", "\n".join(body) + "\n", 0, role, arg))
+                continue
             if lang in PYTHON_LANGS:
                 text = "\n".join(body) + "\n"
                 exp = next((int(m.group(1)) for l in body if (m := EXPECT_LINE.match(l))), 0)
@@ -179,6 +189,11 @@ def environment(bin_dir, repo):
 
 
 def run_one(cmd, cwd, env, timeout):
+    if cmd.kind == "file":
+        target = Path(cwd) / cmd.path
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(cmd.text, encoding="utf-8")
+        return 0, "", "", 0.0
     if cmd.kind == "python":
         argv = [str(Path(env["VIRTUAL_ENV"]) / "bin" / "python"), "-c", cmd.text]
     elif cmd.kind == "script":
