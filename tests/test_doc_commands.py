@@ -146,10 +146,14 @@ def _files_read(args):
 
 
 def test_examples_do_not_write_over_their_files():
-    """No command writes one of its own inputs, or a file another command wrote."""
+    """No command writes one of its own inputs, or a file another command wrote.
+
+    Commands documented to exit 2 are the exception: they show the refusal
+    of such a collision, and write nothing.
+    """
     written = {}
     for c in COMMANDS:
-        if c.role != "run" or c.kind != "sh":
+        if c.role != "run" or c.kind != "sh" or c.expected == 2:
             continue
         for sub, args in _invocations(c.text):
             if sub is not None:
