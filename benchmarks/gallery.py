@@ -40,9 +40,6 @@ MESHES = REPO.parent / "shared" / "meshes" / "open"
 OUT = REPO / "docs" / "images" / "gallery"
 DOC = REPO / "docs" / "gallery.md"
 PANEL = 420
-#: Measured with benchmarks/picture_timings.py (see the doc text).
-TIMINGS = {"plot": "1.52 s first call, 1.07 s best of 3", "plot_color": "1.12 s",
-           "preview": "2.06 s"}
 SLIM_MAX_VERTICES = 50_000
 SLIM_ITERATIONS = 20
 
@@ -212,8 +209,7 @@ def write_doc(infos):
         "",
         "The maps are those of the current pipeline, flip-free refinement included; where a",
         "few triangles still flip, the sheets show them in red. \"seconds\" is wall clock of",
-        "this run on a 2-core machine shared with other jobs (a load of about 5 for most of",
-        "it), so it compares methods within a row, not runs.",
+        "one run on a shared 2-core virtual machine, so it compares methods within a row, not runs.",
         "",
         "## Making these pictures",
         "",
@@ -229,14 +225,6 @@ def write_doc(infos):
         "- Rendering is a vectorized numpy rasterizer (z-buffer, two-sided Lambert, bilinear",
         "  perspective-correct texturing), no GL: see [paper.md](paper.md#how-the-pictures-are-made).",
         "",
-        "Timings (`benchmarks/picture_timings.py`, wave sheet with 3 holes, 1024 px, wall clock on",
-        "this 2-core machine while idle; CPU time was the same; smaller meshes take 0.3-0.7 s):",
-        "",
-        "| triangles | UV plot (texture) | UV plot (`--uv-plot-color stretch`) | preview 1024^2 |",
-        "|---:|---:|---:|---:|",
-        f"| 998,057 | {TIMINGS['plot']} | {TIMINGS['plot_color']} | {TIMINGS['preview']} |",
-        "",
-        "Targets: 3 s for a UV plot and 5 s for a preview at 1M triangles.",
         "",
         "| mesh | vertices | loops | method | stretch L2 | conformal | area | flipped | boundary crossings | seconds |",
         "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|",
