@@ -13,6 +13,8 @@ cluster's; ``docs/ci.md`` says what they need.
 
 from __future__ import annotations
 
+import collections
+import glob
 import logging
 import math
 import multiprocessing
@@ -20,8 +22,7 @@ import os
 import signal
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import connection
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -238,8 +239,8 @@ def work(task):
 
 def _interrupted(signum, frame):
     # Inside a task: unwind like Ctrl-C, so the atomic writers remove their
-    # temporary files on the way out; work() then ends the process.  The
-    # executor would catch the exception and wait for more work otherwise.
+    # temporary files on the way out; work() then ends the process.  Idle,
+    # there is nothing to clean up.
     if _IN_TASK:
         raise KeyboardInterrupt
     os._exit(EXIT_INTERRUPTED)
@@ -256,6 +257,41 @@ def _init_worker():
     signal.signal(signal.SIGTERM, _interrupted)
 
 
+#: Test-only: a worker given a file of this stem SIGKILLs itself once it
+#: has acknowledged the task, as the kernel's OOM killer would kill it.
+#: Read in the worker only; the test suite is its one user.
+TEST_KILL_VARIABLE = "HLLE_UV_TEST_KILL"
+
+
+def _worker_main(conn):
+    """A worker's loop: ``(index, task)`` in, ``("start", index)`` then
+    ``("done", index, record)`` out; ``None`` or a closed pipe ends it."""
+    _init_worker()
+    kill_stem = os.environ.get(TEST_KILL_VARIABLE)
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            return  # the parent is gone
+        if message is None:
+            return
+        index, task = message
+        try:
+            conn.send(("start", index))
+        except OSError:
+            return
+        if kill_stem is not None and Path(task.input).stem == kill_stem:
+            os.kill(os.getpid(), signal.SIGKILL)
+        try:
+            record = work(task)
+        except Exception as exc:  # noqa: BLE001 - work() itself failed (an import?)
+            record = _failed(task, f"internal error: {type(exc).__name__}: {exc}")
+        try:
+            conn.send(("done", index, record))
+        except OSError:
+            return
+
+
 # ------------------------------------------------------------------ running
 
 
@@ -264,13 +300,40 @@ def _failed(task, message, code=EXIT_SOLVER):
             "error": message, "metrics": None, "seconds": 0.0}
 
 
+def _output_names(task):
+    """Names of the files a task writes (see ``io.write_textured``)."""
+    target = Path(task.target)
+    if target.suffix.lower() == ".obj":
+        return [target.name, target.stem + ".mtl", target.stem + ".png", target.stem + ".jpg"]
+    return [target.name]
+
+
 def _remove_temporaries(tasks):
-    """Temporary files an abruptly stopped worker may have left."""
+    """Temporary files of these tasks that a stopped worker may have left.
+
+    ``atomic.write_files`` names them ``.<name>.<random>.tmp``; matching the
+    exact output names (escaped: a stem may hold ``[`` or ``*``) leaves the
+    temporaries of other files alone.
+    """
     for task in tasks:
         folder = Path(task.target).parent
-        stem = Path(task.target).stem
-        for tmp in folder.glob(f".{stem}.*.tmp"):
-            tmp.unlink(missing_ok=True)
+        for name in _output_names(task):
+            for tmp in folder.glob(glob.escape(f".{name}.") + "*.tmp"):
+                tmp.unlink(missing_ok=True)
+
+
+def _how_it_ended(exitcode):
+    """``killed by signal 9, SIGKILL, out of memory?`` or ``exit code 1``."""
+    if exitcode is not None and exitcode < 0:
+        number = -exitcode
+        try:
+            name = signal.Signals(number).name
+        except ValueError:
+            name = "unknown signal"
+        # The kernel's OOM killer is what sends SIGKILL to a busy worker.
+        hint = ", out of memory?" if number == signal.SIGKILL else ""
+        return f"killed by signal {number}, {name}{hint}"
+    return f"exit code {exitcode}"
 
 
 class _Ordered:
@@ -292,8 +355,92 @@ def _largest_first(tasks):
     return sorted(range(len(tasks)), key=lambda i: (-tasks[i].size, i))
 
 
+class _Worker:
+    """One worker process and the parent's end of its pipe.
+
+    The parent hands each worker one task at a time, so it always knows
+    which file a worker runs: a worker that dies fails exactly that file.
+    """
+
+    def __init__(self, context):
+        parent, child = context.Pipe(duplex=True)
+        self.conn = parent
+        self.process = context.Process(target=_worker_main, args=(child,),
+                                       name="hlle-uv worker")
+        saved = {k: os.environ.get(k) for k in THREAD_VARIABLES}
+        # Children inherit the environment at spawn, before they import
+        # numpy; an ignored SIGINT is inherited too, closing the window
+        # before _init_worker runs.
+        os.environ.update({k: "1" for k in THREAD_VARIABLES})
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            self.process.start()
+        finally:
+            signal.signal(signal.SIGINT, previous)
+            for key, value in saved.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+            child.close()
+        self.index = None       # the task handed over, if any
+        self.started = False    # the worker has acknowledged it
+        self.ever_started = False
+        self.closed = False     # the pipe reached end of file
+
+    def give(self, index, task):
+        self.index, self.started = index, False
+        try:
+            self.conn.send((index, task))
+        except OSError:
+            pass  # dead already: its sentinel says so, and the task goes back
+
+    def receive(self):
+        """Messages waiting in the pipe: the ``(index, record)`` of a done task."""
+        done = []
+        try:
+            while self.conn.poll():
+                message = self.conn.recv()
+                if message[0] == "start":
+                    self.started = self.ever_started = True
+                else:
+                    done.append(message[1:])
+                    self.index, self.started = None, False
+        except (EOFError, OSError):
+            self.closed = True
+        return done
+
+    def alive(self):
+        return not self.closed and self.process.is_alive()
+
+    def bury(self):
+        """Reap a dead worker; its exit code (negative: killed by that signal)."""
+        self.process.join()
+        self.conn.close()
+        return self.process.exitcode
+
+    def close(self):
+        """Let an idle worker exit, and reap it."""
+        try:
+            self.conn.send(None)
+        except OSError:
+            pass
+        self.process.join()
+        self.conn.close()
+
+
+#: A worker that dies before acknowledging its first task is a worker that
+#: cannot start (a broken installation); after this many in a row the
+#: remaining files fail instead of spawning workers for ever.
+MAX_START_FAILURES = 3
+
+
 def run_pool(tasks, *, jobs, emit, on_done=None):
     """Run tasks on ``jobs`` spawned worker processes.
+
+    A worker that dies (the OOM killer's SIGKILL, a crash in native code)
+    fails only the file it was running, with exit code 4; a new worker
+    takes its place and the other files run as usual.
 
     Parameters
     ----------
@@ -314,53 +461,99 @@ def run_pool(tasks, *, jobs, emit, on_done=None):
     KeyboardInterrupt
         After stopping the workers and removing temporary files.
     """
+    # Why not concurrent.futures: a worker's death breaks a
+    # ProcessPoolExecutor as a whole (BrokenProcessPool for every pending
+    # future) and does not say which of the tasks in flight killed it.  Why
+    # not one process per file: a worker spends 0.43-0.54 s importing
+    # numpy, scipy and trimesh (measured, 2 cores), longer than the whole
+    # unwrap of a 3,000-vertex mesh (0.08-0.14 s).  So: long-lived workers,
+    # one pipe each, one task at a time; the worker acknowledges a task
+    # before starting it, which makes a death's attribution exact (a death
+    # before the acknowledgement puts the task back in the queue).
+    context = multiprocessing.get_context("spawn")
     ordered = _Ordered(len(tasks), emit)
-    saved = {k: os.environ.get(k) for k in THREAD_VARIABLES}
-    # Children inherit the environment at spawn, before they import numpy;
-    # an ignored SIGINT is inherited too, closing the window before the
-    # initializer runs.
-    os.environ.update({k: "1" for k in THREAD_VARIABLES})
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)),
-                               mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init_worker)
+    queue = collections.deque(_largest_first(tasks))
+    limit = min(jobs, len(tasks))
+    workers = []
+    start_failures = 0
+
+    def finish(index, record):
+        if on_done is not None:
+            on_done(record)
+        ordered.add(index, record)
+
+    def hand_out(worker):
+        index = queue.popleft()
+        worker.give(index, tasks[index])
+
     try:
-        pending = {pool.submit(work, tasks[i]): i for i in _largest_first(tasks)}
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
-    try:
-        while pending:
-            # A timeout keeps the main thread returning to the interpreter,
-            # where a pending Ctrl-C is raised promptly.
-            done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            for fut in sorted(done, key=pending.get):
-                index = pending.pop(fut)
-                try:
-                    record = fut.result()
-                except BrokenProcessPool:
-                    record = _failed(tasks[index], "worker process died (out of memory?)")
-                if on_done is not None:
-                    on_done(record)
-                ordered.add(index, record)
+        while queue and len(workers) < limit:
+            workers.append(_Worker(context))
+            hand_out(workers[-1])
+        while workers:
+            ready = set(connection.wait([w.conn for w in workers]
+                                        + [w.process.sentinel for w in workers]))
+            for worker in [w for w in workers
+                           if w.conn in ready or w.process.sentinel in ready]:
+                for index, record in worker.receive():
+                    finish(index, record)
+                if worker.ever_started:
+                    start_failures = 0
+                if worker.alive():
+                    if worker.index is None:
+                        if queue:
+                            hand_out(worker)
+                        else:
+                            worker.close()
+                            workers.remove(worker)
+                    continue
+                # Dead, whatever it was doing: nothing else ends a worker
+                # that is still in the list.
+                workers.remove(worker)
+                exitcode = worker.bury()
+                if worker.index is not None and worker.started:
+                    task = tasks[worker.index]
+                    _remove_temporaries([task])
+                    finish(worker.index, _failed(task, f"worker died ({_how_it_ended(exitcode)})"))
+                elif worker.index is not None:
+                    # Died before taking the task up: not the task's doing.
+                    queue.appendleft(worker.index)
+                    if not worker.ever_started:
+                        start_failures += 1
+                if start_failures >= MAX_START_FAILURES:
+                    message = f"no worker process could start ({_how_it_ended(exitcode)})"
+                    while queue:
+                        index = queue.popleft()
+                        finish(index, _failed(tasks[index], message))
+                if queue and len(workers) < limit:
+                    workers.append(_Worker(context))
+                    hand_out(workers[-1])
     except KeyboardInterrupt:
-        for fut in pending:
-            fut.cancel()
-        stop = getattr(pool, "terminate_workers", None)  # Python >= 3.14
-        if stop is not None:
-            stop()
-        else:
-            for process in list(getattr(pool, "_processes", {}).values()):
-                process.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        _remove_temporaries(tasks)
+        _stop(workers, tasks)
         raise
-    pool.shutdown(wait=True)
     return ordered.records
+
+
+def _stop(workers, tasks):
+    """Terminate the workers, wait for them, remove their temporaries."""
+    running = [tasks[w.index] for w in workers if w.index is not None]
+    for worker in workers:
+        if worker.process.is_alive():
+            worker.process.terminate()  # SIGTERM: see _interrupted
+    try:
+        for worker in workers:
+            worker.process.join()
+    except KeyboardInterrupt:
+        # A second Ctrl-C: no more waiting for writers to clean up.
+        for worker in workers:
+            if worker.process.is_alive():
+                worker.process.kill()
+        for worker in workers:
+            worker.process.join()
+    finally:
+        for worker in workers:
+            worker.conn.close()
+        _remove_temporaries(running)
 
 
 def run_dask(tasks, *, address, emit, on_done=None):

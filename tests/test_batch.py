@@ -13,7 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from hlle_uv.cli import main
-from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_USAGE
+from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, EXIT_USAGE
 from hlle_uv.io import load_uv_mesh
 
 from conftest import REPO
@@ -183,3 +183,54 @@ def test_dask_unreachable_scheduler(runner, tmp_path, monkeypatch):
                                   "--dask", "tcp://127.0.0.1:1", "-q"])
     assert result.exit_code == EXIT_INPUT
     assert len(result.stderr.strip().splitlines()) == 1 and "Dask scheduler" in result.stderr
+
+
+def _copies(folder, n):
+    folder.mkdir()
+    for i in range(n):
+        shutil.copy(SAMPLES[i % len(SAMPLES)], folder / f"m{i}.obj")
+    return sorted(folder.iterdir())
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_killed_worker_fails_only_its_file(runner, tmp_path, monkeypatch, jobs):
+    """A worker SIGKILLed (as by the OOM killer) fails its own file; the rest run."""
+    files = _copies(tmp_path / "in", 6)
+    out = tmp_path / "out"
+    out.mkdir()
+    # A half-written output of the dead task, and a stray temporary of
+    # another file that the clean-up must not touch.
+    (out / ".m2.glb.dead0001.tmp").write_bytes(b"partial")
+    (out / ".m5.glb.keep0001.tmp").write_bytes(b"not ours")
+    monkeypatch.setenv("HLLE_UV_TEST_KILL", "m2")
+    result, lines = _batch(runner, [*files, "--out-dir", out, "-j", jobs, "-q",
+                                    "--summary", tmp_path / "s.json"])
+    assert result.exit_code == EXIT_SOLVER, result.output
+    assert [line["input"] for line in lines] == [str(f) for f in files]
+    status = {Path(line["input"]).stem: line["status"] for line in lines}
+    assert status == {"m0": "ok", "m1": "ok", "m2": "error", "m3": "ok", "m4": "ok", "m5": "ok"}
+    dead = lines[2]
+    assert dead["exit_code"] == EXIT_SOLVER and dead["output"] is None
+    assert "worker died (killed by signal 9" in dead["error"]
+    assert "m2.obj" in result.stderr and "worker died" in result.stderr
+    for line in lines:
+        if line["status"] == "ok":
+            load_uv_mesh(line["output"])
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".m5.glb.keep0001.tmp", "m0.glb", "m1.glb", "m3.glb", "m4.glb", "m5.glb"]
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert summary["exit_code"] == EXIT_SOLVER and summary["n_files"] == 6
+    assert summary["counts"] == {"ok": 5, "gate": 0, "error": 1}
+
+
+def test_workers_that_cannot_start_fail_the_files_and_end(runner, tmp_path, monkeypatch):
+    """Workers dying before taking a task up (a broken Python) do not respawn for ever."""
+    files = _copies(tmp_path / "in", 4)
+    # A Python that cannot find its standard library exits at once.
+    monkeypatch.setenv("PYTHONHOME", str(tmp_path / "nowhere"))
+    result, lines = _batch(runner, [*files, "--out-dir", tmp_path / "out", "-j", "2", "-q"])
+    assert result.exit_code == EXIT_SOLVER
+    assert [line["input"] for line in lines] == [str(f) for f in files]
+    assert all(line["status"] == "error" for line in lines)
+    assert all(line["error"].startswith("no worker process could start (exit code")
+               for line in lines)
