@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,11 +57,14 @@ class Entry:
     metrics : dict or None
         ``None`` when the run of that file failed.
     error : str or None
+    source : str or None
+        The file it was read from (named in errors found later).
     """
 
     key: str
     metrics: dict | None
     error: str | None = None
+    source: str | None = None
 
 
 @dataclass(frozen=True)
@@ -100,23 +105,181 @@ def parse_tolerance(text):
     return name, rtol, atol
 
 
-def _key(record, fallback):
-    where = record.get("input") or record.get("name") or fallback
-    return Path(str(where)).name
+#: Largest metrics file read, in bytes, checked before reading.  A batch
+#: record is 1-2 kB, so this holds a summary of 100,000 files with room to
+#: spare, while a file that large in Python objects still fits in memory.
+MAX_FILE_BYTES = 256 * 2**20
+
+#: Deepest nesting of arrays and objects accepted.  Our files nest four
+#: levels deep; the bound keeps anything that walks a value (``repr`` of an
+#: error field) far from Python's recursion limit.
+MAX_DEPTH = 64
+
+# An integer with more digits than the largest float is not a metric; the
+# bound also keeps int() below Python's int-string conversion limit.
+_MAX_INT_DIGITS = len(str(int(sys.float_info.max)))
 
 
-def _entry(record, fallback):
+class _Refused(ValueError):
+    """A JSON number or literal that is valid syntax but not a metric value."""
+
+
+def _parse_int(text):
+    digits = len(text.lstrip("-"))
+    if digits > _MAX_INT_DIGITS or abs(value := int(text)) > sys.float_info.max:
+        raise _Refused(f"integer of {digits} digits is out of range")
+    return value
+
+
+def _parse_float(text):
+    value = float(text)
+    if not math.isfinite(value):
+        raise _Refused(f"number {text[:24]} is out of range")
+    return value
+
+
+def _parse_constant(name):
+    # Python's json accepts NaN and Infinity; JSON does not, and we write null.
+    raise _Refused(f"{name} is not valid JSON (metrics write null)")
+
+
+def _loads(text):
+    """``json.loads`` of strict JSON with finite numbers, at most MAX_DEPTH deep.
+
+    Raises
+    ------
+    json.JSONDecodeError
+        Invalid syntax.
+    InputError
+        Valid syntax that is no metrics file.
+    """
+    try:
+        data = json.loads(text, parse_int=_parse_int, parse_float=_parse_float,
+                          parse_constant=_parse_constant)
+    except _Refused as exc:
+        raise InputError(str(exc)) from exc
+    except RecursionError as exc:
+        raise InputError(f"JSON nested deeper than {MAX_DEPTH} levels") from exc
+    _check_depth(data)
+    return data
+
+
+def _check_depth(data):
+    stack = [(data, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, dict):
+            value = value.values()
+        elif not isinstance(value, list):
+            continue
+        if depth > MAX_DEPTH:
+            raise InputError(f"JSON nested deeper than {MAX_DEPTH} levels")
+        stack.extend((v, depth + 1) for v in value if isinstance(v, (dict, list)))
+
+
+def _read_text(path):
+    """The file's text: at most MAX_FILE_BYTES of UTF-8 (a BOM is allowed)."""
+    try:
+        with open(path, "rb") as handle:
+            size = os.fstat(handle.fileno()).st_size
+            # st_size says nothing about a pipe, so the read is bounded too.
+            data = handle.read(MAX_FILE_BYTES + 1) if size <= MAX_FILE_BYTES else None
+    except FileNotFoundError:
+        raise InputError("file not found") from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a metrics file") from None
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror or exc}") from exc
+    if data is None or len(data) > MAX_FILE_BYTES:
+        raise InputError(f"larger than {MAX_FILE_BYTES:,} bytes (hlle_uv.compare.MAX_FILE_BYTES)")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
+                         f"{exc.start:,})") from exc
+
+
+def _parse(text):
+    """Records of a file's text, each with where it is: ``[(where, value)]``.
+
+    JSON lines when there are several lines and the first is a whole JSON
+    value on its own; otherwise one JSON document.
+    """
+    lines = [(n, line) for n, line in enumerate(text.split("\n"), 1) if line.strip()]
+    if not lines:
+        raise InputError("empty file")
+    if len(lines) > 1:
+        try:
+            json.loads(lines[0][1])
+            is_lines = True
+        except RecursionError:
+            is_lines = True
+        except ValueError as exc:
+            is_lines = not isinstance(exc, json.JSONDecodeError)
+        if is_lines:
+            records = []
+            for n, line in lines:
+                where = f"line {n}"
+                try:
+                    records.append((where, _loads(line)))
+                except json.JSONDecodeError as exc:
+                    raise InputError(f"{where}: not JSON: {exc.msg} (column {exc.colno})") from exc
+                except InputError as exc:
+                    raise InputError(f"{where}: {exc}") from exc
+            return records, False
+    try:
+        data = _loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not JSON or JSON lines: {exc}") from exc
+    if isinstance(data, dict) and isinstance(data.get("files"), list):
+        return [(f"files[{i}]", r) for i, r in enumerate(data["files"])], False
+    if isinstance(data, list):
+        return [(f"item {i}", r) for i, r in enumerate(data)], False
+    return [("", data)], True
+
+
+def _kind(value):
+    return {dict: "an object", list: "an array", str: "a string", bool: "a boolean",
+            type(None): "null"}.get(type(value), "a number")
+
+
+def _printable(text):
+    # Names end up in a table on a terminal: no control characters from a file.
+    return "".join(c if c.isprintable() else f"\\x{ord(c):02x}" for c in text)
+
+
+def _key(record, fallback, where):
+    name = record.get("input") or record.get("name") or fallback
+    if not isinstance(name, str):
+        raise InputError(f"{where}input is {_kind(name)}, not a file name")
+    return _printable(Path(name).name)
+
+
+def _check_metrics(metrics, where):
+    for name in DIRECTIONS:
+        value = metrics.get(name)
+        if value is not None and (isinstance(value, bool)
+                                  or not isinstance(value, (int, float))):
+            raise InputError(f"{where}{name} is {_kind(value)}, not a number")
+
+
+def _entry(record, fallback, where, source):
     """An Entry from a metrics dict or a batch record (``status``, ``metrics``)."""
+    where = f"{where}: " if where else ""
     if not isinstance(record, dict):
-        raise InputError("expected JSON objects holding metrics")
+        raise InputError(f"{where}expected a JSON object holding metrics, not {_kind(record)}")
     if "status" in record and "metrics" in record:
         metrics = record.get("metrics")
         ok = record.get("status") in ("ok", "gate") and isinstance(metrics, dict)
-        return Entry(_key(record, fallback), metrics if ok else None,
-                     None if ok else str(record.get("error") or record.get("status")))
+        if ok:
+            _check_metrics(metrics, where)
+        error = record.get("error") or record.get("status")
+        return Entry(_key(record, fallback, where), metrics if ok else None,
+                     None if ok else (error if isinstance(error, str) else "failed"), source)
     if any(k in record for k in _METRIC_MARKERS):
-        return Entry(_key(record, fallback), record)
-    raise InputError("a JSON object holds neither metrics nor a batch record")
+        _check_metrics(record, where)
+        return Entry(_key(record, fallback, where), record, None, source)
+    raise InputError(f"{where}a JSON object holds neither metrics nor a batch record")
 
 
 def load_entries(path):
@@ -135,37 +298,18 @@ def load_entries(path):
     Raises
     ------
     InputError
-        Missing or unreadable file, invalid JSON, no metrics, or the same
-        input name twice.  The message does not name the file.
+        Missing or unreadable file, larger than :data:`MAX_FILE_BYTES`, not
+        UTF-8, invalid JSON (also NaN, Infinity, numbers beyond the float
+        range, nesting deeper than :data:`MAX_DEPTH`), no metrics, a value
+        of a compared metric that is not a number, or the same input name
+        twice.  The message does not name the file; it names the line (JSON
+        lines) or the record where it can.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read file: {getattr(exc, 'strerror', None) or exc}") from None
-    try:
-        data = json.loads(text)
-        lines = None
-    except ValueError:
-        data = None
-        try:
-            lines = [json.loads(line) for line in text.splitlines() if line.strip()]
-        except ValueError as exc:
-            raise InputError(f"not JSON or JSON lines: {exc}") from None
-    single = False
-    if lines is not None:
-        records = lines
-    elif isinstance(data, dict) and isinstance(data.get("files"), list):
-        records = data["files"]
-    elif isinstance(data, list):
-        records = data
-    else:
-        records, single = [data], True
+    records, single = _parse(_read_text(path))
     if not records:
         raise InputError("no metrics in the file")
-    entries = [_entry(r, path.name) for r in records]
+    entries = [_entry(r, path.name, where, str(path)) for where, r in records]
     if single and entries[0].metrics is None:
         single = False
     seen = set()
@@ -227,8 +371,11 @@ def _number(value):
     if value is None:
         return math.inf
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"metric value {value!r} is not a number")
-    return float(value)
+        raise InputError(f"is {_kind(value)}, not a number")
+    try:
+        return float(value)
+    except OverflowError:
+        raise InputError("is out of range") from None
 
 
 def compare_metric(mesh, name, baseline, current, *, rtol, atol, direction):
@@ -263,6 +410,15 @@ def compare_metric(mesh, name, baseline, current, *, rtol, atol, direction):
     if worse < 0:
         return Row(mesh, name, b, c, "improved", allowed)
     return Row(mesh, name, b, c, "within" if worse <= allowed else "regressed", allowed)
+
+
+def _value(entry, name):
+    """A metric of an entry as a float, or InputError naming its file and mesh."""
+    try:
+        return _number(entry.metrics[name])
+    except InputError as exc:
+        where = f"{entry.source}: " if entry.source else ""
+        raise InputError(f"{where}{entry.key}: {name} {exc}") from exc
 
 
 def compare(baseline, current, *, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, tolerances=None,
@@ -306,11 +462,13 @@ def compare(baseline, current, *, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, toleranc
         for name in names:
             if name not in b.metrics:
                 continue
+            base = _value(b, name)
             if name not in c.metrics:
-                rows.append(Row(b.key, name, _number(b.metrics[name]), None, "missing"))
+                rows.append(Row(b.key, name, base, None, "missing"))
                 continue
+            current = _value(c, name)
             r, a = tolerances.get(name, (rtol, None))
-            rows.append(compare_metric(b.key, name, b.metrics[name], c.metrics[name],
+            rows.append(compare_metric(b.key, name, base, current,
                                        rtol=r, atol=atol if a is None else a,
                                        direction=DIRECTIONS.get(name)))
     rows.extend(Row(e.key, "(mesh)", None, None, "missing") for e in missing)

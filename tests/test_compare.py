@@ -1,13 +1,14 @@
 """``hlle-uv compare``: exit codes, tolerances and the table."""
 
 import json
+import re
 
 import pytest
 from click.testing import CliRunner
 
 from hlle_uv.cli import main
 from hlle_uv.compare import compare_metric, load_entries, parse_tolerance
-from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_USAGE, UsageError
+from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_USAGE, InputError, UsageError
 
 METRICS = {"stretch_l2": 1.05, "stretch_linf": 1.8, "conformal": 1.02, "area": 0.03,
            "flipped": 2, "degenerate": 0, "uv_fill": 0.6, "overlap": 0.001,
@@ -140,3 +141,150 @@ def test_load_entries_reads_our_summary_format(tmp_path):
     path = _summary(tmp_path / "s.json", {"a.obj": {}, "b.obj": {}})
     entries, single = load_entries(path)
     assert [e.key for e in entries] == ["a.obj", "b.obj"] and not single
+
+
+def _record(**metrics):
+    return {"input": "a.obj", "status": "ok", "metrics": dict(METRICS, **metrics)}
+
+
+_HUGE_INT = "1" + "0" * 400
+_MALFORMED = {
+    "deep-array": b"[" * 100_000,
+    "deep-object": b'{"a":' * 100_000,
+    # Deep, but within Python's recursion limit: parsed, then refused.
+    "deep-value": ('{"input": "a.obj", "stretch_l2": 1, "error": '
+                   + "[" * 900 + "]" * 900 + "}").encode(),
+    "int-400-digits": ('{"input": "a.obj", "stretch_l2": ' + _HUGE_INT + "}").encode(),
+    "int-5000-digits": ('{"input": "a.obj", "n_faces": 1' + "0" * 5000 + "}").encode(),
+    "float-overflow": b'{"input": "a.obj", "stretch_l2": 1e400}',
+    "nan": b'{"input": "a.obj", "stretch_l2": NaN}',
+    "infinity": b'{"files": [{"input": "a.obj", "stretch_l2": -Infinity}]}',
+    "string-metric": b'{"input": "a.obj", "stretch_l2": "1.0"}',
+    "list-records": b"[[1, 2], [3]]",
+    "number-record": b'{"files": [{"input": "a.obj", "flipped": 0}, 7]}',
+    "scalar": b"42",
+    "not-utf8": b'{"input": "a\xff\xfe.obj", "stretch_l2": 1}',
+    "lines-bad-line": ("\n".join(json.dumps(_record()) .replace("a.obj", f"m{i}.obj")
+                                 for i in range(4)) + "\n{oops\n").encode(),
+    "lines-not-object": (json.dumps(_record()) + "\n[1]\n").encode(),
+    "nested-metrics-bad": json.dumps({"files": [_record(flipped=[1])]}).encode(),
+}
+
+
+@pytest.mark.parametrize("content", list(_MALFORMED.values()), ids=list(_MALFORMED))
+def test_malformed_input_is_one_line_exit_1(runner, tmp_path, content):
+    good = _summary(tmp_path / "good.json", {"a.obj": {}})
+    bad = tmp_path / "bad.json"
+    bad.write_bytes(content)
+    for args in ((good, bad), (bad, good)):
+        result = _compare(runner, *args)
+        assert isinstance(result.exception, SystemExit), repr(result.exception)
+        assert result.exit_code == EXIT_INPUT
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"hlle-uv: error: {bad}: "), lines
+        assert "Traceback" not in result.output
+
+
+def test_json_lines_error_names_the_line(tmp_path):
+    path = tmp_path / "lines.jsonl"
+    path.write_bytes(_MALFORMED["lines-bad-line"])
+    with pytest.raises(InputError, match=r"^line 5: "):
+        load_entries(path)
+    path.write_bytes(_MALFORMED["lines-not-object"])
+    with pytest.raises(InputError, match=r"^line 2: "):
+        load_entries(path)
+
+
+def test_file_size_is_bounded_before_reading(tmp_path, monkeypatch):
+    path = _summary(tmp_path / "s.json", {"a.obj": {}})
+    monkeypatch.setattr("hlle_uv.compare.MAX_FILE_BYTES", path.stat().st_size - 1)
+    with pytest.raises(InputError, match="larger than"):
+        load_entries(path)
+    monkeypatch.setattr("hlle_uv.compare.MAX_FILE_BYTES", path.stat().st_size)
+    assert [e.key for e in load_entries(path)[0]] == ["a.obj"]
+
+
+def test_utf8_bom_is_accepted(tmp_path):
+    path = tmp_path / "bom.json"
+    path.write_bytes(b"\xef\xbb\xbf" + json.dumps(dict(METRICS, input="a.obj")).encode())
+    entries, single = load_entries(path)
+    assert single and entries[0].key == "a.obj"
+
+
+def _mutations(text, rng):
+    """A few seeded edits of text: byte flips, cuts, insertions, duplications."""
+    data = bytearray(text.encode())
+    pieces = [b"[", b"{", b"]", b"}", b'"', b",", b":", b"\n", b"NaN", b"-Infinity",
+              b"1e999", b"9" * 400, b"null", b"true", b"\xff", b"\x00", b"[[[[", b'"x"']
+    for _ in range(rng.integers(1, 4)):
+        at = int(rng.integers(0, len(data) + 1))
+        kind = rng.integers(0, 5)
+        numbers = list(re.finditer(rb"-?[0-9][0-9.e+-]*", bytes(data)))
+        if kind == 4 and numbers:
+            # A value swapped for another token: where the checks of values bite.
+            hit = numbers[int(rng.integers(0, len(numbers)))]
+            data[hit.start():hit.end()] = pieces[int(rng.integers(0, len(pieces)))]
+        elif kind == 0 and data:
+            data[min(at, len(data) - 1)] = int(rng.integers(0, 256))
+        elif kind == 1:
+            del data[at:at + int(rng.integers(1, 20))]
+        elif kind == 2:
+            data[at:at] = pieces[int(rng.integers(0, len(pieces)))]
+        else:
+            end = min(len(data), at + int(rng.integers(1, 40)))
+            data[at:at] = data[at:end]
+    return bytes(data)
+
+
+def test_fuzzed_files_load_or_raise_input_error(tmp_path):
+    """Seeded mutations of valid files: InputError or entries, never another exception."""
+    import numpy as np
+
+    from hlle_uv.compare import compare, format_table
+
+    valid = [
+        json.dumps(dict(METRICS, input="x/a.obj")),
+        json.dumps({"files": [_record(), dict(_record(), input="b.obj")], "exit_code": 0}),
+        "\n".join(json.dumps(dict(_record(), input=f"m{i}.obj")) for i in range(3)) + "\n",
+    ]
+    base = [load_entries(_write(tmp_path / f"v{i}.json", text.encode()))[0]
+            for i, text in enumerate(valid)]
+    rng = np.random.default_rng(20261223)
+    outcomes = {"loaded": 0, "refused": 0}
+    for case in range(240):
+        which = case % len(valid)
+        path = _write(tmp_path / "fuzz.json", _mutations(valid[which], rng))
+        try:
+            entries, single = load_entries(path)
+        except InputError:
+            outcomes["refused"] += 1
+            continue
+        outcomes["loaded"] += 1
+        assert entries and all(isinstance(e.key, str) for e in entries)
+        # What loads also compares and prints, both ways round.
+        for b, c in ((base[which], entries), (entries, base[which])):
+            format_table(compare(b, c, single=single), show_all=True)
+    assert outcomes["loaded"] > 10 and outcomes["refused"] > 10, outcomes
+
+
+def _write(path, data):
+    path.write_bytes(data)
+    return path
+
+
+def test_custom_metric_that_is_not_a_number_names_file_and_mesh(runner, tmp_path):
+    good = _summary(tmp_path / "good.json", {"a.obj": {"custom": 1.0}})
+    bad = _summary(tmp_path / "bad.json", {"a.obj": {"custom": "fast"}})
+    result = _compare(runner, good, bad, "--tolerance", "custom=0.1")
+    assert result.exit_code == EXIT_INPUT and isinstance(result.exception, SystemExit)
+    assert result.stderr.strip() == f"hlle-uv: error: {bad}: a.obj: custom is a string, not a number"
+    # Not compared, not looked at.
+    assert _compare(runner, good, bad).exit_code == EXIT_OK
+
+
+def test_default_tolerance_is_one_in_a_million(runner, tmp_path):
+    base = _summary(tmp_path / "base.json", {"a.obj": {}})
+    tiny = _summary(tmp_path / "tiny.json", {"a.obj": {"stretch_l2": 1.05 * (1 + 0.9e-6)}})
+    small = _summary(tmp_path / "small.json", {"a.obj": {"stretch_l2": 1.05 * (1 + 2e-6)}})
+    assert _compare(runner, base, tiny).exit_code == EXIT_OK
+    assert _compare(runner, base, small).exit_code == EXIT_GATE
