@@ -100,7 +100,7 @@ def parse_tolerance(text):
         atol = float(parts[1]) if len(parts) == 2 else None
     except ValueError:
         raise UsageError(f"--tolerance expects NAME=RTOL or NAME=RTOL,ATOL, not '{text}'") from None
-    if not (rtol >= 0 and (atol is None or atol >= 0)) or not math.isfinite(rtol):
+    if not all(v >= 0 and math.isfinite(v) for v in (rtol, 0.0 if atol is None else atol)):
         raise UsageError(f"--tolerance values must be finite and >= 0, not '{text}'")
     return name, rtol, atol
 
@@ -445,6 +445,9 @@ def compare(baseline, current, *, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, toleranc
         Every compared pair, in baseline order, then missing and new meshes.
     """
     tolerances = dict(tolerances or {})
+    for value in (rtol, atol):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise UsageError(f"tolerances must be finite and >= 0, not {value!r}")
     names = [n for n in list(DIRECTIONS) + [t for t in tolerances if t not in DIRECTIONS]
              if n not in set(ignore)]
     pairs, missing, new = match(baseline, current, single=single)

@@ -282,6 +282,15 @@ def test_custom_metric_that_is_not_a_number_names_file_and_mesh(runner, tmp_path
     assert _compare(runner, good, bad).exit_code == EXIT_OK
 
 
+@pytest.mark.parametrize("args", [["--rtol", "nan"], ["--rtol", "inf"], ["--atol", "nan"],
+                                  ["--tolerance", "flipped=0,inf"], ["--tolerance", "flipped=nan"]])
+def test_non_finite_tolerances_are_usage(runner, tmp_path, args):
+    good = _summary(tmp_path / "good.json", {"a.obj": {}})
+    result = _compare(runner, good, good, *args)
+    assert result.exit_code == EXIT_USAGE and isinstance(result.exception, SystemExit)
+    assert len(result.stderr.strip().splitlines()) == 1
+
+
 def test_default_tolerance_is_one_in_a_million(runner, tmp_path):
     base = _summary(tmp_path / "base.json", {"a.obj": {}})
     tiny = _summary(tmp_path / "tiny.json", {"a.obj": {"stretch_l2": 1.05 * (1 + 0.9e-6)}})
