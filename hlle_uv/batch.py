@@ -20,6 +20,7 @@ import math
 import multiprocessing
 import os
 import signal
+import stat
 import sys
 import time
 from multiprocessing import connection
@@ -127,15 +128,27 @@ def expand_inputs(inputs, *, suffixes):
     -------
     list of str
         Paths in the given order, each folder's files sorted by name.
-        Missing files are kept: they fail as files, not as usage.
+        Missing files are kept: they fail as files, not as usage.  In a
+        folder, hidden names (``.*``: editors' and macOS's ``._`` files)
+        and folders are passed over; broken links and FIFOs with a mesh
+        suffix are kept, to fail as files rather than vanish unsaid.
+
+    Raises
+    ------
+    InputError
+        A folder cannot be listed.
     """
     files = []
     for item in inputs:
         path = Path(item)
         if path.is_dir():
-            found = sorted(p for p in path.iterdir()
-                           if p.is_file() and p.suffix.lower() in suffixes)
-            files.extend(str(p) for p in found)
+            try:
+                entries = sorted(path.iterdir())
+            except OSError as exc:
+                raise InputError(f"cannot list {item}: {exc.strerror or exc}") from exc
+            files.extend(str(p) for p in entries
+                         if not p.name.startswith(".") and p.suffix.lower() in suffixes
+                         and not p.is_dir())
         else:
             files.append(str(item))
     return files
@@ -184,6 +197,30 @@ def _configure_worker_logging(level):
     log.propagate = False
 
 
+_FILE_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
+               (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
+
+
+def _check_source(path):
+    """Refuse what reading would block on or cannot read, in words of its own.
+
+    A FIFO would hang the worker until something writes to it; a broken
+    link would read as a plain "file not found".  Other problems are the
+    loader's to report.
+    """
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        if os.path.islink(path):
+            raise InputError(f"broken symbolic link (to {os.readlink(path)})") from None
+        return
+    except OSError:
+        return
+    for test, kind in _FILE_KINDS:
+        if test(mode):
+            raise InputError(f"not a regular file ({kind})")
+
+
 def work(task):
     """Flatten one file of a batch; never raises for a bad file.
 
@@ -208,6 +245,7 @@ def work(task):
     record = {"input": task.input, "output": None, "status": "error",
               "exit_code": EXIT_SOLVER, "error": None, "metrics": None}
     try:
+        _check_source(task.source)
         metrics = cli._run(task.source, task.target, metrics_path=None,
                            progress=cli._Progress(enabled=False), **task.options)
         # Paths as the user wrote them, not the workers' absolute ones.

@@ -234,3 +234,59 @@ def test_workers_that_cannot_start_fail_the_files_and_end(runner, tmp_path, monk
     assert all(line["status"] == "error" for line in lines)
     assert all(line["error"].startswith("no worker process could start (exit code")
                for line in lines)
+
+
+def test_folder_scan_skips_hidden_files_and_reports_odd_entries(runner, tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    shutil.copy(SAMPLES[0], folder / "m0.obj")
+    shutil.copy(SAMPLES[0], folder / "._m0.obj")   # a macOS resource fork
+    (folder / "notes.txt").write_text("not a mesh")
+    (folder / "sub.obj").mkdir()
+    (folder / "gone.ply").symlink_to(tmp_path / "nowhere.ply")
+    os.mkfifo(folder / "pipe.off")
+    result, lines = _batch(runner, [folder, "--out-dir", tmp_path / "out", "-q"])
+    assert result.exit_code == EXIT_INPUT, result.output
+    found = {Path(line["input"]).name: line for line in lines}
+    assert sorted(found) == ["gone.ply", "m0.obj", "pipe.off"]
+    assert found["m0.obj"]["status"] == "ok"
+    assert found["gone.ply"]["error"].startswith("broken symbolic link")
+    assert found["pipe.off"]["error"] == "not a regular file (a FIFO)"
+    assert all(found[n]["exit_code"] == EXIT_INPUT for n in ("gone.ply", "pipe.off"))
+
+
+def test_fifo_given_as_input_fails_instead_of_blocking(runner, tmp_path):
+    os.mkfifo(tmp_path / "pipe.obj")
+    result, lines = _batch(runner, [tmp_path / "pipe.obj", SAMPLES[0], "--out-dir",
+                                    tmp_path / "out", "-q"])
+    assert result.exit_code == EXIT_INPUT
+    assert [line["status"] for line in lines] == ["error", "ok"]
+
+
+def test_unlistable_folder_is_one_line(runner, tmp_path, monkeypatch):
+    (tmp_path / "in").mkdir()
+
+    def refuse(self):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(Path, "iterdir", refuse)
+    result = runner.invoke(main, [str(tmp_path / "in"), "--out-dir", str(tmp_path / "out")])
+    assert result.exit_code == EXIT_INPUT and isinstance(result.exception, SystemExit)
+    assert result.stderr.strip() == f"hlle-uv: error: cannot list {tmp_path / 'in'}: Permission denied"
+
+
+def test_temporaries_are_matched_by_exact_name(tmp_path):
+    from hlle_uv.batch import _remove_temporaries, plan
+
+    tasks = plan(["in/scan[1].obj", "in/*.obj"], tmp_path, fmt="obj", options={},
+                 gates={}, log_level=0)
+    names = [".scan[1].obj.a1.tmp", ".scan[1].png.b2.tmp", ".*.mtl.c3.tmp",
+             ".scan1.obj.d4.tmp", ".other.obj.e5.tmp", ".scan[1].obj.extra.glb"]
+    for name in names:
+        (tmp_path / name).write_bytes(b"")
+    _remove_temporaries(tasks[:1])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [".*.mtl.c3.tmp", ".scan1.obj.d4.tmp", ".other.obj.e5.tmp", ".scan[1].obj.extra.glb"])
+    _remove_temporaries(tasks[1:])
+    assert ".*.mtl.c3.tmp" not in {p.name for p in tmp_path.iterdir()}
+    assert ".other.obj.e5.tmp" in {p.name for p in tmp_path.iterdir()}
