@@ -155,7 +155,7 @@ def expand_inputs(inputs, *, suffixes):
 
 
 def plan(files, out_dir, *, fmt, options, gates, log_level):
-    """Tasks for files, refusing two inputs that would write one output.
+    """Tasks for files, refusing outputs that would collide or replace an input.
 
     Returns
     -------
@@ -164,17 +164,29 @@ def plan(files, out_dir, *, fmt, options, gates, log_level):
     Raises
     ------
     UsageError
-        No input, or two inputs with the same stem.
+        No input; two inputs whose outputs have the same name, also
+        differing only in case (one file on macOS and Windows, and the out
+        dir may be copied there); or an output that is one of the inputs
+        (a folder batch into itself would replace its .glb inputs).
     """
     if not files:
         raise UsageError("no input meshes (a folder holds no .obj/.ply/.off/.stl/.glb/.gltf)")
     out_dir = Path(out_dir)
     tasks, seen = [], {}
+    sources = {os.path.realpath(item): item for item in files}
     for item in files:
         output = out_dir / f"{Path(item).stem}.{fmt}"
-        if output.name in seen:
-            raise UsageError(f"{seen[output.name]} and {item} would both write {output}")
-        seen[output.name] = item
+        key = output.name.casefold()
+        if key in seen:
+            case = Path(seen[key]).stem != Path(item).stem
+            raise UsageError(f"{seen[key]} and {item} would both write {output}"
+                             + (" (names that differ only in case are one file on macOS "
+                                "and Windows)" if case else ""))
+        seen[key] = item
+        replaced = sources.get(os.path.realpath(output))
+        if replaced is not None:
+            raise UsageError(f"the output of {item} would overwrite the input {replaced} "
+                             "(choose another --out-dir)")
         try:
             size = os.path.getsize(item)
         except OSError:

@@ -275,6 +275,30 @@ def test_unlistable_folder_is_one_line(runner, tmp_path, monkeypatch):
     assert result.stderr.strip() == f"hlle-uv: error: cannot list {tmp_path / 'in'}: Permission denied"
 
 
+def test_outputs_that_collide_or_overwrite_an_input_are_usage(runner, tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    shutil.copy(SAMPLES[0], tmp_path / "a" / "x.obj")
+    shutil.copy(SAMPLES[0], tmp_path / "b" / "x.ply")
+    shutil.copy(SAMPLES[1], tmp_path / "b" / "X.obj")
+    out = tmp_path / "out"
+    for pair, word in (((tmp_path / "a" / "x.obj", tmp_path / "b" / "x.ply"), "both write"),
+                       # Same name but for case: one file on macOS and Windows.
+                       ((tmp_path / "a" / "x.obj", tmp_path / "b" / "X.obj"), "both write")):
+        result = runner.invoke(main, [*map(str, pair), "--out-dir", str(out)])
+        assert result.exit_code == EXIT_USAGE, result.output
+        assert word in result.stderr and len(result.stderr.strip().splitlines()) == 1
+        assert not out.exists()
+    # A folder batch into itself would replace its own .glb inputs.
+    shutil.copy(SAMPLES[0], tmp_path / "b" / "y.glb")
+    (tmp_path / "b" / "x.ply").unlink()
+    (tmp_path / "b" / "X.obj").unlink()
+    before = (tmp_path / "b" / "y.glb").read_bytes()
+    result = runner.invoke(main, [str(tmp_path / "b"), "--out-dir", str(tmp_path / "b")])
+    assert result.exit_code == EXIT_USAGE and "would overwrite" in result.stderr
+    assert (tmp_path / "b" / "y.glb").read_bytes() == before
+
+
 def test_temporaries_are_matched_by_exact_name(tmp_path):
     from hlle_uv.batch import _remove_temporaries, plan
 
