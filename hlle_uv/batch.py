@@ -509,7 +509,8 @@ def run_pool(tasks, *, jobs, emit, on_done=None):
     Raises
     ------
     KeyboardInterrupt
-        After stopping the workers and removing temporary files.
+        After stopping the workers and removing temporary files; so does
+        any exception of ``emit`` or ``on_done``.
     """
     # Why not concurrent.futures: a worker's death breaks a
     # ProcessPoolExecutor as a whole (BrokenProcessPool for every pending
@@ -578,7 +579,9 @@ def run_pool(tasks, *, jobs, emit, on_done=None):
                 if queue and len(workers) < limit:
                     workers.append(_Worker(context))
                     hand_out(workers[-1])
-    except KeyboardInterrupt:
+    except BaseException:
+        # Ctrl-C, or emit failing (stdout a closed pipe): no worker may go
+        # on writing files nobody will hear of.
         _stop(workers, tasks)
         raise
     return ordered.records

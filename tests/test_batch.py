@@ -314,3 +314,22 @@ def test_temporaries_are_matched_by_exact_name(tmp_path):
     _remove_temporaries(tasks[1:])
     assert ".*.mtl.c3.tmp" not in {p.name for p in tmp_path.iterdir()}
     assert ".other.obj.e5.tmp" in {p.name for p in tmp_path.iterdir()}
+
+
+def test_failing_emit_stops_the_workers(tmp_path):
+    """An exception in the parent (stdout a closed pipe) leaves no worker running."""
+    import multiprocessing
+
+    from hlle_uv.batch import plan, run_pool
+
+    files = _copies(tmp_path / "in", 4)
+    tasks = plan([str(f) for f in files], tmp_path / "out", fmt="glb", options={}, gates={},
+                 log_level=0)
+    (tmp_path / "out").mkdir()
+
+    def emit(record):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    with pytest.raises(BrokenPipeError):
+        run_pool(tasks, jobs=2, emit=emit)
+    assert multiprocessing.active_children() == []
