@@ -184,10 +184,10 @@ def _read_text(path):
             size = os.fstat(handle.fileno()).st_size
             # st_size says nothing about a pipe, so the read is bounded too.
             data = handle.read(MAX_FILE_BYTES + 1) if size <= MAX_FILE_BYTES else None
-    except FileNotFoundError:
-        raise InputError("file not found") from None
-    except IsADirectoryError:
-        raise InputError("is a directory, not a metrics file") from None
+    except FileNotFoundError as exc:
+        raise InputError("file not found") from exc
+    except IsADirectoryError as exc:
+        raise InputError("is a directory, not a metrics file") from exc
     except OSError as exc:
         raise InputError(f"cannot read file: {exc.strerror or exc}") from exc
     if data is None or len(data) > MAX_FILE_BYTES:
@@ -306,7 +306,10 @@ def load_entries(path):
         lines) or the record where it can.
     """
     path = Path(path)
-    records, single = _parse(_read_text(path))
+    try:
+        records, single = _parse(_read_text(path))
+    except MemoryError as exc:
+        raise InputError("out of memory reading the file") from exc
     if not records:
         raise InputError("no metrics in the file")
     entries = [_entry(r, path.name, where, str(path)) for where, r in records]
@@ -374,8 +377,8 @@ def _number(value):
         raise InputError(f"is {_kind(value)}, not a number")
     try:
         return float(value)
-    except OverflowError:
-        raise InputError("is out of range") from None
+    except OverflowError as exc:
+        raise InputError("is out of range") from exc
 
 
 def compare_metric(mesh, name, baseline, current, *, rtol, atol, direction):
@@ -465,13 +468,13 @@ def compare(baseline, current, *, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, toleranc
         for name in names:
             if name not in b.metrics:
                 continue
-            base = _value(b, name)
+            before = _value(b, name)
             if name not in c.metrics:
-                rows.append(Row(b.key, name, base, None, "missing"))
+                rows.append(Row(b.key, name, before, None, "missing"))
                 continue
-            current = _value(c, name)
+            after = _value(c, name)
             r, a = tolerances.get(name, (rtol, None))
-            rows.append(compare_metric(b.key, name, base, current,
+            rows.append(compare_metric(b.key, name, before, after,
                                        rtol=r, atol=atol if a is None else a,
                                        direction=DIRECTIONS.get(name)))
     rows.extend(Row(e.key, "(mesh)", None, None, "missing") for e in missing)
