@@ -333,3 +333,14 @@ def test_failing_emit_stops_the_workers(tmp_path):
     with pytest.raises(BrokenPipeError):
         run_pool(tasks, jobs=2, emit=emit)
     assert multiprocessing.active_children() == []
+
+
+def test_out_dir_that_is_a_file(runner, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("keep")
+    result = runner.invoke(main, [str(SAMPLES[0]), "--out-dir", str(afile)])
+    assert result.exit_code == EXIT_USAGE and "is a file" in result.stderr
+    result = runner.invoke(main, [str(SAMPLES[0]), "--out-dir", str(afile / "sub")])
+    assert result.exit_code == EXIT_INPUT and isinstance(result.exception, SystemExit)
+    assert result.stderr.strip() == f"hlle-uv: error: cannot create {afile / 'sub'}: Not a directory"
+    assert afile.read_text() == "keep"
