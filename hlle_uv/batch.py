@@ -25,6 +25,7 @@ import os
 import signal
 import stat
 import sys
+import threading
 import time
 from multiprocessing import connection
 from dataclasses import dataclass, field
@@ -512,8 +513,9 @@ def run_pool(tasks, *, jobs, emit, on_done=None):
     Raises
     ------
     KeyboardInterrupt
-        After stopping the workers and removing temporary files; so does
-        any exception of ``emit`` or ``on_done``.
+        On Ctrl-C or SIGTERM, after stopping the workers and removing
+        temporary files; any exception of ``emit`` or ``on_done`` is raised
+        after the same.
     """
     # Why not concurrent.futures: a worker's death breaks a
     # ProcessPoolExecutor as a whole (BrokenProcessPool for every pending
@@ -526,6 +528,23 @@ def run_pool(tasks, *, jobs, emit, on_done=None):
     # one pipe each, one task at a time; the worker acknowledges a task
     # before starting it, which makes a death's attribution exact (a death
     # before the acknowledgement puts the task back in the queue).
+    # SIGTERM (a CI job cancelled, kill PID) stops the batch like Ctrl-C:
+    # otherwise the workers, orphaned, would each finish a file first.
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _parent_terminated)
+    try:
+        return _run_workers(tasks, jobs=jobs, emit=emit, on_done=on_done)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _parent_terminated(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _run_workers(tasks, *, jobs, emit, on_done):
     context = multiprocessing.get_context("spawn")
     ordered = _Ordered(len(tasks), emit)
     queue = collections.deque(_largest_first(tasks))

@@ -344,3 +344,39 @@ def test_out_dir_that_is_a_file(runner, tmp_path):
     assert result.exit_code == EXIT_INPUT and isinstance(result.exception, SystemExit)
     assert result.stderr.strip() == f"hlle-uv: error: cannot create {afile / 'sub'}: Not a directory"
     assert afile.read_text() == "keep"
+
+
+def _workers(pid):
+    """PIDs of the batch worker processes of PID (Linux /proc)."""
+    try:
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        pytest.skip("no /proc/PID/task/PID/children here")
+    # Not multiprocessing's resource tracker, which ends on its own.
+    return [int(c) for c in children
+            if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+
+
+def test_sigterm_to_the_parent_stops_the_workers(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for i in range(30):
+        shutil.copy(SAMPLES[i % len(SAMPLES)], folder / f"m{i:02d}.obj")
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from hlle_uv.cli import main; main()", str(folder),
+         "--out-dir", str(out), "-j", "2"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (out.is_dir() and any(out.glob("*.glb"))):
+        time.sleep(0.05)
+    workers = _workers(proc.pid)
+    assert workers
+    proc.terminate()  # the parent only, not its process group
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in stderr and "Traceback" not in stderr
+    assert not any(Path(f"/proc/{pid}").exists() for pid in workers)
+    leftovers = sorted(p.name for p in out.iterdir())
+    assert not [n for n in leftovers if n.startswith(".")] and len(leftovers) < 30
+    for name in leftovers:
+        load_uv_mesh(out / name)
