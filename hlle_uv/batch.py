@@ -46,9 +46,11 @@ DASK_CONNECT_TIMEOUT = "15s"
 #: Exit code of a run stopped by Ctrl-C (128 + SIGINT).
 EXIT_INTERRUPTED = 130
 
-# Set in pool worker processes, and while one runs a task (see _interrupted).
+# Set in pool worker processes, while one runs a task, and once it has
+# been told to stop (see _interrupted).
 _POOL_WORKER = False
 _IN_TASK = False
+_STOPPING = False
 
 
 # ------------------------------------------------------------------ gates
@@ -295,6 +297,8 @@ def _interrupted(signum, frame):
     # Inside a task: unwind like Ctrl-C, so the atomic writers remove their
     # temporary files on the way out; work() then ends the process.  Idle,
     # there is nothing to clean up.
+    global _STOPPING
+    _STOPPING = True
     if _IN_TASK:
         raise KeyboardInterrupt
     os._exit(EXIT_INTERRUPTED)
@@ -340,6 +344,9 @@ def _worker_main(conn):
             record = work(task)
         except Exception as exc:  # noqa: BLE001 - work() itself failed (an import?)
             record = _failed(task, f"internal error: {type(exc).__name__}: {exc}")
+        if _STOPPING:
+            # Told to stop, but the interrupt was dropped (see _stop).
+            os._exit(EXIT_INTERRUPTED)
         try:
             conn.send(("done", index, record))
         except OSError:
@@ -611,25 +618,44 @@ def _run_workers(tasks, *, jobs, emit, on_done):
     return ordered.records
 
 
+#: Seconds a stopped worker gets to unwind (its writers remove their
+#: temporary files) before it is killed; the parent removes them then.
+STOP_GRACE = 10.0
+
+# Between two SIGTERMs to a worker that has not ended yet (see _stop).
+_STOP_REPEAT = 0.25
+
+
 def _stop(workers, tasks):
-    """Terminate the workers, wait for them, remove their temporaries."""
+    """Stop the workers, wait for them, remove their temporaries.
+
+    Each worker's pipe is closed first: an idle worker, blocked reading
+    it, sees the end of the file and leaves, with no need for a signal to
+    reach the right one of its threads; a busy one leaves at its next
+    message.  SIGTERM makes a busy one unwind now, and is repeated until it
+    does: the KeyboardInterrupt it raises can be dropped (raised in a
+    finalizer or a ctypes callback, Python prints it and goes on).  After
+    :data:`STOP_GRACE` seconds, or a second Ctrl-C, SIGKILL.
+    """
     running = [tasks[w.index] for w in workers if w.index is not None]
     for worker in workers:
-        if worker.process.is_alive():
-            worker.process.terminate()  # SIGTERM: see _interrupted
+        worker.conn.close()
     try:
-        for worker in workers:
-            worker.process.join()
+        deadline = time.monotonic() + STOP_GRACE
+        while time.monotonic() < deadline:
+            alive = [w for w in workers if w.process.is_alive()]
+            if not alive:
+                break
+            for worker in alive:
+                worker.process.terminate()  # SIGTERM: see _interrupted
+            connection.wait([w.process.sentinel for w in alive], timeout=_STOP_REPEAT)
     except KeyboardInterrupt:
-        # A second Ctrl-C: no more waiting for writers to clean up.
+        pass  # a second Ctrl-C: no more waiting for writers to clean up
+    finally:
         for worker in workers:
             if worker.process.is_alive():
                 worker.process.kill()
-        for worker in workers:
             worker.process.join()
-    finally:
-        for worker in workers:
-            worker.conn.close()
         _remove_temporaries(running)
 
 
