@@ -272,7 +272,8 @@ def test_unlistable_folder_is_one_line(runner, tmp_path, monkeypatch):
     monkeypatch.setattr(Path, "iterdir", refuse)
     result = runner.invoke(main, [str(tmp_path / "in"), "--out-dir", str(tmp_path / "out")])
     assert result.exit_code == EXIT_INPUT and isinstance(result.exception, SystemExit)
-    assert result.stderr.strip() == f"hlle-uv: error: cannot list {tmp_path / 'in'}: Permission denied"
+    listed = tmp_path / "in"
+    assert result.stderr.strip() == f"hlle-uv: error: cannot list {listed}: Permission denied"
 
 
 def test_outputs_that_collide_or_overwrite_an_input_are_usage(runner, tmp_path):
@@ -342,7 +343,8 @@ def test_out_dir_that_is_a_file(runner, tmp_path):
     assert result.exit_code == EXIT_USAGE and "is a file" in result.stderr
     result = runner.invoke(main, [str(SAMPLES[0]), "--out-dir", str(afile / "sub")])
     assert result.exit_code == EXIT_INPUT and isinstance(result.exception, SystemExit)
-    assert result.stderr.strip() == f"hlle-uv: error: cannot create {afile / 'sub'}: Not a directory"
+    below = afile / "sub"
+    assert result.stderr.strip() == f"hlle-uv: error: cannot create {below}: Not a directory"
     assert afile.read_text() == "keep"
 
 

@@ -277,7 +277,8 @@ def test_custom_metric_that_is_not_a_number_names_file_and_mesh(runner, tmp_path
     bad = _summary(tmp_path / "bad.json", {"a.obj": {"custom": "fast"}})
     result = _compare(runner, good, bad, "--tolerance", "custom=0.1")
     assert result.exit_code == EXIT_INPUT and isinstance(result.exception, SystemExit)
-    assert result.stderr.strip() == f"hlle-uv: error: {bad}: a.obj: custom is a string, not a number"
+    assert result.stderr.strip() == (f"hlle-uv: error: {bad}: a.obj: "
+                                     "custom is a string, not a number")
     # Not compared, not looked at.
     assert _compare(runner, good, bad).exit_code == EXIT_OK
 
