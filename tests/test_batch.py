@@ -13,7 +13,7 @@ import pytest
 from click.testing import CliRunner
 
 from hlle_uv.cli import main
-from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_USAGE
+from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, EXIT_USAGE
 from hlle_uv.io import load_uv_mesh
 
 from conftest import REPO
@@ -183,3 +183,202 @@ def test_dask_unreachable_scheduler(runner, tmp_path, monkeypatch):
                                   "--dask", "tcp://127.0.0.1:1", "-q"])
     assert result.exit_code == EXIT_INPUT
     assert len(result.stderr.strip().splitlines()) == 1 and "Dask scheduler" in result.stderr
+
+
+def _copies(folder, n):
+    folder.mkdir()
+    for i in range(n):
+        shutil.copy(SAMPLES[i % len(SAMPLES)], folder / f"m{i}.obj")
+    return sorted(folder.iterdir())
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_killed_worker_fails_only_its_file(runner, tmp_path, monkeypatch, jobs):
+    """A worker SIGKILLed (as by the OOM killer) fails its own file; the rest run."""
+    files = _copies(tmp_path / "in", 6)
+    out = tmp_path / "out"
+    out.mkdir()
+    # A half-written output of the dead task, and a stray temporary of
+    # another file that the clean-up must not touch.
+    (out / ".m2.glb.dead0001.tmp").write_bytes(b"partial")
+    (out / ".m5.glb.keep0001.tmp").write_bytes(b"not ours")
+    monkeypatch.setenv("HLLE_UV_TEST_KILL", "m2")
+    result, lines = _batch(runner, [*files, "--out-dir", out, "-j", jobs, "-q",
+                                    "--summary", tmp_path / "s.json"])
+    assert result.exit_code == EXIT_SOLVER, result.output
+    assert [line["input"] for line in lines] == [str(f) for f in files]
+    status = {Path(line["input"]).stem: line["status"] for line in lines}
+    assert status == {"m0": "ok", "m1": "ok", "m2": "error", "m3": "ok", "m4": "ok", "m5": "ok"}
+    dead = lines[2]
+    assert dead["exit_code"] == EXIT_SOLVER and dead["output"] is None
+    assert "worker died (killed by signal 9" in dead["error"]
+    assert "m2.obj" in result.stderr and "worker died" in result.stderr
+    for line in lines:
+        if line["status"] == "ok":
+            load_uv_mesh(line["output"])
+    assert sorted(p.name for p in out.iterdir()) == [
+        ".m5.glb.keep0001.tmp", "m0.glb", "m1.glb", "m3.glb", "m4.glb", "m5.glb"]
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert summary["exit_code"] == EXIT_SOLVER and summary["n_files"] == 6
+    assert summary["counts"] == {"ok": 5, "gate": 0, "error": 1}
+
+
+def test_workers_that_cannot_start_fail_the_files_and_end(runner, tmp_path, monkeypatch):
+    """Workers dying before taking a task up (a broken Python) do not respawn for ever."""
+    files = _copies(tmp_path / "in", 4)
+    # A Python that cannot find its standard library exits at once.
+    monkeypatch.setenv("PYTHONHOME", str(tmp_path / "nowhere"))
+    result, lines = _batch(runner, [*files, "--out-dir", tmp_path / "out", "-j", "2", "-q"])
+    assert result.exit_code == EXIT_SOLVER
+    assert [line["input"] for line in lines] == [str(f) for f in files]
+    assert all(line["status"] == "error" for line in lines)
+    assert all(line["error"].startswith("no worker process could start (exit code")
+               for line in lines)
+
+
+def test_folder_scan_skips_hidden_files_and_reports_odd_entries(runner, tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    shutil.copy(SAMPLES[0], folder / "m0.obj")
+    shutil.copy(SAMPLES[0], folder / "._m0.obj")   # a macOS resource fork
+    (folder / "notes.txt").write_text("not a mesh")
+    (folder / "sub.obj").mkdir()
+    (folder / "gone.ply").symlink_to(tmp_path / "nowhere.ply")
+    os.mkfifo(folder / "pipe.off")
+    result, lines = _batch(runner, [folder, "--out-dir", tmp_path / "out", "-q"])
+    assert result.exit_code == EXIT_INPUT, result.output
+    found = {Path(line["input"]).name: line for line in lines}
+    assert sorted(found) == ["gone.ply", "m0.obj", "pipe.off"]
+    assert found["m0.obj"]["status"] == "ok"
+    assert found["gone.ply"]["error"].startswith("broken symbolic link")
+    assert found["pipe.off"]["error"] == "not a regular file (a FIFO)"
+    assert all(found[n]["exit_code"] == EXIT_INPUT for n in ("gone.ply", "pipe.off"))
+
+
+def test_fifo_given_as_input_fails_instead_of_blocking(runner, tmp_path):
+    os.mkfifo(tmp_path / "pipe.obj")
+    result, lines = _batch(runner, [tmp_path / "pipe.obj", SAMPLES[0], "--out-dir",
+                                    tmp_path / "out", "-q"])
+    assert result.exit_code == EXIT_INPUT
+    assert [line["status"] for line in lines] == ["error", "ok"]
+
+
+def test_unlistable_folder_is_one_line(runner, tmp_path, monkeypatch):
+    (tmp_path / "in").mkdir()
+
+    def refuse(self):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(Path, "iterdir", refuse)
+    result = runner.invoke(main, [str(tmp_path / "in"), "--out-dir", str(tmp_path / "out")])
+    assert result.exit_code == EXIT_INPUT and isinstance(result.exception, SystemExit)
+    listed = tmp_path / "in"
+    assert result.stderr.strip() == f"hlle-uv: error: cannot list {listed}: Permission denied"
+
+
+def test_outputs_that_collide_or_overwrite_an_input_are_usage(runner, tmp_path):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    shutil.copy(SAMPLES[0], tmp_path / "a" / "x.obj")
+    shutil.copy(SAMPLES[0], tmp_path / "b" / "x.ply")
+    shutil.copy(SAMPLES[1], tmp_path / "b" / "X.obj")
+    out = tmp_path / "out"
+    for pair, word in (((tmp_path / "a" / "x.obj", tmp_path / "b" / "x.ply"), "both write"),
+                       # Same name but for case: one file on macOS and Windows.
+                       ((tmp_path / "a" / "x.obj", tmp_path / "b" / "X.obj"), "both write")):
+        result = runner.invoke(main, [*map(str, pair), "--out-dir", str(out)])
+        assert result.exit_code == EXIT_USAGE, result.output
+        assert word in result.stderr and len(result.stderr.strip().splitlines()) == 1
+        assert not out.exists()
+    # A folder batch into itself would replace its own .glb inputs.
+    shutil.copy(SAMPLES[0], tmp_path / "b" / "y.glb")
+    (tmp_path / "b" / "x.ply").unlink()
+    (tmp_path / "b" / "X.obj").unlink()
+    before = (tmp_path / "b" / "y.glb").read_bytes()
+    result = runner.invoke(main, [str(tmp_path / "b"), "--out-dir", str(tmp_path / "b")])
+    assert result.exit_code == EXIT_USAGE and "would overwrite" in result.stderr
+    assert (tmp_path / "b" / "y.glb").read_bytes() == before
+
+
+def test_temporaries_are_matched_by_exact_name(tmp_path):
+    from hlle_uv.batch import _remove_temporaries, plan
+
+    tasks = plan(["in/scan[1].obj", "in/*.obj"], tmp_path, fmt="obj", options={},
+                 gates={}, log_level=0)
+    names = [".scan[1].obj.a1.tmp", ".scan[1].png.b2.tmp", ".*.mtl.c3.tmp",
+             ".scan1.obj.d4.tmp", ".other.obj.e5.tmp", ".scan[1].obj.extra.glb"]
+    for name in names:
+        (tmp_path / name).write_bytes(b"")
+    _remove_temporaries(tasks[:1])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [".*.mtl.c3.tmp", ".scan1.obj.d4.tmp", ".other.obj.e5.tmp", ".scan[1].obj.extra.glb"])
+    _remove_temporaries(tasks[1:])
+    assert ".*.mtl.c3.tmp" not in {p.name for p in tmp_path.iterdir()}
+    assert ".other.obj.e5.tmp" in {p.name for p in tmp_path.iterdir()}
+
+
+def test_failing_emit_stops_the_workers(tmp_path):
+    """An exception in the parent (stdout a closed pipe) leaves no worker running."""
+    import multiprocessing
+
+    from hlle_uv.batch import plan, run_pool
+
+    files = _copies(tmp_path / "in", 4)
+    tasks = plan([str(f) for f in files], tmp_path / "out", fmt="glb", options={}, gates={},
+                 log_level=0)
+    (tmp_path / "out").mkdir()
+
+    def emit(record):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    with pytest.raises(BrokenPipeError):
+        run_pool(tasks, jobs=2, emit=emit)
+    assert multiprocessing.active_children() == []
+
+
+def test_out_dir_that_is_a_file(runner, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("keep")
+    result = runner.invoke(main, [str(SAMPLES[0]), "--out-dir", str(afile)])
+    assert result.exit_code == EXIT_USAGE and "is a file" in result.stderr
+    result = runner.invoke(main, [str(SAMPLES[0]), "--out-dir", str(afile / "sub")])
+    assert result.exit_code == EXIT_INPUT and isinstance(result.exception, SystemExit)
+    below = afile / "sub"
+    assert result.stderr.strip() == f"hlle-uv: error: cannot create {below}: Not a directory"
+    assert afile.read_text() == "keep"
+
+
+def _workers(pid):
+    """PIDs of the batch worker processes of PID (Linux /proc)."""
+    try:
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        pytest.skip("no /proc/PID/task/PID/children here")
+    # Not multiprocessing's resource tracker, which ends on its own.
+    return [int(c) for c in children
+            if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+
+
+def test_sigterm_to_the_parent_stops_the_workers(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for i in range(30):
+        shutil.copy(SAMPLES[i % len(SAMPLES)], folder / f"m{i:02d}.obj")
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from hlle_uv.cli import main; main()", str(folder),
+         "--out-dir", str(out), "-j", "2"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (out.is_dir() and any(out.glob("*.glb"))):
+        time.sleep(0.05)
+    workers = _workers(proc.pid)
+    assert workers
+    proc.terminate()  # the parent only, not its process group
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in stderr and "Traceback" not in stderr
+    assert not any(Path(f"/proc/{pid}").exists() for pid in workers)
+    leftovers = sorted(p.name for p in out.iterdir())
+    assert not [n for n in leftovers if n.startswith(".")] and len(leftovers) < 30
+    for name in leftovers:
+        load_uv_mesh(out / name)
