@@ -368,6 +368,35 @@ def _json_line(record):
     return json.dumps(jsonable(record), sort_keys=True, allow_nan=False)
 
 
+def _check_batch_files(tasks, *, texture_path, summary_path):
+    """A batch's outputs against its inputs, the texture and the summary.
+
+    batch.plan has refused outputs that collide by name; this adds the
+    texture (which an OBJ's image would replace) and the summary.  Folders
+    are checked after --out-dir is made, by the writers.
+    """
+    from . import files, texture
+
+    suffix = ".png"  # the checker's
+    if texture_path is not None:
+        try:
+            files.check_input_file(texture_path, "texture")
+            suffix = texture.load_texture(texture_path).suffix
+        except HlleUvError as exc:
+            raise type(exc)(f"{texture_path}: {exc}") from exc
+    plan = files.Plan().read(texture_path, "texture")
+    for task in tasks:
+        plan.read(task.input, "mesh")
+    for task in tasks:
+        for path in files.textured_mesh_files(task.output, suffix)[1:]:
+            plan.write(path, f"sidecar of {task.output}")
+    for task in tasks:
+        plan.write(task.output, "output")
+    plan.write(summary_path, "summary")
+    files.check_plan(plan, folders=False)  # --out-dir may not exist yet
+    files.check_plan(files.Plan().write(summary_path, "summary"))
+
+
 def _run_batch(inputs, out_dir, *, output, metrics_path, out_format, jobs, summary_path,
                dask_address, options, gates, level, verbose):
     """The batch mode of the main command; returns the exit code."""
@@ -389,6 +418,8 @@ def _run_batch(inputs, out_dir, *, output, metrics_path, out_format, jobs, summa
         files = batch.expand_inputs(inputs, suffixes=io.MESH_SUFFIXES)
         tasks = batch.plan(files, out_dir, fmt=out_format, options=options, gates=gates,
                            log_level=worker_level)
+        _check_batch_files(tasks, texture_path=options.get("texture_path"),
+                           summary_path=summary_path)
         try:
             Path(out_dir).mkdir(parents=True, exist_ok=True)
         except OSError as exc:

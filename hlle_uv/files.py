@@ -140,8 +140,11 @@ def _check_folder(output: Output):
         raise InputError(f"cannot write {path}: no permission to write in {folder}")
 
 
-def check_plan(plan: Plan):
+def check_plan(plan: Plan, *, folders=True):
     """Refuse a plan that would overwrite an input or write one file twice.
+
+    ``folders=False`` leaves out the check of the outputs' folders (for
+    folders the run makes itself).
 
     Raises
     ------
@@ -162,5 +165,5 @@ def check_plan(plan: Plan):
                              "choose another path")
         seen[key] = f"the {output.role} {output.path}"
     for output in plan.outputs:
-        if not _is_special(output.path):
+        if folders and not _is_special(output.path):
             _check_folder(output)

@@ -183,3 +183,19 @@ def test_check_input_file(tmp_path):
                        ("/dev/zero", "a device"), (tmp_path / "none", "file not found")):
         with pytest.raises(InputError, match=text):
             files.check_input_file(path, "mesh")
+
+
+def test_a_batch_may_not_replace_its_texture_or_summary_an_input(folder):
+    shutil.copy(folder / "strip.obj", folder / "other.obj")
+    (folder / "out").mkdir()
+    _png(folder / "out" / "strip.png")
+    before = _snapshot(folder)
+    code, err = _invoke(["strip.obj", "other.obj", "--out-dir", "out", "--format", "obj",
+                         "--texture", "out/strip.png"])
+    assert code == EXIT_USAGE and "would overwrite the input texture" in err, err
+    code, err = _invoke(["strip.obj", "other.obj", "--out-dir", "out", "--summary", "strip.obj"])
+    assert code == EXIT_USAGE and "would overwrite the input mesh" in err, err
+    code, err = _invoke(["strip.obj", "other.obj", "--out-dir", "out", "--summary",
+                         "out/strip.glb"])
+    assert code == EXIT_USAGE and "would overwrite" in err, err
+    assert _snapshot(folder) == before
