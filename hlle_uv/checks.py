@@ -253,6 +253,39 @@ def check_open_surface(mesh: Mesh) -> Mesh:
     return checked_surface(mesh)[0]
 
 
+def surface_genus(faces, n_vertices, edges):
+    """Genus and boundary loops of a connected, orientable, manifold surface.
+
+    Euler's formula for a surface of genus g with b boundary loops:
+    V - E + F = 2 - 2g - b.  Without non-manifold vertices each boundary
+    vertex has two boundary edges, so the loops are the components of the
+    boundary edges' graph.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+        Every one of the ``n_vertices`` vertices referenced.
+    n_vertices : int
+    edges : tuple
+        :func:`hlle_uv.topology.edge_counts` of ``faces``.
+
+    Returns
+    -------
+    genus : int
+    n_loops : int
+    """
+    unique, counts = edges[0], edges[1]
+    boundary = unique[counts == 1]
+    ends = np.unique(boundary)
+    if len(ends):
+        relabel = np.searchsorted(ends, boundary)
+        n_loops, _ = topology.graph_components(len(ends), relabel[:, 0], relabel[:, 1])
+    else:
+        n_loops = 0
+    euler = n_vertices - len(unique) + len(faces)
+    return max(0, (2 - n_loops - euler) // 2), int(n_loops)
+
+
 def checked_surface(mesh: Mesh):
     """Refuse what hlle-uv cannot flatten; repair face orientation.
 
@@ -286,7 +319,8 @@ def checked_surface(mesh: Mesh):
     InputError
         No faces; NaN/inf coordinates; out-of-range indices; fewer than 3
         distinct vertices; several connected components; non-manifold edges
-        or vertices; no boundary (closed surface); non-orientable surface.
+        or vertices; no boundary (closed surface); non-orientable surface;
+        genus above 0 (a surface with handles).
     """
     vertices, faces = validate_arrays(mesh.vertices, mesh.faces)
     if _fewer_than_three_referenced(vertices, faces):
@@ -339,6 +373,13 @@ def checked_surface(mesh: Mesh):
         raise InputError(
             "the surface is not orientable (like a Moebius strip); "
             "hlle-uv needs an orientable surface"
+        )
+    genus, n_loops = surface_genus(faces, n, edges)
+    if genus:
+        raise InputError(
+            f"the surface has genus {genus} ({count_words(genus, 'handle')}) and "
+            f"{count_words(n_loops, 'boundary loop')}: only a surface of genus 0 "
+            "(a disk with holes) flattens without cuts"
         )
     n_flip = int(flip.sum())
     if n_flip:
