@@ -17,7 +17,10 @@ message; messages about an input file do not name it (the CLI prefixes
 from __future__ import annotations
 
 import json
+import logging
+import os
 import re
+import stat
 import struct
 import warnings
 from pathlib import Path
@@ -28,6 +31,8 @@ from . import native
 from .atomic import write_files
 from .errors import InputError, UsageError, count_words
 from .mesh import Mesh
+
+_native_io = native.load("io")
 
 #: Suffixes :func:`load_mesh` accepts.
 MESH_SUFFIXES = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
@@ -53,26 +58,142 @@ def _one_line(exc: BaseException, limit: int = 160) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def _clean_message(text: str) -> str:
+    """A parser's message without numpy scalar reprs (``np.str_('1,5')``)."""
+    return re.sub(r"np\.(?:str_|float\d*|int\d*|uint\d*|bool_?)\(([^()]*)\)", r"\1", text)
+
+
+#: The largest mesh file read, in bytes.  Reading holds the file's bytes
+#: and, for text formats, about as much again in tokens and arrays; past a
+#: few GB the mesh (tens of millions of vertices) is beyond what the
+#: pipeline flattens on one machine anyway, so a bigger file is refused
+#: before anything is allocated.
+MAX_FILE_BYTES = 4 << 30
+
+# How much of a file is read to recognise its format before the rest.
+_SNIFF_BYTES = 1 << 16
+
+#: The longest number the text readers take, in characters: room for any
+#: float64 written in fixed point with decimals (``%.25f`` of 1e300 has 327
+#: characters; the shortest round trip needs at most 24).  A longer word is
+#: refused before any array is sized by it.
+_MAX_WORD = 400
+
+# The longest face word (``v/vt/vn`` of three 19-digit indices and signs).
+_MAX_FACE_WORD = 64
+
+#: Coordinates beyond this are refused: squared distances and cross
+#: products of coordinates up to 1e150 stay below 1e301, inside float64's
+#: range (1.8e308), so no later arithmetic overflows to inf.
+MAX_COORDINATE = 1e150
+
+_BOM = b"\xef\xbb\xbf"
+
+_longest_word = native.declare(_native_io, "longest_word", native.INT, native.BYTES, native.INT)
+
+
+def _strip_bom(data: bytes) -> bytes:
+    """``data`` without a leading UTF-8 byte-order mark (editors add one)."""
+    return data[3:] if data.startswith(_BOM) else data
+
+
+def _check_words(data: bytes, what: str, limit: int = _MAX_WORD) -> int:
+    """Refuse a word longer than ``limit`` characters in ``data``; the longest one's length."""
+    longest = _longest_word(np.frombuffer(data, dtype=np.uint8), len(data)) if data else 0
+    if longest > limit:
+        raise InputError(
+            f"a word of more than {limit} characters in the {what} (corrupt file?)"
+        )
+    return longest
+
+
+def _file_kind(mode: int) -> str:
+    for test, name in ((stat.S_ISFIFO, "named pipe (FIFO)"), (stat.S_ISCHR, "character device"),
+                       (stat.S_ISBLK, "block device"), (stat.S_ISSOCK, "socket")):
+        if test(mode):
+            return name
+    return "special file"
+
+
+def _sniff(head: bytes, suffix: str, size: int):
+    """Refuse a file whose first bytes are not of its format, before reading it all."""
+    text = _strip_bom(head)
+    if suffix in (".obj", ".off") and b"\x00" in text:
+        raise InputError(f"binary data where an {suffix[1:].upper()} text file was expected")
+    if suffix == ".ply" and not text.startswith(b"ply") and not text.isspace():
+        raise InputError("not a PLY file (missing 'ply' magic)")
+    if suffix == ".stl" and not _stl_binary_size_matches(head, size):
+        if text.lstrip()[:5].lower() != b"solid" and not text.isspace():
+            raise InputError(
+                "not an STL file (binary size does not match its triangle count, "
+                "and it is not ASCII STL)"
+            )
+    if suffix == ".glb":
+        if len(head) < 12 or head[:4] != b"glTF":
+            raise InputError("not a GLB file (missing 'glTF' magic)")
+        (declared,) = struct.unpack_from("<I", head, 8)
+        if declared > size:
+            raise InputError(
+                f"truncated GLB: the header declares {declared:,} bytes but the "
+                f"file has {size:,}"
+            )
+
+
 def _read_input(path) -> tuple[Path, bytes]:
-    """Bytes of a mesh file after the checks common to every format."""
+    """Bytes of a mesh file after the checks common to every format.
+
+    Only regular files are read (a symlink to one is fine): a FIFO would
+    block the open, a device would never end.  The file's type is checked
+    on the path before opening and again on the open descriptor (opened
+    non-blocking, so a FIFO swapped in between cannot hang it); the size is
+    bounded by :data:`MAX_FILE_BYTES` and the first bytes must look like
+    the format before the rest is read.
+    """
     path = Path(path)
     suffix = path.suffix.lower()
-    if not path.exists():
-        raise InputError("file not found")
-    if path.is_dir():
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise InputError("file not found") from None
+    except OSError as exc:
+        raise InputError(f"cannot read file: {exc.strerror or _one_line(exc)}") from exc
+    if stat.S_ISDIR(info.st_mode):
         raise InputError("is a directory, not a mesh file")
     if suffix not in MESH_SUFFIXES:
         shown = suffix or "(none)"
         raise InputError(
             f"unknown mesh format '{shown}' (expected {', '.join(MESH_SUFFIXES)})"
         )
+    if not stat.S_ISREG(info.st_mode):
+        raise InputError(f"is a {_file_kind(info.st_mode)}, not a regular file")
     try:
-        data = path.read_bytes()
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
     except OSError as exc:
         raise InputError(f"cannot read file: {exc.strerror or _one_line(exc)}") from exc
+    with open(fd, "rb", buffering=0) as stream:
+        try:
+            info = os.fstat(fd)
+            if not stat.S_ISREG(info.st_mode):
+                raise InputError(f"is a {_file_kind(info.st_mode)}, not a regular file")
+            size = info.st_size
+            if size > MAX_FILE_BYTES:
+                raise InputError(
+                    f"file too large: {size:,} bytes (hlle-uv reads mesh files of up to "
+                    f"{MAX_FILE_BYTES:,} bytes)"
+                )
+            head = stream.read(min(size, _SNIFF_BYTES))
+            if not head or (len(head) == size and head.isspace()):
+                raise InputError("empty file")
+            _sniff(head, suffix, size)
+            # Read to the size stat reported, allocated once; a file that
+            # grows meanwhile is read as it was.
+            stream.seek(0)
+            data = stream.read(size)
+        except OSError as exc:
+            raise InputError(f"cannot read file: {exc.strerror or _one_line(exc)}") from exc
     # isspace() stops at the first other byte, strip() would copy the file;
     # both know the same six whitespace bytes.
-    if not data or data.isspace():
+    if not data or data.isspace() or _strip_bom(data).isspace():
         raise InputError("empty file")
     return path, data
 
@@ -80,27 +201,36 @@ def _read_input(path) -> tuple[Path, bytes]:
 # --------------------------------------------------------------------- OBJ
 
 
-def _obj_text(data: bytes) -> str:
+def _obj_text(data: bytes) -> bytes:
+    """An OBJ's bytes without BOM, comments and line continuations, ``\\n`` line ends.
+
+    Kept as bytes: comments and names may be in any encoding, and only the
+    ASCII numeric lines matter.
+    """
+    data = _strip_bom(data)
     if b"\x00" in data:
         raise InputError("binary data where an OBJ text file was expected")
-    # Comments may be in any encoding; only the numeric lines matter.
-    text = data.decode("utf-8", errors="replace")
-    text = text.replace("\r\n", "\n").replace("\r", "\n").replace("\\\n", " ")
-    return re.sub(r"#[^\n]*", "", text)
+    text = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n").replace(b"\\\n", b" ")
+    return re.sub(rb"#[^\n]*", b"", text)
 
 
-def _statements(text: str, keyword: str) -> list[str]:
+def _statements(text: bytes, keyword: str) -> list[bytes]:
     """Bodies of every ``keyword`` line, in file order."""
     # A bare keyword (a file cut right after it) yields an empty body.
-    return re.findall(rf"^[ \t]*{keyword}(?:[ \t]([^\n]*))?$", text, flags=re.M)
+    key = keyword.encode()
+    return re.findall(rb"^[ \t]*" + key + rb"(?:[ \t]([^\n]*))?$", text, flags=re.M)
 
 
-def _tokens(bodies: list[str]):
+def _tokens(bodies: list[bytes], what: str = "file", limit: int = _MAX_WORD):
     """Whitespace tokens of many lines plus the line of each token.
 
     Returns
     -------
-    tokens : (t,) str
+    tokens : (t,) bytes_ or object
+        Fixed-width bytes where that costs at most about twice the text;
+        where one long word would widen every token (a 300-character
+        number among a million short ones), an object array of the words
+        instead, which numpy converts one by one.
     line : (t,) int64
         Index into ``bodies`` of each token.
     counts : (len(bodies),) int64
@@ -108,29 +238,60 @@ def _tokens(bodies: list[str]):
     """
     # NUL was rejected earlier, so it is a safe line separator; one split of
     # one string keeps the work in C.
-    tok = np.array(" \x00 ".join(bodies).split(), dtype=str)
-    sep = tok == "\x00"
+    joined = b" \x00 ".join(bodies)
+    longest = _check_words(joined, what, limit)
+    words = joined.split()
+    if longest * len(words) <= 2 * len(joined) + (1 << 20):
+        tok = np.array(words, dtype=np.bytes_) if words else np.zeros(0, dtype="S1")
+    else:
+        tok = np.empty(len(words), dtype=object)
+        tok[:] = words
+    del words
+    sep = tok == b"\x00"
     line = np.cumsum(sep)[~sep]
     tok = tok[~sep]
     counts = np.bincount(line, minlength=len(bodies))
     return tok, line, counts
 
 
+def _word(token) -> str:
+    """A token as the messages quote it: ASCII, short."""
+    text = bytes(token).decode("ascii", errors="replace")
+    return repr(text if len(text) <= 30 else text[:27] + "...")
+
+
+def _as_numbers(tok, dtype, what):
+    """``tok`` (bytes_ array) as ``dtype``; a word that is no number is an InputError."""
+    try:
+        return tok.astype(dtype)
+    except (ValueError, OverflowError) as exc:
+        convert = float if np.dtype(dtype).kind == "f" else int
+        bad = None
+        for word in tok.reshape(-1):
+            try:
+                value = convert(word)
+                if convert is int and not -(1 << 63) <= value < (1 << 63):
+                    raise OverflowError
+            except OverflowError:
+                raise InputError(f"number out of range ({what}): {_word(word)}") from exc
+            except ValueError:
+                bad = word
+                break
+        shown = f": {_word(bad)}" if bad is not None else ""
+        raise InputError(f"malformed {what}{shown}") from exc
+
+
 def _obj_floats(bodies, what, need):
     """First ``need`` numbers of each line, as (len(bodies), need) float64."""
-    tok, _, counts = _tokens(bodies)
+    tok, _, counts = _tokens(bodies, what + " lines")
     short = counts < need
     if short.any():
         raise InputError(
             f"{count_words(int(short.sum()), what + ' line')} with fewer than {need} "
             "numbers (truncated or corrupt file?)"
         )
-    try:
-        values = tok.astype(np.float64)
-    except ValueError as exc:
-        raise InputError(f"malformed {what} line: {_one_line(exc)}") from exc
     starts = np.cumsum(counts) - counts
-    return values[starts[:, None] + np.arange(need)]
+    return _as_numbers(tok[starts[:, None] + np.arange(need)], np.float64, what + " line")
 
 
 def _resolve_obj_index(raw, line, before, total, what):
@@ -181,6 +342,7 @@ def _parse_obj_plain(data: bytes):
     faces : (m, 3) int64
         0-based.
     """
+    data = _strip_bom(data)
     if b"/" in data or b"\\" in data:
         return None
     vertices, faces, status = _scan_obj_plain(np.frombuffer(data, dtype=np.uint8))
@@ -188,6 +350,8 @@ def _parse_obj_plain(data: bytes):
         return vertices, faces
     if status == _SCAN_NOT_PLAIN:
         return None
+    if _longest_word(np.frombuffer(data, dtype=np.uint8), len(data)) > _MAX_WORD:
+        return None  # a huge number (or a long comment word): the general reading decides
     if b"#" in data:
         data = re.sub(rb"(?m)^[ \t]*#[^\n]*", b"", data)
     other = data.translate(None, _PLAIN_BYTES)
@@ -336,7 +500,7 @@ def _parse_obj(data: bytes, *, want_uv: bool = False):
     vertices : (n, 3) float64
         Every ``v`` line, in file order.
     faces : (m, 3) int64
-        Polygons fan-triangulated.
+        Polygons triangulated by :func:`_polygon_triangles`.
     corner_uv : (m, 3, 2) float64 or None
         Only with ``want_uv``.
     """
@@ -351,26 +515,23 @@ def _parse_obj(data: bytes, *, want_uv: bool = False):
     if not f_bodies:
         raise InputError("no faces: the file holds only points")
 
-    tok, line, counts = _tokens(f_bodies)
+    tok, line, counts = _tokens(f_bodies, "face lines", _MAX_FACE_WORD)
     short = counts < 3
     if short.any():
         raise InputError(
             f"{count_words(int(short.sum()), 'face line')} with fewer than 3 vertices "
             "(truncated or corrupt file?)"
         )
-    head = np.char.partition(tok, "/")
-    vt_part = np.char.partition(head[:, 2], "/")[:, 0]
-    try:
-        raw_v = head[:, 0].astype(np.int64)
-    except (ValueError, OverflowError) as exc:
-        raise InputError(f"malformed face line: {_one_line(exc)}") from exc
+    head = np.char.partition(tok, b"/")
+    vt_part = np.char.partition(head[:, 2], b"/")[:, 0]
+    raw_v = _as_numbers(head[:, 0], np.int64, "face line")
 
     # Relative (negative) indices count back from the face line, so they
     # need the number of records defined before each face line.
     need_order = bool((raw_v < 0).any())
     raw_vt = None
     if want_uv:
-        missing = vt_part == ""
+        missing = vt_part == b""
         if missing.all():
             raise InputError("no texture coordinates (faces have no v/vt indices)")
         if missing.any():
@@ -378,27 +539,16 @@ def _parse_obj(data: bytes, *, want_uv: bool = False):
                 f"{count_words(len(np.unique(line[missing])), 'face')} without texture "
                 "coordinates (f v/vt ...)"
             )
-        try:
-            raw_vt = vt_part.astype(np.int64)
-        except (ValueError, OverflowError) as exc:
-            raise InputError(f"malformed face line: {_one_line(exc)}") from exc
+        raw_vt = _as_numbers(vt_part, np.int64, "face line")
         need_order |= bool((raw_vt < 0).any())
     before_v = before_vt = None
     if need_order:
-        kinds = np.array(re.findall(r"^[ \t]*(vt|v|f)(?:[ \t]|$)", text, flags=re.M))
-        is_f = kinds == "f"
-        before_v = np.cumsum(kinds == "v")[is_f]
-        before_vt = np.cumsum(kinds == "vt")[is_f]
+        kinds = np.array(re.findall(rb"^[ \t]*(vt|v|f)(?:[ \t]|$)", text, flags=re.M))
+        is_f = kinds == b"f"
+        before_v = np.cumsum(kinds == b"v")[is_f]
+        before_vt = np.cumsum(kinds == b"vt")[is_f]
     v_idx = _resolve_obj_index(raw_v, line, before_v, len(vertices), "vertex")
-
-    # Fan triangulation: polygon with corners s..s+k-1 gives
-    # (s, s+j+1, s+j+2) for j = 0..k-3.
-    n_tri = counts - 2
-    start = np.cumsum(counts) - counts
-    tri_line = np.repeat(np.arange(len(counts)), n_tri)
-    j = np.arange(int(n_tri.sum())) - np.repeat(np.cumsum(n_tri) - n_tri, n_tri)
-    s = start[tri_line]
-    corners = np.stack([s, s + j + 1, s + j + 2], axis=1)
+    corners = _polygon_triangles(vertices, v_idx, counts)
     faces = v_idx[corners]
 
     corner_uv = None
@@ -410,6 +560,186 @@ def _parse_obj(data: bytes, *, want_uv: bool = False):
         vt_idx = _resolve_obj_index(raw_vt, line, before_vt, len(vt), "texture coordinate")
         corner_uv = vt[vt_idx[corners]]
     return vertices, faces, corner_uv
+
+
+# ---------------------------------------------------------------- polygons
+
+#: The most corners of a non-convex polygon that is triangulated (ear
+#: clipping and its self-intersection test take time quadratic in it:
+#: about a second at this size); convex polygons of any size are fanned.
+MAX_POLYGON_CORNERS = 5000
+
+
+def _polygon_triangles(vertices, corner_vertex, counts):
+    """Triangles of polygons, as positions into their corner arrays.
+
+    Polygon ``i`` has the corners ``start[i] .. start[i] + counts[i] - 1``
+    (``start`` the running sum of ``counts``), whose vertices are
+    ``corner_vertex``.  Triangles keep the polygons' order and orientation.
+    A convex polygon (in the plane of its Newell normal) is fanned from its
+    first corner, decided for all polygons of one size at once; any other
+    is ear-clipped, so no triangle crosses a notch.
+
+    Returns
+    -------
+    (sum(counts - 2), 3) int64
+
+    Raises
+    ------
+    InputError
+        A self-intersecting polygon, or a non-convex one of more than
+        :data:`MAX_POLYGON_CORNERS` corners.
+    """
+    counts = np.asarray(counts, dtype=np.int64)
+    start = np.cumsum(counts) - counts
+    if not len(counts) or (counts == 3).all():
+        return start[:, None] + np.arange(3)
+    n_tri = counts - 2
+    tri_start = np.cumsum(n_tri) - n_tri
+    result = np.empty((int(n_tri.sum()), 3), dtype=np.int64)
+    for k in np.unique(counts).tolist():
+        chosen = np.flatnonzero(counts == k)
+        corner = start[chosen][:, None] + np.arange(k)
+        local = np.empty((len(chosen), k - 2, 3), dtype=np.int64)
+        j = np.arange(k - 2)
+        local[:] = np.stack([np.zeros_like(j), j + 1, j + 2], axis=1)
+        if k > 3:
+            points = vertices[corner_vertex[corner]]
+            for i in np.flatnonzero(~_convex(points)).tolist():
+                local[i] = _triangulate_polygon(points[i])
+        rows = tri_start[chosen][:, None] + np.arange(k - 2)
+        result[rows] = np.take_along_axis(corner, local.reshape(len(chosen), -1), axis=1
+                                          ).reshape(len(chosen), k - 2, 3)
+    return result
+
+
+def _newell(points):
+    """Newell normals (twice the vector area) of polygons (p, k, 3), from the first corner."""
+    q = points - points[:, :1]
+    return np.cross(q, np.roll(q, -1, axis=1)).sum(axis=1)
+
+
+def _convex(points):
+    """Which polygons (p, k, 3) are convex, so that their first-corner fan covers them exactly.
+
+    Every turn is to the left of the Newell normal and every fan triangle
+    is positive: together these exclude notches and polygons that wind
+    around twice (a pentagram turns left everywhere).
+    """
+    with np.errstate(all="ignore"):
+        normal = _newell(points)
+        q = points - points[:, :1]
+        edge = np.roll(q, -1, axis=1) - q
+        turn = np.einsum("pkj,pj->pk", np.cross(np.roll(edge, 1, axis=1), edge), normal)
+        fan = np.einsum("pkj,pj->pk", np.cross(q[:, 1:-1], q[:, 2:]), normal)
+        # Turning once around (2 pi), not twice: a star polygon seen from a
+        # first corner near its middle turns left and fans positively too.
+        length = np.linalg.norm(normal, axis=1)[:, None]
+        cosine = np.einsum("pkj,pkj->pk", np.roll(edge, 1, axis=1), edge)
+        total = np.arctan2(turn / np.where(length > 0, length, 1.0), cosine).sum(axis=1)
+        once = np.abs(total - 2 * np.pi) < 1e-6
+        return (turn >= 0).all(axis=1) & (fan > 0).all(axis=1) & once
+
+
+def _triangulate_polygon(points):
+    """Triangles (k - 2, 3) of local corner numbers of one polygon (k, 3) that is not convex."""
+    k = len(points)
+    with np.errstate(all="ignore"):
+        normal = _newell(points[None])[0]
+        q = points - points[0]
+        scale = float(np.abs(q).max()) if k else 0.0
+        area = float(np.linalg.norm(normal))
+        j = np.arange(k - 2)
+        fan = np.stack([np.zeros_like(j), j + 1, j + 2], axis=1)
+        if not np.isfinite(area) or area <= 1e-12 * scale * scale:
+            # No area at all (every corner on one line or point): the fan's
+            # triangles have none either, and the mesh check removes them.
+            fan_area = np.linalg.norm(np.cross(q[fan[:, 1]], q[fan[:, 2]]), axis=1).sum()
+            if not np.isfinite(fan_area) or fan_area <= 1e-9 * scale * scale:
+                return fan
+            raise InputError(f"a self-intersecting polygon of {k} corners (its area cancels out)")
+        if k > MAX_POLYGON_CORNERS:
+            raise InputError(
+                f"a non-convex polygon of {k:,} corners (hlle-uv triangulates non-convex "
+                f"polygons of up to {MAX_POLYGON_CORNERS:,})"
+            )
+        # In-plane coordinates, counter-clockwise around the normal.
+        n = normal / area
+        u = np.cross(n, np.eye(3)[int(np.argmin(np.abs(n)))])
+        u /= np.linalg.norm(u)
+        v = np.cross(n, u)
+        xy = np.stack([q @ u, q @ v], axis=1) / (scale or 1.0)
+    if _self_intersecting(xy):
+        raise InputError(f"a self-intersecting polygon of {k} corners")
+    triangles = _ear_clip(xy)
+    if triangles is None:
+        raise InputError(f"a polygon of {k} corners that cannot be triangulated (self-intersecting?)")
+    return triangles
+
+
+def _cross2(a, b):
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def _self_intersecting(xy) -> bool:
+    """Whether two non-adjacent edges of the closed polygon ``xy`` properly cross."""
+    k = len(xy)
+    a, b = xy, np.roll(xy, -1, axis=0)
+    d = b - a
+    # In blocks of edges, so the pair arrays stay small.
+    for s in range(0, k, 512):
+        i = np.arange(s, min(s + 512, k))[:, None]
+        jj = np.arange(k)[None, :]
+        adjacent = (jj == i) | (jj == (i + 1) % k) | ((jj + 1) % k == i)
+        ai, di = a[i[:, 0]][:, None], d[i[:, 0]][:, None]
+        o1 = _cross2(di, a[None] - ai)
+        o2 = _cross2(di, b[None] - ai)
+        o3 = _cross2(d[None], ai - a[None])
+        o4 = _cross2(d[None], ai + di - a[None])
+        crossing = (o1 * o2 < 0) & (o3 * o4 < 0) & ~adjacent
+        if crossing.any():
+            return True
+    return False
+
+
+def _ear_clip(xy):
+    """Ear clipping of the simple counter-clockwise polygon ``xy`` (k, 2), or None.
+
+    An ear is a strictly convex corner whose triangle holds no other
+    corner (closed: a corner on its edge blocks it; corners at the
+    triangle's own positions do not).  Where no such ear is left, a corner
+    on a straight line with its neighbours (a zero-area ear) is cut.
+    """
+    ring = np.arange(len(xy))
+    triangles = []
+    while len(ring) > 3:
+        p = xy[ring]
+        prev, nxt = np.roll(p, 1, axis=0), np.roll(p, -1, axis=0)
+        turn = _cross2(p - prev, nxt - p)
+        tol = 1e-14
+        reflex = np.flatnonzero(turn <= tol)
+        found = None
+        for i in np.flatnonzero(turn > tol).tolist():
+            a, b, c = prev[i], p[i], nxt[i]
+            others = reflex[(reflex != (i - 1) % len(ring)) & (reflex != (i + 1) % len(ring))]
+            r = p[others]
+            same = ((r == a).all(1) | (r == b).all(1) | (r == c).all(1))
+            r = r[~same]
+            inside = ((_cross2(b - a, r - a) >= 0) & (_cross2(c - b, r - b) >= 0)
+                      & (_cross2(a - c, r - c) >= 0))
+            if not inside.any():
+                found = i
+                break
+        if found is None:
+            flat = np.flatnonzero(np.abs(turn) <= tol)
+            if not len(flat):
+                return None
+            found = int(flat[0])
+        m = len(ring)
+        triangles.append((ring[(found - 1) % m], ring[found], ring[(found + 1) % m]))
+        ring = np.delete(ring, found)
+    triangles.append(tuple(ring))
+    return np.array(triangles, dtype=np.int64)
 
 
 # --------------------------------------------------------------- PLY / OFF / STL
@@ -444,11 +774,11 @@ def _check_ply_header(data: bytes) -> int:
             elif words[0] == "property" and elements:
                 el = elements[-1]
                 if words[1] == "list":
-                    # A face list holds at least a triangle; other lists
-                    # (e.g. texcoord) may be empty.
-                    items = 3 if words[4] in ("vertex_indices", "vertex_index") else 0
-                    el[2] += _PLY_SIZES[words[2]] + items * _PLY_SIZES[words[3]]
-                    el[3] += 2 * (1 + items)
+                    # Only the count is certain: a short face list is
+                    # refused by the reading, with its own message.
+                    _PLY_SIZES[words[3]]
+                    el[2] += _PLY_SIZES[words[2]]
+                    el[3] += 2
                 else:
                     el[2] += _PLY_SIZES[words[1]]
                     el[3] += 2
@@ -562,7 +892,9 @@ def _check_off_header(data: bytes):
         raise InputError("malformed OFF header (expected vertex and face counts)") from exc
     if n_v < 0 or n_f < 0:
         raise InputError("OFF header declares a negative count")
-    if len(words) - 4 < 3 * n_v + 4 * n_f:
+    # Each face has at least its count (a short face is refused by the
+    # reading, with its own message).
+    if len(words) - 4 < 3 * n_v + n_f:
         raise InputError(
             f"truncated OFF: the header declares {n_v:,} vertices and {n_f:,} "
             f"faces but the file holds only {len(words) - 4:,} numbers"
@@ -593,17 +925,367 @@ def _parse_off_triangles(words):
     return vertices, faces[:, 1:]
 
 
+_ply_walk = native.declare(
+    _native_io, "ply_walk", native.INT, native.BYTES, native.INT, native.INT, native.INT,
+    native.INT, native.INDICES, native.INDICES, native.INDICES, native.INT, native.INT,
+    native.INT, native.INDICES_OUT, native.INDICES_OUT, native.INDICES_OUT)
+
+_PLY_FACE_LISTS = ("vertex_indices", "vertex_index")
+
+
+def _ply_layout(data: bytes):
+    """Format, elements and data offset of a PLY whose header passed :func:`_check_ply_header`.
+
+    Returns
+    -------
+    fmt : str
+    elements : list of (name, count, properties)
+        ``properties``: (name, item type, count type or None for a scalar).
+    start : int
+        Offset of the first data byte.
+    """
+    end = data.find(b"end_header")
+    newline = data.find(b"\n", end)
+    start = len(data) if newline < 0 else newline + 1
+    fmt, elements = None, []
+    for raw in data[:end].decode("ascii", errors="replace").splitlines()[1:]:
+        words = raw.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format":
+            fmt = words[1]
+        elif words[0] == "element":
+            elements.append((words[1], int(words[2]), []))
+        elif words[0] == "property" and elements:
+            if words[1] == "list":
+                elements[-1][2].append((words[4], words[3], words[2]))
+            else:
+                elements[-1][2].append((words[2], words[1], None))
+    return fmt, elements, start
+
+
+def _ply_face_property(props):
+    """Position of the vertex index list among a face element's properties."""
+    for k, (name, kind, count_type) in enumerate(props):
+        if name in _PLY_FACE_LISTS and count_type is not None:
+            if _PLY_DTYPES[kind][0] == "f" or _PLY_DTYPES[count_type][0] == "f":
+                raise InputError("PLY face indices or counts are not of an integer type")
+            return k
+    raise InputError("PLY face element has no vertex_indices list")
+
+
+def _parse_ply(data: bytes):
+    """Vertices and triangulated faces of any PLY (ASCII or binary).
+
+    Reads the ``vertex`` element's x, y, z and the ``face`` element's
+    vertex index lists; every other element and property (colours,
+    normals, per-face texcoord lists, comments naming texture files) is
+    skipped.  Call after :func:`_check_ply_header`.
+    """
+    fmt, elements, start = _ply_layout(data)
+    names = [name for name, _, _ in elements]
+    if "vertex" not in names:
+        raise InputError("no vertex element in the PLY header")
+    if "face" not in names:
+        raise InputError("no faces: the file holds only points")
+    for name, _, props in elements:
+        if name == "vertex":
+            for axis in "xyz":
+                if not any(p[0] == axis and p[2] is None for p in props):
+                    raise InputError(f"PLY vertex element has no '{axis}' property")
+        if name == "face":
+            _ply_face_property(props)
+    if fmt == "ascii":
+        vertices, indices, counts = _ply_ascii(data, elements, start)
+    else:
+        vertices, indices, counts = _ply_binary(data, elements, start, "<" if fmt.endswith("little_endian") else ">")
+    short = counts < 3
+    if short.any():
+        raise InputError(
+            f"{count_words(int(short.sum()), 'face')} with fewer than 3 vertices "
+            "(truncated or corrupt file?)"
+        )
+    return _triangulated(vertices, indices, counts)
+
+
+def _triangulated(vertices, indices, counts):
+    """Vertices and triangles of polygons given as flat ``indices`` and ``counts``.
+
+    Indices and coordinates are checked first (with the wording of
+    :func:`hlle_uv.checks.validate_arrays`), as triangulating needs both.
+    """
+    n = len(vertices)
+    bad = (indices < 0) | (indices >= n)
+    if bad.any():
+        polygon = np.repeat(np.arange(len(counts)), counts)
+        raise InputError(
+            f"{count_words(len(np.unique(polygon[bad])), 'face')} with vertex indices outside "
+            f"0..{n - 1} (the mesh has {count_words(n, 'vertex', 'vertices')})"
+        )
+    bad_coord = ~np.isfinite(vertices).all(axis=1)
+    if bad_coord.any():
+        raise InputError(
+            f"{count_words(int(bad_coord.sum()), 'vertex', 'vertices')} with NaN or "
+            "infinite coordinates"
+        )
+    _check_coordinates(vertices)
+    return vertices, indices[_polygon_triangles(vertices, indices, counts)]
+
+
+def _ply_binary(data, elements, start, order):
+    """Vertices (n, 3), flat face indices and face sizes of a binary PLY."""
+    buffer = np.frombuffer(data, dtype=np.uint8)
+    at = start
+    vertices = indices = counts = None
+    for name, count, props in elements:
+        lists = [p for p in props if p[2] is not None]
+        if not lists:
+            dtype = np.dtype([(f"p{k}", order + _PLY_DTYPES[kind]) for k, (_, kind, _) in enumerate(props)])
+            if at + count * dtype.itemsize > len(data):
+                raise InputError(f"truncated PLY: the {name} element runs past the end of the file")
+            if name == "vertex" and vertices is None:
+                records = np.frombuffer(data, dtype=dtype, count=count, offset=at)
+                field = {p[0]: f"p{k}" for k, p in enumerate(props)}
+                vertices = np.stack([records[field[a]].astype(np.float64) for a in "xyz"], axis=1)
+            at += count * dtype.itemsize
+            continue
+        if name == "vertex":
+            raise InputError("PLY vertex element with list properties is not supported")
+        want = _ply_face_property(props) if name == "face" and counts is None else -1
+        sizes = np.array([_PLY_SIZES[kind] for _, kind, _ in props], dtype=np.int64)
+        count_sizes = np.array([_PLY_SIZES[c] if c else 0 for _, _, c in props], dtype=np.int64)
+        signed = np.array([1 if c and _PLY_DTYPES[c][0] == "i" else 0 for _, _, c in props],
+                          dtype=np.int64)
+        # calloc'd: the walk touches only the pages it fills, and stops
+        # filling at a face of fewer than 3 indices.
+        offsets = np.zeros(count if want >= 0 else 0, dtype=np.int64)
+        sizes_out = np.zeros_like(offsets)
+        short = np.zeros(1, dtype=np.int64)
+        stop = _ply_walk(buffer, len(data), at, count, len(props), sizes, count_sizes, signed,
+                         int(order == ">"), want, 3, offsets, sizes_out, short)
+        if stop < 0:
+            raise InputError(f"truncated PLY: the {name} element runs past the end of the file "
+                             "(or a list count is negative)")
+        if short[0]:
+            raise InputError(
+                f"{count_words(int(short[0]), 'face')} with fewer than 3 vertices "
+                "(truncated or corrupt file?)"
+            )
+        if want >= 0:
+            kind = np.dtype(order + _PLY_DTYPES[props[want][1]])
+            counts = sizes_out
+            indices = _gather_lists(buffer, offsets, counts, kind)
+        at = stop
+    return vertices, indices, counts
+
+
+def _gather_lists(buffer, offsets, counts, kind):
+    """Items of variable-length lists at byte ``offsets`` of ``buffer``, flattened, as int64."""
+    n = len(counts)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    c = int(counts[0])
+    stride = int(offsets[1] - offsets[0]) if n > 1 else 0
+    if np.all(counts == c) and (n == 1 or np.all(np.diff(offsets) == stride)) and c:
+        # Equal lists at a constant stride (all triangles): a strided view.
+        view = np.ndarray((n, c), dtype=kind, buffer=buffer, offset=int(offsets[0]),
+                          strides=(stride, kind.itemsize))
+        return view.astype(np.int64).reshape(-1)
+    total = int(counts.sum())
+    first = np.repeat(offsets, counts) + (
+        np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)) * kind.itemsize
+    raw = buffer[first[:, None] + np.arange(kind.itemsize)]
+    return raw.reshape(-1).view(kind).astype(np.int64)
+
+
+def _ply_ascii(data, elements, start):
+    """Vertices (n, 3), flat face indices and face sizes of an ASCII PLY (one record a line)."""
+    body = data[start:]
+    if b"\x00" in body:
+        raise InputError("binary data in an ASCII PLY file")
+    _check_words(body, "PLY data")
+    lines = [line for line in body.split(b"\n") if not line.isspace() and line]
+    at = 0
+    vertices = indices = counts = None
+    for name, count, props in elements:
+        if at + count > len(lines):
+            raise InputError(
+                f"truncated PLY: the header declares {count:,} {name} records but the file "
+                f"has {max(len(lines) - at, 0):,} more data lines"
+            )
+        block = lines[at:at + count]
+        at += count
+        if name == "vertex" and vertices is None:
+            tok, _, n_tok = _tokens(block, "PLY vertex lines")
+            column = _ply_columns(tok, n_tok, props, [next(k for k, p in enumerate(props) if p[0] == a)
+                                                      for a in "xyz"])
+            vertices = _as_numbers(tok[column], np.float64, "PLY vertex line")
+            # Rounded to the declared types, as a binary file of them holds.
+            kinds = [next(p[1] for p in props if p[0] == a) for a in "xyz"]
+            with np.errstate(all="ignore"):
+                for k, kind in enumerate(kinds):
+                    if _PLY_DTYPES[kind] != "f8":
+                        vertices[:, k] = vertices[:, k].astype(_PLY_DTYPES[kind]).astype(np.float64)
+        elif name == "face" and counts is None:
+            tok, _, n_tok = _tokens(block, "PLY face lines")
+            want = _ply_face_property(props)
+            column = _ply_columns(tok, n_tok, props, [want])[:, 0]
+            counts = _as_numbers(tok[column], np.int64, "PLY face line")
+            if (counts < 0).any():
+                raise InputError("a negative vertex count in a PLY face line")
+            line_start = np.cumsum(n_tok) - n_tok
+            if np.any(column - line_start + 1 + counts > n_tok):
+                raise InputError("PLY face line with fewer indices than its count "
+                                 "(truncated or corrupt file?)")
+            total = int(counts.sum())
+            first = np.repeat(column + 1, counts) + (
+                np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts))
+            indices = _as_numbers(tok[first], np.int64, "PLY face line")
+    return vertices, indices, counts
+
+
+def _ply_columns(tok, n_tok, props, wanted):
+    """Token positions (lines, len(wanted)) of the properties ``wanted`` in each line."""
+    line_start = np.cumsum(n_tok) - n_tok
+    last = max(wanted)
+    if all(props[k][2] is None for k in range(last)):
+        # Only scalars before them: fixed columns.
+        if np.any(n_tok < last + 1):
+            raise InputError("PLY data line with fewer values than its properties "
+                             "(truncated or corrupt file?)")
+        return line_start[:, None] + np.array(wanted)
+    # A list before them: walk each line (unusual layouts only).
+    out = np.empty((len(n_tok), len(wanted)), dtype=np.int64)
+    for row, (s, n) in enumerate(zip(line_start.tolist(), n_tok.tolist())):
+        at, where = 0, {}
+        for k, (_, _, count_type) in enumerate(props[:last + 1]):
+            where[k] = at
+            if count_type is None:
+                at += 1
+            elif k < last:
+                if at >= n:
+                    break
+                length = _as_numbers(tok[s + at:s + at + 1], np.int64, "PLY data line")[0]
+                if length < 0:
+                    raise InputError("a negative list count in a PLY data line")
+                at += 1 + int(length)
+        if where.get(last, n) >= n:
+            raise InputError("PLY data line with fewer values than its properties "
+                             "(truncated or corrupt file?)")
+        out[row] = [s + where[k] for k in wanted]
+    return out
+
+
+def _parse_off(data: bytes):
+    """Vertices and triangulated faces of an OFF of any polygons (one record a line).
+
+    Reads the variants whose vertex lines start with x y z (OFF, COFF,
+    NOFF, CNOFF, STOFF...) and ignores the values after them and after a
+    face's indices (colours).  Call after :func:`_check_off_header`.
+    """
+    text = re.sub(rb"#[^\n]*", b"", data.replace(b"\r", b"\n"))
+    lines = [line for line in text.split(b"\n") if line and not line.isspace()]
+    first = lines[0].split()
+    # Prefixes ST, C and N add values after x y z; 4 and n change the
+    # dimension, which is not a surface in 3D.
+    if b"4" in first[0] or first[0].startswith(b"n"):
+        raise InputError(f"unsupported OFF variant '{first[0].decode('ascii', 'replace')}' "
+                         "(only 3D OFF is read)")
+    if len(first) > 1 and first[1].upper() == b"BINARY":
+        raise InputError("binary OFF is not supported")
+    rest = lines[1:]
+    counts_words = first[1:]
+    if len(counts_words) < 2:
+        counts_words = rest[0].split() if rest else []
+        rest = rest[1:]
+    try:
+        n_v, n_f = int(counts_words[0]), int(counts_words[1])
+    except (IndexError, ValueError) as exc:
+        raise InputError("malformed OFF header (expected vertex and face counts)") from exc
+    if len(rest) < n_v + n_f:
+        raise InputError(
+            f"truncated OFF: the header declares {n_v:,} vertices and {n_f:,} faces "
+            f"but the file has {len(rest):,} data lines"
+        )
+    if n_f == 0:
+        raise InputError("no faces: the file holds only points")
+    _check_words(b"\n".join(rest[:n_v + n_f]), "OFF data")
+    vertices = _obj_floats(rest[:n_v], "OFF vertex", 3)
+    tok, _, n_tok = _tokens(rest[n_v:n_v + n_f], "OFF face lines")
+    line_start = np.cumsum(n_tok) - n_tok
+    if np.any(n_tok == 0):
+        raise InputError("an empty OFF face line")
+    counts = _as_numbers(tok[line_start], np.int64, "OFF face line")
+    short = counts < 3
+    if short.any():
+        raise InputError(
+            f"{count_words(int(short.sum()), 'face')} with fewer than 3 vertices "
+            "(truncated or corrupt file?)"
+        )
+    if np.any(1 + counts > n_tok):
+        raise InputError("OFF face line with fewer indices than its count "
+                         "(truncated or corrupt file?)")
+    total = int(counts.sum())
+    flat = np.repeat(line_start + 1, counts) + (
+        np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts))
+    indices = _as_numbers(tok[flat], np.int64, "OFF face line")
+    return _triangulated(vertices, indices, counts)
+
+
+def _stl_binary_size_matches(head: bytes, size: int) -> bool:
+    if len(head) < 84:
+        return False
+    (n_tri,) = struct.unpack_from("<I", head, 80)
+    return size == 84 + 50 * n_tri
+
+
 def _check_stl(data: bytes):
-    if len(data) >= 84:
-        (n_tri,) = struct.unpack_from("<I", data, 80)
-        if len(data) == 84 + 50 * n_tri:
-            return
-    head = data.lstrip()[:5].lower()
+    if _stl_binary_size_matches(data, len(data)):
+        return
+    head = _strip_bom(data).lstrip()[:5].lower()
     if head != b"solid" or b"\x00" in data:
         raise InputError(
             "not an STL file (binary size does not match its triangle count, "
             "and it is not ASCII STL)"
         )
+
+
+def _parse_stl(data: bytes):
+    """Triangle corners of a binary or ASCII STL: (3m, 3) vertices, faces (m, 3)."""
+    if _stl_binary_size_matches(data, len(data)):
+        (n_tri,) = struct.unpack_from("<I", data, 80)
+        records = np.frombuffer(data, dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")],
+                                count=n_tri, offset=84)
+        vertices = records["v"].reshape(-1, 3).astype(np.float64)
+    else:
+        text = _strip_bom(data).replace(b"\r", b"\n")
+        keywords = len(re.findall(rb"(?mi)^[ \t]*vertex(?=[ \t\n])", text))
+        numbers = re.findall(rb"(?mi)^[ \t]*vertex[ \t]+(\S+)[ \t]+(\S+)[ \t]+(\S+)", text)
+        if keywords != len(numbers):
+            raise InputError("ASCII STL vertex line with fewer than 3 numbers (truncated or corrupt?)")
+        flat = [w for triple in numbers for w in triple]
+        if any(len(w) > _MAX_WORD for w in flat):
+            raise InputError(f"a number of more than {_MAX_WORD} characters in the STL vertex lines")
+        if len(numbers) % 3:
+            raise InputError("truncated ASCII STL: the vertex count is not a multiple of 3")
+        vertices = _as_numbers(np.array(flat, dtype=np.bytes_) if flat else np.zeros(0, "S1"),
+                               np.float64, "STL vertex line").reshape(-1, 3)
+    if not len(vertices):
+        raise InputError("no faces: the file holds no triangles")
+    return vertices, np.arange(len(vertices), dtype=np.int64).reshape(-1, 3)
+
+
+def _glb_json(data: bytes):
+    """The JSON chunk of a GLB, decoded and parsed here (never by charset guessing)."""
+    if len(data) < 20:
+        raise InputError("truncated GLB: no JSON chunk")
+    length, kind = struct.unpack_from("<I4s", data, 12)
+    if kind != b"JSON" or 20 + length > len(data):
+        raise InputError("corrupt GLB: the first chunk is not a complete JSON chunk")
+    try:
+        return json.loads(data[20:20 + length].decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise InputError(f"cannot parse GLB file: invalid JSON chunk ({_one_line(exc)})") from exc
 
 
 def _check_gltf(data: bytes, suffix: str):
@@ -616,24 +1298,67 @@ def _check_gltf(data: bytes, suffix: str):
                 f"truncated GLB: the header declares {declared:,} bytes but the "
                 f"file has {len(data):,}"
             )
-        return
-    try:
-        json.loads(data)
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise InputError(f"not a glTF file (invalid JSON: {_one_line(exc)})") from exc
+        gltf = _glb_json(data)
+    else:
+        try:
+            gltf = json.loads(_strip_bom(data).decode("utf-8"))
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+            raise InputError(f"not a glTF file (invalid JSON: {_one_line(exc)})") from exc
+    if not isinstance(gltf, dict):
+        raise InputError("not a glTF file (the JSON is not an object)")
+    _check_gltf_numbers(gltf)
 
 
-def _trimesh_load(path: Path, suffix: str):
-    """Load through trimesh; any failure becomes an InputError."""
+def _check_gltf_numbers(gltf):
+    """Refuse accessor bounds beyond :data:`MAX_COORDINATE` before trimesh reads them."""
+    accessors = gltf.get("accessors", [])
+    if not isinstance(accessors, list):
+        raise InputError("corrupt glTF: 'accessors' is not a list")
+    for accessor in accessors:
+        if not isinstance(accessor, dict):
+            raise InputError("corrupt glTF: an accessor is not an object")
+        for key in ("min", "max"):
+            bound = accessor.get(key, [])
+            if not isinstance(bound, list) or not all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in bound):
+                raise InputError(f"corrupt glTF: an accessor's '{key}' is not a list of numbers")
+            if any(not abs(x) <= MAX_COORDINATE for x in bound):
+                raise InputError(
+                    f"glTF accessor bounds beyond ±{MAX_COORDINATE:g} (corrupt file?)")
+
+
+def _trimesh_load(path: Path, suffix: str, data: bytes | None = None):
+    """Load through trimesh; any failure becomes an InputError.
+
+    trimesh logs (and may print) its own warnings and tracebacks, e.g. for
+    a texture file a model names but lacks; hlle-uv reads no textures
+    from its inputs, so its logger and warnings are silenced for the load.
+    A GLB is parsed from ``data`` (the bytes already read and checked).
+    """
+    import io as _io
+
     import trimesh
 
     fmt = suffix.lstrip(".").upper()
+    logger = logging.getLogger("trimesh")
+    disabled = logger.disabled
+    logger.disabled = True
     try:
-        loaded = trimesh.load(str(path), file_type=suffix.lstrip("."), process=False)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            with np.errstate(all="ignore"):
+                if data is not None and suffix == ".glb":
+                    loaded = trimesh.load(_io.BytesIO(data), file_type="glb", process=False)
+                else:
+                    loaded = trimesh.load(str(path), file_type=suffix.lstrip("."), process=False)
     except MemoryError as exc:
         raise InputError(f"{fmt} file too large to load") from exc
+    except RecursionError as exc:
+        raise InputError(f"cannot parse {fmt} file: nested too deeply") from exc
     except Exception as exc:  # noqa: BLE001 -- parsers raise anything
-        raise InputError(f"cannot parse {fmt} file: {_one_line(exc)}") from exc
+        raise InputError(f"cannot parse {fmt} file: {_clean_message(_one_line(exc))}") from exc
+    finally:
+        logger.disabled = disabled
     return loaded
 
 
@@ -711,41 +1436,63 @@ def load_mesh(path, *, clean=True) -> Mesh:
     path, data = _read_input(path)
     suffix = path.suffix.lower()
     repairs = []
-    fast = None
+    if suffix in (".obj", ".off", ".ply"):
+        data = _strip_bom(data)
     if suffix == ".obj":
-        fast = _parse_obj_plain(data) or _parse_obj(data)[:2]
+        vertices, faces = _parse_obj_plain(data) or _parse_obj(data)[:2]
     elif suffix == ".off":
-        fast = _parse_off_triangles(_check_off_header(data))
-    if fast is not None:
-        vertices, faces = fast
-    else:
-        declared_vertices = None
-        if suffix == ".ply":
-            declared_vertices = _check_ply_header(data)
-            fast = _parse_ply_binary_triangles(data)
-        elif suffix == ".stl":
-            _check_stl(data)
-        elif suffix != ".off":
-            _check_gltf(data, suffix)
-        vertices, faces = fast or _concatenate(_trimesh_parts(_trimesh_load(path, suffix)))
-        if declared_vertices is not None and len(vertices) != declared_vertices:
+        words = _check_off_header(data)
+        try:
+            fast = _parse_off_triangles(words)
+        except OverflowError:
+            fast = None  # an index beyond int64: the general reading words it
+        del words
+        vertices, faces = fast if fast is not None else _parse_off(data)
+    elif suffix == ".ply":
+        declared_vertices = _check_ply_header(data)
+        vertices, faces = _parse_ply_binary_triangles(data) or _parse_ply(data)
+        if len(vertices) != declared_vertices:
             raise InputError(
                 f"truncated PLY: the header declares {declared_vertices:,} "
                 f"vertices but {len(vertices):,} were read"
             )
-        if suffix == ".stl" and len(vertices):
-            vertices, faces, merged = _merge_stl(vertices, faces)
-            if merged:
+    elif suffix == ".stl":
+        _check_stl(data)
+        vertices, faces = _parse_stl(data)
+    else:
+        _check_gltf(data, suffix)
+        parts = _trimesh_parts(_trimesh_load(path, suffix, data))
+        vertices, faces = _concatenate(parts)
+        if len(parts) > 1:
+            vertices, faces, welded = _weld_parts(vertices, faces, [len(p.vertices) for p in parts])
+            if welded:
                 repairs.append(
-                    f"merged {count_words(merged, 'coincident STL vertex', 'coincident STL vertices')}"
+                    f"welded {count_words(len(parts), 'primitive')} at "
+                    f"{count_words(welded, 'shared position')}"
                 )
+    del data
+    if suffix == ".stl" and len(vertices):
+        vertices, faces, merged = _merge_stl(vertices, faces)
+        if merged:
+            repairs.append(
+                f"merged {count_words(merged, 'coincident STL vertex', 'coincident STL vertices')}"
+            )
     # Imported only now (it brings scipy): the command imports the pipeline
     # on the second core while this thread reads the file.
     from . import checks
 
     vertices, faces = checks.validate_arrays(vertices, faces)
+    _check_coordinates(vertices)
     mesh = Mesh(vertices=vertices, faces=faces, name=path.name, repairs=tuple(repairs))
     return checks.clean(mesh) if clean else mesh
+
+
+def _check_coordinates(vertices):
+    """Refuse coordinates beyond ±:data:`MAX_COORDINATE` (see there why)."""
+    if len(vertices) and np.abs(vertices).max() > MAX_COORDINATE:
+        raise InputError(
+            f"vertex coordinates beyond ±{MAX_COORDINATE:g} (corrupt file, or rescale the mesh)"
+        )
 
 
 def _merge_stl(vertices, faces):
@@ -758,6 +1505,63 @@ def _merge_stl(vertices, faces):
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     return unique[order], rank[inverse.reshape(-1)][faces], len(vertices) - len(unique)
+
+
+def _weld_parts(vertices, faces, sizes):
+    """Merge vertices of different glTF primitives at the same position.
+
+    An exporter that splits one surface into several primitives (one per
+    material, or per 65,536 vertices) repeats the vertices along the
+    split; without welding the surface falls apart into components.
+    Positions are compared after rounding to 1e-9 of the bounding box
+    diagonal, so node transforms' rounding does not keep copies apart.
+    Vertices of one primitive are never merged with each other (an
+    exporter's seams inside one primitive are the file's own topology).
+
+    Returns
+    -------
+    vertices, faces, welded : the merged arrays (first copies kept, file
+        order) and the number of positions shared by several primitives.
+    """
+    part = np.repeat(np.arange(len(sizes)), sizes)
+    finite = np.isfinite(vertices).all(axis=1)
+    if not finite.all() or not len(vertices):
+        return vertices, faces, 0  # refused by the checks that follow
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    step = 1e-9 * float(np.linalg.norm(high - low)) or 1.0
+    key = np.round((vertices - low) / step).astype(np.int64)
+    _, group = np.unique(key, axis=0, return_inverse=True)
+    group = group.reshape(-1)
+    # A group is welded where it holds vertices of more than one primitive.
+    order = np.lexsort((part, group))
+    g, pt = group[order], part[order]
+    first_of_group = np.r_[True, g[1:] != g[:-1]]
+    new_part = np.r_[True, (g[1:] != g[:-1]) | (pt[1:] != pt[:-1])]
+    parts_in_group = np.bincount(g[new_part], minlength=group.max() + 1)
+    shared = parts_in_group > 1
+    if not shared.any():
+        return vertices, faces, 0
+    # Each vertex of a shared group maps to the group's first vertex (lowest
+    # index: lexsort is stable, and parts are in file order) of its own
+    # primitive... except across primitives, where the first primitive's
+    # copy stands for all: copies within one primitive stay apart.
+    target = np.arange(len(vertices))
+    idx_sorted = order
+    # Rank of each vertex among the copies in its (group, part).
+    run_start = np.maximum.accumulate(np.where(new_part, np.arange(len(g)), 0))
+    rank = np.arange(len(g)) - run_start
+    group_start = np.maximum.accumulate(np.where(first_of_group, np.arange(len(g)), 0))
+    # The same rank in the group's first primitive, where that primitive has as many.
+    first_run_len = np.diff(np.r_[np.flatnonzero(new_part), len(g)])
+    run_id = np.cumsum(new_part) - 1
+    first_run = run_id[group_start]
+    pick = group_start + np.minimum(rank, first_run_len[first_run] - 1)
+    weld = shared[g]
+    target[idx_sorted[weld]] = idx_sorted[pick[weld]]
+    keep = target == np.arange(len(vertices))
+    renumber = np.cumsum(keep) - 1
+    new_faces = renumber[target[faces]]
+    return vertices[keep], new_faces, int(shared.sum())
 
 
 def load_uv_mesh(path):

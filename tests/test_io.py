@@ -277,8 +277,10 @@ def test_off_fast_path_matches_trimesh(tmp_path, monkeypatch):
         slow = hio.load_mesh(tmp_path / "t.off")
     np.testing.assert_array_equal(fast.vertices, slow.vertices)
     np.testing.assert_array_equal(fast.faces, slow.faces)
-    # A quad (and with it the whole file) goes to trimesh, which splits it.
-    quads = "4 0 1 4 3\n" + "".join("3 " + " ".join(map(str, t)) + "\n" for t in f[2:].tolist())
+    # A quad (and with it the whole file) goes to the polygon reader, which
+    # splits it.  Cell 0's two triangles are f[0] and f[16] (grid(5)).
+    rest = [t for k, t in enumerate(f.tolist()) if k not in (0, 16)]
+    quads = "4 0 1 6 5\n" + "".join("3 " + " ".join(map(str, t)) + "\n" for t in rest)
     (tmp_path / "q.off").write_text(f"OFF\n{len(v)} {len(f) - 1} 0\n" + body + quads)
     assert hio._parse_off_triangles(hio._check_off_header((tmp_path / "q.off").read_bytes())) is None
     assert len(hio.load_mesh(tmp_path / "q.off").faces) == len(f)
@@ -788,7 +790,11 @@ def test_binary_ply_reads_as_trimesh_does(tmp_path, layout):
     elif layout == "extra properties uint":
         kwargs = dict(extra=rng.normal(size=(30, 2)), index="uint")
     elif layout == "quads (trimesh)":
-        f = np.c_[f, (f[:, 0] + 1) % 30]
+        # Convex quads (grid cells): fanned from their first corner, as trimesh does.
+        v, _ = grid(6)
+        v = v.astype(np.float32).astype(np.float64)
+        a = (np.arange(5)[:, None] * 6 + np.arange(5)).ravel()
+        f = np.c_[a, a + 1, a + 7, a + 6]
     elif layout == "normals first":
         kwargs = dict(vertex_props=("float nx", "float x", "float y", "float z"))
     path = tmp_path / "m.ply"
@@ -798,6 +804,13 @@ def test_binary_ply_reads_as_trimesh_does(tmp_path, layout):
     mesh = hio.load_mesh(path, clean=False)
     reference = trimesh.load(str(path), process=False)
     assert np.array_equal(mesh.vertices, np.asarray(reference.vertices, dtype=np.float64))
-    assert np.array_equal(mesh.faces, np.asarray(reference.faces, dtype=np.int64))
+    if fast is None:
+        # Each quad in two triangles of its own corners, in file order
+        # (trimesh orders and splits them otherwise), covering the same area.
+        assert len(mesh.faces) == 2 * len(f)
+        assert all(set(t) <= set(q) for t, q in zip(mesh.faces.tolist(), np.repeat(f, 2, axis=0).tolist()))
+        np.testing.assert_allclose(reference.area, trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).area)
+    else:
+        assert np.array_equal(mesh.faces, np.asarray(reference.faces, dtype=np.int64))
     if fast is not None:
         assert np.array_equal(mesh.vertices, v) and np.array_equal(mesh.faces, f)

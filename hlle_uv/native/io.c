@@ -8,6 +8,10 @@ MODULE(io)
 /* What scan_obj_plain found (io._SCAN_READ, _SCAN_NOT_PLAIN, _SCAN_UNSURE). */
 enum { SCAN_READ = 0, SCAN_NOT_PLAIN = 1, SCAN_UNSURE = 2 };
 
+/* io._MAX_WORD: the longest number the readers take.  A longer word goes to
+ * the Python reading, which refuses it with its own message. */
+#define MAX_WORD 400
+
 /* bytes.split()'s separators: " \t\n\r\v\f". */
 static const uint8_t SPACE[256] = {
     ['\t'] = 1, ['\n'] = 1, ['\v'] = 1, ['\f'] = 1, ['\r'] = 1, [' '] = 1,
@@ -113,7 +117,7 @@ EXPORT idx_t scan_obj_plain_read(const uint8_t *data, idx_t n, idx_t n_v, idx_t 
             }
             if (keyword == 'f') {
                 if (i < n && !SPACE[data[i]]) return SCAN_UNSURE; /* 1.0, 1e3 or a stray byte */
-                if (digits == 0 || !exact) return SCAN_UNSURE;
+                if (digits == 0 || !exact || i - word > MAX_WORD) return SCAN_UNSURE;
                 int64_t index = negative ? -mantissa : mantissa;
                 if (index < 1 || index > n_v) return SCAN_NOT_PLAIN; /* relative or out of range */
                 faces[3 * row_f + k] = index - 1;
@@ -150,6 +154,7 @@ EXPORT idx_t scan_obj_plain_read(const uint8_t *data, idx_t n, idx_t n_v, idx_t 
                 exponent += sign * power;
             }
             if (i < n && !SPACE[data[i]]) return SCAN_UNSURE; /* e.g. 1.2.3 or 1e5e5 */
+            if (i - word > MAX_WORD) return SCAN_UNSURE;
             double value;
             if (!exact || mantissa >= EXACT_MANTISSA || (mantissa && (exponent > 22 || exponent < -22))) {
                 vertices[3 * row_v + k] = strtod((const char *)data + word, NULL);
@@ -164,4 +169,67 @@ EXPORT idx_t scan_obj_plain_read(const uint8_t *data, idx_t n, idx_t n_v, idx_t 
         else row_f++;
     }
     return SCAN_READ;
+}
+
+/* Length of the longest run of bytes other than the separators of
+ * bytes.split(): the readers refuse a number longer than io._MAX_WORD before
+ * numpy sizes a fixed-width array of every word by the longest one. */
+EXPORT idx_t longest_word(const uint8_t *data, idx_t n) {
+    idx_t longest = 0, run = 0;
+    for (idx_t i = 0; i < n; i++) {
+        if (SPACE[data[i]]) {
+            run = 0;
+        } else if (++run > longest) {
+            longest = run;
+        }
+    }
+    return longest;
+}
+
+static inline int64_t read_count(const uint8_t *p, idx_t size, int is_signed, int big_endian) {
+    uint64_t u = 0;
+    for (idx_t b = 0; b < size; b++) {
+        uint64_t byte = p[big_endian ? b : size - 1 - b];
+        u = (u << 8) | byte;
+    }
+    if (is_signed && size < 8 && (u >> (8 * size - 1))) return (int64_t)u - ((int64_t)1 << (8 * size));
+    return (int64_t)u;
+}
+
+/* Walks n_records records of a binary PLY element from data[start] and
+ * returns the offset just past them, or -1 where they run past the end or
+ * a list count is negative.  Property p is a scalar of sizes[p] bytes where
+ * count_sizes[p] == 0, else a list whose count has count_sizes[p] bytes
+ * (signed where count_signed[p]) and whose items have sizes[p] bytes.  For
+ * the list property `want` (or none: -1), the offset of each record's first
+ * item and its count go to offsets and counts, until the first record whose
+ * count is below min_count; short[0] counts those records. */
+EXPORT idx_t ply_walk(const uint8_t *data, idx_t n, idx_t start, idx_t n_records,
+                      idx_t n_props, const idx_t *sizes, const idx_t *count_sizes,
+                      const idx_t *count_signed, idx_t big_endian, idx_t want,
+                      idx_t min_count, idx_t *offsets, idx_t *counts, idx_t *short_records) {
+    idx_t at = start;
+    short_records[0] = 0;
+    for (idx_t r = 0; r < n_records; r++) {
+        for (idx_t p = 0; p < n_props; p++) {
+            if (count_sizes[p] == 0) {
+                at += sizes[p];
+                if (at > n) return -1;
+                continue;
+            }
+            if (at + count_sizes[p] > n) return -1;
+            int64_t count = read_count(data + at, count_sizes[p], (int)count_signed[p], (int)big_endian);
+            at += count_sizes[p];
+            if (count < 0 || count > (n - at) / (sizes[p] ? sizes[p] : 1)) return -1;
+            if (p == want) {
+                if (count < min_count) short_records[0]++;
+                if (short_records[0] == 0) {
+                    offsets[r] = at;
+                    counts[r] = count;
+                }
+            }
+            at += count * sizes[p];
+        }
+    }
+    return at;
 }
