@@ -256,7 +256,7 @@ def _tokens(bodies: list[bytes], what: str = "file", limit: int = _MAX_WORD):
 
 def _word(token) -> str:
     """A token as the messages quote it: ASCII, short."""
-    text = bytes(token).decode("ascii", errors="replace")
+    text = bytes(token).decode("ascii", errors="backslashreplace")
     return repr(text if len(text) <= 30 else text[:27] + "...")
 
 
@@ -1356,7 +1356,10 @@ def _trimesh_load(path: Path, suffix: str, data: bytes | None = None):
     except RecursionError as exc:
         raise InputError(f"cannot parse {fmt} file: nested too deeply") from exc
     except Exception as exc:  # noqa: BLE001 -- parsers raise anything
-        raise InputError(f"cannot parse {fmt} file: {_clean_message(_one_line(exc))}") from exc
+        reason = _clean_message(_one_line(exc))
+        if reason == type(exc).__name__:  # a bare assert or an empty message says nothing
+            reason = f"corrupt or unsupported data ({reason})"
+        raise InputError(f"cannot parse {fmt} file: {reason}") from exc
     finally:
         logger.disabled = disabled
     return loaded
@@ -1462,6 +1465,7 @@ def load_mesh(path, *, clean=True) -> Mesh:
     else:
         _check_gltf(data, suffix)
         parts = _trimesh_parts(_trimesh_load(path, suffix, data))
+        _check_part_indices(parts)
         vertices, faces = _concatenate(parts)
         if len(parts) > 1:
             vertices, faces, welded = _weld_parts(vertices, faces, [len(p.vertices) for p in parts])
@@ -1485,6 +1489,22 @@ def load_mesh(path, *, clean=True) -> Mesh:
     _check_coordinates(vertices)
     mesh = Mesh(vertices=vertices, faces=faces, name=path.name, repairs=tuple(repairs))
     return checks.clean(mesh) if clean else mesh
+
+
+def _check_part_indices(parts):
+    """Refuse a glTF primitive whose indices leave its own vertices.
+
+    Checked per primitive: once concatenated, an index past one
+    primitive's vertices would silently land in the next one's.
+    """
+    for part in parts:
+        faces, n = np.asarray(part.faces), len(part.vertices)
+        out = (faces < 0) | (faces >= n)
+        if out.any():
+            raise InputError(
+                f"{count_words(int(out.any(axis=1).sum()), 'face')} with vertex indices outside "
+                f"0..{n - 1} (a glTF primitive has {count_words(n, 'vertex', 'vertices')})"
+            )
 
 
 def _check_coordinates(vertices):
