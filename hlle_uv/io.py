@@ -5,9 +5,20 @@ here directly rather than by trimesh because trimesh's OBJ loader drops
 unreferenced vertices silently, splits vertices at UV seams and material
 boundaries (which cuts the surface), maps index 0 to the last vertex and
 skips faces with fewer than three indices; hlle-uv needs the file's exact
-vertex order and topology.  PLY, OFF, STL and glTF go through trimesh after
-a header sanity check of our own (so a corrupt header can never make it
-allocate gigabytes).
+vertex order and topology.  PLY, OFF and STL are parsed here too (every
+PLY element and list layout, OFF polygons of mixed sizes, ASCII and
+binary STL), so that a corrupt file is refused in our words and never
+sends trimesh into gigabytes, tracebacks or text-encoding guesses; only
+glTF goes through trimesh, silenced, after its JSON has been decoded and
+checked here.
+
+Before any format is parsed, :func:`_read_input` refuses what is not a
+regular file, a file larger than :data:`MAX_FILE_BYTES`, and a file whose
+first bytes are not of its format.  Text readers ignore a UTF-8
+byte-order mark and refuse words longer than :data:`_MAX_WORD`; polygons
+are triangulated by :func:`_polygon_triangles` (convex ones fanned,
+others ear-clipped); coordinates beyond :data:`MAX_COORDINATE` are
+refused.
 
 Every failure is an :class:`~hlle_uv.errors.InputError` with a one-line
 message; messages about an input file do not name it (the CLI prefixes
@@ -883,6 +894,7 @@ def _check_off_header(data: bytes):
     if b"\x00" in data:
         raise InputError("binary data where an OFF text file was expected")
     text = re.sub(rb"#[^\n]*", b"", data)
+    _check_words(text, "OFF data")
     words = text.split()
     if not words or not words[0].upper().endswith(b"OFF"):
         raise InputError("not an OFF file (missing OFF header)")
@@ -1337,16 +1349,19 @@ def _trimesh_load(path: Path, suffix: str, data: bytes | None = None):
     """
     import io as _io
 
-    import trimesh
-
     fmt = suffix.lstrip(".").upper()
+    # The level, not ``disabled``: trimesh's modules log to child loggers
+    # ("trimesh.exchange.gltf"), whose records reach the root's handlers
+    # whatever the parent's flag; the level they inherit stops them.
     logger = logging.getLogger("trimesh")
-    disabled = logger.disabled
-    logger.disabled = True
+    level = logger.level
+    logger.setLevel(logging.CRITICAL + 1)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             with np.errstate(all="ignore"):
+                import trimesh  # its import logs too
+
                 if data is not None and suffix == ".glb":
                     loaded = trimesh.load(_io.BytesIO(data), file_type="glb", process=False)
                 else:
@@ -1361,7 +1376,7 @@ def _trimesh_load(path: Path, suffix: str, data: bytes | None = None):
             reason = f"corrupt or unsupported data ({reason})"
         raise InputError(f"cannot parse {fmt} file: {reason}") from exc
     finally:
-        logger.disabled = disabled
+        logger.setLevel(level)
     return loaded
 
 
@@ -1409,8 +1424,10 @@ def _concatenate(parts):
 def load_mesh(path, *, clean=True) -> Mesh:
     """Read a triangle mesh, keeping the file's vertex order.
 
-    Polygons are triangulated; glTF scenes are flattened (node transforms
-    applied) and concatenated.  Unreferenced vertices, duplicate faces and
+    Polygons are triangulated (convex ones fanned from their first corner,
+    others ear-clipped); glTF scenes are flattened (node transforms
+    applied) and concatenated, several primitives welded where they share
+    positions.  Unreferenced vertices, duplicate faces and
     zero-area faces are removed and reported in ``repairs``.  Vertices with
     equal positions are not merged, except in STL, which stores every
     triangle separately and has no other way to express shared vertices.
@@ -1432,8 +1449,11 @@ def load_mesh(path, *, clean=True) -> Mesh:
     Raises
     ------
     InputError
-        Missing, empty, unreadable, truncated or corrupt file; unknown
-        format; no faces; NaN/inf coordinates; out-of-range face indices.
+        Missing, empty, unreadable, truncated or corrupt file; not a
+        regular file; larger than MAX_FILE_BYTES; unknown format; no faces;
+        faces of fewer than 3 vertices; self-intersecting polygons; NaN/inf
+        coordinates or coordinates beyond MAX_COORDINATE; out-of-range face
+        indices; numbers longer than _MAX_WORD characters.
         The message is one line and does not contain the path.
     """
     path, data = _read_input(path)
@@ -1534,7 +1554,9 @@ def _weld_parts(vertices, faces, sizes):
     material, or per 65,536 vertices) repeats the vertices along the
     split; without welding the surface falls apart into components.
     Positions are compared after rounding to 1e-9 of the bounding box
-    diagonal, so node transforms' rounding does not keep copies apart.
+    diagonal, so node transforms' rounding does not keep copies apart, but
+    to no more than 1e-6 of the median edge: one far-off vertex must not
+    widen the step until distinct vertices merge.
     Vertices of one primitive are never merged with each other (an
     exporter's seams inside one primitive are the file's own topology).
 
@@ -1544,40 +1566,40 @@ def _weld_parts(vertices, faces, sizes):
         order) and the number of positions shared by several primitives.
     """
     part = np.repeat(np.arange(len(sizes)), sizes)
-    finite = np.isfinite(vertices).all(axis=1)
-    if not finite.all() or not len(vertices):
+    if len(faces) == 0 or faces.min() < 0 or faces.max() >= len(vertices):
+        return vertices, faces, 0  # refused by the checks that follow
+    if not np.isfinite(vertices).all():
         return vertices, faces, 0  # refused by the checks that follow
     low, high = vertices.min(axis=0), vertices.max(axis=0)
-    step = 1e-9 * float(np.linalg.norm(high - low)) or 1.0
-    key = np.round((vertices - low) / step).astype(np.int64)
+    with np.errstate(all="ignore"):
+        edges = np.linalg.norm(vertices[faces] - vertices[np.roll(faces, 1, axis=1)], axis=2)
+        step = min(1e-9 * float(np.linalg.norm(high - low)), 1e-6 * float(np.median(edges)))
+        key = np.round((vertices - low) / step) if np.isfinite(step) and step > 0 else vertices
+    if not np.isfinite(key).all():
+        key = vertices  # no usable step (every edge zero): exact positions only
     _, group = np.unique(key, axis=0, return_inverse=True)
     group = group.reshape(-1)
-    # A group is welded where it holds vertices of more than one primitive.
+    # Sorted by group, then primitive, then index: each (group, primitive)
+    # is a run of copies.  A group is welded where it has several runs.
     order = np.lexsort((part, group))
     g, pt = group[order], part[order]
     first_of_group = np.r_[True, g[1:] != g[:-1]]
-    new_part = np.r_[True, (g[1:] != g[:-1]) | (pt[1:] != pt[:-1])]
-    parts_in_group = np.bincount(g[new_part], minlength=group.max() + 1)
-    shared = parts_in_group > 1
+    new_run = np.r_[True, (g[1:] != g[:-1]) | (pt[1:] != pt[:-1])]
+    shared = np.bincount(g[new_run], minlength=group.max() + 1) > 1
     if not shared.any():
         return vertices, faces, 0
-    # Each vertex of a shared group maps to the group's first vertex (lowest
-    # index: lexsort is stable, and parts are in file order) of its own
-    # primitive... except across primitives, where the first primitive's
-    # copy stands for all: copies within one primitive stay apart.
-    target = np.arange(len(vertices))
-    idx_sorted = order
-    # Rank of each vertex among the copies in its (group, part).
-    run_start = np.maximum.accumulate(np.where(new_part, np.arange(len(g)), 0))
-    rank = np.arange(len(g)) - run_start
-    group_start = np.maximum.accumulate(np.where(first_of_group, np.arange(len(g)), 0))
-    # The same rank in the group's first primitive, where that primitive has as many.
-    first_run_len = np.diff(np.r_[np.flatnonzero(new_part), len(g)])
-    run_id = np.cumsum(new_part) - 1
-    first_run = run_id[group_start]
-    pick = group_start + np.minimum(rank, first_run_len[first_run] - 1)
+    # The k-th copy in a later primitive's run becomes the k-th copy of the
+    # group's first run (its last, where that run is shorter), so copies
+    # within one primitive stay as many as they were.
+    position = np.arange(len(g))
+    run_start = np.maximum.accumulate(np.where(new_run, position, 0))
+    group_start = np.maximum.accumulate(np.where(first_of_group, position, 0))
+    run_length = np.diff(np.r_[np.flatnonzero(new_run), len(g)])
+    first_run = (np.cumsum(new_run) - 1)[group_start]
+    pick = group_start + np.minimum(position - run_start, run_length[first_run] - 1)
     weld = shared[g]
-    target[idx_sorted[weld]] = idx_sorted[pick[weld]]
+    target = np.arange(len(vertices))
+    target[order[weld]] = order[pick[weld]]
     keep = target == np.arange(len(vertices))
     renumber = np.cumsum(keep) - 1
     new_faces = renumber[target[faces]]

@@ -7,6 +7,7 @@ output.  Every refusal is one line, an InputError (exit code 1).
 """
 
 import json
+import logging
 import os
 import struct
 import time
@@ -622,3 +623,25 @@ def test_no_file_is_read_beyond_the_size_stat_reports(tmp_path):
         one_line_error(path, "file too large")
     finally:
         hio.MAX_FILE_BYTES = original
+
+
+def test_trimesh_logs_nothing_even_at_debug_level(tmp_path, caplog):
+    """A GLB naming a missing image: trimesh logs a traceback at DEBUG; not for our loads."""
+    v, f, _ = sheet(3)
+    data = _glb([(v, f)])
+    length = struct.unpack_from("<I", data, 12)[0]
+    gltf = json.loads(data[20:20 + length])
+    gltf["images"] = [{"uri": "missing.png"}]
+    gltf["textures"] = [{"source": 0}]
+    gltf["materials"] = [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]
+    gltf["meshes"][0]["primitives"][0]["material"] = 0
+    text = json.dumps(gltf).encode()
+    text += b" " * (-len(text) % 4)
+    rest = data[20 + length:]
+    data = (struct.pack("<4sII", b"glTF", 2, 20 + len(text) + len(rest))
+            + struct.pack("<I4s", len(text), b"JSON") + text + rest)
+    caplog.set_level(logging.DEBUG)
+    mesh = hio.load_mesh(_write(tmp_path / "m.glb", data))
+    assert mesh.n_faces == len(f)
+    assert not [r for r in caplog.records if r.name.startswith("trimesh")]
+    assert logging.getLogger("trimesh").level == logging.NOTSET
