@@ -119,7 +119,8 @@ def _check_words(data: bytes, what: str, limit: int = _MAX_WORD) -> int:
 
 
 def _file_kind(mode: int) -> str:
-    for test, name in ((stat.S_ISFIFO, "named pipe (FIFO)"), (stat.S_ISCHR, "character device"),
+    for test, name in ((stat.S_ISDIR, "directory"), (stat.S_ISFIFO, "named pipe (FIFO)"),
+                       (stat.S_ISCHR, "character device"),
                        (stat.S_ISBLK, "block device"), (stat.S_ISSOCK, "socket")):
         if test(mode):
             return name
@@ -1321,6 +1322,40 @@ def _check_gltf(data: bytes, suffix: str):
     _check_gltf_numbers(gltf)
 
 
+def _check_external_files(path, data, suffix):
+    """Refuse glTF buffers and images in files that are not regular files.
+
+    trimesh reads every ``uri`` it is given, relative to the model's
+    folder (or absolute), to the end: a FIFO would block it and a device
+    never end, as for the model itself (see :func:`_read_input`).
+    """
+    gltf = _glb_json(data) if suffix == ".glb" else json.loads(_strip_bom(data).decode("utf-8"))
+    folder = Path(path).parent
+    for key in ("buffers", "images"):
+        items = gltf.get(key, [])
+        if not isinstance(items, list):
+            raise InputError(f"corrupt glTF: '{key}' is not a list")
+        for item in items:
+            uri = item.get("uri") if isinstance(item, dict) else None
+            if uri is None:
+                continue
+            if not isinstance(uri, str):
+                raise InputError(f"corrupt glTF: a {key[:-1]} uri is not a string")
+            if uri.startswith("data:"):
+                continue
+            shown = uri if len(uri) <= 60 else uri[:57] + "..."
+            try:
+                # As trimesh resolves it: no percent-decoding.
+                info = os.stat(folder / uri)
+            except (OSError, ValueError):
+                continue  # missing: trimesh fails (buffer) or goes without (image)
+            if not stat.S_ISREG(info.st_mode):
+                raise InputError(f"glTF {key[:-1]} '{shown}' is a {_file_kind(info.st_mode)}, "
+                                 "not a regular file")
+            if info.st_size > MAX_FILE_BYTES:
+                raise InputError(f"glTF {key[:-1]} '{shown}' is too large: {info.st_size:,} bytes")
+
+
 def _check_gltf_numbers(gltf):
     """Refuse accessor bounds beyond :data:`MAX_COORDINATE` before trimesh reads them."""
     accessors = gltf.get("accessors", [])
@@ -1350,6 +1385,9 @@ def _trimesh_load(path: Path, suffix: str, data: bytes | None = None):
     import io as _io
 
     fmt = suffix.lstrip(".").upper()
+    if data is None:
+        _, data = _read_input(path)
+    _check_external_files(path, data, suffix)
     # The level, not ``disabled``: trimesh's modules log to child loggers
     # ("trimesh.exchange.gltf"), whose records reach the root's handlers
     # whatever the parent's flag; the level they inherit stops them.

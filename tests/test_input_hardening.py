@@ -645,3 +645,42 @@ def test_trimesh_logs_nothing_even_at_debug_level(tmp_path, caplog):
     assert mesh.n_faces == len(f)
     assert not [r for r in caplog.records if r.name.startswith("trimesh")]
     assert logging.getLogger("trimesh").level == logging.NOTSET
+
+
+@pytest.mark.parametrize("target", ["fifo", "/dev/zero", "folder"])
+@pytest.mark.parametrize("key", ["buffers", "images"])
+def test_gltf_external_files_must_be_regular(tmp_path, target, key):
+    """A .gltf whose buffer or image is a FIFO, a device or a folder: refused, not read."""
+    v, f, _ = sheet(3)
+    data = _glb([(v, f)])
+    length = struct.unpack_from("<I", data, 12)[0]
+    gltf = json.loads(data[20:20 + length])
+    blob = data[20 + length + 8:]
+    (tmp_path / "mesh.bin").write_bytes(blob)
+    gltf["buffers"] = [{"uri": "mesh.bin", "byteLength": len(blob)}]
+    if target == "fifo":
+        os.mkfifo(tmp_path / "odd")
+    elif target == "folder":
+        (tmp_path / "odd").mkdir()
+    else:
+        (tmp_path / "odd").symlink_to(target)
+    if key == "buffers":
+        gltf["buffers"].append({"uri": "odd", "byteLength": 4})
+    else:
+        gltf["images"] = [{"uri": "odd"}]
+    path = _write(tmp_path / "m.gltf", json.dumps(gltf).encode())
+    start = time.monotonic()
+    one_line_error(path, f"glTF {key[:-1]} 'odd' is a .*, not a regular file")
+    assert time.monotonic() - start < 2.0
+
+
+def test_gltf_with_an_external_buffer_loads(tmp_path):
+    v, f, _ = sheet(3)
+    data = _glb([(v, f)])
+    length = struct.unpack_from("<I", data, 12)[0]
+    gltf = json.loads(data[20:20 + length])
+    blob = data[20 + length + 8:]
+    (tmp_path / "mesh.bin").write_bytes(blob)
+    gltf["buffers"] = [{"uri": "mesh.bin", "byteLength": len(blob)}]
+    mesh = hio.load_mesh(_write(tmp_path / "m.gltf", json.dumps(gltf).encode()))
+    assert mesh.n_faces == len(f)
