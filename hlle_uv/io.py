@@ -579,7 +579,7 @@ def _parse_obj(data: bytes, *, want_uv: bool = False):
 #: The most corners of a non-convex polygon that is triangulated (ear
 #: clipping and its self-intersection test take time quadratic in it:
 #: about a second at this size); convex polygons of any size are fanned.
-MAX_POLYGON_CORNERS = 5000
+MAX_POLYGON_CORNERS = 2000
 
 
 def _polygon_triangles(vertices, corner_vertex, counts):
@@ -719,39 +719,61 @@ def _ear_clip(xy):
 
     An ear is a strictly convex corner whose triangle holds no other
     corner (closed: a corner on its edge blocks it; corners at the
-    triangle's own positions do not).  Where no such ear is left, a corner
-    on a straight line with its neighbours (a zero-area ear) is cut.
+    triangle's own positions do not).  Each pass finds every ear at once
+    and cuts those of them that are not neighbours (their diagonals do not
+    cross, so they can all go), which takes a few dozen passes where
+    cutting one ear a pass took one per corner.  Where no ear is left, a
+    corner on a straight line with its neighbours (a zero-area ear) is cut.
     """
     ring = np.arange(len(xy))
     triangles = []
+    tol = 1e-14
     while len(ring) > 3:
+        m = len(ring)
         p = xy[ring]
         prev, nxt = np.roll(p, 1, axis=0), np.roll(p, -1, axis=0)
         turn = _cross2(p - prev, nxt - p)
-        tol = 1e-14
+        candidates = np.flatnonzero(turn > tol)
         reflex = np.flatnonzero(turn <= tol)
-        found = None
-        for i in np.flatnonzero(turn > tol).tolist():
-            a, b, c = prev[i], p[i], nxt[i]
-            others = reflex[(reflex != (i - 1) % len(ring)) & (reflex != (i + 1) % len(ring))]
-            r = p[others]
-            same = ((r == a).all(1) | (r == b).all(1) | (r == c).all(1))
-            r = r[~same]
-            inside = ((_cross2(b - a, r - a) >= 0) & (_cross2(c - b, r - b) >= 0)
-                      & (_cross2(a - c, r - c) >= 0))
-            if not inside.any():
-                found = i
-                break
-        if found is None:
+        ears = candidates
+        if len(reflex) and len(candidates):
+            r = p[reflex]
+            blocked = np.zeros(len(candidates), dtype=bool)
+            step = max(1, (1 << 22) // len(reflex))
+            for s in range(0, len(candidates), step):
+                c = candidates[s:s + step]
+                a, b, e = prev[c][:, None], p[c][:, None], nxt[c][:, None]
+                inside = ((_cross2(b - a, r[None] - a) >= 0) & (_cross2(e - b, r[None] - b) >= 0)
+                          & (_cross2(a - e, r[None] - e) >= 0))
+                # A triangle's own corners, or corners at their positions, do not block it.
+                same = ((r[None] == a).all(-1) | (r[None] == b).all(-1) | (r[None] == e).all(-1))
+                own = ((reflex[None] == ((c - 1) % m)[:, None]) | (reflex[None] == ((c + 1) % m)[:, None]))
+                blocked[s:s + step] = (inside & ~same & ~own).any(axis=1)
+            ears = candidates[~blocked]
+        # Ears beside a straight corner are cut one at a time, first in
+        # order (cutting one gives the straight corner a real turn): cut
+        # together with others, the straight corners could be left to
+        # zero-area ears only.
+        flat_corner = np.abs(turn) <= tol
+        if len(ears) and flat_corner.any():
+            apart = ears[~(flat_corner[(ears - 1) % m] | flat_corner[(ears + 1) % m])]
+            ears = apart if len(apart) else ears[:1]
+        if not len(ears):
             flat = np.flatnonzero(np.abs(turn) <= tol)
             if not len(flat):
                 return None
-            found = int(flat[0])
-        m = len(ring)
-        triangles.append((ring[(found - 1) % m], ring[found], ring[(found + 1) % m]))
-        ring = np.delete(ring, found)
-    triangles.append(tuple(ring))
-    return np.array(triangles, dtype=np.int64)
+            ears = flat[:1]
+        # Not neighbours, and never the whole ring down to fewer than 3.
+        chosen, last = [], -2
+        for i in ears.tolist():
+            if i - last > 1 and not (chosen and i == m - 1 and chosen[0] == 0):
+                chosen.append(i)
+                last = i
+        chosen = np.array(chosen[:m - 3], dtype=np.int64)
+        triangles.append(np.stack([ring[(chosen - 1) % m], ring[chosen], ring[(chosen + 1) % m]], axis=1))
+        ring = np.delete(ring, chosen)
+    triangles.append(ring[None])
+    return np.concatenate(triangles).astype(np.int64)
 
 
 # --------------------------------------------------------------- PLY / OFF / STL

@@ -684,3 +684,22 @@ def test_gltf_with_an_external_buffer_loads(tmp_path):
     gltf["buffers"] = [{"uri": "mesh.bin", "byteLength": len(blob)}]
     mesh = hio.load_mesh(_write(tmp_path / "m.gltf", json.dumps(gltf).encode()))
     assert mesh.n_faces == len(f)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_simple_polygons_are_covered_exactly(tmp_path, seed):
+    """Star-shaped polygons of random radii (simple, mostly non-convex), tilted."""
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(5, 300))
+    angles = np.sort(rng.uniform(0, 2 * np.pi, k))
+    radii = rng.uniform(0.2, 1.0, k)
+    flat = np.column_stack([radii * np.cos(angles), radii * np.sin(angles), np.zeros(k)])
+    area = 0.5 * np.sum(flat[:, 0] * np.roll(flat[:, 1], -1) - np.roll(flat[:, 0], -1) * flat[:, 1])
+    rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    mesh = hio.load_mesh(_write(tmp_path / "p.obj", obj_bytes(flat @ rotation.T, [list(range(k))])),
+                         clean=False)
+    assert mesh.n_faces == k - 2
+    corners = mesh.vertices[mesh.faces]
+    signed = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]) @ rotation[:, 2] / 2
+    assert (signed > 0).all()
+    assert signed.sum() == pytest.approx(area, rel=1e-9)
