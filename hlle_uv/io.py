@@ -377,11 +377,10 @@ def _parse_obj_plain(data: bytes):
 # What :func:`_scan_obj_plain` found.
 _SCAN_READ, _SCAN_NOT_PLAIN, _SCAN_UNSURE = 0, 1, 2
 
-_native = native.load("io")
 _scan_obj_plain_count = native.declare(
-    _native, "scan_obj_plain_count", native.INT, native.BYTES, native.INT, native.INDICES_OUT)
+    _native_io, "scan_obj_plain_count", native.INT, native.BYTES, native.INT, native.INDICES_OUT)
 _scan_obj_plain_read = native.declare(
-    _native, "scan_obj_plain_read", native.INT, native.BYTES, native.INT, native.INT,
+    _native_io, "scan_obj_plain_read", native.INT, native.BYTES, native.INT, native.INT,
     native.INT, native.REALS_OUT, native.INDICES_OUT)
 
 
@@ -809,8 +808,9 @@ def _check_ply_header(data: bytes) -> int:
                 el = elements[-1]
                 if words[1] == "list":
                     # Only the count is certain: a short face list is
-                    # refused by the reading, with its own message.
-                    _PLY_SIZES[words[3]]
+                    # refused by the reading, with its own message.  The
+                    # item type is looked up only to refuse an unknown one.
+                    _PLY_SIZES[words[3]]  # noqa: B018
                     el[2] += _PLY_SIZES[words[2]]
                     el[3] += 2
                 else:
