@@ -720,8 +720,8 @@ def _ear_clip(xy):
     corner (closed: a corner on its edge blocks it; corners at the
     triangle's own positions do not).  Each pass finds every ear at once
     and cuts those of them that are not neighbours (their diagonals do not
-    cross, so they can all go), which takes a few dozen passes where
-    cutting one ear a pass took one per corner.  Where no ear is left, a
+    cross, so they can all go): a few dozen passes instead of one per
+    corner.  Where no ear is left, a
     corner on a straight line with its neighbours (a zero-area ear) is cut.
     """
     ring = np.arange(len(xy))
