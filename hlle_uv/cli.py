@@ -25,7 +25,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import click  # noqa: E402
 
 from . import __version__  # noqa: E402
-from .allocator import prefault_for, tune_process  # noqa: E402
 from .errors import EXIT_GATE, EXIT_INPUT, EXIT_SOLVER, EXIT_USAGE, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
@@ -38,47 +37,6 @@ PLOT_COLORS = ("stretch", "conformal", "area")
 PLOT_VIEWS = ("three-quarter", "front", "back", "left", "right", "top", "bottom")
 
 
-#: numpy submodules that nothing of a run uses, but that scipy.sparse's
-#: import loads: its array-API layer copies every public name of numpy,
-#: which imports these (70 ms of a 0.33 s import; numpy.f2py alone
-#: compiles dozens of regular expressions).
-UNUSED_NUMPY_MODULES = ("numpy.f2py", "numpy.testing", "numpy.ma", "numpy.polynomial")
-
-
-def _defer_unused_numpy_modules():
-    """Register :data:`UNUSED_NUMPY_MODULES` as lazy modules (importlib's
-    LazyLoader): each still imports, in full, on its first attribute access.
-
-    Only in a process of the command's own (:func:`run`), before scipy is
-    imported, and only for modules not loaded yet; anything unexpected
-    leaves numpy as it is.
-    """
-    import importlib.util
-
-    if "scipy" in sys.modules:
-        return
-
-    import numpy
-
-    for name in UNUSED_NUMPY_MODULES:
-        if name in sys.modules:
-            continue
-        try:
-            spec = importlib.util.find_spec(name)
-            if spec is None or spec.loader is None:
-                continue
-            loader = importlib.util.LazyLoader(spec.loader)
-            spec.loader = loader
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[name] = module
-            loader.exec_module(module)
-            # numpy imports these on attribute access; set, it no longer does.
-            setattr(numpy, name.rpartition(".")[2], module)
-        except Exception:  # noqa: BLE001 - an optimization only
-            sys.modules.pop(name, None)
-            log.debug("%s imported as usual", name, exc_info=True)
-
-
 def _configure_logging(verbose, quiet):
     level = logging.INFO + 10 * (quiet - verbose)
     level = min(max(level, logging.DEBUG), logging.CRITICAL)
@@ -87,6 +45,16 @@ def _configure_logging(verbose, quiet):
     log.handlers[:] = [handler]
     log.setLevel(level)
     log.propagate = False
+    # Library warnings (numpy's RuntimeWarning) are not
+    # for users: with -vv they are one debug line each, otherwise silent.
+    # Failures are reported by the stages themselves.
+    logging.captureWarnings(True)
+    warnings_log = logging.getLogger("py.warnings")
+    warnings_handler = logging.StreamHandler(sys.stderr)
+    warnings_handler.setFormatter(logging.Formatter("hlle-uv: debug: %(message)s"))
+    warnings_log.handlers[:] = [warnings_handler]
+    warnings_log.setLevel(logging.DEBUG if level <= logging.DEBUG else logging.CRITICAL + 1)
+    warnings_log.propagate = False
     return level
 
 
@@ -140,7 +108,12 @@ def write_json(target, data):
     """Write JSON to a path atomically, or to stdout for ``-``."""
     text = json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n"
     if target == "-":
-        click.echo(text, nl=False)
+        try:
+            sys.stdout.write(text)
+            sys.stdout.flush()
+        except OSError as exc:
+            sys.stdout = open(os.devnull, "w")  # see run(): stdout is gone
+            raise InputError(f"cannot write to standard output: {exc.strerror or exc}") from exc
         return
     from .atomic import write_bytes
 
@@ -197,7 +170,7 @@ def gate_options(command):
                 type=click.Path(path_type=str))
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
               help="Output .glb or .obj (default: <input stem>.glb here).")
-@click.option("--texture", type=click.Path(dir_okay=False), default=None,
+@click.option("--texture", default=None,
               help="PNG or JPEG to attach (default: a generated checker).")
 @click.option("--checker", type=click.IntRange(min=1), default=8, show_default=True,
               help="Squares per side of the generated checker.")
@@ -312,46 +285,49 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     dict
         The metrics (also written to ``metrics_path`` when given).
     """
-    # On a large mesh the second core touches the heap's pages while this
-    # thread imports, reads and checks (hlle_uv.allocator.prefault_heap).
-    prefault_for(input_path)
-    # Imported here so that --help and --version stay instant.  The
-    # pipeline's modules (scipy, 0.15-0.2 s of imports) load on the second
-    # core while this thread reads the mesh, whose scan releases the lock.
-    import importlib
-
-    from . import io, texture
-    from .threads import second_core
-
-    pipeline = second_core().submit(importlib.import_module, "hlle_uv.pipeline")
+    # Imported here so that --help and --version stay instant.
+    from . import files, io, texture
 
     out = _output_path(input_path, output)
+    files.check_input_file(input_path, "mesh")
     if texture_path is not None:
         try:
+            files.check_input_file(texture_path, "texture")
             image = texture.load_texture(texture_path)
         except HlleUvError as exc:
             exc.path = texture_path
             raise
     else:
-        # Drawn and encoded on the second core while the mesh is read
-        # (Pillow's encoder releases the lock): 0.04 s off the critical
-        # path.  Its options are checked first, so a bad one is still
-        # reported before anything is read.
         texture.checker_options(squares=checker, size=texture_size)
-        image = second_core().submit(texture.checker_texture, squares=checker, size=texture_size)
+        image = None  # drawn once the plan holds: a mistake should cost nothing
+    pictures = pictures or {}
+    plan = (files.Plan().read(input_path, "mesh").read(texture_path, "texture"))
+    suffix = image.suffix if image is not None else ".png"  # the checker's
+    for path, role in zip(files.textured_mesh_files(out, suffix),
+                          ("output mesh", "material file", "texture image")):
+        plan.write(path, role)
+    plan.write(pictures.get("uv_plot_path"), "UV plot")
+    plan.write(pictures.get("preview_path"), "preview")
+    plan.write(metrics_path, "metrics file")
+    files.check_plan(plan)
+    if image is None:
+        image = texture.checker_texture(squares=checker, size=texture_size)
+    from . import pipeline
+
     progress("load", 0.0)
     # Cleaned once, by unwrap's check, which words the same repair notes.
     mesh = io.load_mesh(input_path, clean=False)
-    result = pipeline.result().unwrap(
+    # Texels square on the surface; the metrics are measured on the
+    # numbers the output file stores.
+    result = pipeline.unwrap(
         mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin, seed=seed,
-        name=Path(input_path).name, repairs=mesh.repairs, progress=progress)
+        name=Path(input_path).name, repairs=mesh.repairs, progress=progress,
+        aspect=image.aspect, store=lambda vertices, uv: io.store_output(out, vertices, uv))
     # Reported only once the mesh is accepted, so a refusal stays one line.
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
     progress("write", 0.0)
-    if not isinstance(image, texture.Texture):
-        image = image.result()
-    written = io.write_textured(out, result.mesh.vertices, result.mesh.faces, result.uv, image)
+    written = io.write_stored(out, result.stored, result.mesh.faces, image)
     m = result.metrics
     if pictures and (pictures.get("uv_plot_path") or pictures.get("preview_path")):
         from .plot import save_pictures
@@ -387,6 +363,35 @@ def _json_line(record):
     return json.dumps(jsonable(record), sort_keys=True, allow_nan=False)
 
 
+def _check_batch_files(tasks, *, texture_path, summary_path):
+    """A batch's outputs against its inputs, the texture and the summary.
+
+    batch.plan has refused outputs that collide by name; this adds the
+    texture (which an OBJ's image would replace) and the summary.  Folders
+    are checked after --out-dir is made, by the writers.
+    """
+    from . import files, texture
+
+    suffix = ".png"  # the checker's
+    if texture_path is not None:
+        try:
+            files.check_input_file(texture_path, "texture")
+            suffix = texture.load_texture(texture_path).suffix
+        except HlleUvError as exc:
+            raise type(exc)(f"{texture_path}: {exc}") from exc
+    plan = files.Plan().read(texture_path, "texture")
+    for task in tasks:
+        plan.read(task.input, "mesh")
+    for task in tasks:
+        for path in files.textured_mesh_files(task.output, suffix)[1:]:
+            plan.write(path, f"sidecar of {task.output}")
+    for task in tasks:
+        plan.write(task.output, "output")
+    plan.write(summary_path, "summary")
+    files.check_plan(plan, folders=False)  # --out-dir may not exist yet
+    files.check_plan(files.Plan().write(summary_path, "summary"))
+
+
 def _run_batch(inputs, out_dir, *, output, metrics_path, out_format, jobs, summary_path,
                dask_address, options, gates, level, verbose):
     """The batch mode of the main command; returns the exit code."""
@@ -408,6 +413,8 @@ def _run_batch(inputs, out_dir, *, output, metrics_path, out_format, jobs, summa
         files = batch.expand_inputs(inputs, suffixes=io.MESH_SUFFIXES)
         tasks = batch.plan(files, out_dir, fmt=out_format, options=options, gates=gates,
                            log_level=worker_level)
+        _check_batch_files(tasks, texture_path=options.get("texture_path"),
+                           summary_path=summary_path)
         try:
             Path(out_dir).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -471,17 +478,39 @@ class _Cli(click.Group):
         super().__init__(**kwargs)
         self.default_command = default
 
-    def main(self, args=None, prog_name=None, **extra):
-        tune_process()
+    def main(self, args=None, prog_name=None, standalone_mode=True, **extra):
+        """Dispatch, and report click's own errors in one line, like ours.
+
+        Returns the exit code where ``standalone_mode`` is false; otherwise
+        exits with it.
+        """
         argv = list(sys.argv[1:] if args is None else args)
         prog_name = prog_name or self.name
         if argv and argv[0] in self.commands:
-            return super().main(argv, prog_name=prog_name, **extra)
-        # --help and --version go to the map command too, whose help lists
-        # the subcommands.
-        names = ", ".join(f"'hlle-uv {n}'" for n in self.list_commands(None))
-        self.default_command.epilog = f"Other commands: {names} (each has --help)."
-        return self.default_command.main(argv, prog_name=prog_name, **extra)
+            command, call = self, super().main
+        else:
+            # --help and --version go to the map command too, whose help
+            # lists the subcommands.
+            names = ", ".join(f"'hlle-uv {n}'" for n in self.list_commands(None))
+            self.default_command.epilog = f"Other commands: {names} (each has --help)."
+            command, call = self.default_command, self.default_command.main
+        try:
+            code = call(argv, prog_name=prog_name, standalone_mode=False, **extra)
+        except click.exceptions.UsageError as exc:
+            hint = " (see 'hlle-uv --help')" if exc.ctx is None or exc.ctx.command is command \
+                else f" (see 'hlle-uv {exc.ctx.command.name} --help')"
+            click.echo(f"hlle-uv: error: {exc.format_message()}{hint}", err=True)
+            code = exc.exit_code
+        except click.ClickException as exc:
+            click.echo(f"hlle-uv: error: {exc.format_message()}", err=True)
+            code = exc.exit_code
+        except click.exceptions.Abort:
+            click.echo("hlle-uv: interrupted", err=True)
+            code = 130
+        code = code if isinstance(code, int) else 0
+        if standalone_mode:
+            sys.exit(code)
+        return code
 
 
 _SETTINGS = {"help_option_names": ["-h", "--help"]}
@@ -504,19 +533,29 @@ def metrics_command(meshes, output, coverage_resolution, max_flipped, max_stretc
     meshes a summary that 'hlle-uv compare' reads.  Exit codes: 0, 1 bad
     input, 3 gate exceeded, 4 internal failure (the largest over meshes).
     """
-    from . import batch, io, uvstats
+    from . import batch, files, io, uvstats
 
     _configure_logging(0, quiet)
     gates = dict(max_flipped=max_flipped, max_stretch=max_stretch, max_overlap=max_overlap)
+    plan = files.Plan().write(output, "metrics file")
+    for path in meshes:
+        plan.read(path, "mesh")
+    try:
+        files.check_plan(plan)
+    except HlleUvError as exc:
+        click.echo(f"hlle-uv: error: {exc}", err=True)
+        sys.exit(exc.exit_code)
     records = []
     for path in meshes:
         record = {"input": path, "output": None, "status": "error", "error": None,
                   "metrics": None, "exit_code": EXIT_SOLVER}
         start = time.perf_counter()
         try:
-            vertices, faces, corner_uv = io.load_uv_mesh(path)
-            m = uvstats.uv_mesh_metrics(vertices, faces, corner_uv, name=Path(path).name,
-                                        coverage_resolution=coverage_resolution)
+            read = io.read_uv_mesh(path)
+            m = uvstats.uv_mesh_metrics(read.vertices, read.faces, read.corner_uv,
+                                        name=Path(path).name,
+                                        coverage_resolution=coverage_resolution,
+                                        aspect=read.texture.aspect if read.texture else 1.0)
             m["input"] = str(path)
             failures = batch.gate_failures(m, **gates)
             record.update(metrics=m, status="gate" if failures else "ok",
@@ -597,7 +636,7 @@ def compare_command(baseline, current, rtol, atol, tolerance_specs, ignore, show
 
 
 @click.command("plot", context_settings=_SETTINGS)
-@click.argument("mesh", metavar="MESH_WITH_UVS", type=click.Path(dir_okay=False, path_type=str))
+@click.argument("mesh", metavar="MESH_WITH_UVS", type=str)
 @click.option("--uv-plot", "uv_plot_path", type=click.Path(dir_okay=False), default=None,
               metavar="FILE.png", callback=_png_path,
               help="UV layout picture (default: <mesh stem>.uv.png here, unless --preview alone).")
@@ -608,8 +647,8 @@ def compare_command(baseline, current, rtol, atol, tolerance_specs, ignore, show
               help="Textured rendering (default: <mesh stem>.preview.png here, unless --uv-plot alone).")
 @click.option("--view", type=click.Choice(PLOT_VIEWS), default="three-quarter",
               show_default=True, help="Camera of --preview.")
-@click.option("--texture", type=click.Path(dir_okay=False), default=None,
-              help="PNG or JPEG to show (default: a generated checker).")
+@click.option("--texture", default=None,
+              help="PNG or JPEG to show (default: the file's own texture, else a checker).")
 @click.option("--checker", type=click.IntRange(min=1), default=8, show_default=True,
               help="Squares per side of the generated checker.")
 @click.option("--size", type=click.IntRange(min=64, max=8192), default=1024, show_default=True,
@@ -634,18 +673,26 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
         uv_plot_path, preview_path = f"{stem}.uv.png", f"{stem}.preview.png"
     where = mesh
     try:
+        from . import files
+
+        plan = files.Plan().read(mesh, "mesh").read(texture, "texture")
+        plan.write(uv_plot_path, "UV plot").write(preview_path, "preview")
+        files.check_plan(plan)
         if texture is not None:
             where = texture
+            files.check_input_file(texture, "texture")
             image = textures.load_texture(texture)
-        else:
-            image = textures.checker_texture(squares=checker, size=1024)
         where = mesh
-        vertices, faces, corner_uv = io.load_uv_mesh(mesh)
+        read = io.read_uv_mesh(mesh)
+        if texture is None:
+            # The file's own image (a GLB's, an OBJ's map_Kd), else a checker.
+            image = read.texture or textures.checker_texture(squares=checker, size=1024)
+        vertices, faces, corner_uv = read.vertices, read.faces, read.corner_uv
         # Other tools split vertices at seams; welding restores the surface,
         # so normals are smooth across seams and seams show as UV cuts only.
         vertices, faces = uvstats.weld(vertices, faces)
         metrics = uvstats.uv_mesh_metrics(vertices, faces, corner_uv, name=Path(mesh).name,
-                                          coverage_resolution=256)
+                                          coverage_resolution=256, aspect=image.aspect)
         written = save_pictures(vertices, faces, corner_uv, uv_plot_path=uv_plot_path,
                                 preview_path=preview_path, texture=image, color=uv_plot_color,
                                 view=view, name=Path(mesh).name, metrics=metrics, size=size)
@@ -670,39 +717,26 @@ main.add_command(plot_command)
 
 
 def run():
-    """The console script (pyproject ``hlle-uv = "hlle_uv.cli:run"``): :data:`main`,
-    then leave without the interpreter's teardown.
+    """The console script (pyproject ``hlle-uv = "hlle_uv.cli:run"``).
 
-    By the time :data:`main` exits, every output is written, renamed into
-    place and closed, and the worker processes have been joined. What Python
-    would still do is free every module of numpy, scipy (and numba, which
-    hlle-uv used then) object by object, all of it in C: 0.2-0.8 s of an
-    Igea run of 6-8 s, 0.01-0.04 s without. Only the standard streams still hold
-    data, so they are flushed first. An exception other than ``SystemExit``
-    (none is expected: the commands turn every failure into an exit code)
-    keeps Python's own exit and traceback.
-
-    Before :data:`main`, the numpy modules that no run uses are made lazy
-    (:func:`_defer_unused_numpy_modules`).
+    :data:`main`, then the standard streams flushed here, so that a full
+    disk or a closed pipe on stdout is one line and exit code 1 rather than
+    Python's "Exception ignored" at shutdown.
     """
-    _defer_unused_numpy_modules()
     try:
         main()
         code = 0
     except SystemExit as exc:
-        code = exc.code
-    if code is None:
-        code = 0
-    elif not isinstance(code, int):
-        print(code, file=sys.stderr)
-        code = 1
-    logging.shutdown()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):  # a closed pipe: nothing more can be said there
-            pass
-    os._exit(code)
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    try:
+        sys.stdout.flush()
+    except OSError as exc:
+        # Nothing more can go to stdout; Python's own flush at exit must not try again.
+        sys.stdout = open(os.devnull, "w")
+        click.echo(f"hlle-uv: error: cannot write to standard output: {exc.strerror or exc}",
+                   err=True)
+        code = max(code, EXIT_INPUT)
+    sys.exit(code)
 
 
 __all__ = ["main", "run", "map_command", "write_json", "jsonable", "EXIT_USAGE", "EXIT_INPUT"]

@@ -79,9 +79,10 @@ _angle_sums_loop = native.declare(
 def _singular_values(vertices, faces, tuv, out):
     """:func:`triangle_singular_values` of every triangle into ``out``.
 
-    The numpy passes this loop replaced (a million vertices: 0.52 -> 0.03
-    s), term for term, so the numbers are the same (a test compares them);
-    a triangle without 3D area gives nan/inf as they did.  The frame of each
+    Term for term the arithmetic of the numpy whole-array formulas, in one
+    pass without their temporaries, so the numbers are the same (a test
+    compares them); a triangle without 3D area gives nan/inf as they do.
+    The frame of each
     triangle's plane has x along its first edge and y = n × x, so the 3D
     triangle is counter-clockwise in it; the closed-form SVD of the 2×2
     Jacobian is Blinn's split into similarity and anti-similarity parts.
@@ -101,7 +102,7 @@ def _singular_values(vertices, faces, tuv, out):
 
 
 def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
-                       boundary_loops=None):
+                       boundary_loops=None, aspect=1.0):
     """Distortion, flip, degeneracy and coverage metrics of a UV map.
 
     Parameters
@@ -119,6 +120,12 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         boundary edges is reported as ``boundary_intersections``, and the
         number of interior vertices the UV triangles wind around twice or
         more as ``branch_vertices``.
+    aspect : float
+        Width over height of the image the UVs address.  The distortion
+        fields are measured in texel space (``v`` divided by ``aspect``),
+        where a texel is square: on a non-square image, UVs whose texels
+        cover squares of the surface are distortion-free.  The coverage
+        fields count the texels of the image covered, whatever its shape.
 
     Returns
     -------
@@ -136,8 +143,7 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
     if not np.all(np.isfinite(tuv)):
         raise ValueError("uv contains non-finite values")
     # The coverage raster and the branch vertices are independent of the
-    # rest: on the second core (a million vertices: 1.3 -> 0.85 s for the
-    # raster and the rest; 100k: the branch vertices, 20 ms of 40).
+    # rest: on the second core, while the main thread computes the rest.
     parallel = len(faces) >= tolerances.PARALLEL_CHECK_MIN_FACES
     coverage = on_second_core(parallel, coverage_counts, tuv, coverage_resolution)
     if boundary_loops is not None:
@@ -145,7 +151,8 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         if uvv.ndim != 2:
             raise ValueError("boundary_loops needs per-vertex uv of shape (n, 2)")
         branches = on_second_core(parallel, branch_vertices, uvv, faces, boundary_loops)
-    s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, tuv)
+    texel_uv = tuv if aspect == 1.0 else tuv * np.array([1.0, 1.0 / float(aspect)])
+    s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, texel_uv)
 
     n_faces = len(faces)
     abs_uv = np.abs(area_uv)
@@ -195,6 +202,7 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         "overlap": float(overlap),
         "n_vertices": int(len(vertices)),
         "n_faces": int(n_faces),
+        "texture_aspect": float(aspect),
     }
     if boundary_loops is not None:
         out["boundary_intersections"] = boundary_self_intersections(uvv, boundary_loops)
@@ -237,9 +245,9 @@ def branch_vertices(uv, faces, boundary_loops):
 def _angle_sums(uv, faces, total):
     """Add every triangle's UV angle at each corner to its vertex's ``total``.
 
-    Corner 0 of every face first, then corner 1, then 2 (the order of the
-    whole-array sum this replaces; libm's atan2 may differ from numpy's in
-    the last bit).  branch_vertices at a million vertices: 0.22 -> 0.12 s.
+    Corner 0 of every face first, then corner 1, then 2 (the order of a
+    bincount over the corner columns, the whole-array formula a test
+    compares with; libm's atan2 may differ from numpy's in the last bit).
 
     Parameters
     ----------

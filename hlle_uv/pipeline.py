@@ -37,7 +37,7 @@ from scipy.sparse import csgraph
 
 from . import __version__, checks, hessian, interpolate, metrics, normalize, sampling, tolerances, topology
 from . import refine as refinement
-from .errors import HlleUvError, SolverError, UsageError, shown
+from .errors import HlleUvError, InputError, SolverError, UsageError, shown
 from .mesh import Mesh
 from .threads import second_core
 
@@ -86,6 +86,9 @@ class UnwrapResult:
     eigenvalues : (3,) float64
         The three smallest eigenvalues of the sample's Hessian energy (nan
         where the mesh was laid flat face by face instead, see _unfolds).
+    stored : object or None
+        What ``unwrap``'s ``store`` made of ``mesh.vertices`` and ``uv``
+        (the numbers the metrics describe), or None without ``store``.
     """
 
     mesh: Mesh
@@ -93,6 +96,7 @@ class UnwrapResult:
     metrics: dict
     samples: np.ndarray
     eigenvalues: np.ndarray = field(repr=False)
+    stored: object = field(default=None, repr=False)
 
 
 def resolve_samples(samples, n_vertices):
@@ -174,6 +178,16 @@ def numerical(name, fn, *args, **kwargs):
     for warning in caught:
         log.debug("%s: %s: %s", name, warning.category.__name__, warning.message)
     return out
+
+
+def _scale_free(points):
+    """``points`` times the power of two that brings their largest magnitude
+    into [0.5, 1): exact, for measures that do not depend on scale."""
+    points = np.asarray(points, dtype=np.float64)
+    largest = max(float(points.max()), -float(points.min())) if points.size else 0.0
+    if largest == 0 or not np.isfinite(largest):
+        return points
+    return np.ldexp(points, -int(np.frexp(largest)[1]))
 
 
 def _timed(seconds, name, fn, *args, **kwargs):
@@ -410,10 +424,10 @@ def _unfolded(vertices, faces, edges):
     return uv
 
 
-def _place(uv, *, margin):
-    """Best box, then the unit square with a margin."""
+def _place(uv, *, margin, aspect):
+    """Best box, then the unit square with a margin, texels square on the surface."""
     uv = uv @ normalize.min_area_rectangle_rotation(uv)
-    return normalize.fit_unit_square(uv, margin=margin)
+    return normalize.fit_unit_square(uv, margin=margin, aspect=aspect)
 
 
 def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress):
@@ -509,7 +523,8 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
 
 
 def unwrap(vertices, faces, *, samples="auto", refine="isometric",
-           margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None):
+           margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None,
+           aspect=1.0, store=None):
     """Flatten an open triangle mesh into the unit texture square.
 
     Parameters
@@ -540,6 +555,17 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         ``progress(stage, fraction, detail=None)`` is called as stages start
         (fraction 0) and end (1), and in between with a short ``detail``
         text during long stages (refinement).
+    aspect : float
+        Width over height of the texture image: the layout fills the
+        texture square so that every texel covers a square of the surface
+        (``v`` scaled ``aspect`` times as much as ``u``), and the metrics
+        measure distortion in texel space (``texture_aspect``).
+    store : callable, optional
+        ``store(vertices, uv)`` returns the numbers an output file will hold
+        (e.g. :func:`hlle_uv.io.store_output` of the output path): an
+        object with ``vertices`` and ``uv`` as a reader gets them back.
+        The metrics are then measured on those, so they describe the file
+        as written; the object is the result's ``stored``.
 
     Returns
     -------
@@ -556,6 +582,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     """
     if not (0.0 <= float(margin) < 0.5):
         raise UsageError(f"margin must be in [0, 0.5), not {margin}")
+    if not (np.isfinite(float(aspect)) and float(aspect) > 0):
+        raise UsageError(f"aspect must be a positive number, not {aspect}")
     if refine not in refinement.REFINE_MODES:
         raise UsageError(
             f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {shown(refine)}")
@@ -584,14 +612,24 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     if not np.all(np.isfinite(uv)):
         raise SolverError(f"{'refine' if refine != 'none' else 'normalize'} stage failed "
                           "(the map has non-finite coordinates)")
-    uv, scale = stages.run("place", _place, uv, margin=margin)
-    # Of the input's own positions, as `hlle-uv metrics` measures the output,
-    # scaled by a power of two: the same numbers to the bit (the metrics are
-    # scale-free), and no overflow from coordinates near 1e308.
-    largest = float(np.max(np.abs(source.vertices)))
-    scale_free = np.ldexp(source.vertices, -int(np.frexp(largest)[1]))
-    measured = stages.run("metrics", metrics.distortion_metrics, scale_free, mesh.faces, uv,
-                          boundary_loops=loops)
+    uv, scale = stages.run("place", _place, uv, margin=margin, aspect=float(aspect))
+
+    def measure():
+        # Of the input's own positions (or the numbers written of them), as
+        # `hlle-uv metrics` measures the output, scaled by a power of two:
+        # the same numbers to the bit (the metrics are scale-free), and no
+        # overflow from coordinates near 1e308.
+        try:
+            stored = None if store is None else store(source.vertices, uv)
+        except ValueError as exc:
+            # The positions cannot be held by the output (GLB's float32
+            # beyond 3.4e38): the input's trouble, not a solver's.
+            raise InputError(f"cannot store the map in the output: {exc}") from exc
+        points, coords = (source.vertices, uv) if stored is None else (stored.vertices, stored.uv)
+        return stored, metrics.distortion_metrics(_scale_free(points), mesh.faces, coords,
+                                                  boundary_loops=loops, aspect=float(aspect))
+
+    stored, measured = stages.run("metrics", measure)
     measured.update(
         name=name,
         version=__version__,
@@ -605,10 +643,11 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         refine={"mode": report.mode, "flip_free": report.flip_free,
                 "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
                 "conformal_polish": report.conformal_polish, "coarse": coarse},
-        options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed)},
+        options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed),
+                 "aspect": float(aspect)},
         # (in stage order: a stage of the second core ends out of turn)
         seconds=dict(sorted(stages.seconds.items(), key=lambda item: STAGES.index(item[0])),
                      total=round(time.perf_counter() - start, 4)),
     )
     return UnwrapResult(mesh=source, uv=uv, metrics=measured,
-                        samples=sample.vertices, eigenvalues=evals)
+                        samples=sample.vertices, eigenvalues=evals, stored=stored)

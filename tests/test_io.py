@@ -277,8 +277,10 @@ def test_off_fast_path_matches_trimesh(tmp_path, monkeypatch):
         slow = hio.load_mesh(tmp_path / "t.off")
     np.testing.assert_array_equal(fast.vertices, slow.vertices)
     np.testing.assert_array_equal(fast.faces, slow.faces)
-    # A quad (and with it the whole file) goes to trimesh, which splits it.
-    quads = "4 0 1 4 3\n" + "".join("3 " + " ".join(map(str, t)) + "\n" for t in f[2:].tolist())
+    # A quad (and with it the whole file) goes to the polygon reader, which
+    # splits it.  Cell 0's two triangles are f[0] and f[16] (grid(5)).
+    rest = [t for k, t in enumerate(f.tolist()) if k not in (0, 16)]
+    quads = "4 0 1 6 5\n" + "".join("3 " + " ".join(map(str, t)) + "\n" for t in rest)
     (tmp_path / "q.off").write_text(f"OFF\n{len(v)} {len(f) - 1} 0\n" + body + quads)
     assert hio._parse_off_triangles(hio._check_off_header((tmp_path / "q.off").read_bytes())) is None
     assert len(hio.load_mesh(tmp_path / "q.off").faces) == len(f)
@@ -458,7 +460,7 @@ def test_glb_layout(tmp_path, small_texture):
     assert gltf["asset"]["version"] == "2.0"
     assert all(view["byteOffset"] % 4 == 0 for view in gltf["bufferViews"])
     prim = gltf["meshes"][0]["primitives"][0]
-    assert set(prim["attributes"]) == {"POSITION", "TEXCOORD_0"}
+    assert set(prim["attributes"]) == {"POSITION", "NORMAL", "TEXCOORD_0"}
 
     def accessor(i, dtype, width):
         acc = gltf["accessors"][i]
@@ -469,6 +471,11 @@ def test_glb_layout(tmp_path, small_texture):
     acc, pos = accessor(prim["attributes"]["POSITION"], "<f4", 3)
     np.testing.assert_array_equal(acc["min"], pos.min(axis=0))
     np.testing.assert_array_equal(acc["max"], pos.max(axis=0))
+    # Positions are relative to the node's translation (the box's centre).
+    shift = np.array(gltf["nodes"][0].get("translation", [0.0, 0.0, 0.0]))
+    np.testing.assert_allclose(pos + shift, v, atol=1e-6, rtol=0)
+    _, normals = accessor(prim["attributes"]["NORMAL"], "<f4", 3)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-6)
     _, tex = accessor(prim["attributes"]["TEXCOORD_0"], "<f4", 2)
     # glTF's v axis points down.
     np.testing.assert_allclose(tex[:, 0], uv[:, 0], atol=1e-7)
@@ -491,10 +498,11 @@ def test_glb_bounds_keep_the_sign_of_zero(small_texture):
              np.array([[-0.0, -0.0, 0.0]] * 7), np.array([[1e-50, -1e-50, 2.0]] * 3)]
     for points in cases:
         faces = np.zeros((1, 3), dtype=np.int64)
-        data = bytes(hio._glb_bytes(points, faces, np.zeros((len(points), 2)), small_texture))
+        stored = hio.store_output("m.glb", points, np.zeros((len(points), 2)))
+        data = bytes(hio._glb_bytes(stored, faces, small_texture))
         length = struct.unpack_from("<I", data, 12)[0]
         accessor = json.loads(data[20:20 + length])["accessors"][1]
-        points = points.astype("<f4")
+        points = stored.offsets.astype("<f4")
         for got, want in ((accessor["min"], points.min(axis=0)), (accessor["max"], points.max(axis=0))):
             assert np.array(got, dtype="<f4").tobytes() == want.tobytes()
 
@@ -511,7 +519,8 @@ def test_obj_layout(tmp_path):
     assert sum(line.startswith("vt ") for line in lines) == len(v)
     faces = [line for line in lines if line.startswith("f ")]
     a, b, c = f[0] + 1
-    assert faces[0] == f"f {a}/{a} {b}/{b} {c}/{c}"
+    assert faces[0] == f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}"
+    assert sum(line.startswith("vn ") for line in lines) == len(v)
     assert "map_Kd x.jpg" in (tmp_path / "x.mtl").read_text().splitlines()
     assert (tmp_path / "x.jpg").read_bytes() == jpeg.data
 
@@ -548,29 +557,17 @@ def test_failed_replace_leaves_nothing(tmp_path, monkeypatch, small_texture, fai
 def test_failed_write_leaves_nothing(tmp_path, monkeypatch, small_texture):
     v, f = grid(3)
     uv = grid_uv(v)
-    real_fdopen = os.fdopen
+    real_write_all = atomic._write_all
     calls = {"n": 0}
 
-    class Failing:
-        def __init__(self, handle):
-            self.handle = handle
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            self.handle.close()
-
-        def write(self, blob):
-            self.handle.write(blob[: len(blob) // 2])
-            raise OSError(5, "Input/output error")
-
-    def fdopen(fd, mode="r", *args, **kwargs):
+    def write_all(fd, blob):
         calls["n"] += 1
-        handle = real_fdopen(fd, mode, *args, **kwargs)
-        return Failing(handle) if calls["n"] == 2 else handle
+        if calls["n"] == 2:
+            real_write_all(fd, blob[: len(blob) // 2])
+            raise OSError(5, "Input/output error")
+        real_write_all(fd, blob)
 
-    monkeypatch.setattr(atomic.os, "fdopen", fdopen)
+    monkeypatch.setattr(atomic, "_write_all", write_all)
     with pytest.raises(InputError, match="Input/output error"):
         hio.write_textured(tmp_path / "m.obj", v, f, uv, small_texture)
     assert list(tmp_path.iterdir()) == []
@@ -615,6 +612,10 @@ def test_khronos_validator_reports_no_errors(tmp_path, image):
     report = json.loads(run.stdout)
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
     assert report["issues"]["numWarnings"] == 0, report["issues"]["messages"]
+    # Infos and hints too; the JPEG's 48x32 is not a power of two (the
+    # user's image, kept as it is), which the validator notes as an info.
+    notes = [m["code"] for m in report["issues"]["messages"] if m["severity"] >= 2]
+    assert notes == ([] if image == "png" else ["IMAGE_NPOT_DIMENSIONS"])
     assert run.returncode == 0
 
 
@@ -788,7 +789,11 @@ def test_binary_ply_reads_as_trimesh_does(tmp_path, layout):
     elif layout == "extra properties uint":
         kwargs = dict(extra=rng.normal(size=(30, 2)), index="uint")
     elif layout == "quads (trimesh)":
-        f = np.c_[f, (f[:, 0] + 1) % 30]
+        # Convex quads (grid cells): fanned from their first corner, as trimesh does.
+        v, _ = grid(6)
+        v = v.astype(np.float32).astype(np.float64)
+        a = (np.arange(5)[:, None] * 6 + np.arange(5)).ravel()
+        f = np.c_[a, a + 1, a + 7, a + 6]
     elif layout == "normals first":
         kwargs = dict(vertex_props=("float nx", "float x", "float y", "float z"))
     path = tmp_path / "m.ply"
@@ -798,6 +803,13 @@ def test_binary_ply_reads_as_trimesh_does(tmp_path, layout):
     mesh = hio.load_mesh(path, clean=False)
     reference = trimesh.load(str(path), process=False)
     assert np.array_equal(mesh.vertices, np.asarray(reference.vertices, dtype=np.float64))
-    assert np.array_equal(mesh.faces, np.asarray(reference.faces, dtype=np.int64))
+    if fast is None:
+        # Each quad in two triangles of its own corners, in file order
+        # (trimesh orders and splits them otherwise), covering the same area.
+        assert len(mesh.faces) == 2 * len(f)
+        assert all(set(t) <= set(q) for t, q in zip(mesh.faces.tolist(), np.repeat(f, 2, axis=0).tolist()))
+        np.testing.assert_allclose(reference.area, trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).area)
+    else:
+        assert np.array_equal(mesh.faces, np.asarray(reference.faces, dtype=np.int64))
     if fast is not None:
         assert np.array_equal(mesh.vertices, v) and np.array_equal(mesh.faces, f)

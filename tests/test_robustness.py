@@ -107,12 +107,17 @@ def test_extreme_magnitudes_map_as_the_unit_mesh(sheet, scale):
     assert isometry_error(vertices, faces, result.uv) < 1e-6
 
 
-def test_coordinates_near_the_float_limit_give_a_map_through_the_cli(sheet, tmp_path):
+@pytest.mark.parametrize("scale", [1e140, 1.7e308])
+def test_huge_coordinates_through_the_cli_end_in_a_map_or_one_line(sheet, tmp_path, scale):
     vertices, faces = sheet
-    vertices = vertices * (1.7e308 / vertices.max())
-    code, err = run_cli([write_obj(tmp_path / "huge.obj", vertices, faces), "-o",
-                         tmp_path / "huge_flat.obj", "-q"])
-    assert code == EXIT_OK, err
+    path = write_obj(tmp_path / "huge.obj", vertices * (scale / vertices.max()), faces)
+    for out in ("huge_flat.obj", "huge_flat.glb"):
+        code, err = run_cli([path, "-o", tmp_path / out, "-q"])
+        # OBJ holds float64: a map (the readers refuse beyond 1e150); a GLB
+        # holds float32: refused in one line.
+        assert code == (EXIT_OK if out.endswith(".obj") and scale < 1e150 else EXIT_INPUT), err
+        assert code == EXIT_OK or len(err.splitlines()) == 1
+        assert "internal error" not in err and "Warning" not in err
 
 
 def test_mixed_magnitudes_are_refused_without_overflow(sheet):
