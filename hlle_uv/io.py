@@ -2098,7 +2098,8 @@ def _position_grid(vertices):
     origin = np.rint(centre / step) * step
     offsets = np.rint((vertices - origin) / step) * step
     if not np.all(np.isfinite(offsets.astype(np.float32))):
-        raise ValueError("positions beyond float32's range")
+        raise InputError("positions beyond float32's range (±3.4e38): a GLB cannot hold "
+                         "them; write OBJ or rescale the mesh")
     return origin, offsets
 
 

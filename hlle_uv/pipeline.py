@@ -619,12 +619,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         # `hlle-uv metrics` measures the output, scaled by a power of two:
         # the same numbers to the bit (the metrics are scale-free), and no
         # overflow from coordinates near 1e308.
-        try:
-            stored = None if store is None else store(source.vertices, uv)
-        except ValueError as exc:
-            # The positions cannot be held by the output (GLB's float32
-            # beyond 3.4e38): the input's trouble, not a solver's.
-            raise InputError(f"cannot store the map in the output: {exc}") from exc
+        stored = None if store is None else store(source.vertices, uv)
         points, coords = (source.vertices, uv) if stored is None else (stored.vertices, stored.uv)
         return stored, metrics.distortion_metrics(_scale_free(points), mesh.faces, coords,
                                                   boundary_loops=loops, aspect=float(aspect))
