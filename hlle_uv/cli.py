@@ -104,9 +104,14 @@ def jsonable(value):
     return value
 
 
+def json_text(data):
+    """The JSON text hlle-uv writes: indented, sorted keys, non-finite floats as null."""
+    return json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n"
+
+
 def write_json(target, data):
     """Write JSON to a path atomically, or to stdout for ``-``."""
-    text = json.dumps(jsonable(data), indent=2, sort_keys=True) + "\n"
+    text = json_text(data)
     if target == "-":
         try:
             sys.stdout.write(text)
@@ -327,23 +332,31 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
     progress("write", 0.0)
-    written = io.write_stored(out, result.stored, result.mesh.faces, image)
+    # Every file of the run is placed at once, all or none: an unwritable
+    # picture or metrics file must not leave a mesh behind (or replace an
+    # earlier one).
+    outputs = io.stored_files(out, result.stored, result.mesh.faces, image)
     m = result.metrics
-    if pictures and (pictures.get("uv_plot_path") or pictures.get("preview_path")):
-        from .plot import save_pictures
+    if pictures.get("uv_plot_path") or pictures.get("preview_path"):
+        from .plot import picture_files
 
-        written += save_pictures(result.mesh.vertices, result.mesh.faces, result.uv,
-                                 texture=image, name=Path(input_path).name, metrics=m,
-                                 **pictures)
+        outputs.update(picture_files(result.mesh.vertices, result.mesh.faces, result.uv,
+                                     texture=image, name=Path(input_path).name, metrics=m,
+                                     **pictures))
     m["input"] = str(input_path)
     m["output"] = str(out)
     m["texture"] = str(texture_path) if texture_path else f"checker {checker}x{checker} @ {texture_size}px"
+    if metrics_path is not None and metrics_path != "-":
+        outputs[Path(metrics_path)] = json_text(m).encode("utf-8")
+    from .atomic import write_all
+
+    written = write_all(outputs)
     progress.close()
+    if metrics_path == "-":
+        write_json("-", m)
     log.info("wrote %s: %d vertices, %d samples, stretch_l2 %.4g, flipped %d, %.2f s",
              ", ".join(str(p) for p in written), m["n_vertices"], m["n_samples"],
              m["stretch_l2"], m["flipped"], m["seconds"]["total"])
-    if metrics_path is not None:
-        write_json(metrics_path, m)
     return m
 
 

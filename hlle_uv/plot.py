@@ -574,9 +574,29 @@ def save_pictures(vertices, faces, uv, *, uv_plot_path=None, preview_path=None, 
     InputError
         A file cannot be written.
     """
+    from .atomic import write_all
+
+    files = picture_files(vertices, faces, uv, uv_plot_path=uv_plot_path,
+                          preview_path=preview_path, texture=texture, color=color, view=view,
+                          name=name, metrics=metrics, size=size)
+    return write_all(files)
+
+
+def picture_files(vertices, faces, uv, *, uv_plot_path=None, preview_path=None, texture=None,
+                  color=None, view="three-quarter", name="mesh", metrics=None, size=1024):
+    """The PNG files of :func:`save_pictures`, by path, drawn but not written.
+
+    For a caller that writes them together with other outputs
+    (:func:`hlle_uv.atomic.write_all`).  Parameters and errors as
+    :func:`save_pictures`.
+
+    Returns
+    -------
+    dict of pathlib.Path to bytes
+    """
     from pathlib import Path
 
-    written = []
+    files = {}
     for path in (uv_plot_path, preview_path):
         if path is not None and Path(path).suffix.lower() != ".png":
             raise UsageError(f"pictures are written as PNG: '{path}' does not end in .png")
@@ -589,10 +609,9 @@ def save_pictures(vertices, faces, uv, *, uv_plot_path=None, preview_path=None, 
     if uv_plot_path is not None:
         img = uv_plot(vertices, faces, uv, texture=texture, color=color, name=name,
                       metrics=metrics, size=size)
-        render.save_png(img, uv_plot_path)
-        written.append(Path(uv_plot_path))
+        files[Path(uv_plot_path)] = render.png_bytes(img)
+        del img
     if preview_path is not None:
         img = render.preview(vertices, faces, uv, texture, view=view, size=size)
-        render.save_png(img, preview_path)
-        written.append(Path(preview_path))
-    return written
+        files[Path(preview_path)] = render.png_bytes(img)
+    return files

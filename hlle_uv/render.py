@@ -571,6 +571,11 @@ def save_png(image, path):
     InputError
         The file cannot be written (the message names the path).
     """
+    return write_bytes(path, png_bytes(image))
+
+
+def png_bytes(image):
+    """A PIL image encoded as PNG, with fixed settings (the same pixels give the same bytes)."""
     buffer = _io.BytesIO()
     image.save(buffer, format="PNG", optimize=False, compress_level=6)
-    return write_bytes(path, buffer.getvalue())
+    return buffer.getvalue()

@@ -199,3 +199,26 @@ def test_a_batch_may_not_replace_its_texture_or_summary_an_input(folder):
                          "out/strip.glb"])
     assert code == EXIT_USAGE and "would overwrite" in err, err
     assert _snapshot(folder) == before
+
+
+def test_a_failed_picture_write_leaves_the_earlier_result(folder, monkeypatch):
+    """The mesh, pictures and metrics are placed together: when one cannot
+    be written, none is, and the files they would replace stay."""
+    from hlle_uv import atomic
+
+    real_replace = os.replace
+    calls = {"n": 0}
+
+    def full_disk_on_the_second(src, dst):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError(28, "No space left on device")
+        return real_replace(src, dst)
+
+    before = _snapshot(folder)
+    monkeypatch.setattr(atomic.os, "replace", full_disk_on_the_second)
+    code, err = _invoke(["strip.obj", "-o", "old.glb", "--uv-plot", "uv.png", "--metrics",
+                         "m.json", "-q"])
+    monkeypatch.undo()
+    assert code == EXIT_INPUT and "No space left on device" in err and err.count("\n") == 1
+    assert _snapshot(folder) == before
