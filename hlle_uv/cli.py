@@ -18,7 +18,7 @@ from pathlib import Path
 # One BLAS thread unless the user says otherwise, set before numpy loads:
 # the sparse solvers and small dense products of hlle-uv gain nothing from
 # BLAS threads, and on a busy machine every threaded call waits for a time
-# slice (a dot product of 30k numbers took 10 ms instead of 10 µs).
+# slice of every thread, which costs more than a small product itself.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 

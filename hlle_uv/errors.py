@@ -4,11 +4,14 @@ Exit codes (documented in ``docs/cli.md``):
 
 ====  ==========================================================
 0     success
-1     bad input: unreadable/unsupported mesh or texture, or a mesh
-      hlle-uv refuses (closed, non-manifold, several components...)
-2     bad usage: unknown option, invalid option value
+1     bad input: unreadable/unsupported mesh or texture, a mesh
+      hlle-uv refuses (closed, higher genus, non-manifold, several
+      components...), or an output that cannot be written
+2     bad usage: unknown option, invalid option value, or outputs
+      that would overwrite an input or each other
 3     a quality gate was exceeded (output is still written)
-4     internal failure: a numerical solver did not converge
+4     a numerical stage failed, or an internal error
+130   interrupted (Ctrl-C; a batch also on SIGTERM)
 ====  ==========================================================
 """
 

@@ -341,10 +341,8 @@ def _parse_obj_plain(data: bytes):
     """Vertices and faces of an OBJ made only of ``v x y z`` and ``f a b c`` lines, or None.
 
     The common export of a scan, read without a Python object per number:
-    by two compiled passes (:func:`_scan_obj_plain`, the 1M-vertex sheet
-    in 0.2 s), or where those are unsure, by numpy's byte scans and
-    strtod (0.9-1.3 s; 1.9 s for one ``bytes.split`` and two conversions,
-    which itself was four times faster than the general parser).  Anything
+    by two compiled passes (:func:`_scan_obj_plain`), or where those are
+    unsure, by numpy's byte scans and strtod.  Anything
     else (normals, texture coordinates, polygons, groups, relative or
     out-of-range indices, vertices after faces) returns None for
     :func:`_parse_obj`, which also words the errors.
@@ -401,9 +399,9 @@ def _scan_obj_plain(data):
     0.12345678901234567), which reads them to the nearest double like
     Python's float().  An index is read as an integer.  Comment lines (a
     '#' after nothing but spaces and tabs) are skipped as the numpy reading
-    removes them; a '#' anywhere else is not plain.  The numpy reading of
-    the 1M-vertex sheet took 1.3 s, ten passes over its 64 MB and two
-    strtod sweeps holding the interpreter lock.
+    removes them; a '#' anywhere else is not plain.  Compiled, because the
+    numpy reading takes ten passes over the file and two strtod sweeps
+    that hold the interpreter lock.
 
     Parameters
     ----------
@@ -454,7 +452,7 @@ def _parse_obj_plain_bytes(data: bytes):
     if in_word[after[:-1]].any():
         return None
     # Four words per keyword: every fourth word starts at a keyword (a
-    # segmented count, np.add.reduceat, took 1.7 s at a million vertices).
+    # strided comparison, where a segmented count would be many times slower).
     if not np.array_equal(np.flatnonzero(first)[0::4], tags):
         return None
     n_v = int(np.count_nonzero(arr[tags] == ord("v")))
@@ -861,8 +859,7 @@ def _parse_ply_binary_triangles(data: bytes):
     The common export of a scan (Igea's): one vertex element whose scalar
     properties include x, y and z, then one face element with a single
     index list of three entries per face.  Read as two record arrays,
-    without trimesh (whose import and parse took 0.2-0.35 s of Igea's
-    load, against a few milliseconds).  The arrays are trimesh's: float64
+    without trimesh's import and per-element parse.  The arrays are trimesh's: float64
     vertices from the file's type, int64 faces, file order.  Any other
     layout (ASCII, other elements, polygons, extra face properties) returns
     None for trimesh.  Call after :func:`_check_ply_header`.
@@ -941,9 +938,8 @@ def _check_off_header(data: bytes):
 def _parse_off_triangles(words):
     """Vertices and faces of a plain all-triangle OFF file, or None.
 
-    The common case (a scan saved as OFF) read with numpy: three or four
-    times faster than trimesh's line-by-line parser (beetle_20k: 0.024 s
-    against 0.09 s).  Anything else (colours, polygons, COFF/NOFF
+    The common case (a scan saved as OFF) read with numpy, without a
+    line-by-line parser.  Anything else (colours, polygons, COFF/NOFF
     variants, extra numbers) returns None for trimesh to handle.
     """
     if words[0] != b"OFF":
@@ -2178,8 +2174,7 @@ def _glb_bytes(stored, faces, texture) -> bytearray:
     bytearray
         The file.  Its layout is known before any array is converted, so
         each array is cast straight into its place in the file: one copy
-        instead of four (astype, tobytes, padding, two joins), which on a
-        million vertices takes 0.04 s instead of 0.13 s.
+        instead of four (astype, tobytes, padding, two joins).
     """
     n, m = len(stored.offsets), len(faces)
     image = bytes(texture.data)
