@@ -402,7 +402,6 @@ def _check_batch_files(tasks, *, texture_path, summary_path):
         plan.write(task.output, "output")
     plan.write(summary_path, "summary")
     files.check_plan(plan, folders=False)  # --out-dir may not exist yet
-    files.check_plan(files.Plan().write(summary_path, "summary"))
 
 
 def _run_batch(inputs, out_dir, *, output, metrics_path, out_format, jobs, summary_path,
@@ -432,6 +431,9 @@ def _run_batch(inputs, out_dir, *, output, metrics_path, out_format, jobs, summa
             Path(out_dir).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(f"cannot create {out_dir}: {exc.strerror or exc}") from None
+        from . import files
+
+        files.check_plan(files.Plan().write(summary_path, "summary"))
     except HlleUvError as exc:
         return fail(exc)
 

@@ -222,3 +222,19 @@ def test_a_failed_picture_write_leaves_the_earlier_result(folder, monkeypatch):
     monkeypatch.undo()
     assert code == EXIT_INPUT and "No space left on device" in err and err.count("\n") == 1
     assert _snapshot(folder) == before
+
+
+def test_a_batch_summary_may_go_into_the_new_out_dir(folder):
+    shutil.copy(folder / "strip.obj", folder / "other.obj")
+    code, err = _invoke(["strip.obj", "other.obj", "--out-dir", "new/sub", "--summary",
+                         "new/sub/summary.json", "-q", "--refine", "none"])
+    assert code == EXIT_OK, err
+    assert (folder / "new" / "sub" / "summary.json").exists()
+
+
+def test_a_batch_summary_in_a_missing_folder_is_exit_1_before_work(folder):
+    shutil.copy(folder / "strip.obj", folder / "other.obj")
+    code, err = _invoke(["strip.obj", "other.obj", "--out-dir", "out", "--summary",
+                         "missing/summary.json"])
+    assert code == EXIT_INPUT and "folder missing does not exist" in err
+    assert not list((folder / "out").glob("*.glb"))
