@@ -524,11 +524,10 @@ def run_pool(tasks, *, jobs, emit, on_done=None):
     # Why not concurrent.futures: a worker's death breaks a
     # ProcessPoolExecutor as a whole (BrokenProcessPool for every pending
     # future) and does not say which of the tasks in flight killed it.  Why
-    # not one process per file: a process spends 0.43-0.54 s importing
-    # numpy, scipy and trimesh, longer than the whole unwrap of a
-    # 3,000-vertex mesh (0.08-0.14 s); 20 such meshes at -j 2 took 10.5 s
-    # as one process each, 3.3 s on two long-lived workers (measured on a
-    # shared 2-core machine).  So: long-lived workers,
+    # not one process per file: a process spends longer importing numpy,
+    # scipy and trimesh than the whole unwrap of a 3,000-vertex mesh takes,
+    # so a batch of small meshes runs about three times as fast on two
+    # long-lived workers as with one process each.  So: long-lived workers,
     # one pipe each, one task at a time; the worker acknowledges a task
     # before starting it, which makes a death's attribution exact (a death
     # before the acknowledgement puts the task back in the queue).

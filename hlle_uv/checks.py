@@ -96,7 +96,8 @@ _sorted_triple_codes_loop = native.declare(
 
 def _sorted_triple_codes(faces, n):
     """``(a * n + b) * n + c`` of each face's indices sorted, a <= b <= c
-    (np.sort along the rows took 8 ms of 16 at 100k vertices).
+    (one compiled pass: np.sort along the rows would be half the cost of
+    the whole duplicate test).
 
     Parameters
     ----------
@@ -193,7 +194,7 @@ def degenerate_faces(vertices, faces, area=None):
         area = topology.face_areas(vertices, faces)
     # No edge is longer than the bounding box's diagonal, so only faces
     # below the threshold for that length need their own edges (gathering
-    # every face's takes 0.4 s at a million vertices).
+    # every face's would be one of the check's costliest passes).
     if len(vertices):
         lo, hi = _bounds(vertices)
         diagonal2 = float(np.sum((hi - lo) ** 2))
@@ -344,7 +345,8 @@ def _far_vertices(q):
     Linear time unless some vertex is OUTLIER_GAP median distances away:
     only those candidates are sorted.  The median and the median distance
     are those of a strided subset of a few thousand vertices: outliers are
-    few, so they are as robust, and a million-vertex median takes 0.2 s.
+    few, so they are as robust, and far cheaper than a median of every
+    vertex.
     """
     sub = q[::max(1, len(q) // 4096)]
     centre = np.median(sub, axis=0)
@@ -560,9 +562,9 @@ def checked_surface(mesh: Mesh):
         raise InputError("the mesh has no faces left after removing zero-area faces")
     n = len(vertices)
 
-    # Pairs of independent checks run on both cores (a million vertices:
-    # 1.0 -> 0.6 s for bowties and orientation); the errors still come in
-    # the order above.
+    # Pairs of independent checks run on both cores, so that the bowtie
+    # and orientation tests overlap; the errors still come in the order
+    # above.
     parallel = len(faces) >= tolerances.PARALLEL_CHECK_MIN_FACES
     components = on_second_core(parallel, topology.connected_components, faces, n)
     edges = topology.edge_counts(faces)

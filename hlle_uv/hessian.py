@@ -63,7 +63,7 @@ class TangentCache:
 
     The conditioning test (:func:`poor_fits`) and the Hessian energy
     (:func:`hessian_energy`) both start from every neighbourhood's tangent
-    coordinates (a million vertices: 0.9 s each time).  Given one of these,
+    coordinates, one of the costlier steps of each.  Given one of these,
     the test keeps what it computes and the energy takes it back wherever
     the neighbourhood is still the same, point for point; the rest it
     computes.  The coordinates of one neighbourhood do not depend on which
@@ -256,8 +256,8 @@ def poor_fits(points, hoods, rows, threshold, *, normals=None, tangents=None):
     ``G - 2 threshold² ‖G‖_F I`` that succeeds proves the ratio is above
     ``threshold`` (the factor 2 leaves room for the factorization's
     rounding, far above it).  Only the neighbourhoods it cannot clear get
-    ``eigvalsh``: at a million vertices the check took 1.6 s of
-    eigenvalues, most neighbourhoods being well conditioned.
+    ``eigvalsh``: most neighbourhoods are well conditioned, and their
+    eigenvalues would be most of the test's cost.
 
     Parameters
     ----------
@@ -368,9 +368,9 @@ def _nearest_of_ring(grown, previous, centres, points, target):
 def _scatter_rows(dst, dst_indptr, dst_rows, src_indptr, src_indices, src_rows=None):
     """Copy CSR rows ``src_rows`` of a source into rows ``dst_rows`` of dst.
 
-    One compiled pass (numpy's repeat, then a cumulative sum of steps, took
-    31 ms of the 100k full-resolution energy, holding the interpreter
-    lock for most of it).
+    One compiled pass: numpy's repeat, then a cumulative sum of steps,
+    would be a noticeable part of the full-resolution energy, holding the
+    interpreter lock for most of it.
 
     Parameters
     ----------
@@ -431,9 +431,9 @@ def _in_frame(rel, frame):
     """``einsum("gkd,gcd->gkc", rel, frame)``: (g, k, 3) offsets in (g, 2, 3) frames, (g, k, 2).
 
     Written out per frame axis on (g, k) slices, which runs at three times
-    the speed of the einsum on these short axes (a million 1-rings: about
-    0.4 s less).  The terms are added as the einsum adds them, x and z
-    first, so the numbers are the same on the machine this was measured on.
+    the speed of the einsum on these short axes.  The terms are added in
+    the order the einsum adds them on the platforms tested, x and z first,
+    so the numbers equal the einsum's.
     """
     x, y, z = rel[..., 0], rel[..., 1], rel[..., 2]
     t = np.empty(rel.shape[:2] + (frame.shape[1],))
@@ -570,10 +570,10 @@ def _quadratic_directions(t, out):
     """Last three columns of the Gram–Schmidt orthonormalization of each ``Y``.
 
     ``Y = [1, u, v, u², uv, v²]`` of the tangent coordinates ``t`` (as
-    :func:`_monomials`).  Modified Gram–Schmidt (a third of the time of
-    stacked Householder QRs as numpy passes; one compiled loop now, the
-    same arithmetic in the same order: each inner product adds its k terms
-    in turn, so a neighbourhood's estimator does not depend on the others).
+    :func:`_monomials`).  Modified Gram–Schmidt in one compiled loop (a
+    third of the time of numpy's stacked Householder QRs): each inner
+    product adds its k terms in turn, so a neighbourhood's estimator does
+    not depend on the others.
     Only the span of the three columns matters (``H`` sums their
     projector), and for design matrices no worse conditioned than
     MIN_FIT_CONDITIONING Gram–Schmidt stays orthogonal to near round-off.
@@ -602,8 +602,8 @@ def _frame_coordinates(points, centres, idx, frames, out):
     them (x and z first), scaled to unit root-mean-square with numpy's
     pairwise sum for the mean (for ``k <= _PAIRWISE_BLOCK``), so the numbers
     are the same to the bit (a test compares them); a scale of zero counts
-    as 1.  A million 1-rings: 0.9 s of numpy passes, which held the
-    interpreter lock, against a few hundredths here.
+    as 1.  One loop instead of numpy passes, which would hold the
+    interpreter lock and take many times as long.
 
     Parameters
     ----------
@@ -685,8 +685,8 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False, tange
     # One sparse row of A per Hessian component of each neighbourhood,
     # neighbourhoods by size and in order within a size: A's CSR arrays are
     # filled in place, a chunk of neighbourhoods at a time, so the stacked
-    # SVD/QR temporaries stay a few megabytes (whole, a million vertices
-    # took 1.6 GB to build a 0.2 GB matrix).
+    # SVD/QR temporaries stay a few megabytes (built whole, they would
+    # take eight times the matrix's own memory).
     order = np.argsort(sizes, kind="stable")
     lengths = np.repeat(sizes[order], 3)
     total = int(lengths.sum())
@@ -718,7 +718,7 @@ def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False, tange
     del a
     # The product lists each row's columns in no particular order, and
     # nothing needs one: the factorizations take a triangle, which scipy
-    # sorts (reordering the rows cost 0.4 s at a million vertices).
+    # sorts (reordering the rows would be a costly pass of its own).
     return h
 
 
@@ -762,9 +762,9 @@ def flat_coordinates(h, *, seed=0):
             # eigsh's own shift-invert factorization is an LU with COLAMD
             # ordering; H - σI is symmetric positive definite (σ < 0), and an
             # LDLᵀ factorization with approximate minimum degree (QDLDL)
-            # takes a fraction of that (4,000 samples of beetle_20k: 0.055 s,
-            # against 0.079 s for SuperLU with a symmetric ordering and
-            # about 0.27 s for eigsh's own).
+            # takes a fraction of that (4,000 samples of beetle_20k: some
+            # two thirds of SuperLU's time with a symmetric ordering, a
+            # fifth of eigsh's own).
             shifted = sp.triu(h - shift * sp.identity(n, format="csc"), format="csc")
             ldl = qdldl.Solver(shifted, upper=True)
 

@@ -42,10 +42,11 @@ def isometric_linear_fit(coords, vertices, edges, faces=None):
     (2, 2) float64
         ``A``; the metric-correct layout is ``coords @ A``.
     """
-    # The normal equations in one compiled pass over the edges: the (e, 3)
-    # design matrix and its least-squares solve took 0.5-0.8 s at a million
-    # vertices.  Its three columns are alike in scale (relative squared
-    # lengths), so squaring its condition number costs nothing visible.
+    # The normal equations in one compiled pass over the edges, instead of
+    # building the (e, 3) design matrix and solving it by least squares,
+    # which costs far more on large meshes.  Its three columns are alike in
+    # scale (relative squared lengths), so squaring its condition number
+    # costs nothing visible.
     gram, rhs = kernels.edge_metric_equations(coords, vertices, edges)
     m, *_ = np.linalg.lstsq(gram, rhs, rcond=None)
     metric = np.array([[m[0], m[1]], [m[1], m[2]]])
@@ -105,8 +106,8 @@ def signed_areas(uv, faces):
     -------
     (m,) float64
     """
-    # One compiled pass, the numbers of 0.5 (u1 v2 - v1 u2) over the edge
-    # arrays (100k vertices: 17 -> 2 ms).
+    # One compiled pass over the faces, the numbers 0.5 (u1 v2 - v1 u2)
+    # would give over edge arrays, without building those arrays.
     uv = native.reals(uv)
     faces = native.vertex_indices(faces, len(uv))
     out = np.empty(len(faces))
@@ -144,7 +145,7 @@ def convex_hull(points):
     on a layout of a million vertices a few thousand remain to be sorted.
     Points on a hull edge between two corners are not corners.  Written
     here rather than taken from ``scipy.spatial`` (Qhull), whose import
-    alone costs 0.1-0.15 s of every run.
+    alone is a noticeable part of a small mesh's run.
 
     Parameters
     ----------

@@ -53,14 +53,15 @@ STAGES = ("check", "sample", "unfold", "hlle", "prepare", "extend", "normalize",
 #: default; larger ones through a sample of DEFAULT_SAMPLES vertices.
 #: Above it, a sample is the cheaper way to the same map: when the full
 #: resolution HLLE map folds, it is replaced by a sampled warm start anyway
-#: (camelhead, 11k vertices: 1.7 s at full resolution, 1.4 s sampled), and
+#: (camelhead, 11k vertices, is quicker sampled than at full resolution), and
 #: on a developable surface the extension is as exact as HLLE itself.
 FULL_RESOLUTION_LIMIT = 6_000
 DEFAULT_SAMPLES = 4_000
 #: Above 64 × DEFAULT_SAMPLES vertices the automatic sample grows with the
 #: mesh, one sample per this many vertices: the extension's conjugate
 #: gradients slow down with the size of the Voronoi cells (a million-vertex
-#: sheet: 132 s for 4,000 samples, cells of 250 vertices; 32 s for 16,000).
+#: sheet's extension takes four times as long from 4,000 samples, cells of
+#: 250 vertices, as from 16,000).
 VERTICES_PER_SAMPLE = 64
 #: A folded full-resolution map of at least this many vertices is
 #: refined from a coarse warm start of DEFAULT_SAMPLES vertices.
@@ -465,9 +466,8 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
     if refine != "none" and extending:
         # What refinement needs of the mesh alone, built on the second core
         # as soon as it has set the extension up, while this thread runs
-        # HLLE, extends its coordinates and normalizes them: a million
-        # vertices, 1.1 s that the main thread spent after HLLE while the
-        # second core idled.
+        # HLLE, extends its coordinates and normalizes them, rather than on
+        # this thread after HLLE while the second core idles.
         prepared = second_core().submit(_timed, stages.seconds, "prepare", refinement.prepare,
                                         mesh.vertices, mesh.faces, loops=loops)
     coords, evals, h = stages.run("hlle", _flatten_sample, mesh, sample, normals, boundary, seed)
@@ -597,9 +597,9 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
 
     normals = topology.vertex_normals(mesh.vertices, mesh.faces, normals=face_normals)
     del face_normals
-    # Edges, face areas and boundary once for every stage (a million
-    # vertices: 0.6 s for the edges, 0.2 s for the areas, each time); the
-    # check's own, as the face normals above, unless it re-oriented faces.
+    # Edges, face areas and boundary once for every stage, not again in
+    # each (the edges alone are one of the costlier passes); the check's
+    # own, as the face normals above, unless it re-oriented faces.
     if edges is None:
         edges = topology.edge_counts(mesh.faces)
     if areas is None:

@@ -67,9 +67,8 @@ class Reference:
         3D areas, the weights of every energy.
 
     Every energy, gradient and step bound reads these in one compiled loop
-    over the triangles (:mod:`hlle_uv.kernels`).  The sparse (m, n) edge
-    gathers that the numpy energies needed are gone with them (a million
-    vertices: 96 MB and 0.07-0.45 s to build).
+    over the triangles (:mod:`hlle_uv.kernels`), so no sparse (m, n) edge
+    gather matrix is built (at a million vertices one would take 96 MB).
     """
 
     faces: np.ndarray
@@ -95,9 +94,8 @@ def reference_shapes(vertices, faces):
     """Per-triangle reference frames, see :class:`Reference`."""
     # C-ordered int64: the layout hlle_uv.kernels is compiled for.
     faces = np.ascontiguousarray(faces, dtype=np.int64)
-    # One compiled pass (a million vertices: 0.4 s of numpy passes, several
-    # times that beside the second core's Hessian, which they kept waiting
-    # for the interpreter lock).
+    # One compiled pass: numpy passes would hold the interpreter lock, and
+    # run several times slower beside the second core's Hessian.
     m, n = len(faces), len(vertices)
     inverse, area = np.empty((4, m)), np.empty(m)
     kernels.reference_frames(vertices, native.vertex_indices(faces, n),
@@ -271,8 +269,7 @@ class _Preconditioner:
         if self._multigrid:
             # The full symmetric matrix in canonical CSR, entry by entry from
             # the upper triangle's data, in one compiled pass (the arrays
-            # scipy's conversions gave; this setup, 1M: 1.5 -> 0.5 s, 100k:
-            # 97 -> 30 ms).
+            # scipy's conversions would give, without their sorts).
             source, indices, indptr = kernels.symmetric_pattern(self._indptr, self._indices, n)
             self._full_source = source.astype(index)
             self._full_indices = indices.astype(np.int32)
@@ -342,9 +339,8 @@ class _Preconditioner:
 
         The prolongators of every later cycle come from the clamped
         cotangent Laplacian (the energies' Hessian near an isometry), so
-        the costly part of the multigrid setup (3 s at a million vertices)
-        can run before the start layout exists.  Does nothing below
-        ``MULTIGRID_MIN_VERTICES``.
+        the costly part of the multigrid setup can run before the start
+        layout exists.  Does nothing below ``MULTIGRID_MIN_VERTICES``.
         """
         if not self._multigrid or self._prolongators is not None:
             return
@@ -355,8 +351,8 @@ class _Preconditioner:
 
     def _plan(self, matrix):
         self._prolongators = self._aggregate(matrix)
-        # Transposed once for both coordinates and every refresh (a million
-        # vertices: 0.1 GB and 0.1 s per hierarchy).
+        # Transposed once for both coordinates and every refresh, not at
+        # each use.
         self._restrictions = [p.T.tocsr() for p in self._prolongators]
 
     def _full_matrix(self, upper_data):
@@ -374,7 +370,7 @@ class _Preconditioner:
         own steps, bit for bit the same, because only the prolongators are
         kept and one step is slow there: on a coarse (BSR) level, the
         smoother's ``abs`` deduplicates the entries in a Python loop (scipy's
-        BSR ``sum_duplicates``), 1.0 of 1.3 s at a million vertices.  Each
+        BSR ``sum_duplicates``), most of the whole setup's time.  Each
         level's matrix is put in canonical order just before the smoother,
         where that loop would have sorted it, so it has nothing left to do.
         """
@@ -473,9 +469,9 @@ def _mark_canonical(matrix):
 def _cotangents(vertices, faces):
     """Cotangent of every face's angle at each corner, (m, 3).
 
-    One compiled pass (:func:`hlle_uv.kernels.cotangents`): a million
-    vertices took 0.3 s as numpy passes alone and 2 s beside the second
-    core's Hessian.
+    One compiled pass (:func:`hlle_uv.kernels.cotangents`): numpy passes
+    would hold the interpreter lock, and run several times slower beside
+    the second core's Hessian.
     """
     cot = np.empty((len(faces), 3))
     kernels.cotangents(vertices, faces, cot)
@@ -591,7 +587,7 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     reweighted = speculate and reweight is not None
     if reweighted:
         # The first iteration's reweighting needs only x: it runs while the
-        # second core evaluates the start (a million vertices: 0.2 s).
+        # second core evaluates the start.
         start = second_core().submit(fun, x)
         try:
             reweight(x)
@@ -750,9 +746,8 @@ class _History:
     the two-loop recursion runs on scalars: a direction is two
     matrix-vector products for ``sᵢ·g`` and ``yᵢ·P⁻¹g`` and one combination
     of the rows, instead of two dozen passes over (n, 2) arrays, one per
-    update (a million vertices, eight pairs: 0.15 s per iteration before;
-    0.05 s for the direction and 0.04 s to store a pair now).  The
-    recursion is the same; its sums are rounded in another order.
+    pair.  The recursion is the textbook one; its sums are rounded in
+    another order.
     """
 
     def __init__(self, memory, size):
@@ -822,7 +817,7 @@ def _dot(a, b):
     """Inner product of two C-ordered (n, 2) arrays.
 
     einsum rather than BLAS: a threaded BLAS dot waits for a second core,
-    which on a shared machine costs milliseconds per call.
+    which on a busy machine costs far more than the product itself.
     """
     return float(np.einsum("i,i->", a.ravel(), b.ravel()))
 
@@ -878,8 +873,7 @@ def prepare(vertices, faces, *, loops=None):
     """The reference shapes, preconditioner pattern and boundary loops of a mesh.
 
     They depend on the mesh only, not on the start layout, so the pipeline
-    builds them while its second core is busy with the extension's energy
-    (a million vertices: about 5 s).
+    builds them while its second core is busy with the extension's energy.
 
     Parameters
     ----------
@@ -975,7 +969,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
             straight, its = _relax_moved(vertices, faces, x, straight, loops)
             iterations += its
         x = straight
-    # (an unchanged start needs no second test: 0.14 s at a million vertices)
+    # (an unchanged start needs no second test)
     flip_free = start_flip_free if x is start else _flip_free(x, faces, ref)
     if flip_free and mode != COARSE_MODE:
         x, its = _restore_inverted_holes(vertices, faces, x, ref, loops, max_iter=max_iter)
@@ -997,8 +991,8 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         def refresh(f0):
             # Near an isometry the map, and with it the projected Newton
             # Hessian, barely changes over the stage: fewer refreshes (each
-            # is two factorizations or hierarchies, seconds at a million
-            # vertices).
+            # is two factorizations or hierarchies, costly on large
+            # meshes).
             near = f0 - 1.0 <= tolerances.NEAR_ISOMETRY_EXCESS
             return (3 if near else 1) * tolerances.REFINE_REFRESH
 
@@ -1022,9 +1016,9 @@ def _conformal_polish(x, ref, precondition, loops, energy):
     """The least-squares conformal map pinned at two far boundary vertices of ``x``.
 
     For a map already within ``CONFORMAL_POLISH_BELOW`` of an isometry.
-    L-BFGS gets within 1e-5 of an isometry quickly but crawls after that;
-    on the developable maze the map kept area errors of 1.6e-4 (L-BFGS on
-    the ARAP energy, tried too, still 1e-5 after 100 iterations).  The
+    L-BFGS gets within 1e-5 of an isometry quickly but crawls after that:
+    on the developable maze it leaves area errors of 1.6e-4 (and on the
+    ARAP energy still 1e-5 after 100 iterations).  The
     conformal energy is quadratic, and on a developable surface its
     minimizer with two vertices held where the nearly isometric map has
     them is that isometry, exact up to the pins' rounding: one sparse

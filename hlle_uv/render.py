@@ -8,7 +8,7 @@ driver -- EGL or OSMesa system libraries, or a display -- which a plain
 CPU path tracers (Mitsuba 3) are large, slow to warm up for a preview and
 would add a heavy dependency for one picture.  The rasterizer below is
 about 200 lines, needs nothing beyond numpy, and renders a million
-triangles at 1024 x 1024 in a few seconds on two cores.
+triangles at 1024 x 1024 on the CPU (timings: docs/benchmarks.md).
 
 Screen convention
 -----------------
@@ -397,7 +397,7 @@ def camera(vertices, faces, *, view="three-quarter", frame="auto"):
     cam_right = np.cross(forward, ref)
     cam_right /= np.linalg.norm(cam_right)
     cam_up = np.cross(cam_right, forward)
-    # A mask, not np.unique: sorting three million indices costs half a second.
+    # A mask, not np.unique: no sort of every corner's index.
     used = np.zeros(len(vertices), dtype=bool)
     used[np.asarray(faces).reshape(-1)] = True
     if not used.any():

@@ -52,10 +52,10 @@ def _voxel_representatives(points, candidates, spacing):
     offset = p / spacing - cells - 0.5
     closeness = np.sum(offset * offset, axis=1)
     # Sort by voxel, then by closeness; the first of each voxel wins.  The
-    # voxel as one key sorts the same as its three cell indices (a million
-    # points: 0.35 -> 0.1 s): a stable sort by it keeps each voxel's
-    # candidates in their order, so its first nearest one is the one the
-    # sort by (voxel, closeness) puts first.
+    # voxel as one key sorts the same as its three cell indices, and one
+    # key sorts several times faster than three: a stable sort by it keeps
+    # each voxel's candidates in their order, so its first nearest one is
+    # the one the sort by (voxel, closeness) puts first.
     key = _voxel_keys(cells)
     if key is not None:
         order = np.argsort(key, kind="stable")
@@ -121,8 +121,8 @@ def _voxel_count(points, spacing):
     """How many voxels of size ``spacing`` hold a point (what
     :func:`_voxel_representatives` would return, without sorting)."""
     # Marked in a grid over the bounding box in one compiled pass, instead
-    # of np.unique's sort: the spacing's bisection counts eight times or so
-    # (a million vertices: 1.2 s of the sample's 3 s).
+    # of np.unique's sort: the spacing's bisection counts eight times or so,
+    # and those sorts would be much of the sample's cost.
     count = _occupied_cells(points, float(spacing), _GRID_CELLS)
     if count >= 0:
         return int(count)
@@ -247,9 +247,9 @@ def geodesic_sample(vertices, faces, *, n_samples, graph=None, areas=None, max_r
         extra = np.setdiff1d(_voxel_representatives(pts, uncovered, spacing), samples)
         # Only what the new samples are closer to changes, and nothing
         # farther than the farthest vertex is now: a search from them alone,
-        # cut off there (a million vertices: one extra sample, 0.77 s for a
-        # search from all 15,703 again).  A vertex as close to a new sample
-        # as to its own keeps its own.
+        # cut off there, instead of a search from every sample again for
+        # what is often a single extra one.  A vertex as close to a new
+        # sample as to its own keeps its own.
         near, _, near_source = csgraph.dijkstra(
             graph, directed=False, indices=extra, min_only=True, return_predecessors=True,
             limit=float(dist.max()),
@@ -269,8 +269,8 @@ def _cell_adjacency(faces, cell, n_cells):
     """Cells that share a mesh edge, as a symmetric boolean matrix.
 
     The distinct cell pairs, then their rows written straight in canonical
-    CSR order (the arrays scipy's COO conversion gave; 100k vertices: 30 ->
-    19 ms).
+    CSR order (the arrays scipy's COO conversion would give, without its
+    sort).
     """
     half = topology.directed_edges(faces)
     a, b = cell[half[:, 0]], cell[half[:, 1]]

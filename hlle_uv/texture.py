@@ -233,7 +233,7 @@ def checker_texture(*, squares: int = 8, size: int = 1024) -> Texture:
     dark_rgb = np.array([40.0, 62.0, 120.0])
     # Red varies along u only and green along v only: each channel is one of
     # two precomputed rows (or columns), picked by the square's colour,
-    # which costs a few milliseconds instead of float images of 24 MB.
+    # with no float images of 24 MB.
     def channel(shade):
         return np.clip(np.rint(shade), 0, 255).astype(np.uint8)
 

@@ -36,8 +36,8 @@ MIN_NEIGHBOURHOOD = 7
 #: hold at interior vertices, whose neighbourhoods surround them; a
 #: boundary vertex's is one-sided and, where the boundary is a conic (the
 #: two rows of a strip, the arc of a fan), cannot tell flat from curved.
-#: With one interior vertex the null space was wrong however many
-#: boundary vertices surrounded it (a cone of 45 triangles: stretch_l2
+#: With one interior vertex the null space is wrong however many
+#: boundary vertices surround it (a cone of 45 triangles: stretch_l2
 #: 3.1 from HLLE, 1.001 unfolded); 12 is a cubic neighbourhood's size
 #: (MIN_CUBIC_NEIGHBOURHOOD).
 HLLE_MIN_INTERIOR_VERTICES = 12
@@ -60,9 +60,10 @@ DIRECT_EXTENSION_LIMIT = 50_000
 EXTENSION_CG_TOL = 1e-6
 EXTENSION_CG_MAX_ITER = 20_000
 #: When refinement follows, the extension is only its start, and is solved
-#: to this residual: at 100k and 300k vertices the refined maps ended as
-#: good (stretch_l2 the same to 3e-7) in the same number of iterations,
-#: from half the conjugate gradient iterations (300k: 1.23 -> 0.60 s).
+#: to this residual: at 100k and 300k vertices the refined maps end as
+#: good (stretch_l2 the same to 3e-7) in the same number of iterations as
+#: from EXTENSION_CG_TOL, which needs twice the conjugate gradient
+#: iterations.
 EXTENSION_START_CG_TOL = 1e-4
 
 #: Relative shift used for the shift-invert eigensolve of H (H is PSD and
@@ -105,14 +106,12 @@ UNTANGLE_WINDOW_DECREASE = 1e-5
 #: The stretch stage measures its progress against what is left above its
 #: lower bound: it stops when its last STRETCH_WINDOW iterations removed
 #: less than STRETCH_WINDOW_DECREASE of ``stretch_l2² - 1`` (0.5% per
-#: iteration).  Measured on the scans: 0.05 over 20 iterations runs
-#: camelhead's stage 86 iterations to stretch_l2 1.250, 0.1 over 20 stopped
-#: it near 45 at 1.27-1.32 (SLIM: 1.398).  12 iterations at the same rate
-#: (session 11, simulated on every scan's recorded stage, then run) stop
-#: the scans' stages 1-9 iterations sooner, 15-36% of the stage's time
-#: (Igea: 22 -> 14 iterations, about 0.6 s), at a stretch_l2 0.0-0.8%
-#: higher (bunny 1.513 -> 1.525, camelhead 1.288 -> 1.295, Igea 1.2383 ->
-#: 1.2395), still below SLIM's on every scan.
+#: iteration).  On the scans, a lower rate (0.05 over 20 iterations) runs
+#: camelhead's stage 86 iterations to stretch_l2 1.250, against about 45
+#: to 1.27-1.32 at this rate over 20 (SLIM: 1.398).  A window of 12 rather
+#: than 20 at this rate stops the scans' stages 1-9 iterations sooner,
+#: 15-36% of the stage's time, at a stretch_l2 at most 0.8% higher, still
+#: below SLIM's on every scan.
 STRETCH_WINDOW = 12
 STRETCH_WINDOW_DECREASE = 0.06
 #: The local stretch relaxation's stall test: this fraction of the excess
@@ -125,23 +124,22 @@ LOCAL_RELAX_WINDOW_DECREASE = 0.1
 NEAR_ISOMETRY_EXCESS = 0.01
 NEAR_ISOMETRY_WINDOW = 4
 #: What those NEAR_ISOMETRY_WINDOW iterations must remove of the excess
-#: for the stretch stage to go on (was STRETCH_WINDOW_DECREASE at the same
-#: rate per iteration, 0.02).  Session 12 simulated it on the recorded
-#: stages of the near-isometric maps at hand (the iterates do not depend
-#: on the stopping test): the wave sheets of 10k, 100k and 300k vertices
-#: remove 44% of their excess in their first four iterations and 1-2% in
-#: the last four before 0.02 stopped them; 0.06 stops the 100k and 300k
-#: ones 2 iterations sooner (11 -> 9), stretch_l2 higher by 0.8e-6 and
-#: 0.5e-6.  The maze scaled by 1e3 and by 0.01 crawls towards its
-#: isometry (112 and 81 iterations at 0.02, 54 and 41 at 0.06) and must
-#: still end within CONFORMAL_POLISH_BELOW for the polish: its plateau at
-#: 1.06e-4 loses 9.4% over four iterations, and 0.1 stopped it there.
+#: for the stretch stage to go on, more than STRETCH_WINDOW_DECREASE's
+#: rate per iteration (0.02 over four): the wave sheets of 10k, 100k and
+#: 300k vertices remove 44% of their excess in their first four
+#: iterations and only 1-2% in the last four that 0.02 would allow, so
+#: 0.06 stops the 100k and 300k ones 2 iterations sooner, at a stretch_l2
+#: higher by under 1e-6.  The maze scaled by 1e3 and by 0.01 crawls
+#: towards its isometry (112 and 81 iterations at 0.02, 54 and 41 at 0.06)
+#: and must still end within CONFORMAL_POLISH_BELOW for the polish: its
+#: plateau at 1.06e-4 loses 9.4% over four iterations, so 0.1 would stop
+#: it there.
 NEAR_ISOMETRY_WINDOW_DECREASE = 0.06
 
 #: The stretch stage also stops once stretch_l2² is within this fraction of
 #: its lower bound 1 (an isometry): an exact flattening has nothing left to
-#: gain (stretch_l2 within 5e-6 of 1).  1e-3 was too loose: it kept the flat
-#: maze's raw area distortion 0.006, where LSCM reaches 0.000.
+#: gain (stretch_l2 within 5e-6 of 1).  1e-3 would be too loose: it leaves
+#: the flat maze's raw area distortion at 0.006, where LSCM reaches 0.000.
 STRETCH_ISOMETRY_GAP = 1e-5
 
 #: Refinement refactorizes its preconditioner with current per-triangle
@@ -156,8 +154,7 @@ MULTIGRID_MIN_VERTICES = 100_000
 MULTIGRID_MAX_COARSE = 500
 MULTIGRID_MAX_LEVELS = 10
 #: From this many vertices the refinement's two coordinates are solved
-#: concurrently (measured: 1.31 -> 0.86 ms at 11k vertices; below 5k the
-#: thread hand-off costs more than it saves).
+#: concurrently (below it the thread hand-off costs more than it saves).
 PARALLEL_SOLVE_MIN = 5000
 #: From this many vertices the stretch stage evaluates each line search's
 #: first trial on the second core while the flip-free step bound is found.
