@@ -50,3 +50,4 @@ def slim(vertices, faces, uv_init, *, iterations=20):
                                np.zeros(0, dtype=np.int32), np.zeros((0, 2), order="F"), 0.0)
     uv = igl.slim_solve(data, iterations)
     return np.asarray(uv)[:, :2], time.perf_counter() - start
+

@@ -18,3 +18,14 @@ def write_section(section):
     else:
         text = text.rstrip("\n") + "\n\n" + section
     DOC.write_text(text)
+
+def git_commit():
+    """The short hash of the checkout the benchmark runs (``unknown`` outside git)."""
+    import subprocess
+    from pathlib import Path
+
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, cwd=Path(__file__).parent).stdout.strip() or "unknown"
+    except OSError:
+        return "unknown"

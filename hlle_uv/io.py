@@ -273,6 +273,15 @@ def _word(token) -> str:
     return repr(text if len(text) <= 30 else text[:27] + "...")
 
 
+def _list_entries(tok, first, counts, what):
+    """The integers of ragged lists in a flat token array: list ``k`` is
+    ``counts[k]`` tokens from ``first[k]`` on (a face's indices after its count)."""
+    total = int(counts.sum())
+    flat = np.repeat(first, counts) + (
+        np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts))
+    return _as_numbers(tok[flat], np.int64, what)
+
+
 def _as_numbers(tok, dtype, what):
     """``tok`` (bytes_ array) as ``dtype``; a word that is no number is an InputError."""
     try:
@@ -1169,10 +1178,7 @@ def _ply_ascii(data, elements, start):
             if np.any(column - line_start + 1 + counts > n_tok):
                 raise InputError("PLY face line with fewer indices than its count "
                                  "(truncated or corrupt file?)")
-            total = int(counts.sum())
-            first = np.repeat(column + 1, counts) + (
-                np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts))
-            indices = _as_numbers(tok[first], np.int64, "PLY face line")
+            indices = _list_entries(tok, column + 1, counts, "PLY face line")
     return vertices, indices, counts
 
 
@@ -1257,10 +1263,7 @@ def _parse_off(data: bytes):
     if np.any(1 + counts > n_tok):
         raise InputError("OFF face line with fewer indices than its count "
                          "(truncated or corrupt file?)")
-    total = int(counts.sum())
-    flat = np.repeat(line_start + 1, counts) + (
-        np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts))
-    indices = _as_numbers(tok[flat], np.int64, "OFF face line")
+    indices = _list_entries(tok, line_start + 1, counts, "OFF face line")
     return _triangulated(vertices, indices, counts)
 
 
