@@ -514,7 +514,7 @@ class _Cli(click.Group):
         except click.exceptions.UsageError as exc:
             hint = " (see 'hlle-uv --help')" if exc.ctx is None or exc.ctx.command is command \
                 else f" (see 'hlle-uv {exc.ctx.command.name} --help')"
-            click.echo(f"hlle-uv: error: {exc.format_message()}{hint}", err=True)
+            click.echo(f"hlle-uv: error: {exc.format_message().rstrip('.')}{hint}", err=True)
             code = exc.exit_code
         except click.ClickException as exc:
             click.echo(f"hlle-uv: error: {exc.format_message()}", err=True)
