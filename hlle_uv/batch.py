@@ -55,16 +55,18 @@ _STOPPING = False
 # ------------------------------------------------------------------ gates
 
 
-def gate_failures(metrics, *, max_flipped=None, max_stretch=None, max_overlap=None):
+def gate_failures(metrics, *, max_flipped=None, max_crossings=None, max_stretch=None,
+                  max_overlap=None):
     """Quality gates a result exceeds.
 
     Parameters
     ----------
     metrics : dict
-        ``flipped``, ``stretch_l2`` and ``overlap`` are read; ``None`` or a
+        ``flipped``, ``boundary_intersections``, ``stretch_l2`` and
+        ``overlap`` are read; ``None`` or a
         missing value (infinite stretch of a degenerate map) exceeds any
         threshold.
-    max_flipped : int, optional
+    max_flipped, max_crossings : int, optional
     max_stretch, max_overlap : float, optional
 
     Returns
@@ -73,11 +75,13 @@ def gate_failures(metrics, *, max_flipped=None, max_stretch=None, max_overlap=No
         One ``"name value > limit"`` per exceeded gate; empty when all pass.
     """
     failures = []
-    for name, limit in (("flipped", max_flipped), ("stretch_l2", max_stretch),
-                        ("overlap", max_overlap)):
+    for name, limit in (("flipped", max_flipped), ("boundary_intersections", max_crossings),
+                        ("stretch_l2", max_stretch), ("overlap", max_overlap)):
         if limit is None:
             continue
         value = metrics.get(name)
+        if name == "boundary_intersections" and name not in metrics:
+            continue  # measured only where the map has boundary loops
         if value is None or not math.isfinite(value) or value > limit:
             shown = "inf" if value is None or math.isinf(value) else f"{value:.6g}"
             failures.append(f"{name} {shown} > {limit:g}")

@@ -153,21 +153,35 @@ def _output_path(input_path, output):
     return out
 
 
-def gate_options(command):
+def gate_options(*, valid_map_required):
     """The quality gates shared by the map and metrics commands.
 
-    Exceeding one gives exit code 3; any output is still written.
+    Exceeding one gives exit code 3; any output is still written.  With
+    ``valid_map_required`` (the map command) a map with a flipped triangle
+    or a boundary crossing is not a valid texture map, so those two gates
+    default to 0; ``metrics`` inspects other tools' maps and gates nothing
+    unless asked.
     """
-    for option in reversed([
-        click.option("--max-flipped", type=click.IntRange(min=0), default=None,
-                     help="Gate: exit 3 when more triangles are flipped (output still written)."),
-        click.option("--max-stretch", type=click.FloatRange(min=1.0), default=None,
-                     help="Gate: exit 3 when stretch_l2 is larger (output still written)."),
-        click.option("--max-overlap", type=click.FloatRange(min=0.0, max=1.0), default=None,
-                     help="Gate: exit 3 when overlap is larger (output still written)."),
-    ]):
-        command = option(command)
-    return command
+    zero = 0 if valid_map_required else None
+    shown = {"show_default": True} if valid_map_required else {}
+
+    def decorate(command):
+        for option in reversed([
+            click.option("--max-flipped", type=click.IntRange(min=0), default=zero, **shown,
+                         help="Gate: exit 3 when more triangles are flipped (output still "
+                              "written)."),
+            click.option("--max-crossings", type=click.IntRange(min=0), default=zero, **shown,
+                         help="Gate: exit 3 when more pairs of boundary edges cross (output "
+                              "still written)."),
+            click.option("--max-stretch", type=click.FloatRange(min=1.0), default=None,
+                         help="Gate: exit 3 when stretch_l2 is larger (output still written)."),
+            click.option("--max-overlap", type=click.FloatRange(min=0.0, max=1.0), default=None,
+                         help="Gate: exit 3 when overlap is larger (output still written)."),
+        ]):
+            command = option(command)
+        return command
+
+    return decorate
 
 
 @click.command(name="hlle-uv", context_settings={"help_option_names": ["-h", "--help"]})
@@ -193,7 +207,7 @@ def gate_options(command):
               help="Seed of the eigensolver's start vector.")
 @click.option("--margin", type=click.FloatRange(min=0.0, max=0.5, max_open=True),
               default=0.02, show_default=True, help="Free border of the unit square per side.")
-@gate_options
+@gate_options(valid_map_required=True)
 @click.option("--out-dir", type=click.Path(file_okay=False), default=None,
               help="Batch: write OUT_DIR/<stem>.<format> per input (several inputs or a folder).")
 @click.option("--format", "out_format", type=click.Choice(["glb", "obj"]), default="glb",
@@ -216,7 +230,8 @@ def gate_options(command):
 @click.option("-q", "--quiet", count=True, help="Less log output (-q: warnings only).")
 @click.version_option(__version__, "--version", prog_name="hlle-uv")
 def map_command(inputs, output, texture, checker, texture_size, samples, refine, metrics_path,
-                seed, margin, max_flipped, max_stretch, max_overlap, out_dir, out_format,
+                seed, margin, max_flipped, max_crossings, max_stretch, max_overlap, out_dir,
+                out_format,
                 jobs, summary_path, dask_address, uv_plot_path, uv_plot_color, preview_path,
                 view, verbose, quiet):
     """Flatten the open triangle mesh INPUT into one cut-free UV chart.
@@ -228,7 +243,8 @@ def map_command(inputs, output, texture, checker, texture_size, samples, refine,
     (a batch exits with the largest code of its files; see docs/cli.md).
     """
     level = _configure_logging(verbose, quiet)
-    gates = dict(max_flipped=max_flipped, max_stretch=max_stretch, max_overlap=max_overlap)
+    gates = dict(max_flipped=max_flipped, max_crossings=max_crossings, max_stretch=max_stretch,
+                 max_overlap=max_overlap)
     # The per-file options of _run: a batch forwards exactly these to every
     # file, so a new per-file option only needs adding here.
     options = dict(texture_path=texture, checker=checker, texture_size=texture_size,
@@ -537,10 +553,10 @@ _SETTINGS = {"help_option_names": ["-h", "--help"]}
               help="Write the JSON to FILE ('-' for stdout).")
 @click.option("--coverage-resolution", type=click.IntRange(min=16, max=16384), default=1024,
               show_default=True, help="Texels per side of the uv_fill / overlap grid.")
-@gate_options
+@gate_options(valid_map_required=False)
 @click.option("-q", "--quiet", count=True, help="Less log output.")
-def metrics_command(meshes, output, coverage_resolution, max_flipped, max_stretch,
-                    max_overlap, quiet):
+def metrics_command(meshes, output, coverage_resolution, max_flipped, max_crossings,
+                    max_stretch, max_overlap, quiet):
     """Metrics of meshes that already have UVs, from any tool.
 
     MESH is an OBJ with vt (seams allowed) or a GLB/glTF with TEXCOORD_0.
@@ -551,7 +567,8 @@ def metrics_command(meshes, output, coverage_resolution, max_flipped, max_stretc
     from . import batch, files, io, uvstats
 
     _configure_logging(0, quiet)
-    gates = dict(max_flipped=max_flipped, max_stretch=max_stretch, max_overlap=max_overlap)
+    gates = dict(max_flipped=max_flipped, max_crossings=max_crossings, max_stretch=max_stretch,
+                 max_overlap=max_overlap)
     plan = files.Plan().write(output, "metrics file")
     for path in meshes:
         plan.read(path, "mesh")

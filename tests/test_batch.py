@@ -382,3 +382,30 @@ def test_sigterm_to_the_parent_stops_the_workers(tmp_path):
     assert not [n for n in leftovers if n.startswith(".")] and len(leftovers) < 30
     for name in leftovers:
         load_uv_mesh(out / name)
+
+
+def test_a_folding_map_is_exit_3_by_default(runner, tmp_path):
+    """A written map with flipped triangles or crossing boundary edges is no
+    valid texture map: exit 3 by default, output written; the gates relax."""
+    from test_fuzz import mutated
+
+    _, data = mutated("glb", 8)  # a fuzzed sheet whose raw HLLE map folds
+    path = tmp_path / "folds.glb"
+    path.write_bytes(data)
+    out = tmp_path / "o.glb"
+    result = runner.invoke(main, [str(path), "-o", str(out), "--refine", "none", "-q"])
+    assert result.exit_code == EXIT_GATE and out.exists()
+    last = result.stderr.strip().splitlines()[-1]
+    assert last.startswith("hlle-uv: gate: ") and "flipped" in last
+    result = runner.invoke(main, [str(path), "-o", str(out), "--refine", "none", "-q",
+                                  "--max-flipped", "1000", "--max-crossings", "1000"])
+    assert result.exit_code == EXIT_OK, result.stderr
+
+
+def test_gate_failures_counts_crossings():
+    from hlle_uv.batch import gate_failures
+
+    assert gate_failures({"flipped": 0, "boundary_intersections": 2}, max_crossings=0) == [
+        "boundary_intersections 2 > 0"]
+    assert gate_failures({"flipped": 0}, max_crossings=0) == []
+    assert gate_failures({"flipped": 3}, max_flipped=3) == []

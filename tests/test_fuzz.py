@@ -365,10 +365,18 @@ def _check_case(runner, tmp_path, fmt, case):
     assert "Traceback" not in stderr + result.stdout, f"{where}: traceback:\n{stderr}"
     assert "internal error" not in stderr, f"{where}: {stderr.strip()}"
     written = sorted(p.name for p in out_dir.iterdir())
-    if result.exit_code == 0:
+    if result.exit_code in (0, 3):
+        # 3: a map that folds (flipped triangles, crossing boundary) is
+        # written and reported as over the default gates, in one line.
         assert written == ["map.glb"], f"{where}: wrote {written}"
         vertices, faces, corner_uv = load_uv_mesh(out)
         assert len(faces) and np.isfinite(vertices).all() and np.isfinite(corner_uv).all(), where
+        if result.exit_code == 3:
+            # Repair notes (warnings, shown under -q) may come first.
+            lines = stderr.splitlines()
+            assert lines and lines[-1].startswith("hlle-uv: gate:"), f"{where}: {stderr!r}"
+            assert all(line.startswith("hlle-uv: ") and ": error:" not in line
+                       for line in lines), f"{where}: {stderr!r}"
     else:
         assert result.exit_code == 1, f"{where}: exit {result.exit_code}: {stderr.strip()}"
         lines = stderr.splitlines()
