@@ -189,7 +189,7 @@ def gate_options(*, valid_map_required):
                 type=click.Path(path_type=str))
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
               help="Output .glb or .obj (default: <input stem>.glb here).")
-@click.option("--texture", default=None,
+@click.option("--texture", default=None, metavar="FILE",
               help="PNG or JPEG to attach (default: a generated checker).")
 @click.option("--checker", type=click.IntRange(min=1), default=8, show_default=True,
               help="Squares per side of the generated checker.")
@@ -201,7 +201,7 @@ def gate_options(*, valid_map_required):
               default="isometric", show_default=True,
               help="Post-process: untangle folds, then minimize stretch ('isometric'); "
                    "only untangle; or keep the raw HLLE map ('none').")
-@click.option("--metrics", "metrics_path", default=None,
+@click.option("--metrics", "metrics_path", default=None, metavar="FILE",
               help="Write the metrics as JSON to FILE ('-' for stdout).")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the eigensolver's start vector.")
@@ -214,7 +214,7 @@ def gate_options(*, valid_map_required):
               show_default=True, help="Batch: output format.")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True,
               help="Batch: worker processes.")
-@click.option("--summary", "summary_path", default=None,
+@click.option("--summary", "summary_path", default=None, metavar="FILE",
               help="Batch: also write a JSON summary to FILE (input of 'hlle-uv compare').")
 @click.option("--dask", "dask_address", default=None, metavar="ADDRESS",
               help="Batch: run on the Dask cluster at ADDRESS (extra hlle-uv[dask]).")
@@ -231,16 +231,17 @@ def gate_options(*, valid_map_required):
 @click.version_option(__version__, "--version", prog_name="hlle-uv")
 def map_command(inputs, output, texture, checker, texture_size, samples, refine, metrics_path,
                 seed, margin, max_flipped, max_crossings, max_stretch, max_overlap, out_dir,
-                out_format,
-                jobs, summary_path, dask_address, uv_plot_path, uv_plot_color, preview_path,
+                out_format, jobs, summary_path, dask_address, uv_plot_path, uv_plot_color, preview_path,
                 view, verbose, quiet):
     """Flatten the open triangle mesh INPUT into one cut-free UV chart.
 
     Writes OUTPUT (.glb, or .obj + .mtl + image) with texture coordinates
     and the texture attached.  Several inputs, a folder or --out-dir run a
     batch: one JSON line per file on stdout (see docs/ci.md).  Exit codes:
-    0 success, 1 bad input, 2 bad usage, 3 gate exceeded, 4 solver failure
-    (a batch exits with the largest code of its files; see docs/cli.md).
+    0 success, 1 bad input, 2 bad usage, 3 gate exceeded (by default a
+    flipped triangle or crossing boundary edges; the output is still
+    written), 4 solver failure (a batch exits with the largest code of its
+    files; see docs/cli.md).
     """
     level = _configure_logging(verbose, quiet)
     gates = dict(max_flipped=max_flipped, max_crossings=max_crossings, max_stretch=max_stretch,
@@ -679,7 +680,7 @@ def compare_command(baseline, current, rtol, atol, tolerance_specs, ignore, show
               help="Textured rendering (default: <mesh stem>.preview.png here, unless --uv-plot alone).")
 @click.option("--view", type=click.Choice(PLOT_VIEWS), default="three-quarter",
               show_default=True, help="Camera of --preview.")
-@click.option("--texture", default=None,
+@click.option("--texture", default=None, metavar="FILE",
               help="PNG or JPEG to show (default: the file's own texture, else a checker).")
 @click.option("--checker", type=click.IntRange(min=1), default=8, show_default=True,
               help="Squares per side of the generated checker.")
