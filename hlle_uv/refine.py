@@ -895,7 +895,7 @@ def prepare(vertices, faces, *, loops=None):
 
 
 def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_MAX_ITER,
-           progress=None, prepared=None):
+           progress=None, prepared=None, injective=False):
     """Refine a layout into a flip-free (and, by default, low-stretch) map.
 
     Parameters
@@ -915,6 +915,12 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     prepared : Prepared, optional
         :func:`prepare` of this mesh, unused by any other refinement (the
         preconditioner keeps its factorizations); built here if not given.
+    injective : bool
+        The start is injective by construction (:func:`tutte_embedding`):
+        any positive determinant counts as flip-free, so the stretch stage
+        starts from it directly.  A Tutte map's deep triangles can be
+        smaller than ``FLIP_FREE_MIN_DET``, and untangling them would run
+        without the crossing guard.
 
     Returns
     -------
@@ -935,7 +941,7 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     rounds = 0
 
     start = x
-    start_flip_free = _flip_free(x, faces, ref)
+    start_flip_free = _flip_free(x, faces, ref) or (injective and _min_det(x, ref) > 0)
     if not start_flip_free:
         # No crossing guard here: unfolding a fold moves boundary across
         # boundary on the way, so the guard would freeze it.  The local
@@ -976,9 +982,12 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         iterations += its
     polished = False
     if mode == "symmetric" and flip_free:
+        # An injective start must stay crossing-free; the coarse level's
+        # warm start only needs to be flip-free (its map is a start).
         x, _, its = _lbfgs(lambda z: symmetric_dirichlet_energy(z, ref), x, precondition,
                            max_iter=max_iter, safe_step=lambda z, d: max_safe_step(z, d, ref),
-                           reweight=lambda z: precondition.reweight_stencils(_symmetric_stencils(z, ref)))
+                           reweight=lambda z: precondition.reweight_stencils(_symmetric_stencils(z, ref)),
+                           guard=_crossing_guard(x, loops) if injective else None)
         iterations += its
         flip_free = _flip_free(x, faces, ref)
     if mode == "isometric" and flip_free:
@@ -1528,3 +1537,74 @@ def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinn
         eps = 2.0 * np.sqrt(mu * (mu - detmin)) if detmin < mu else 1e-10
         energy_prev = untangle_energy(x, ref, eps)[0]
     return x, rounds, total_its
+
+
+def tutte_embedding(vertices, faces, loops):
+    """Tutte's uniform-weight embedding of the surface, its inner holes filled virtually.
+
+    A start that is injective by construction, for maps HLLE and
+    untangling leave folded: each inner boundary loop gets one virtual
+    vertex joined to all of its vertices, which makes a genus-0 surface
+    with holes a disk; the longest loop (by 3D length) is pinned on a
+    circle, at arc lengths proportional to its 3D edge lengths, and every
+    other vertex, virtual ones included, sits at the average of its
+    neighbours.  By Tutte's theorem (uniform weights, a convex outer
+    polygon) the real faces are then positively oriented and do not
+    overlap, and each inner loop is star-shaped around its virtual vertex,
+    so no boundary edges cross.  The virtual vertices are dropped.
+
+    Uniform weights, not mean-value ones: they are positive whatever the
+    triangles' shapes, so a CAD sliver or a zero-length edge cannot break
+    the guarantee; the stretch stage that follows fixes the shapes.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+        Consistently oriented, one component, genus 0.
+    loops : list of (k,) int64
+        Boundary loops (at least one), as :func:`topology.boundary_loops`.
+
+    Returns
+    -------
+    (n, 2) float64
+        Counter-clockwise where the faces are.
+    """
+    n = len(vertices)
+    faces = np.asarray(faces, dtype=np.int64)
+    lengths = [np.linalg.norm(vertices[np.roll(loop, -1)] - vertices[loop], axis=1)
+               for loop in loops]
+    outer = int(np.argmax([float(np.sum(length)) for length in lengths]))
+    half = topology.directed_edges(faces)
+    rows, cols = [half[:, 0], half[:, 1]], [half[:, 1], half[:, 0]]
+    for k, loop in enumerate(l for i, l in enumerate(loops) if i != outer):
+        hub = np.full(len(loop), n + k, dtype=np.int64)
+        rows += [loop, hub]
+        cols += [hub, loop]
+    size = n + len(loops) - 1
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    adjacency = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(size, size))
+    adjacency.data[:] = 1.0  # each interior edge appears in both directions
+    laplacian = (sp.diags(np.asarray(adjacency.sum(axis=1)).ravel()) - adjacency).tocsr()
+    loop = loops[outer]
+    # Arc length, with every edge given a share of the circle so that a
+    # zero-length edge cannot put two vertices on one point.
+    length = lengths[outer]
+    length = length + 1e-3 * max(float(length.mean()), 1e-300)
+    angle = 2.0 * np.pi * np.concatenate([[0.0], np.cumsum(length)[:-1]]) / float(length.sum())
+    x = np.zeros((size, 2))
+    x[loop] = np.column_stack([np.cos(angle), np.sin(angle)])
+    pinned = np.zeros(size, dtype=bool)
+    pinned[loop] = True
+    free, fixed = np.flatnonzero(~pinned), np.flatnonzero(pinned)
+    block = laplacian[free]
+    rhs = -(block[:, fixed] @ x[fixed])
+    x[free] = sp.linalg.splu(block[:, free].tocsc()).solve(rhs)
+    x = x[:n]
+    # The loop runs along the faces' orientation, so the circle is
+    # counter-clockwise in their sense; a reflection fixes it if not.
+    a, b, c = x[faces[:, 0]], x[faces[:, 1]], x[faces[:, 2]]
+    signed = (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
+    if float(signed.sum()) < 0:
+        x[:, 0] = -x[:, 0]
+    return x
