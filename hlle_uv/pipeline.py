@@ -47,7 +47,7 @@ log = logging.getLogger("hlle_uv")
 #: check, place and metrics are skipped on some inputs), for progress
 #: displays and the ``seconds`` of the metrics.
 STAGES = ("check", "sample", "unfold", "hlle", "prepare", "extend", "normalize", "coarse_level",
-          "coarse", "refine", "refine_direct", "place", "metrics")
+          "coarse", "refine", "refine_direct", "tutte", "place", "metrics")
 
 #: Meshes up to this many vertices are flattened at full resolution by
 #: default; larger ones through a sample of DEFAULT_SAMPLES vertices.
@@ -522,6 +522,64 @@ def _map(mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine
     return uv, report, sample, evals, coarse
 
 
+def _faults(mesh, uv, report, loops):
+    """Flipped triangles plus boundary crossings of a refined map (0: valid)."""
+    flipped = 0 if report.flip_free else int(np.sum(normalize.signed_areas(uv, mesh.faces) <= 0)
+                                             or 1)
+    return flipped + metrics.boundary_self_intersections(uv, loops)
+
+
+def _tutte_map(mesh, loops, refine, progress):
+    """Refinement started from Tutte's embedding, injective by construction.
+
+    The stretch stage alone first (the better map where it ends flip-free);
+    when it cannot lift the start's tiny triangles above the flip-free
+    threshold, the symmetric Dirichlet stage, whose barrier grows them
+    faster, runs before it.  Every iterate of both is flip-free and
+    crossing-free.
+    """
+    start = refinement.tutte_embedding(mesh.vertices, mesh.faces, loops)
+    prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
+    mode = "untangle" if refine == "untangle" else "isometric"
+    uv, report = refinement.refine(mesh.vertices, mesh.faces, start, mode=mode,
+                                   progress=progress, prepared=prepared, injective=True)
+    if report.flip_free or refine == "untangle":
+        return uv, report
+    prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
+    first, early = refinement.refine(mesh.vertices, mesh.faces, start,
+                                     mode=refinement.COARSE_MODE, progress=progress,
+                                     prepared=prepared, injective=True)
+    prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
+    second, late = refinement.refine(mesh.vertices, mesh.faces, first, mode=mode,
+                                     progress=progress, prepared=prepared, injective=True)
+    late = refinement.RefineReport(late.mode, late.untangle_rounds,
+                                   early.iterations + late.iterations, late.flip_free,
+                                   late.conformal_polish)
+    return second, late
+
+
+def _guaranteed(mesh, stages, uv, report, loops, refine, progress):
+    """The refined HLLE map, or the Tutte-started one when HLLE's is not valid.
+
+    Returns ``(uv, report, path)``.  A valid map (flip-free, no boundary
+    crossings) from HLLE is kept as it is, so the Tutte path costs nothing
+    where HLLE succeeds; otherwise the Tutte path's map replaces it when it
+    is valid, or has fewer faults.
+    """
+    if refine == "none":
+        return uv, report, "hlle"
+    faults = _faults(mesh, uv, report, loops)
+    if faults == 0:
+        return uv, report, "hlle"
+    log.info("the refined HLLE map has %d flipped triangles or boundary crossings; "
+             "refining from Tutte's embedding", faults)
+    detail = None if progress is None else (lambda text: progress("tutte", 0.5, text))
+    other, other_report = stages.run("tutte", _tutte_map, mesh, loops, refine, detail)
+    if np.all(np.isfinite(other)) and _faults(mesh, other, other_report, loops) < faults:
+        return other, other_report, "tutte"
+    return uv, report, "hlle"
+
+
 def unwrap(vertices, faces, *, samples="auto", refine="isometric",
            margin=tolerances.DEFAULT_MARGIN, seed=0, name="mesh", repairs=(), progress=None,
            aspect=1.0, store=None):
@@ -609,6 +667,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     loops = topology.boundary_loops(mesh.faces, edges=edges)
     uv, report, sample, evals, coarse = _map(
         mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress)
+    uv, report, path = _guaranteed(mesh, stages, uv, report, loops, refine, progress)
     if not np.all(np.isfinite(uv)):
         raise SolverError(f"{'refine' if refine != 'none' else 'normalize'} stage failed "
                           "(the map has non-finite coordinates)")
@@ -637,7 +696,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         repairs=list(mesh.repairs),
         refine={"mode": report.mode, "flip_free": report.flip_free,
                 "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
-                "conformal_polish": report.conformal_polish, "coarse": coarse},
+                "conformal_polish": report.conformal_polish, "coarse": coarse, "path": path},
         options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed),
                  "aspect": float(aspect)},
         # (in stage order: a stage of the second core ends out of turn)

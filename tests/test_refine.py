@@ -574,7 +574,8 @@ def test_refine_none_keeps_the_hlle_map(strip):
     vertices, faces, _ = strip
     raw = hlle_uv.unwrap(vertices, faces, refine="none")
     assert raw.metrics["refine"] == {"mode": "none", "flip_free": True, "untangle_rounds": 0,
-                                     "iterations": 0, "conformal_polish": False, "coarse": None}
+                                     "iterations": 0, "conformal_polish": False, "coarse": None,
+                                     "path": "hlle"}
 
 
 SCANS = ["woody.obj", "maxplanck_2k.obj", "spothead.obj"]
