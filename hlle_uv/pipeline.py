@@ -665,8 +665,12 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     boundary = np.zeros(mesh.n_vertices, dtype=bool)
     boundary[topology.boundary_edges(mesh.faces, edges=edges)[:, 0]] = True
     loops = topology.boundary_loops(mesh.faces, edges=edges)
-    uv, report, sample, evals, coarse = _map(
-        mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed, progress)
+    with refinement.work_budget(tolerances.HLLE_REFINE_UPDATES_PER_VERTEX * mesh.n_vertices) as budget:
+        uv, report, sample, evals, coarse = _map(
+            mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed,
+            progress)
+    log.debug("refinement of the HLLE map: %d vertex updates (%.1f per vertex)",
+              budget.spent, budget.spent / mesh.n_vertices)
     uv, report, path = _guaranteed(mesh, stages, uv, report, loops, refine, progress)
     if not np.all(np.isfinite(uv)):
         raise SolverError(f"{'refine' if refine != 'none' else 'normalize'} stage failed "

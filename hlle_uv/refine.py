@@ -27,6 +27,8 @@ conformal polish, exact on a developable surface.  See docs/algorithm.md §5.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
 import logging
 from concurrent import futures
@@ -549,6 +551,43 @@ def _stretch_stencils(uv, ref):
     return out
 
 
+class WorkBudget:
+    """Vertex updates a refinement may still spend, shared by all its stages.
+
+    An L-BFGS iteration over ``k`` vertices spends ``k``: a count, not a
+    clock, so the same input stops at the same iterate on any machine.
+    """
+
+    def __init__(self, updates):
+        self.left = int(updates)
+        self.spent = 0
+
+    @property
+    def exhausted(self):
+        return self.left <= 0
+
+    def spend(self, updates):
+        self.left -= updates
+        self.spent += updates
+
+
+_BUDGET = contextvars.ContextVar("hlle_uv_refine_budget", default=None)
+
+
+@contextlib.contextmanager
+def work_budget(updates):
+    """Every :func:`_lbfgs` of this thread within the block shares ``updates`` vertex updates.
+
+    Yields the :class:`WorkBudget`; ``None`` (no budget) is allowed.
+    """
+    budget = None if updates is None else WorkBudget(updates)
+    token = _BUDGET.set(budget)
+    try:
+        yield budget
+    finally:
+        _BUDGET.reset(token)
+
+
 def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
            window=tolerances.REFINE_WINDOW, tol=tolerances.REFINE_WINDOW_DECREASE,
            done=None, reweight=None, refresh=tolerances.REFINE_REFRESH, guard=None,
@@ -682,7 +721,13 @@ def _lbfgs(fun, x, precondition, *, max_iter, safe_step=None, memory=8,
     history = _History(memory, x.size)
     h = None
     it = 0
+    budget = _BUDGET.get()
     for it in range(1, max_iter + 1):
+        if budget is not None:
+            if budget.exhausted:
+                it -= 1
+                break
+            budget.spend(len(x))
         if reweight is not None and it % refresh == 1 and not (it == 1 and reweighted):
             reweight(x)
             h = None
@@ -1530,6 +1575,9 @@ def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinn
         log.debug("untangle round %d: eps %.3g, min det %.3g, %d iterations",
                   rounds, eps, detmin, its)
         if detmin > tolerances.FLIP_FREE_MIN_DET:
+            break
+        budget = _BUDGET.get()
+        if budget is not None and budget.exhausted:
             break
         sigma = max(1.0 - energy / max(energy_prev, 1e-300), 0.1)
         chi_min = float(_chi(np.array([detmin]), eps)[0][0])

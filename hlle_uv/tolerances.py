@@ -191,3 +191,15 @@ CONFORMAL_POLISH_BELOW = 1e-4
 #: The best box's convex hull counts a turn as one when its sine exceeds
 #: this: points within rounding of a straight side are not corners.
 HULL_TURN_TOL = 1e-12
+
+#: The refinement of HLLE's map (untangling, kink removal, stretch, on
+#: every level) may spend this many L-BFGS vertex updates (one iteration
+#: over k vertices is k) per mesh vertex, a count rather than a clock so
+#: results stay deterministic.  When that is not enough, its map goes on
+#: to the Tutte path (hlle_uv.pipeline._guaranteed), whose stages are
+#: bounded by REFINE_MAX_ITER iterations over the mesh each.  The open
+#: meshes spend at most 112 per vertex (spothead; camelhead 79, igea 17),
+#: so none is near it; a fold that untangling cannot undo would otherwise
+#: run UNTANGLE_MAX_ROUNDS x REFINE_MAX_ITER = 30,000 per vertex (the
+#: 810-vertex hand) before the Tutte path starts.
+HLLE_REFINE_UPDATES_PER_VERTEX = 1000

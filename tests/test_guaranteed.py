@@ -102,3 +102,15 @@ def test_tutte_start_of_sphere_with_holes_is_injective():
     assert len(loops) == 6
     uv = refine.tutte_embedding(vertices, faces, loops)
     _assert_injective(uv, faces, loops)
+
+
+def test_work_budget_bounds_refinement():
+    vertices, faces = _sphere_with_holes(n=600)
+    loops = topology.boundary_loops(faces)
+    start = refine.tutte_embedding(vertices, faces, loops)
+    with refine.work_budget(5 * len(vertices)) as budget:
+        _, report = refine.refine(vertices, faces, start, injective=True)
+    assert report.iterations <= 5
+    assert budget.exhausted and budget.spent == 5 * len(vertices)
+    _, free = refine.refine(vertices, faces, start, injective=True)
+    assert free.iterations > 5
