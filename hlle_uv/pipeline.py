@@ -532,30 +532,40 @@ def _faults(mesh, uv, report, loops):
 def _tutte_map(mesh, loops, refine, progress):
     """Refinement started from Tutte's embedding, injective by construction.
 
-    The stretch stage alone first (the better map where it ends flip-free);
-    when it cannot lift the start's tiny triangles above the flip-free
-    threshold, the symmetric Dirichlet stage, whose barrier grows them
-    faster, runs before it.  Every iterate of both is flip-free and
-    crossing-free.
+    Two candidates, the better kept (fewer faults, then lower stretch):
+    the stretch stage straight from the embedding, and the symmetric
+    Dirichlet stage before it, whose barrier grows the embedding's tiny
+    triangles faster.  Neither wins everywhere (the range scan: 1.52
+    against 3.14; the hand, 1.92 against 1.83; the airplane's stretch
+    stage alone does not even lift its triangles above the flip-free
+    threshold).  Every iterate of both is flip-free and crossing-free.
     """
     start = refinement.tutte_embedding(mesh.vertices, mesh.faces, loops)
-    prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
     mode = "untangle" if refine == "untangle" else "isometric"
-    uv, report = refinement.refine(mesh.vertices, mesh.faces, start, mode=mode,
-                                   progress=progress, prepared=prepared, injective=True)
-    if report.flip_free or refine == "untangle":
-        return uv, report
-    prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
-    first, early = refinement.refine(mesh.vertices, mesh.faces, start,
-                                     mode=refinement.COARSE_MODE, progress=progress,
-                                     prepared=prepared, injective=True)
-    prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
-    second, late = refinement.refine(mesh.vertices, mesh.faces, first, mode=mode,
-                                     progress=progress, prepared=prepared, injective=True)
+
+    def refined(uv, mode):
+        # The preconditioner keeps its factorizations: one per refinement.
+        prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
+        return refinement.refine(mesh.vertices, mesh.faces, uv, mode=mode, progress=progress,
+                                 prepared=prepared, injective=True)
+
+    direct, report = refined(start, mode)
+    if refine == "untangle":
+        return direct, report
+    first, early = refined(start, refinement.COARSE_MODE)
+    second, late = refined(first, mode)
     late = refinement.RefineReport(late.mode, late.untangle_rounds,
                                    early.iterations + late.iterations, late.flip_free,
                                    late.conformal_polish)
-    return second, late
+    ref = refinement.reference_shapes(mesh.vertices, mesh.faces)
+
+    def rank(uv, report):
+        stretch = refinement.stretch_energy(uv, ref)[0] if np.all(np.isfinite(uv)) else np.inf
+        return _faults(mesh, uv, report, loops), stretch
+
+    if rank(second, late) < rank(direct, report):
+        return second, late
+    return direct, report
 
 
 def _guaranteed(mesh, stages, uv, report, loops, refine, progress):
