@@ -311,10 +311,8 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     from . import files, io, texture
 
     out = _output_path(input_path, output)
-    files.check_input_file(input_path, "mesh")
     if texture_path is not None:
         try:
-            files.check_input_file(texture_path, "texture")
             image = texture.load_texture(texture_path)
         except HlleUvError as exc:
             exc.path = texture_path
@@ -405,7 +403,6 @@ def _check_batch_files(tasks, *, texture_path, summary_path):
     suffix = ".png"  # the checker's
     if texture_path is not None:
         try:
-            files.check_input_file(texture_path, "texture")
             suffix = texture.load_texture(texture_path).suffix
         except HlleUvError as exc:
             raise type(exc)(f"{texture_path}: {exc}") from exc
@@ -713,7 +710,6 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
         files.check_plan(plan)
         if texture is not None:
             where = texture
-            files.check_input_file(texture, "texture")
             image = textures.load_texture(texture)
         where = mesh
         read = io.read_uv_mesh(mesh)

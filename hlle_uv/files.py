@@ -39,13 +39,14 @@ def check_input_file(path, what="file"):
     try:
         mode = os.stat(path).st_mode
     except FileNotFoundError:
-        raise InputError("file not found") from None
+        raise InputError("file not found" if what == "file" else f"{what} file not found") \
+            from None
     except OSError as exc:
         raise InputError(f"cannot read the {what}: {exc.strerror or exc}") from exc
     if stat.S_ISREG(mode):
         return
     if stat.S_ISDIR(mode):
-        raise InputError(f"the {what} is a folder, not a file")
+        raise InputError(f"the {what} is a directory, not a file")
     kind = ("a named pipe" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode)
             or stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
     raise InputError(f"the {what} is {kind}, not a regular file")

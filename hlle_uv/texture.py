@@ -121,14 +121,15 @@ def load_texture(path) -> Texture:
     Raises
     ------
     InputError
-        Missing, unreadable, truncated or non-image file, or one above
+        Missing, not a regular file, unreadable, truncated or non-image
+        file, or one above
         MAX_TEXTURE_PIXELS (one line, no path).
     """
+    from .files import check_input_file
+
     path = Path(path)
-    if not path.exists():
-        raise InputError("texture file not found")
-    if path.is_dir():
-        raise InputError("texture path is a directory, not an image")
+    # A FIFO would block the read and a device never end.
+    check_input_file(path, "texture")
     try:
         data = path.read_bytes()
     except OSError as exc:

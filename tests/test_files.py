@@ -179,7 +179,7 @@ def test_check_input_file(tmp_path):
     (tmp_path / "ok.obj").write_text("v 0 0 0\n")
     files.check_input_file(tmp_path / "ok.obj")
     os.mkfifo(tmp_path / "fifo")
-    for path, text in ((tmp_path, "is a folder"), (tmp_path / "fifo", "named pipe"),
+    for path, text in ((tmp_path, "is a directory"), (tmp_path / "fifo", "named pipe"),
                        ("/dev/zero", "a device"), (tmp_path / "none", "file not found")):
         with pytest.raises(InputError, match=text):
             files.check_input_file(path, "mesh")
