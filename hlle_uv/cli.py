@@ -330,13 +330,15 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     plan.write(pictures.get("preview_path"), "preview")
     plan.write(metrics_path, "metrics file")
     files.check_plan(plan)
+    progress("load", 0.0)
+    # Read before the checker and the pipeline's imports, so that a file
+    # that cannot be read costs nothing more.  Cleaned once, by unwrap's
+    # check, which words the same repair notes.
+    mesh = io.load_mesh(input_path, clean=False)
     if image is None:
         image = texture.checker_texture(squares=checker, size=texture_size)
     from . import pipeline
 
-    progress("load", 0.0)
-    # Cleaned once, by unwrap's check, which words the same repair notes.
-    mesh = io.load_mesh(input_path, clean=False)
     # Texels square on the surface; the metrics are measured on the
     # numbers the output file stores.
     result = pipeline.unwrap(
