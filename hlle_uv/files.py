@@ -52,6 +52,40 @@ def check_input_file(path, what="file"):
     raise InputError(f"the {what} is {kind}, not a regular file")
 
 
+#: Largest input file read, in bytes.  Reading a mesh holds the file's
+#: bytes and, for text formats, about as much again in tokens and arrays;
+#: past a few GB a mesh (tens of millions of vertices) is beyond what the
+#: pipeline flattens on one machine anyway.
+MAX_INPUT_BYTES = 4 << 30
+
+
+def read_input_file(path, what="file", *, max_bytes=MAX_INPUT_BYTES) -> bytes:
+    """The bytes of a regular file, read with :func:`check_input_file`'s checks.
+
+    The type is checked on the path and again on the descriptor (opened
+    non-blocking, so a FIFO swapped in meanwhile cannot block), and the
+    size is bounded before anything is read.
+
+    Raises
+    ------
+    InputError
+        As :func:`check_input_file`, a file over ``max_bytes``, or a read error.
+    """
+    check_input_file(path, what)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with open(fd, "rb", buffering=0) as stream:
+            info = os.fstat(fd)
+            if not stat.S_ISREG(info.st_mode):
+                raise InputError(f"the {what} is not a regular file")
+            if info.st_size > max_bytes:
+                raise InputError(f"the {what} is too large: {info.st_size:,} bytes "
+                                 f"(at most {max_bytes:,})")
+            return stream.read(info.st_size)
+    except OSError as exc:
+        raise InputError(f"cannot read the {what}: {exc.strerror or exc}") from exc
+
+
 def textured_mesh_files(path, texture_suffix) -> list[Path]:
     """The files :func:`hlle_uv.io.write_textured` writes for ``path``.
 

@@ -42,6 +42,7 @@ import numpy as np
 from . import native
 from .atomic import write_all
 from .errors import InputError, UsageError, count_words
+from .files import MAX_INPUT_BYTES
 from .mesh import Mesh
 
 _native_io = native.load("io")
@@ -75,12 +76,10 @@ def _clean_message(text: str) -> str:
     return re.sub(r"np\.(?:str_|float\d*|int\d*|uint\d*|bool_?)\(([^()]*)\)", r"\1", text)
 
 
-#: The largest mesh file read, in bytes.  Reading holds the file's bytes
-#: and, for text formats, about as much again in tokens and arrays; past a
-#: few GB the mesh (tens of millions of vertices) is beyond what the
-#: pipeline flattens on one machine anyway, so a bigger file is refused
-#: before anything is allocated.
-MAX_FILE_BYTES = 4 << 30
+#: The largest mesh file read, in bytes (:data:`hlle_uv.files.MAX_INPUT_BYTES`,
+#: the bound of every input): a bigger file is refused before anything is
+#: allocated.
+MAX_FILE_BYTES = MAX_INPUT_BYTES
 
 # How much of a file is read to recognise its format before the rest.
 _SNIFF_BYTES = 1 << 16
@@ -1782,12 +1781,12 @@ def _obj_texture(path, data):
     if found is None:
         return None
     try:
-        mtl = _read_side_file(path.parent / found.group(1).decode("utf-8"), "the MTL file")
+        mtl = _read_side_file(path.parent / found.group(1).decode("utf-8"), "MTL file")
         image = re.search(rb"(?m)^[ \t]*map_Kd[ \t]+(?:-\S+[ \t]+\S+[ \t]+)*([^\r\n#]+?)[ \t]*$", mtl)
         if image is None:
             return None
         return texture_from_bytes(_read_side_file(path.parent / image.group(1).decode("utf-8"),
-                                                  "the OBJ's texture"))
+                                                  "OBJ's texture image"))
     except (OSError, UnicodeDecodeError, InputError):
         return None
 
@@ -1842,25 +1841,15 @@ def _uri_bytes(path, uri):
         if not head.endswith(";base64"):
             raise _NotRead
         return base64.b64decode(body)
-    return _read_side_file(path.parent / unquote(uri), f"the glTF resource '{uri}'")
+    return _read_side_file(path.parent / unquote(uri), f"glTF resource '{uri}'")
 
 
 def _read_side_file(path, what):
-    """Bytes of a file a model refers to (a glTF buffer, an MTL, an image),
-    with the checks :func:`_read_input` makes: a regular file of bounded size."""
-    try:
-        info = os.stat(path)
-        if not stat.S_ISREG(info.st_mode):
-            raise InputError(f"{what} is a {_file_kind(info.st_mode)}, not a regular file")
-        if info.st_size > MAX_FILE_BYTES:
-            raise InputError(f"{what} is too large: {info.st_size:,} bytes")
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
-        with open(fd, "rb", buffering=0) as stream:
-            if not stat.S_ISREG(os.fstat(fd).st_mode):
-                raise InputError(f"{what} is not a regular file")
-            return stream.read(info.st_size)
-    except OSError as exc:
-        raise InputError(f"cannot read {what}: {exc.strerror or _one_line(exc)}") from exc
+    """Bytes of a file a model refers to (a glTF buffer, an MTL, an image):
+    a regular file of bounded size, as the model itself."""
+    from .files import read_input_file
+
+    return read_input_file(path, what, max_bytes=MAX_FILE_BYTES)
 
 
 def _read_gltf(path, data, suffix, want_texture):

@@ -125,15 +125,11 @@ def load_texture(path) -> Texture:
         file, or one above
         MAX_TEXTURE_PIXELS (one line, no path).
     """
-    from .files import check_input_file
+    from .files import read_input_file
 
-    path = Path(path)
-    # A FIFO would block the read and a device never end.
-    check_input_file(path, "texture")
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read texture: {exc.strerror or exc}") from exc
+    # A FIFO would block the read and a device never end; the size is
+    # bounded before anything is read.
+    data = read_input_file(Path(path), "texture")
     if not data:
         raise InputError("empty texture file")
     return texture_from_bytes(data)
