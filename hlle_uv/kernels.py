@@ -431,3 +431,23 @@ class WCycle:
         _w_cycle(len(self._tables[0]), *(ctypes.addressof(t) for t in self._tables), x, b,
                  np.empty(self._scratch), self._coarse_solve)
         return x
+
+
+_newton_terms = native.declare(_native, "newton_terms", native.REAL, *_TRIANGLES, native.INT,
+                               native.REAL, native.REALS_OUT, native.REALS_OUT)
+
+
+def newton_terms(uv, faces, inverse_edges, weights, kind, mu, gradient, hessians):
+    """Energy, gradient and projected Newton blocks of an isotropic energy.
+
+    ``kind`` 0: the stretch energy ``(1/σ1² + 1/σ2²)/2 + μ σ1σ2``; 1: the
+    symmetric Dirichlet energy ``σ1² + σ2² + 1/σ1² + 1/σ2²``, each weighted
+    by ``weights`` and summed.  The gradient is added into ``gradient``
+    (n, 2); ``hessians`` (m, 36) receives each triangle's 6x6 block over
+    ``(u_a, v_a, u_b, v_b, u_c, v_c)``, projected to be positive
+    semi-definite.  Returns ``inf`` if a weighted triangle is not
+    positively oriented.
+    """
+    faces = native.indices(faces)
+    return _newton_terms(native.reals(uv), faces, len(faces), native.reals(inverse_edges),
+                         native.reals(weights), int(kind), float(mu), gradient, hessians)

@@ -37,6 +37,7 @@ from scipy.sparse import csgraph
 
 from . import __version__, checks, hessian, interpolate, metrics, normalize, sampling, tolerances, topology
 from . import refine as refinement
+from . import scaffold
 from .errors import HlleUvError, InputError, SolverError, UsageError, shown
 from .mesh import Mesh
 from .threads import second_core
@@ -530,42 +531,24 @@ def _faults(mesh, uv, report, loops):
 
 
 def _tutte_map(mesh, loops, refine, progress):
-    """Refinement started from Tutte's embedding, injective by construction.
+    """Tutte's embedding, refined without ever leaving the injective maps.
 
-    Two candidates, the better kept (fewer faults, then lower stretch):
-    the stretch stage straight from the embedding, and the symmetric
-    Dirichlet stage before it, whose barrier grows the embedding's tiny
-    triangles faster.  Neither wins everywhere (the range scan: 1.52
-    against 3.14; the hand, 1.92 against 1.83; the airplane's stretch
-    stage alone does not even lift its triangles above the flip-free
-    threshold).  Every iterate of both is flip-free and crossing-free.
+    The embedding is injective by construction (:func:`hlle_uv.refine.tutte_embedding`);
+    ``"untangle"`` stops there (it is flip-free).  Otherwise the bijective
+    refinement (:mod:`hlle_uv.scaffold`) lowers its stretch, every iterate
+    flip-free and free of boundary crossings.
     """
     start = refinement.tutte_embedding(mesh.vertices, mesh.faces, loops)
-    mode = "untangle" if refine == "untangle" else "isometric"
-
-    def refined(uv, mode):
-        # The preconditioner keeps its factorizations: one per refinement.
-        prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
-        return refinement.refine(mesh.vertices, mesh.faces, uv, mode=mode, progress=progress,
-                                 prepared=prepared, injective=True)
-
-    direct, report = refined(start, mode)
     if refine == "untangle":
-        return direct, report
-    first, early = refined(start, refinement.COARSE_MODE)
-    second, late = refined(first, mode)
-    late = refinement.RefineReport(late.mode, late.untangle_rounds,
-                                   early.iterations + late.iterations, late.flip_free,
-                                   late.conformal_polish)
+        return start, refinement.RefineReport("untangle", 0, 0, True, False)
     ref = refinement.reference_shapes(mesh.vertices, mesh.faces)
-
-    def rank(uv, report):
-        stretch = refinement.stretch_energy(uv, ref)[0] if np.all(np.isfinite(uv)) else np.inf
-        return _faults(mesh, uv, report, loops), stretch
-
-    if rank(second, late) < rank(direct, report):
-        return second, late
-    return direct, report
+    uv, bijective = scaffold.refine_bijective(
+        mesh.vertices, mesh.faces, start, loops, ref,
+        max_iterations=tolerances.BIJECTIVE_MAX_ITERATIONS, progress=progress)
+    log.debug("bijective refinement: %d iterations, stretch_l2 %.4f, %.2f s",
+              bijective.iterations, bijective.stretch_l2, bijective.seconds)
+    flip_free = bool(np.all(normalize.signed_areas(uv, mesh.faces) > 0))
+    return uv, refinement.RefineReport(refine, 0, bijective.iterations, flip_free, False)
 
 
 def _guaranteed(mesh, stages, uv, report, loops, refine, progress):
@@ -584,7 +567,11 @@ def _guaranteed(mesh, stages, uv, report, loops, refine, progress):
     log.info("the refined HLLE map has %d flipped triangles or boundary crossings; "
              "refining from Tutte's embedding", faults)
     detail = None if progress is None else (lambda text: progress("tutte", 0.5, text))
-    other, other_report = stages.run("tutte", _tutte_map, mesh, loops, refine, detail)
+    try:
+        other, other_report = stages.run("tutte", _tutte_map, mesh, loops, refine, detail)
+    except SolverError as error:
+        log.warning("the guaranteed path failed (%s); keeping the HLLE map", error)
+        return uv, report, "hlle"
     if np.all(np.isfinite(other)) and _faults(mesh, other, other_report, loops) < faults:
         return other, other_report, "tutte"
     return uv, report, "hlle"

@@ -203,3 +203,9 @@ HULL_TURN_TOL = 1e-12
 #: run UNTANGLE_MAX_ROUNDS x REFINE_MAX_ITER = 30,000 per vertex (the
 #: 810-vertex hand) before the Tutte path starts.
 HLLE_REFINE_UPDATES_PER_VERTEX = 1000
+
+#: The bijective refinement from Tutte's embedding (hlle_uv.scaffold):
+#: at most this many projected Newton iterations, each one pass over the
+#: mesh plus one sparse factorization, so its cost is bounded by a known
+#: multiple of the mesh's.
+BIJECTIVE_MAX_ITERATIONS = 200

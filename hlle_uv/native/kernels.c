@@ -504,3 +504,140 @@ EXPORT void w_cycle(idx_t levels, const csr_matrix *matrices, const csr_matrix *
                     coarse_solve coarse) {
     if (levels > 0) w_cycle_level(0, levels, matrices, down, up, x, b, scratch, coarse);
 }
+
+/* Energy, gradient and projected Newton Hessian of an isotropic distortion
+ * energy f(σ1, σ2) for the bijective refinement (hlle_uv/scaffold.py).
+ *
+ * kind 0, stretch: f = (1/σ1² + 1/σ2²)/2 + μ σ1 σ2, whose minimum over the
+ *   map's scale is 2 √(μ · stretch_l2²) (Sander's L2 stretch times the
+ *   area ratio): minimizing it with μ = 1 minimizes the scale-free stretch;
+ * kind 1, symmetric Dirichlet: f = σ1² + σ2² + 1/σ1² + 1/σ2².
+ *
+ * The Hessian of each triangle is projected onto the positive
+ * semi-definite cone through its analytic eigensystem in J = U Σ Vᵀ
+ * (Smith, De Goes and Kim 2019): two scaling modes (the 2x2 Hessian in σ),
+ * the twist U [0 -1; 1 0] Vᵀ/√2 with eigenvalue (f1 + f2)/(σ1 + σ2) and
+ * the flip U [0 1; 1 0] Vᵀ/√2 with (f1 - f2)/(σ1 - σ2), both written
+ * without the division so that σ1 = σ2 is exact.  Negative eigenvalues
+ * are clipped to zero.
+ *
+ * hessians (m, 36): each triangle's 6x6 block, row-major, over its local
+ * unknowns (u_a, v_a, u_b, v_b, u_c, v_c), times its weight; a triangle
+ * of zero weight gets zeros.  gradient (n, 2) is accumulated into (not
+ * cleared).  Returns the weighted energy, or inf if a weighted triangle
+ * is not positively oriented (nothing is then guaranteed to be written). */
+static inline void sigma_terms(int64_t kind, double mu, double s1, double s2, double *f,
+                               double *f1, double *f2, double *f11, double *f22, double *f12,
+                               double *twist, double *flip) {
+    double d = s1 * s2, d3 = d * d * d;
+    if (kind == 0) {
+        *f = 0.5 * (1.0 / (s1 * s1) + 1.0 / (s2 * s2)) + mu * d;
+        *f1 = -1.0 / (s1 * s1 * s1) + mu * s2;
+        *f2 = -1.0 / (s2 * s2 * s2) + mu * s1;
+        *f11 = 3.0 / (s1 * s1 * s1 * s1);
+        *f22 = 3.0 / (s2 * s2 * s2 * s2);
+        *f12 = mu;
+        *twist = mu - (s1 * s1 - d + s2 * s2) / d3;
+        *flip = (s1 * s1 + d + s2 * s2) / d3 - mu;
+    } else {
+        *f = s1 * s1 + s2 * s2 + 1.0 / (s1 * s1) + 1.0 / (s2 * s2);
+        *f1 = 2.0 * s1 - 2.0 / (s1 * s1 * s1);
+        *f2 = 2.0 * s2 - 2.0 / (s2 * s2 * s2);
+        *f11 = 2.0 + 6.0 / (s1 * s1 * s1 * s1);
+        *f22 = 2.0 + 6.0 / (s2 * s2 * s2 * s2);
+        *f12 = 0.0;
+        *twist = 2.0 - 2.0 * (s1 * s1 - d + s2 * s2) / d3;
+        *flip = 2.0 + 2.0 * (s1 * s1 + d + s2 * s2) / d3;
+    }
+}
+
+/* The local unknowns' vector Gᵀ vec(M) of a matrix M in J's space. */
+static inline void to_corners(double m00, double m01, double m10, double m11, double b00,
+                              double b01, double b10, double b11, double *q) {
+    double e1u = m00 * b00 + m01 * b01, e1v = m10 * b00 + m11 * b01;
+    double e2u = m00 * b10 + m01 * b11, e2v = m10 * b10 + m11 * b11;
+    q[0] = -(e1u + e2u);
+    q[1] = -(e1v + e2v);
+    q[2] = e1u;
+    q[3] = e1v;
+    q[4] = e2u;
+    q[5] = e2v;
+}
+
+EXPORT double newton_terms(const double *uv, const idx_t *faces, idx_t m,
+                           const double *inverse_edges, const double *weights, int64_t kind,
+                           double mu, double *gradient, double *hessians) {
+    double energy = 0.0;
+    for (idx_t t = 0; t < m; t++) {
+        double *h = hessians + 36 * t;
+        for (int k = 0; k < 36; k++) h[k] = 0.0;
+        double w = weights[t];
+        if (!(w > 0.0)) continue;
+        jacobian j = jacobian_of(uv, inverse_edges, m, faces, t);
+        double det = j.j00 * j.j11 - j.j01 * j.j10;
+        if (!(det > 0.0)) return INFINITY;
+        /* J = R(φ) diag(σ1, σ2) R(θ), R(α) the rotation by α. */
+        double e = 0.5 * (j.j00 + j.j11), f = 0.5 * (j.j00 - j.j11);
+        double g = 0.5 * (j.j10 + j.j01), hh = 0.5 * (j.j10 - j.j01);
+        double q = hypot(e, hh), r = hypot(f, g);
+        double s1 = q + r, s2 = q - r;
+        if (!(s2 > 0.0)) s2 = det / s1;  /* rounding at a near-degenerate J */
+        double a1 = atan2(g, f), a2 = atan2(hh, e);
+        double theta = 0.5 * (a2 - a1), phi = 0.5 * (a2 + a1);
+        double cu = cos(phi), su = sin(phi), cv = cos(theta), sv = sin(theta);
+        /* U = [cu -su; su cu], Vᵀ = [cv -sv; sv cv]. */
+        double fv, f1, f2, f11, f22, f12, twist, flip;
+        sigma_terms(kind, mu, s1, s2, &fv, &f1, &f2, &f11, &f22, &f12, &twist, &flip);
+        energy += w * fv;
+        double b00 = inverse_edges[t], b01 = inverse_edges[m + t];
+        double b10 = inverse_edges[2 * m + t], b11 = inverse_edges[3 * m + t];
+        /* Outer products u_i v_jᵀ of U's and V's columns: U e_i e_jᵀ Vᵀ. */
+        double u0x = cu, u0y = su, u1x = -su, u1y = cu;    /* U's columns */
+        double v0x = cv, v0y = -sv, v1x = sv, v1y = cv;    /* V's columns (rows of Vᵀ) */
+        double p00[4] = {u0x * v0x, u0x * v0y, u0y * v0x, u0y * v0y};
+        double p11[4] = {u1x * v1x, u1x * v1y, u1y * v1x, u1y * v1y};
+        double p01[4] = {u0x * v1x, u0x * v1y, u0y * v1x, u0y * v1y};
+        double p10[4] = {u1x * v0x, u1x * v0y, u1y * v0x, u1y * v0y};
+        double grad[6], mode[6];
+        to_corners(f1 * p00[0] + f2 * p11[0], f1 * p00[1] + f2 * p11[1],
+                   f1 * p00[2] + f2 * p11[2], f1 * p00[3] + f2 * p11[3],
+                   b00, b01, b10, b11, grad);
+        idx_t corner[3] = {faces[3 * t], faces[3 * t + 1], faces[3 * t + 2]};
+        for (int c = 0; c < 3; c++) {
+            gradient[2 * corner[c]] += w * grad[2 * c];
+            gradient[2 * corner[c] + 1] += w * grad[2 * c + 1];
+        }
+        /* The σ block's eigenvectors (cos, sin) and (-sin, cos). */
+        double half_trace = 0.5 * (f11 + f22), half_gap = 0.5 * (f11 - f22);
+        double radius = hypot(half_gap, f12);
+        double angle = 0.5 * atan2(f12, half_gap);
+        double ca = cos(angle), sa = sin(angle);
+        double lam[4] = {half_trace + radius, half_trace - radius, twist, flip};
+        double r2 = sqrt(0.5);
+        for (int k = 0; k < 4; k++) {
+            double l = lam[k];
+            if (!(l > 0.0)) continue;
+            double c0, c1, c2, c3;
+            if (k == 0) {
+                c0 = ca * p00[0] + sa * p11[0]; c1 = ca * p00[1] + sa * p11[1];
+                c2 = ca * p00[2] + sa * p11[2]; c3 = ca * p00[3] + sa * p11[3];
+            } else if (k == 1) {
+                c0 = -sa * p00[0] + ca * p11[0]; c1 = -sa * p00[1] + ca * p11[1];
+                c2 = -sa * p00[2] + ca * p11[2]; c3 = -sa * p00[3] + ca * p11[3];
+            } else if (k == 2) {  /* U [0 -1; 1 0] Vᵀ = u1 v0ᵀ - u0 v1ᵀ */
+                c0 = r2 * (p10[0] - p01[0]); c1 = r2 * (p10[1] - p01[1]);
+                c2 = r2 * (p10[2] - p01[2]); c3 = r2 * (p10[3] - p01[3]);
+            } else {              /* U [0 1; 1 0] Vᵀ = u0 v1ᵀ + u1 v0ᵀ */
+                c0 = r2 * (p01[0] + p10[0]); c1 = r2 * (p01[1] + p10[1]);
+                c2 = r2 * (p01[2] + p10[2]); c3 = r2 * (p01[3] + p10[3]);
+            }
+            to_corners(c0, c1, c2, c3, b00, b01, b10, b11, mode);
+            double wl = w * l;
+            for (int a = 0; a < 6; a++) {
+                double x = wl * mode[a];
+                for (int b = 0; b < 6; b++) h[6 * a + b] += x * mode[b];
+            }
+        }
+    }
+    return energy;
+}

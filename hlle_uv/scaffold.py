@@ -1,0 +1,495 @@
+"""Bijective free-boundary refinement: projected Newton inside a scaffold.
+
+A map that starts injective (Tutte's embedding, or any flip-free map
+without boundary crossings) stays injective through every iterate:
+
+- the **scaffold** (Jiang, Schaefer and Panozzo 2017, "Simplicial complex
+  augmentation framework for bijective maps") triangulates the free space
+  around the map: each hole, and the ring between the outer boundary loop
+  and a square around the map.  Mesh and scaffold together tile the square,
+  so keeping *every* triangle of both positively oriented keeps the mesh's
+  boundary from running into itself: no crossing guard has to veto steps,
+  and a boundary that closes in on another is pushed back by the scaffold's
+  energy instead of stopping the solver.  The scaffold is rebuilt from the
+  current map at every iteration (a constrained Delaunay triangulation,
+  ``shapely``/GEOS), with each triangle's current shape as its rest shape;
+- the mesh's energy is the scale-free L2 stretch of Sander et al. (2001),
+  in the form ``(1/σ1² + 1/σ2²)/2 + σ1σ2`` per triangle (weighted by 3D
+  area), whose minimum over the map's scale is twice the map's
+  ``stretch_l2``; the scaffold's is the symmetric Dirichlet energy, with a
+  weight that follows the mesh's energy (1% of it);
+- each step solves the projected Newton system (per-triangle Hessians
+  made positive semi-definite through their analytic eigensystem, see
+  :func:`hlle_uv.kernels.newton_terms`) with a sparse LDLᵀ factorization
+  whose symbolic analysis is done once: the scaffold enters the system
+  only through its per-vertex 2x2 blocks, so the matrix's pattern is the
+  mesh's, and every refactorization is numeric only;
+- the line search starts below the largest step at which any mesh or
+  scaffold triangle would degenerate, then backtracks (Armijo).
+
+Iterations are bounded by the caller's budget (a multiple of the vertex
+count, :mod:`hlle_uv.tolerances`) and stop early once the stretch no
+longer drops by a meaningful fraction.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import qdldl
+
+from . import kernels, native, topology
+from .errors import SolverError
+from .metrics import boundary_self_intersections
+
+log = logging.getLogger("hlle_uv")
+
+#: Scaffold energy weight, as a fraction of the mesh's current energy.
+SCAFFOLD_WEIGHT = 1e-2
+#: Half side of the scaffold's square, in units of the map's half extent.
+BOX_MARGIN = 1.6
+#: Stop when the stretch energy drops by less than this fraction of its
+#: excess over the isometric bound within ``WINDOW`` iterations.
+WINDOW = 5
+WINDOW_DECREASE = 2e-3
+#: The first step tried, as a fraction of the largest flip-free step.
+STEP_FRACTION = 0.8
+ARMIJO = 1e-4
+#: Iterations a scaffold is kept (unless it limits a step first).
+REBUILD_EVERY = 8
+
+
+@dataclass
+class BijectiveReport:
+    """What :func:`refine_bijective` did.
+
+    Attributes
+    ----------
+    iterations : int
+    stretch_l2 : float
+        Of the returned map.
+    scaffold_rebuilds_failed : int
+        Iterations that kept the previous scaffold because a new one did
+        not triangulate the free space exactly.
+    seconds : float
+    """
+
+    iterations: int
+    stretch_l2: float
+    scaffold_rebuilds_failed: int
+    seconds: float
+
+
+@dataclass(frozen=True)
+class _Scaffold:
+    """Triangles of the free space: indices into ``[map vertices, box corners]``."""
+
+    faces: np.ndarray          # (k, 3) int64, positively oriented
+    box: np.ndarray            # (4, 2) float64
+
+
+def _outer_loop(vertices, loops):
+    lengths = [float(np.sum(np.linalg.norm(vertices[np.roll(lp, -1)] - vertices[lp], axis=1)))
+               for lp in loops]
+    return int(np.argmax(lengths))
+
+
+def _signed_areas(points, faces):
+    a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
+    return (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
+
+
+def build_scaffold(uv, loops, outer):
+    """Triangulate the free space of an injective map ``uv``.
+
+    The outer loop is a hole in a square ``BOX_MARGIN`` times the map's
+    half extent; each inner loop's polygon is triangulated on its own.
+    Only the loops' vertices and the square's corners are used, so the
+    triangulation is exact: it is returned only when it has the count of
+    triangles a polygon with those holes must have and every triangle has
+    positive area; otherwise ``None``.
+
+    Parameters
+    ----------
+    uv : (n, 2) float64
+    loops : list of (k,) int64
+    outer : int
+        Index in ``loops`` of the outer loop.
+
+    Returns
+    -------
+    _Scaffold or None
+    """
+    import shapely
+    from shapely.geometry import MultiPolygon, Polygon
+
+    n = len(uv)
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    centre, half = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) * BOX_MARGIN
+    box = centre + half * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    inner = [lp for k, lp in enumerate(loops) if k != outer]
+    polygons = [Polygon(box, holes=[uv[loops[outer]]])] + [Polygon(uv[lp]) for lp in inner]
+    try:
+        triangles = shapely.constrained_delaunay_triangles(MultiPolygon(polygons))
+    except Exception:  # noqa: BLE001  (GEOS refuses a polygon it finds invalid)
+        return None
+    corners = shapely.get_coordinates(triangles).reshape(-1, 4, 2)[:, :3]
+    expected = len(loops[outer]) + 4 + sum(len(lp) - 2 for lp in inner)
+    if len(corners) != expected:
+        return None
+    ids = np.concatenate([np.concatenate(loops), n + np.arange(4)])
+    points = np.vstack([uv[np.concatenate(loops)], box])
+    # GEOS returns the input's coordinates exactly: match them back to
+    # vertices through a sort of the (x, y) pairs.
+    keys = np.ascontiguousarray(points).view(np.complex128).ravel()
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    wanted = np.ascontiguousarray(corners.reshape(-1, 2)).view(np.complex128).ravel()
+    at = np.searchsorted(sorted_keys, wanted)
+    at = np.minimum(at, len(sorted_keys) - 1)
+    if not np.array_equal(sorted_keys[at], wanted):
+        return None
+    faces = ids[order[at]].reshape(-1, 3)
+    full = np.vstack([uv, box])
+    area = _signed_areas(full, faces)
+    faces[area < 0] = faces[area < 0][:, [0, 2, 1]]
+    if not np.all(np.abs(area) > 0):
+        return None
+    return _Scaffold(faces=faces, box=box)
+
+
+def _rest_frames(points, faces):
+    """``E⁻¹`` (4, k) of each triangle's own current shape, and its area."""
+    a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
+    e1, e2 = b - a, c - a
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    inverse = np.stack([e2[:, 1] / det, -e2[:, 0] / det, -e1[:, 1] / det, e1[:, 0] / det])
+    return np.ascontiguousarray(inverse), 0.5 * det
+
+
+class _Pattern:
+    """A fixed upper-triangular CSC pattern of per-triangle blocks, filled by one bincount.
+
+    ``local`` (m, k) are each triangle's unknowns in the matrix; the block
+    entries ``(i, j)`` with ``i, j < k`` come from columns ``take[i, j]`` of
+    the caller's (m, 36) blocks.
+    """
+
+    def __init__(self, local, size, take):
+        k = local.shape[1]
+        rows = np.repeat(local, k, axis=1).ravel()
+        cols = np.tile(local, (1, k)).ravel()
+        columns = np.tile(np.asarray(take, dtype=np.int64).ravel(), len(local))
+        columns += np.repeat(np.arange(len(local), dtype=np.int64) * 36, k * k)
+        upper = rows <= cols
+        self._take = columns[upper]
+        rows, cols = rows[upper], cols[upper]
+        diag = np.arange(size)
+        key = np.concatenate([cols, diag]).astype(np.int64) * size + np.concatenate([rows, diag])
+        unique, slot = np.unique(key, return_inverse=True)
+        self._slot = slot[:len(rows)]
+        self._slot_diag = slot[len(rows):]
+        self.nnz = len(unique)
+        col, row = np.divmod(unique, size)
+        self._indices = row.astype(np.int32)
+        self._indptr = np.searchsorted(col, np.arange(size + 1)).astype(np.int32)
+        self.size = size
+
+    def matrix(self, blocks, diagonal):
+        """Upper CSC matrix of the blocks plus ``diagonal`` (size,)."""
+        data = np.bincount(self._slot, weights=blocks.ravel()[self._take], minlength=self.nnz)
+        data += np.bincount(self._slot_diag, weights=diagonal, minlength=self.nnz)
+        return sp.csc_matrix((data, self._indices, self._indptr), shape=(self.size,) * 2)
+
+
+class _Factor:
+    """LDLᵀ of one pattern: the symbolic analysis once, numeric updates after."""
+
+    def __init__(self):
+        self._solver = None
+
+    def update(self, matrix):
+        if self._solver is None:
+            self._solver = qdldl.Solver(matrix, upper=True)
+        else:
+            self._solver.update(matrix, upper=True)
+
+    def solve(self, rhs):
+        return self._solver.solve(rhs)
+
+
+class _NewtonSystem:
+    """Projected Newton steps by sparse LDLᵀ of the 2n x 2n Hessian.
+
+    Unknowns are interleaved, ``2 i + c`` for vertex ``i``'s coordinate
+    ``c``, the layout of an (n, 2) array; only the upper triangle is kept.
+    The pattern is the mesh's plus the current scaffold's: its symbolic
+    analysis is redone only when the scaffold is rebuilt, and every other
+    iteration refactorizes numerically.
+    """
+
+    def __init__(self, faces, n):
+        self.n = n
+        self._mesh_local = self._local(faces)
+        self._pattern = None
+        self._factor = None
+
+    @staticmethod
+    def _local(faces):
+        return (np.repeat(faces, 2, axis=1) * 2 + np.tile([0, 1], 3)).astype(np.int64)
+
+    def step(self, mesh_blocks, scaffold_blocks, scaffold_faces, rhs, shift, *, rebuilt):
+        """Solve ``(H + shift I) d = rhs`` for ``d`` (2n,)."""
+        n = self.n
+        if rebuilt or self._pattern is None:
+            # Scaffold corners on the box (fixed) point at a dummy row 2n,
+            # dropped from the matrix.
+            local = self._local(np.minimum(scaffold_faces, n))
+            local[local >= 2 * n] = 2 * n
+            both = np.vstack([self._mesh_local, local])
+            self._pattern = _Pattern(both, 2 * n + 1, np.arange(36).reshape(6, 6))
+            self._factor = _Factor()
+        blocks = np.vstack([mesh_blocks, scaffold_blocks])
+        diagonal = np.full(2 * n + 1, shift)
+        diagonal[2 * n] = 1.0
+        matrix = self._pattern.matrix(blocks, diagonal)
+        self._factor.update(matrix)
+        return self._factor.solve(np.append(rhs, 0.0))[:2 * n]
+
+
+def _vertex_blocks(blocks, faces, n):
+    """Sum the 2x2 per-corner diagonal blocks of (k, 36) triangle blocks per vertex."""
+    out = np.zeros((n, 3))
+    for c in range(3):
+        r = 2 * c
+        uu, uv, vv = blocks[:, 6 * r + r], blocks[:, 6 * r + r + 1], blocks[:, 6 * (r + 1) + r + 1]
+        for k, values in enumerate((uu, uv, vv)):
+            out[:, k] += np.bincount(faces[:, c], weights=values, minlength=n)[:n]
+    return out
+
+
+def _mesh_energy(uv, ref):
+    q, s = kernels.stretch_sums(uv, ref.corners, ref.inverse_edges, ref.weights, True)
+    return q + s, q * s
+
+
+def _sd_energy(points, faces, inverse, weights):
+    gradient = np.empty_like(points)
+    return kernels.symmetric_dirichlet_energy(points, faces, inverse, weights, gradient)
+
+
+def _area_matched(x, ref):
+    """``x`` scaled so that its area equals the surface's (the weights sum to 1)."""
+    area = float(np.dot(ref.weights, _det(x, ref)))
+    return x * (1.0 / np.sqrt(area))
+
+
+#: Largest |log σ| of the map against the progressive targets, for all
+#: but the ``1 - PROGRESSIVE_QUANTILE`` most distorted triangles (a few
+#: slivers or intrinsically distorted triangles must not hold every target
+#: back).
+PROGRESSIVE_QUANTILE = 0.99
+PROGRESSIVE_BOUND = 4.0
+
+
+def _singular(jac):
+    """Singular values (k, 2), σ1 ≥ σ2 > 0, and rotations ``Vᵀ`` (k, 2, 2)
+    with ``J = U Σ Vᵀ`` of positive-determinant 2x2 matrices, in closed
+    form: ``J = R(φ) Σ R(θ)``."""
+    e = 0.5 * (jac[:, 0, 0] + jac[:, 1, 1])
+    f = 0.5 * (jac[:, 0, 0] - jac[:, 1, 1])
+    g = 0.5 * (jac[:, 1, 0] + jac[:, 0, 1])
+    h = 0.5 * (jac[:, 1, 0] - jac[:, 0, 1])
+    q, r = np.hypot(e, h), np.hypot(f, g)
+    det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
+    s1 = q + r
+    s2 = np.where(q - r > 0, q - r, det / s1)
+    theta = 0.5 * (np.arctan2(h, e) - np.arctan2(g, f))
+    c, s = np.cos(theta), np.sin(theta)
+    vt = np.empty_like(jac)
+    vt[:, 0, 0], vt[:, 0, 1], vt[:, 1, 0], vt[:, 1, 1] = c, -s, s, c
+    return np.column_stack([s1, s2]), vt
+
+
+def _progressive_frames(x, ref):
+    """Targets ``B V Σ^-γ`` with the smallest ``γ`` that keeps every |log σ| of
+    the map against them within ``PROGRESSIVE_BOUND``; returns the frames
+    (4, m) and ``1 - γ`` (1: the 3D triangles themselves)."""
+    b = ref.inverse_edges
+    a, bb, c = x[ref.corners[:, 0]], x[ref.corners[:, 1]], x[ref.corners[:, 2]]
+    p1, p2 = bb - a, c - a
+    jac = np.empty((len(a), 2, 2))
+    jac[:, 0, 0] = p1[:, 0] * b[0] + p2[:, 0] * b[2]
+    jac[:, 0, 1] = p1[:, 0] * b[1] + p2[:, 0] * b[3]
+    jac[:, 1, 0] = p1[:, 1] * b[0] + p2[:, 1] * b[2]
+    jac[:, 1, 1] = p1[:, 1] * b[1] + p2[:, 1] * b[3]
+    sigma, vt = _singular(jac)
+    logs = np.abs(np.log(sigma[ref.weights > 0]))
+    worst = float(np.quantile(logs, PROGRESSIVE_QUANTILE)) if logs.size else 0.0
+    reach = 1.0 if worst <= PROGRESSIVE_BOUND else PROGRESSIVE_BOUND / worst
+    if reach >= 1.0:
+        return ref.inverse_edges, 1.0
+    scale = sigma ** -(1.0 - reach)                       # Σ^-γ
+    m_inv = np.transpose(vt, (0, 2, 1)) * scale[:, None, :]   # V Σ^-γ
+    bm = np.empty((len(a), 2, 2))
+    bm[:, 0, 0], bm[:, 0, 1], bm[:, 1, 0], bm[:, 1, 1] = b[0], b[1], b[2], b[3]
+    target = bm @ m_inv
+    frames = np.ascontiguousarray(np.stack([target[:, 0, 0], target[:, 0, 1],
+                                            target[:, 1, 0], target[:, 1, 1]]))
+    return frames, reach
+
+
+def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progress=None,
+                     budget=None):
+    """Lower the stretch of an injective map, keeping it injective.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    uv : (n, 2) float
+        Flip-free (every triangle positively oriented) and without boundary
+        crossings: Tutte's embedding, for example.
+    loops : list of (k,) int64
+        Boundary loops.
+    ref : hlle_uv.refine.Reference
+        The 3D triangles' frames and area weights.
+    max_iterations : int
+    progress : callable, optional
+        ``progress(text)`` every few iterations.
+    budget : hlle_uv.refine.WorkBudget, optional
+        Each iteration spends ``n`` vertex updates; the loop ends when it
+        is exhausted.
+
+    Returns
+    -------
+    uv : (n, 2) float64
+        Injective: every triangle positive, no boundary crossings.
+    report : BijectiveReport
+    """
+    start = time.perf_counter()
+    n = len(uv)
+    x = np.array(uv, dtype=np.float64)
+    # The energy's minimum over scale sits where mean det = stretch: start
+    # at the 3D area so the first steps shape the map instead of sizing it.
+    area = float(np.dot(ref.weights, np.abs(_det(x, ref))))
+    x = (x - x.mean(axis=0)) * np.sqrt(1.0 / max(area, 1e-300))
+    energy, squared = _mesh_energy(x, ref)
+    if not np.isfinite(energy):
+        raise SolverError("the bijective refinement needs a flip-free start")
+    if boundary_self_intersections(x, loops):
+        raise SolverError("the bijective refinement needs a start without boundary crossings")
+    outer = _outer_loop(np.asarray(vertices, dtype=np.float64), loops)
+    system = _NewtonSystem(np.asarray(faces, dtype=np.int64), n)
+    corners = ref.corners
+    mesh_blocks = np.empty((len(corners), 36))
+    protect = np.ones(len(corners))
+    scaffold = None
+    failed = 0
+    history = [energy]
+    iterations = 0
+    progressive = True
+    scaffold_limited = False
+    built_at = 0
+    for iterations in range(1, max_iterations + 1):
+        if budget is not None:
+            if budget.exhausted:
+                break
+            budget.spend(n)
+        if progressive:
+            # Progressive references (Liu et al. 2018): each triangle's
+            # target is moved from the current shape toward its 3D one
+            # only as far as keeps the current map's distortion against it
+            # bounded, so every Newton step is well conditioned however
+            # distorted the start; the targets reach the 3D triangles once
+            # the map is within the bound.
+            x = _area_matched(x, ref)
+            inverse, reach = _progressive_frames(x, ref)
+            if reach >= 1.0:
+                progressive = False
+                history = [_mesh_energy(x, ref)[0]]
+        rebuild = scaffold is None or scaffold_limited or iterations - built_at >= REBUILD_EVERY
+        if rebuild:
+            rebuilt = build_scaffold(x, loops, outer)
+            if rebuilt is None:
+                failed += 1
+                if scaffold is None:
+                    raise SolverError("the free space around the start could not be "
+                                      "triangulated")
+                rebuild = False
+            else:
+                scaffold, built_at = rebuilt, iterations
+                s_inverse, _ = _rest_frames(np.vstack([x, scaffold.box]), scaffold.faces)
+        points = np.vstack([x, scaffold.box])
+        gradient = np.zeros((n + 4, 2))
+        if progressive:
+            energy = kernels.newton_terms(x, corners, inverse, ref.weights, 1, 0.0,
+                                          gradient[:n], mesh_blocks)
+            measure = lambda z: _sd_energy(z, corners, inverse, ref.weights)  # noqa: E731
+        else:
+            energy = kernels.newton_terms(x, corners, ref.inverse_edges, ref.weights, 0, 1.0,
+                                          gradient[:n], mesh_blocks)
+            measure = lambda z: _mesh_energy(z, ref)[0]  # noqa: E731
+        s_weights = np.full(len(scaffold.faces), SCAFFOLD_WEIGHT * energy / len(scaffold.faces))
+        s_blocks = np.empty((len(scaffold.faces), 36))
+        s_energy = kernels.newton_terms(points, scaffold.faces, s_inverse, s_weights, 1, 0.0,
+                                        gradient, s_blocks)
+        g = gradient[:n].ravel()
+        shift = 1e-10 * float(np.mean(mesh_blocks[:, 0] + mesh_blocks[:, 7])) + 1e-300
+        step = -system.step(mesh_blocks, s_blocks, scaffold.faces, g, shift,
+                            rebuilt=rebuild).reshape(n, 2)
+        slope = float(g @ step.ravel())
+        if not slope < 0:
+            if progressive:
+                progressive = False
+                continue
+            break
+        full_step = np.vstack([step, np.zeros((4, 2))])
+        mesh_limit = kernels.safe_step(x, step, corners, protect)
+        scaffold_limit = kernels.safe_step(points, full_step, scaffold.faces, s_weights)
+        limit = min(mesh_limit, scaffold_limit)
+        scaffold_limited = scaffold_limit < min(mesh_limit, 1.0 / STEP_FRACTION)
+        t = min(1.0, STEP_FRACTION * limit)
+        total = energy + s_energy
+        while t > 1e-16:
+            trial = x + t * step
+            trial_energy = measure(trial)
+            if np.isfinite(trial_energy):
+                s_trial = _sd_energy(np.vstack([trial, scaffold.box]), scaffold.faces,
+                                     s_inverse, s_weights)
+                if trial_energy + s_trial <= total + ARMIJO * t * slope:
+                    break
+            t *= 0.5
+        else:
+            if progressive:
+                progressive = False
+                continue
+            break
+        x = trial
+        energy, squared = _mesh_energy(x, ref)
+        if progress is not None and iterations % 5 == 0:
+            progress(f"bijective refinement, iteration {iterations}, "
+                     f"stretch_l2 {np.sqrt(squared):.4f}")
+        log.debug("bijective %d: %s t %.3g, limit %.3g, stretch_l2 %.5g", iterations,
+                  f"progressive, reach {reach:.3g}," if progressive else "stretch,", t, limit,
+                  np.sqrt(squared))
+        if progressive:
+            continue
+        history.append(energy)
+        if len(history) > WINDOW:
+            excess = history[-1 - WINDOW] - 2.0
+            if history[-1 - WINDOW] - energy <= WINDOW_DECREASE * max(excess, 1e-12):
+                break
+    return x, BijectiveReport(iterations=iterations, stretch_l2=float(np.sqrt(squared)),
+                              scaffold_rebuilds_failed=failed,
+                              seconds=time.perf_counter() - start)
+
+
+def _det(uv, ref):
+    out = np.empty(len(ref.corners))
+    kernels.determinants(native.reals(uv), ref.corners, ref.inverse_edges, out)
+    return out
