@@ -52,10 +52,10 @@ log = logging.getLogger("hlle_uv")
 SCAFFOLD_WEIGHT = 1e-2
 #: Half side of the scaffold's square, in units of the map's half extent.
 BOX_MARGIN = 1.6
-#: Stop when the stretch energy drops by less than this fraction of its
-#: excess over the isometric bound within ``WINDOW`` iterations.
+#: Stop when the stretch energy drops by less than this fraction of itself
+#: within ``WINDOW`` iterations.
 WINDOW = 5
-WINDOW_DECREASE = 2e-3
+WINDOW_DECREASE = 3e-4
 #: The first step tried, as a fraction of the largest flip-free step.
 STEP_FRACTION = 0.8
 ARMIJO = 1e-4
@@ -82,6 +82,7 @@ class BijectiveReport:
     stretch_l2: float
     scaffold_rebuilds_failed: int
     seconds: float
+    factorizations: int = 0
 
 
 @dataclass(frozen=True)
@@ -223,13 +224,15 @@ class _Factor:
 
 
 class _NewtonSystem:
-    """Projected Newton steps by sparse LDLᵀ of the 2n x 2n Hessian.
+    """Projected Newton steps: conjugate gradients preconditioned by a sparse
+    LDLᵀ factorization of a recent Hessian.
 
     Unknowns are interleaved, ``2 i + c`` for vertex ``i``'s coordinate
-    ``c``, the layout of an (n, 2) array; only the upper triangle is kept.
-    The pattern is the mesh's plus the current scaffold's: its symbolic
-    analysis is redone only when the scaffold is rebuilt, and every other
-    iteration refactorizes numerically.
+    ``c``, the layout of an (n, 2) array.  The factorization (of the mesh's
+    and the scaffold's blocks) is the costly part of an iteration, and the
+    Hessian changes little from one iteration to the next: a factorization
+    is kept as long as conjugate gradients converge with it within
+    ``CG_ITERATIONS``, and redone (an exact solve) when they do not.
     """
 
     def __init__(self, faces, n):
@@ -237,6 +240,7 @@ class _NewtonSystem:
         self._mesh_local = self._local(faces)
         self._pattern = None
         self._factor = None
+        self.factorizations = 0
 
     @staticmethod
     def _local(faces):
@@ -247,18 +251,59 @@ class _NewtonSystem:
         n = self.n
         if rebuilt or self._pattern is None:
             # Scaffold corners on the box (fixed) point at a dummy row 2n,
-            # dropped from the matrix.
+            # which is dropped.
             local = self._local(np.minimum(scaffold_faces, n))
             local[local >= 2 * n] = 2 * n
-            both = np.vstack([self._mesh_local, local])
-            self._pattern = _Pattern(both, 2 * n + 1, np.arange(36).reshape(6, 6))
-            self._factor = _Factor()
+            self._pattern = _Pattern(np.vstack([self._mesh_local, local]), 2 * n + 1,
+                                     np.arange(36).reshape(6, 6))
+            self._pattern_changed = True
         blocks = np.vstack([mesh_blocks, scaffold_blocks])
         diagonal = np.full(2 * n + 1, shift)
         diagonal[2 * n] = 1.0
-        matrix = self._pattern.matrix(blocks, diagonal)
-        self._factor.update(matrix)
-        return self._factor.solve(np.append(rhs, 0.0))[:2 * n]
+        upper = self._pattern.matrix(blocks, diagonal)
+        rhs = np.append(rhs, 0.0)
+        if self._factor is not None:
+            whole = upper + sp.triu(upper, 1).T
+            solution = _conjugate_gradients(whole.tocsr(), rhs, self._factor.solve)
+            if solution is not None:
+                return solution[:2 * n]
+        if self._factor is None or self._pattern_changed:
+            self._factor = _Factor()
+            self._pattern_changed = False
+        self._factor.update(upper)
+        self.factorizations += 1
+        return self._factor.solve(rhs)[:2 * n]
+
+
+#: Conjugate gradient iterations allowed with a kept factorization, and the
+#: relative residual they must reach (else the Hessian is refactorized).
+CG_ITERATIONS = 8
+CG_TOLERANCE = 0.1
+
+
+def _conjugate_gradients(matrix, rhs, precondition):
+    """Preconditioned CG; ``None`` unless it converges within ``CG_ITERATIONS``."""
+    x = np.zeros_like(rhs)
+    r = rhs.copy()
+    target = CG_TOLERANCE * float(np.linalg.norm(rhs))
+    z = precondition(r)
+    p = z.copy()
+    rz = float(r @ z)
+    for _ in range(CG_ITERATIONS):
+        hp = matrix @ p
+        curvature = float(p @ hp)
+        if not curvature > 0:
+            return None
+        alpha = rz / curvature
+        x += alpha * p
+        r -= alpha * hp
+        if float(np.linalg.norm(r)) <= target:
+            return x
+        z = precondition(r)
+        rz_next = float(r @ z)
+        p = z + (rz_next / rz) * p
+        rz = rz_next
+    return None
 
 
 def _vertex_blocks(blocks, faces, n):
@@ -423,8 +468,12 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
                 rebuild = False
             else:
                 scaffold, built_at = rebuilt, iterations
-                s_inverse, _ = _rest_frames(np.vstack([x, scaffold.box]), scaffold.faces)
         points = np.vstack([x, scaffold.box])
+        # Each scaffold triangle's rest shape is its current one, so the
+        # scaffold resists only this iteration's squeezing, not what
+        # earlier steps did (a fresh triangulation is needed only when a
+        # step is limited by it).
+        s_inverse, _ = _rest_frames(points, scaffold.faces)
         gradient = np.zeros((n + 4, 2))
         if progressive:
             energy = kernels.newton_terms(x, corners, inverse, ref.weights, 1, 0.0,
@@ -480,12 +529,11 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
         if progressive:
             continue
         history.append(energy)
-        if len(history) > WINDOW:
-            excess = history[-1 - WINDOW] - 2.0
-            if history[-1 - WINDOW] - energy <= WINDOW_DECREASE * max(excess, 1e-12):
-                break
+        if len(history) > WINDOW and history[-1 - WINDOW] - energy <= WINDOW_DECREASE * energy:
+            break
     return x, BijectiveReport(iterations=iterations, stretch_l2=float(np.sqrt(squared)),
                               scaffold_rebuilds_failed=failed,
+                              factorizations=system.factorizations,
                               seconds=time.perf_counter() - start)
 
 

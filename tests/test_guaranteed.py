@@ -114,3 +114,125 @@ def test_work_budget_bounds_refinement():
     assert budget.exhausted and budget.spent == 5 * len(vertices)
     _, free = refine.refine(vertices, faces, start, injective=True)
     assert free.iterations > 5
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_bijective_refinement_is_injective(seed):
+    """Every random genus-0 sheet with holes: Tutte, then the bijective
+    refinement, ends injective and less stretched than the start."""
+    from hlle_uv import scaffold
+
+    vertices, faces = _random_sheet(seed)
+    loops = topology.boundary_loops(faces)
+    start = refine.tutte_embedding(vertices, faces, loops)
+    ref = refine.reference_shapes(vertices, faces)
+    uv, report = scaffold.refine_bijective(vertices, faces, start, loops, ref,
+                                           max_iterations=60)
+    _assert_injective(uv, faces, loops)
+    before = np.sqrt(refine.stretch_energy(start, ref)[0])
+    after = np.sqrt(refine.stretch_energy(uv, ref)[0])
+    assert after < before
+    assert report.stretch_l2 == pytest.approx(after)
+
+
+def test_bijective_refinement_of_folding_sphere_is_low_stretch():
+    from hlle_uv import scaffold
+
+    vertices, faces = _sphere_with_holes(n=800, opening=15.0, radius=12.0,
+                                         holes=((50, 0), (80, 90), (110, 180), (140, 270),
+                                                (95, 300)))
+    loops = topology.boundary_loops(faces)
+    start = refine.tutte_embedding(vertices, faces, loops)
+    ref = refine.reference_shapes(vertices, faces)
+    uv, report = scaffold.refine_bijective(vertices, faces, start, loops, ref,
+                                           max_iterations=200)
+    _assert_injective(uv, faces, loops)
+    assert report.stretch_l2 < 1.5
+
+
+def test_scaffold_tiles_the_square():
+    """Mesh and scaffold triangles cover the box exactly once: their
+    positive areas add up to the box's, and the scaffold has the count a
+    polygon with those holes must have."""
+    from hlle_uv import scaffold
+
+    vertices, faces = _random_sheet(3)
+    loops = topology.boundary_loops(faces)
+    uv = refine.tutte_embedding(vertices, faces, loops)
+    outer = scaffold._outer_loop(vertices, loops)
+    built = scaffold.build_scaffold(uv, loops, outer)
+    assert built is not None
+    points = np.vstack([uv, built.box])
+    s_area = scaffold._signed_areas(points, built.faces)
+    m_area = scaffold._signed_areas(uv, faces)
+    assert np.all(s_area > 0) and np.all(m_area > 0)
+    box = np.ptp(built.box, axis=0).prod()
+    assert (s_area.sum() + m_area.sum()) / 2 == pytest.approx(box, rel=1e-9)
+    inner = sum(len(lp) - 2 for k, lp in enumerate(loops) if k != outer)
+    assert len(built.faces) == len(loops[outer]) + 4 + inner
+
+
+@pytest.mark.parametrize("kind, mu", [(0, 1.0), (0, 0.5), (1, 0.0)])
+def test_newton_terms_gradient_and_projection(kind, mu):
+    """The compiled terms' gradient is the energy's (finite differences),
+    and each triangle's block is symmetric positive semi-definite and equals
+    the J-space Hessian projected through its eigensystem."""
+    from hlle_uv import kernels
+
+    rng = np.random.default_rng(7)
+    rest = rng.normal(size=(3, 2))
+    if np.cross(rest[1] - rest[0], rest[2] - rest[0]) < 0:
+        rest = rest[[0, 2, 1]]
+    e = np.column_stack([rest[1] - rest[0], rest[2] - rest[0]])
+    b = np.linalg.inv(e)
+    inverse = np.array([[b[0, 0]], [b[0, 1]], [b[1, 0]], [b[1, 1]]])
+    faces = np.array([[0, 1, 2]])
+    weight = np.array([0.7])
+    uv = rest + 0.3 * rng.normal(size=(3, 2))
+    assert np.cross(uv[1] - uv[0], uv[2] - uv[0]) > 0
+
+    def energy(z):
+        g, h = np.zeros((3, 2)), np.zeros((1, 36))
+        return kernels.newton_terms(z, faces, inverse, weight, kind, mu, g, h), g, h
+
+    value, gradient, blocks = energy(uv)
+    step = 1e-6
+    numeric = np.zeros((3, 2))
+    for i in range(3):
+        for c in range(2):
+            up, down = uv.copy(), uv.copy()
+            up[i, c] += step
+            down[i, c] -= step
+            numeric[i, c] = (energy(up)[0] - energy(down)[0]) / (2 * step)
+    assert np.allclose(gradient, numeric, rtol=1e-6, atol=1e-8)
+    block = blocks[0].reshape(6, 6)
+    assert np.allclose(block, block.T)
+    assert np.linalg.eigvalsh(block).min() > -1e-10 * np.abs(block).max()
+
+    # The J-space Hessian by finite differences of f(J), projected.
+    def f_of(jac):
+        s1, s2 = np.linalg.svd(jac.reshape(2, 2), compute_uv=False)
+        if kind == 0:
+            return 0.5 * (s1 ** -2 + s2 ** -2) + mu * s1 * s2
+        return s1 ** 2 + s2 ** 2 + s1 ** -2 + s2 ** -2
+
+    d = np.array([[-(b[0, 0] + b[1, 0]), b[0, 0], b[1, 0]],
+                  [-(b[0, 1] + b[1, 1]), b[0, 1], b[1, 1]]])
+    g_map = np.zeros((4, 6))
+    g_map[0:2, 0::2] = d
+    g_map[2:4, 1::2] = d
+    jac = g_map @ uv.ravel()
+    h = 1e-4
+    hess = np.zeros((4, 4))
+    for p in range(4):
+        for q in range(4):
+            def shifted(dp, dq):
+                z = jac.copy()
+                z[p] += dp
+                z[q] += dq
+                return f_of(z)
+            hess[p, q] = (shifted(h, h) - shifted(h, -h) - shifted(-h, h)
+                          + shifted(-h, -h)) / (4 * h * h)
+    lam, vec = np.linalg.eigh(0.5 * (hess + hess.T))
+    projected = weight[0] * g_map.T @ ((vec * np.maximum(lam, 0)) @ vec.T) @ g_map
+    assert np.allclose(block, projected, rtol=1e-4, atol=1e-5 * np.abs(projected).max())
