@@ -4,7 +4,9 @@ The public API is :func:`unwrap`; the command line (``hlle-uv``) is a thin
 layer over it.
 """
 
-__version__ = "0.1.0"
+# Written by the build from meson.build's project version, the one place
+# the version is set (the package metadata has it from there too).
+from ._version import version as __version__  # noqa: E402
 
 from .errors import HlleUvError, InputError, SolverError, UsageError  # noqa: E402
 

@@ -1,38 +1,31 @@
-"""Loading hlle-uv's compiled loops: C in ``hlle_uv/native/``, built at install.
+"""hlle-uv's compiled loops: C in ``hlle_uv/native/``, one extension module.
 
 Each module with loops over vertices, faces or matrix rows has its C file,
-``hlle_uv/native/<module>.c``, built by ``pip install`` into the library
-``hlle_uv/_native_<module>`` (an extension module in name only: setuptools
-builds and installs it, and ctypes loads it).  ctypes releases the
-interpreter lock around every call, so the second core runs these loops in
-parallel with the main thread.  The loops are compiled once, at install:
-a process only loads the libraries, with nothing to compile at import or
-at a loop's first call.
+``hlle_uv/native/<module>.c``.  ``meson.build`` compiles them all, with the
+flags written there once, into one extension module, ``hlle_uv._native``
+(``hlle_uv/native/module.c``), built when the package is built: a wheel
+holds it compiled, ``pip install`` of the source distribution compiles it,
+and an editable install rebuilds it when a C file has changed, at the first
+import in a process.  Nothing is compiled at a loop's first call.
 
-Developers who edit a C file rebuild in place with
-``python -m hlle_uv.native [module ...]`` (all modules by default), which
-compiles with the flags ``pip install`` uses (:data:`COMPILE_ARGS`, also
-read by ``pyproject.toml``'s ``ext-modules``; a test checks the two agree).
+Importing ``hlle_uv._native`` loads the loops; its ``loops`` attribute maps
+each C file to ``{loop name: address}``.  :func:`declare` makes a ctypes
+function of an address with the loop's argument types: ctypes checks every
+array's dtype and memory order before the call and releases the interpreter
+lock around it, so the second core runs these loops in parallel with the
+main thread.
 """
 
 from __future__ import annotations
 
 import ctypes
-import importlib.machinery
-from pathlib import Path
+import importlib
 
 import numpy as np
 
-#: Every library, by the module whose loops it holds.
+#: Every C file of the loops, by the module whose loops it holds.
 MODULES = ("checks", "hessian", "interpolate", "io", "kernels", "metrics",
            "normalize", "raster", "sampling", "topology")
-
-#: Beyond Python's own flags: no fused multiply-adds, so every sum is the
-#: one written, in the order written, on every CPU.
-COMPILE_ARGS = ("-std=c11", "-O3", "-ffp-contract=off", "-fno-math-errno")
-
-_PACKAGE = Path(__file__).resolve().parent
-_SOURCES = _PACKAGE / "native"
 
 # Argument types: ndpointer checks dtype and C order on every call, so a
 # caller's wrong array is a ctypes.ArgumentError, never a read out of bounds
@@ -75,64 +68,54 @@ def vertex_indices(faces, n):
     return indices(faces)
 
 
-def library_path(module):
-    """Path of ``module``'s built library, or None where it is not built."""
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        path = _PACKAGE / f"_native_{module}{suffix}"
-        if path.exists():
-            return path
-    return None
+class Library:
+    """The loops of one C file: their addresses in ``hlle_uv._native``."""
+
+    def __init__(self, module, addresses):
+        self.module = module
+        self.addresses = dict(addresses)
+
+    def __repr__(self):
+        return f"<hlle_uv._native loops of {self.module}.c: {len(self.addresses)}>"
+
+
+def _extension():
+    try:
+        _native = importlib.import_module(f"{__package__}._native")
+    except ImportError as error:
+        raise ImportError(
+            f"hlle-uv's compiled loops (the extension module hlle_uv._native) are not "
+            f"built: {error}. Install hlle-uv (`pip install` of a wheel, the repository "
+            "or a source distribution), or for development "
+            "`pip install --no-build-isolation -e .` after `pip install meson-python meson ninja`"
+        ) from error
+    return _native
 
 
 def load(module):
-    """ctypes handle of ``module``'s library.
+    """The loops of ``module``'s C file (``hlle_uv/native/<module>.c``).
 
     Raises
     ------
     ImportError
-        The library is not built (a source tree that was never installed).
+        The extension module is not built (a source tree that was never
+        installed), or has no loops of that file.
     """
-    path = library_path(module)
-    if path is None:
-        raise ImportError(
-            f"hlle-uv's compiled loops are not built (no {_PACKAGE}/_native_{module}.*): "
-            "install with `pip install -e .`, or run `python -m hlle_uv.native`")
-    return ctypes.CDLL(str(path))
+    loops = _extension().loops
+    if module not in loops:
+        raise ImportError(f"hlle_uv._native has no loops of {module}.c")
+    return Library(module, loops[module])
 
 
 def declare(library, name, restype, *argtypes):
-    """``library.name`` with its result and argument types set."""
-    function = getattr(library, name)
-    function.restype = restype
-    function.argtypes = argtypes
+    """The loop ``name`` of ``library`` as a ctypes function with its result
+    and argument types: a C function (the interpreter lock is released
+    around each call) whose arguments are checked by ``argtypes``."""
+    try:
+        address = library.addresses[name]
+    except KeyError:
+        raise AttributeError(f"{library.module}.c has no loop {name!r} in its table") from None
+    function = ctypes.CFUNCTYPE(restype, *argtypes)(address)
+    # Kept for the error messages and tests that name the loop.
+    function.__name__ = name
     return function
-
-
-def build(modules=MODULES):
-    """Compile ``modules``' C files in place, as ``pip install`` does.
-
-    Each library is written beside its final name and renamed over it, so a
-    process that has the old one loaded keeps it intact.
-    """
-    import os
-    import shlex
-    import subprocess
-    import sysconfig
-
-    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
-    compiler = shlex.split(sysconfig.get_config_var("CC"))
-    flags = shlex.split(sysconfig.get_config_var("CFLAGS") or "")
-    flags += shlex.split(sysconfig.get_config_var("CCSHARED") or "")
-    for module in modules:
-        target = _PACKAGE / f"_native_{module}{suffix}"
-        partial = target.with_name(target.name + f".{os.getpid()}.partial")
-        command = [*compiler, *flags, *COMPILE_ARGS, f"-I{_SOURCES}", "-shared",
-                   str(_SOURCES / f"{module}.c"), "-o", str(partial), "-lm"]
-        subprocess.run(command, check=True)
-        os.replace(partial, target)
-
-
-if __name__ == "__main__":
-    import sys
-
-    build(sys.argv[1:] or MODULES)

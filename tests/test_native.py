@@ -1,9 +1,10 @@
 """The compiled loops: their build, their loading, and the checks around them."""
 
 import ctypes
+import importlib.machinery
+import re
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -14,35 +15,92 @@ from hlle_uv import native
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _ext_modules():
-    with open(ROOT / "pyproject.toml", "rb") as f:
-        return tomllib.load(f)["tool"]["setuptools"]["ext-modules"]
+def _meson_build():
+    return (ROOT / "meson.build").read_text(encoding="utf-8")
 
 
-def test_pyproject_builds_every_module_with_the_documented_flags():
-    """``pip install`` (pyproject's ext-modules) and ``python -m hlle_uv.native``
-    build the same libraries from the same files with the same flags."""
-    extensions = {e["name"]: e for e in _ext_modules()}
-    assert sorted(extensions) == sorted(f"hlle_uv._native_{m}" for m in native.MODULES)
+def test_one_extension_module_holds_every_c_file():
+    """meson.build compiles every C file of hlle_uv/native/ into the one
+    extension module, hlle_uv._native, and module.c hands each file's table
+    to Python."""
     sources = sorted(p.stem for p in (ROOT / "hlle_uv" / "native").glob("*.c"))
-    assert sources == sorted(native.MODULES)
+    assert sources == sorted([*native.MODULES, "module"])
+    build = _meson_build()
+    assert build.count("py.extension_module(") == 1
+    for stem in sources:
+        assert f"'hlle_uv/native/{stem}.c'" in build, stem
+    module_c = (ROOT / "hlle_uv" / "native" / "module.c").read_text(encoding="utf-8")
+    files = re.search(r"#define FILES\(X\)(.*?)\n\n", module_c, re.S).group(1)
+    assert re.findall(r"X\((\w+)\)", files) == list(native.MODULES)
+
+
+def test_the_flags_are_written_once():
+    """The loops' compile flags are in meson.build, nowhere else."""
+    build = _meson_build()
+    assert build.count("-ffp-contract=off") == 1
+    assert "c_args: loop_args" in build
+    assert "-ffp-contract" not in (ROOT / "pyproject.toml").read_text(encoding="utf-8")
+    assert "-ffp-contract" not in Path(native.__file__).read_text(encoding="utf-8")
+
+
+def test_meson_installs_every_python_module():
+    """A module missing from meson.build's list would be missing from the wheel."""
+    build = _meson_build()
+    listed = sorted(re.findall(r"'hlle_uv/(\w+)\.py'", build))
+    assert listed == sorted(p.stem for p in (ROOT / "hlle_uv").glob("*.py"))
+
+
+def test_the_extension_module_is_real_and_has_every_c_file_s_loops():
+    from hlle_uv import _native
+
+    assert isinstance(_native.__spec__.loader, importlib.machinery.ExtensionFileLoader)
+    assert sorted(_native.loops) == sorted(native.MODULES)
     for module in native.MODULES:
-        extension = extensions[f"hlle_uv._native_{module}"]
-        assert extension["sources"] == [f"hlle_uv/native/{module}.c"]
-        assert tuple(extension["extra-compile-args"]) == native.COMPILE_ARGS
-        assert "hlle_uv/native/common.h" in extension["depends"]
+        library = native.load(module)
+        assert library.addresses, module
+        assert all(isinstance(a, int) and a > 0 for a in library.addresses.values())
 
 
-def test_every_library_is_built_and_loads():
+def test_every_table_entry_is_declared_by_its_python_module():
+    """Each C file's table lists exactly the loops its Python module declares
+    (a loop declared but not in the table fails at import; this checks that
+    no table entry is left over)."""
+    declared = {}
     for module in native.MODULES:
-        assert native.library_path(module) is not None, module
-        native.load(module)
+        text = (ROOT / "hlle_uv" / f"{module}.py").read_text(encoding="utf-8")
+        declared[module] = set(re.findall(r'"(\w+)"', text))
+    for module in native.MODULES:
+        missing = set(native.load(module).addresses) - declared[module]
+        assert not missing, (module, missing)
 
 
-def test_a_missing_library_says_how_to_build_it(monkeypatch):
-    monkeypatch.setattr(native, "library_path", lambda module: None)
-    with pytest.raises(ImportError, match="pip install -e"):
+def test_an_unknown_loop_is_an_error():
+    with pytest.raises(AttributeError, match="no loop"):
+        native.declare(native.load("checks"), "no_such_loop", None)
+    with pytest.raises(ImportError, match="no loops"):
+        native.load("no_such_file")
+
+
+def test_a_missing_extension_module_says_how_to_build_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "hlle_uv._native", None)
+    with pytest.raises(ImportError, match="pip install"):
         native.load("checks")
+
+
+def test_loops_release_the_interpreter_lock():
+    """ctypes' C functions (CFUNCTYPE) release the lock around each call."""
+    function = native.declare(native.load("checks"), "sorted_triple_codes", None,
+                              native.INDICES, native.INT, native.INT, native.INDICES_OUT)
+    assert not function._flags_ & ctypes._FUNCFLAG_PYTHONAPI
+
+
+def test_the_version_is_the_metadata_s():
+    import importlib.metadata
+
+    import hlle_uv
+
+    assert hlle_uv.__version__ == importlib.metadata.version("hlle-uv")
+    assert re.search(r"version: '([^']+)'", _meson_build()).group(1) == hlle_uv.__version__
 
 
 def test_the_map_needs_no_jit_compiler():

@@ -1,5 +1,11 @@
 /* Shared by every C file of hlle-uv's compiled loops (see hlle_uv/native.py).
  *
+ * The C files are compiled together, with module.c, into one extension
+ * module, hlle_uv._native (meson.build).  Each file's loops are static, and
+ * the file ends with a table of them, LOOPS(<file>): module.c hands every
+ * table to Python as a dict of function addresses, which hlle_uv.native
+ * turns into ctypes functions with their argument types.
+ *
  * Conventions: arrays arrive C-contiguous, float64 as double, indices as
  * int64_t (idx_t) unless a function's name says otherwise; shapes are
  * passed as int64_t.  No function allocates memory it returns, keeps state
@@ -19,16 +25,21 @@
 
 typedef int64_t idx_t;
 
-#if defined(_WIN32)
-#define EXPORT __declspec(dllexport)
-#else
-#define EXPORT __attribute__((visibility("default")))
-#endif
+/* A loop Python calls: static, reached only through its file's table. */
+#define LOOP static
 
-/* Each library is built as an extension module so that setuptools compiles
- * and installs it; Python never imports it (ctypes loads it), but the
- * linker of some platforms wants the module's init symbol to exist. */
-#define MODULE(name) EXPORT void *PyInit__native_##name(void) { return NULL; }
+/* One entry of a file's table: the loop's name, as Python declares it, and
+ * its address, as a generic function pointer (ctypes casts it back to the
+ * loop's prototype).  A table ends with END_OF_LOOPS. */
+typedef void (*loop_address)(void);
+typedef struct {
+    const char *name;
+    loop_address address;
+} loop_entry;
+
+#define LOOPS(file) const loop_entry hlle_uv_loops_##file[]
+#define ENTRY(function) {#function, (loop_address)function}
+#define END_OF_LOOPS {NULL, NULL}
 
 /* 3D edge, cross product, norm and dot product over (n, 3) points, each
  * summed in one fixed order, shared by every loop so that a quantity is the

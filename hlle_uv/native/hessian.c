@@ -1,8 +1,6 @@
 /* Loops of hlle_uv/hessian.py. */
 #include "common.h"
 
-MODULE(hessian)
-
 /* GCC's vectorizer turns the loops of these two, a few to a few dozen terms
  * long, into in-order vector reductions behind alias checks, which on loops
  * this short cost more than they save; the numbers are the same either way,
@@ -25,8 +23,8 @@ static inline void quadratic_row(double u, double v, double *row) {
 /* Each inner product adds its k terms in turn, so a neighbourhood's
  * estimator does not depend on the others in its batch.  columns is (6, k)
  * scratch. */
-EXPORT void quadratic_directions(const double *t, idx_t g, idx_t k, double *out,
-                                 double *columns) {
+LOOP void quadratic_directions(const double *t, idx_t g, idx_t k, double *out,
+                               double *columns) {
     double row[6];
     for (idx_t r = 0; r < g; r++) {
         const double *tr = t + 2 * k * r;
@@ -54,7 +52,7 @@ EXPORT void quadratic_directions(const double *t, idx_t g, idx_t k, double *out,
 
 /* The Cholesky factorization stops at the first pivot that is not
  * positive (NaN included): that neighbourhood is not cleared. */
-EXPORT void cleared_fits(const double *t, idx_t g, idx_t k, double threshold, _Bool *cleared) {
+LOOP void cleared_fits(const double *t, idx_t g, idx_t k, double threshold, _Bool *cleared) {
     double gram[6][6], low[6][6], row[6];
     for (idx_t r = 0; r < g; r++) {
         const double *tr = t + 2 * k * r;
@@ -126,9 +124,9 @@ static inline double pairwise_sum(const double *values, idx_t n) {
 /* Offsets added as _in_frame adds them (x and z first) and the mean square
  * summed as numpy sums it, so the numbers are those of the same numpy
  * formulas to the bit (a test compares them).  squares is (k,) scratch. */
-EXPORT void frame_coordinates(const double *points, const idx_t *centres, const idx_t *idx,
-                              idx_t g, idx_t k, const double *frames, double *out,
-                              double *squares) {
+LOOP void frame_coordinates(const double *points, const idx_t *centres, const idx_t *idx,
+                            idx_t g, idx_t k, const double *frames, double *out,
+                            double *squares) {
     for (idx_t r = 0; r < g; r++) {
         idx_t c = centres[r];
         const double *frame = frames + 6 * r;
@@ -154,9 +152,9 @@ EXPORT void frame_coordinates(const double *points, const idx_t *centres, const 
 
 /* Rows src_rows of the source CSR copied into rows dst_rows of dst, whose
  * row starts dst_indptr are final; the rows' lengths agree. */
-EXPORT void scatter_rows(idx_t *dst, const idx_t *dst_indptr, const idx_t *dst_rows,
-                         const idx_t *src_indptr, const idx_t *src_indices,
-                         const idx_t *src_rows, idx_t count) {
+LOOP void scatter_rows(idx_t *dst, const idx_t *dst_indptr, const idx_t *dst_rows,
+                       const idx_t *src_indptr, const idx_t *src_indices,
+                       const idx_t *src_rows, idx_t count) {
     for (idx_t r = 0; r < count; r++) {
         const idx_t *from = src_indices + src_indptr[src_rows[r]];
         idx_t *to = dst + dst_indptr[dst_rows[r]];
@@ -164,3 +162,11 @@ EXPORT void scatter_rows(idx_t *dst, const idx_t *dst_indptr, const idx_t *dst_r
         for (idx_t i = 0; i < length; i++) to[i] = from[i];
     }
 }
+
+LOOPS(hessian) = {
+    ENTRY(quadratic_directions),
+    ENTRY(cleared_fits),
+    ENTRY(frame_coordinates),
+    ENTRY(scatter_rows),
+    END_OF_LOOPS,
+};

@@ -1,8 +1,6 @@
 /* Loops of hlle_uv/interpolate.py. */
 #include "common.h"
 
-MODULE(interpolate)
-
 /* Summed in column order, as scipy's product sums a row.  Column indices
  * are int32: scipy's, read in place (they are below n, so an int64 matrix
  * converts losslessly once per extension).  Unrolled, so that more of the
@@ -20,11 +18,11 @@ static inline double row_product(const idx_t *indptr, const int32_t *indices,
 
 /* scipy's cg, step for step.  scratch is (4, r): residual, preconditioned
  * residual, direction, product.  Returns 1 when converged. */
-EXPORT int64_t masked_conjugate_gradient(const idx_t *indptr, const int32_t *indices,
-                                         const double *data, const idx_t *rows, idx_t r,
-                                         const double *b, double *x, const double *diagonal,
-                                         double rtol, idx_t max_iter, double *work,
-                                         double *scratch) {
+LOOP int64_t masked_conjugate_gradient(const idx_t *indptr, const int32_t *indices,
+                                       const double *data, const idx_t *rows, idx_t r,
+                                       const double *b, double *x, const double *diagonal,
+                                       double rtol, idx_t max_iter, double *work,
+                                       double *scratch) {
     double *residual = scratch, *scaled = scratch + r, *direction = scratch + 2 * r;
     double *product = scratch + 3 * r;
     for (idx_t i = 0; i < r; i++) work[rows[i]] = x[i];
@@ -68,3 +66,8 @@ EXPORT int64_t masked_conjugate_gradient(const idx_t *indptr, const int32_t *ind
     for (idx_t i = 0; i < r; i++) norm += residual[i] * residual[i];
     return sqrt(norm) < bound;
 }
+
+LOOPS(interpolate) = {
+    ENTRY(masked_conjugate_gradient),
+    END_OF_LOOPS,
+};

@@ -3,8 +3,6 @@
 
 #include "common.h"
 
-MODULE(io)
-
 /* What scan_obj_plain found (io._SCAN_READ, _SCAN_NOT_PLAIN, _SCAN_UNSURE). */
 enum { SCAN_READ = 0, SCAN_NOT_PLAIN = 1, SCAN_UNSURE = 2 };
 
@@ -45,7 +43,7 @@ static inline idx_t skip_blank(const uint8_t *data, idx_t i, idx_t n) {
  * the newline, as the numpy reading's regex removes it).  Counts the words
  * that start with 'v' and with 'f', upper bounds of the rows the second
  * pass fills (exact when it reads the file). */
-EXPORT idx_t scan_obj_plain_count(const uint8_t *data, idx_t n, idx_t *counts) {
+LOOP idx_t scan_obj_plain_count(const uint8_t *data, idx_t n, idx_t *counts) {
     idx_t n_v = 0, n_f = 0, i = 0;
     int start = 1, blank = 1;
     while (i < n) {
@@ -80,8 +78,8 @@ EXPORT idx_t scan_obj_plain_count(const uint8_t *data, idx_t n, idx_t *counts) {
  * m < 2^53 and |e| <= 22; strtod stops at the separator that ends the
  * word, which always exists: vertices come before faces, so a vertex word
  * is never the file's last. */
-EXPORT idx_t scan_obj_plain_read(const uint8_t *data, idx_t n, idx_t n_v, idx_t n_f,
-                                 double *vertices, idx_t *faces) {
+LOOP idx_t scan_obj_plain_read(const uint8_t *data, idx_t n, idx_t n_v, idx_t n_f,
+                               double *vertices, idx_t *faces) {
     if (n_v == 0 || n_f == 0) return SCAN_NOT_PLAIN;
     idx_t i = 0, row_v = 0, row_f = 0;
     for (;;) {
@@ -174,7 +172,7 @@ EXPORT idx_t scan_obj_plain_read(const uint8_t *data, idx_t n, idx_t n_v, idx_t 
 /* Length of the longest run of bytes other than the separators of
  * bytes.split(): the readers refuse a number longer than io._MAX_WORD before
  * numpy sizes a fixed-width array of every word by the longest one. */
-EXPORT idx_t longest_word(const uint8_t *data, idx_t n) {
+LOOP idx_t longest_word(const uint8_t *data, idx_t n) {
     idx_t longest = 0, run = 0;
     for (idx_t i = 0; i < n; i++) {
         if (SPACE[data[i]]) {
@@ -204,10 +202,10 @@ static inline int64_t read_count(const uint8_t *p, idx_t size, int is_signed, in
  * the list property `want` (or none: -1), the offset of each record's first
  * item and its count go to offsets and counts, until the first record whose
  * count is below min_count; short[0] counts those records. */
-EXPORT idx_t ply_walk(const uint8_t *data, idx_t n, idx_t start, idx_t n_records,
-                      idx_t n_props, const idx_t *sizes, const idx_t *count_sizes,
-                      const idx_t *count_signed, idx_t big_endian, idx_t want,
-                      idx_t min_count, idx_t *offsets, idx_t *counts, idx_t *short_records) {
+LOOP idx_t ply_walk(const uint8_t *data, idx_t n, idx_t start, idx_t n_records,
+                    idx_t n_props, const idx_t *sizes, const idx_t *count_sizes,
+                    const idx_t *count_signed, idx_t big_endian, idx_t want,
+                    idx_t min_count, idx_t *offsets, idx_t *counts, idx_t *short_records) {
     idx_t at = start;
     short_records[0] = 0;
     for (idx_t r = 0; r < n_records; r++) {
@@ -233,3 +231,11 @@ EXPORT idx_t ply_walk(const uint8_t *data, idx_t n, idx_t start, idx_t n_records
     }
     return at;
 }
+
+LOOPS(io) = {
+    ENTRY(scan_obj_plain_count),
+    ENTRY(scan_obj_plain_read),
+    ENTRY(longest_word),
+    ENTRY(ply_walk),
+    END_OF_LOOPS,
+};

@@ -11,8 +11,6 @@
 
 #include "common.h"
 
-MODULE(kernels)
-
 /* Python's max(a, b). */
 static inline double max_of(double a, double b) { return b > a ? b : a; }
 
@@ -81,8 +79,8 @@ static inline void clear(double *array, idx_t size) {
 
 /* A zero determinant of a weighted triangle (positive = 0) divides by zero
  * to inf or NaN, which the sums carry: IEEE division, no error raised. */
-EXPORT void stretch_sums(const double *uv, const idx_t *faces, idx_t m, const double *inverse_edges,
-                         const double *weights, int64_t positive, double *sums) {
+LOOP void stretch_sums(const double *uv, const idx_t *faces, idx_t m, const double *inverse_edges,
+                       const double *weights, int64_t positive, double *sums) {
     double q = 0.0, s = 0.0;
     for (idx_t t = 0; t < m; t++) {
         jacobian j = jacobian_of(uv, inverse_edges, m, faces, t);
@@ -104,9 +102,9 @@ EXPORT void stretch_sums(const double *uv, const idx_t *faces, idx_t m, const do
     sums[1] = s;
 }
 
-EXPORT double untangle_energy(const double *uv, idx_t n, const idx_t *faces, idx_t m,
-                              const double *inverse_edges, const double *weights, double eps,
-                              double theta, double *gradient) {
+LOOP double untangle_energy(const double *uv, idx_t n, const idx_t *faces, idx_t m,
+                            const double *inverse_edges, const double *weights, double eps,
+                            double theta, double *gradient) {
     clear(gradient, 2 * n);
     double energy = 0.0;
     for (idx_t t = 0; t < m; t++) {
@@ -125,9 +123,9 @@ EXPORT double untangle_energy(const double *uv, idx_t n, const idx_t *faces, idx
     return energy;
 }
 
-EXPORT double symmetric_dirichlet_energy(const double *uv, idx_t n, const idx_t *faces, idx_t m,
-                                         const double *inverse_edges, const double *weights,
-                                         double *gradient) {
+LOOP double symmetric_dirichlet_energy(const double *uv, idx_t n, const idx_t *faces, idx_t m,
+                                       const double *inverse_edges, const double *weights,
+                                       double *gradient) {
     clear(gradient, 2 * n);
     double energy = 0.0;
     for (idx_t t = 0; t < m; t++) {
@@ -149,9 +147,9 @@ EXPORT double symmetric_dirichlet_energy(const double *uv, idx_t n, const idx_t 
     return energy;
 }
 
-EXPORT void stretch_gradient(const double *uv, idx_t n, const idx_t *faces, idx_t m,
-                             const double *inverse_edges, const double *weights, double q,
-                             double s, double *gradient) {
+LOOP void stretch_gradient(const double *uv, idx_t n, const idx_t *faces, idx_t m,
+                           const double *inverse_edges, const double *weights, double q,
+                           double s, double *gradient) {
     clear(gradient, 2 * n);
     for (idx_t t = 0; t < m; t++) {
         jacobian j = jacobian_of(uv, inverse_edges, m, faces, t);
@@ -165,8 +163,8 @@ EXPORT void stretch_gradient(const double *uv, idx_t n, const idx_t *faces, idx_
     }
 }
 
-EXPORT double safe_step(const double *uv, const double *direction, const idx_t *faces, idx_t m,
-                        const double *weights) {
+LOOP double safe_step(const double *uv, const double *direction, const idx_t *faces, idx_t m,
+                      const double *weights) {
     double best = INFINITY;
     for (idx_t t = 0; t < m; t++) {
         if (!(weights[t] > 0.0)) continue;
@@ -268,8 +266,8 @@ static inline void blocks(double j00, double j01, double j10, double j11, double
     add_outer(lam4, cos_a, sin_a, vv);
 }
 
-EXPORT void coordinate_blocks(double j00, double j01, double j10, double j11, double f_a,
-                              double f_d, double f_ad, double f_dd, double w, double *uu_vv) {
+LOOP void coordinate_blocks(double j00, double j01, double j10, double j11, double f_a,
+                            double f_d, double f_ad, double f_dd, double w, double *uu_vv) {
     blocks(j00, j01, j10, j11, f_a, f_d, f_ad, f_dd, w, uu_vv, uu_vv + 3);
 }
 
@@ -292,8 +290,8 @@ static inline void stencil(const double *h, double g00, double g01, double g02, 
 
 /* A zero determinant of a weighted triangle divides by zero to inf or NaN,
  * which the stencils carry: IEEE division, no error raised. */
-EXPORT void stencils(const double *uv, const idx_t *faces, idx_t m, const double *inverse_edges,
-                     const double *weights, int64_t kind, double mu, double *out) {
+LOOP void stencils(const double *uv, const idx_t *faces, idx_t m, const double *inverse_edges,
+                   const double *weights, int64_t kind, double mu, double *out) {
     for (idx_t t = 0; t < m; t++) {
         jacobian j = jacobian_of(uv, inverse_edges, m, faces, t);
         double w = weights[t];
@@ -325,8 +323,8 @@ EXPORT void stencils(const double *uv, const idx_t *faces, idx_t m, const double
 /* A nearly collinear triangle can keep a nonzero area through rounding and
  * still have e2·y == 0: its 1/e11 is inf (IEEE division, no error
  * raised). */
-EXPORT void reference_frames(const double *vertices, const idx_t *faces, idx_t m,
-                             double *inverse_edges, double *area) {
+LOOP void reference_frames(const double *vertices, const idx_t *faces, idx_t m,
+                           double *inverse_edges, double *area) {
     for (idx_t t = 0; t < m; t++) {
         idx_t a = faces[3 * t];
         vec3 e1 = edge3(vertices, a, faces[3 * t + 1]);
@@ -356,7 +354,7 @@ EXPORT void reference_frames(const double *vertices, const idx_t *faces, idx_t m
     }
 }
 
-EXPORT void cotangents(const double *vertices, const idx_t *faces, idx_t m, double *out) {
+LOOP void cotangents(const double *vertices, const idx_t *faces, idx_t m, double *out) {
     for (idx_t t = 0; t < m; t++) {
         for (int k = 0; k < 3; k++) {
             idx_t o = faces[3 * t + k];
@@ -367,8 +365,8 @@ EXPORT void cotangents(const double *vertices, const idx_t *faces, idx_t m, doub
     }
 }
 
-EXPORT void determinants(const double *uv, const idx_t *faces, idx_t m, const double *inverse_edges,
-                         double *out) {
+LOOP void determinants(const double *uv, const idx_t *faces, idx_t m, const double *inverse_edges,
+                       double *out) {
     for (idx_t t = 0; t < m; t++) {
         jacobian j = jacobian_of(uv, inverse_edges, m, faces, t);
         out[t] = j.j00 * j.j11 - j.j01 * j.j10;
@@ -376,8 +374,8 @@ EXPORT void determinants(const double *uv, const idx_t *faces, idx_t m, const do
 }
 
 /* gram (3, 3) and rhs (3,) arrive zeroed. */
-EXPORT void edge_metric_equations(const double *coords, const double *vertices, const idx_t *edges,
-                                  idx_t n_edges, double *gram, double *rhs) {
+LOOP void edge_metric_equations(const double *coords, const double *vertices, const idx_t *edges,
+                                idx_t n_edges, double *gram, double *rhs) {
     for (idx_t e = 0; e < n_edges; e++) {
         idx_t a = edges[2 * e], b = edges[2 * e + 1];
         double length2 = 0.0;
@@ -397,8 +395,8 @@ EXPORT void edge_metric_equations(const double *coords, const double *vertices, 
 
 /* The multigrid levels' CSR matrices have int32 indices (the refinement
  * builds the finest one so, and scipy's products keep them). */
-EXPORT void gauss_seidel_int32(const int32_t *indptr, const int32_t *indices, const double *data,
-                               idx_t n, double *x, const double *b, int64_t forward) {
+LOOP void gauss_seidel_int32(const int32_t *indptr, const int32_t *indices, const double *data,
+                             idx_t n, double *x, const double *b, int64_t forward) {
     idx_t start = forward ? 0 : n - 1, stop = forward ? n : -1, step = forward ? 1 : -1;
     for (idx_t i = start; i != stop; i += step) {
         double rest = 0.0, diag = 0.0;
@@ -413,8 +411,8 @@ EXPORT void gauss_seidel_int32(const int32_t *indptr, const int32_t *indices, co
     }
 }
 
-EXPORT void multiply_add_int32(const int32_t *indptr, const int32_t *indices, const double *data,
-                               idx_t n, const double *x, double *out, double sign) {
+LOOP void multiply_add_int32(const int32_t *indptr, const int32_t *indices, const double *data,
+                             idx_t n, const double *x, double *out, double sign) {
     for (idx_t i = 0; i < n; i++) {
         double total = 0.0;
         for (idx_t k = indptr[i]; k < indptr[i + 1]; k++) total += data[k] * x[indices[k]];
@@ -430,8 +428,8 @@ EXPORT void multiply_add_int32(const int32_t *indptr, const int32_t *indices, co
  * (every CSC column c >= r that holds row r, in column order): ascending
  * columns, as scipy's conversions give them.  cursor (n,) is scratch;
  * indices and source have 2 nnz - n entries. */
-EXPORT void symmetric_pattern(const idx_t *upper_indptr, const idx_t *upper_rows, idx_t n,
-                              idx_t *indptr, idx_t *indices, idx_t *source, idx_t *cursor) {
+LOOP void symmetric_pattern(const idx_t *upper_indptr, const idx_t *upper_rows, idx_t n,
+                            idx_t *indptr, idx_t *indices, idx_t *source, idx_t *cursor) {
     for (idx_t r = 0; r <= n; r++) indptr[r] = 0;
     for (idx_t c = 0; c < n; c++)
         for (idx_t k = upper_indptr[c]; k < upper_indptr[c + 1]; k++) {
@@ -499,8 +497,27 @@ static void w_cycle_level(idx_t level, idx_t levels, const csr_matrix *matrices,
  * of the next level (one solve on the last) and prolongation, without
  * coming back to Python between them.  scratch holds, level by level, the
  * residual and the next level's right-hand side and correction. */
-EXPORT void w_cycle(idx_t levels, const csr_matrix *matrices, const csr_matrix *down,
-                    const csr_matrix *up, double *x, const double *b, double *scratch,
-                    coarse_solve coarse) {
+LOOP void w_cycle(idx_t levels, const csr_matrix *matrices, const csr_matrix *down,
+                  const csr_matrix *up, double *x, const double *b, double *scratch,
+                  coarse_solve coarse) {
     if (levels > 0) w_cycle_level(0, levels, matrices, down, up, x, b, scratch, coarse);
 }
+
+LOOPS(kernels) = {
+    ENTRY(stretch_sums),
+    ENTRY(untangle_energy),
+    ENTRY(symmetric_dirichlet_energy),
+    ENTRY(stretch_gradient),
+    ENTRY(safe_step),
+    ENTRY(coordinate_blocks),
+    ENTRY(stencils),
+    ENTRY(reference_frames),
+    ENTRY(cotangents),
+    ENTRY(determinants),
+    ENTRY(edge_metric_equations),
+    ENTRY(gauss_seidel_int32),
+    ENTRY(multiply_add_int32),
+    ENTRY(symmetric_pattern),
+    ENTRY(w_cycle),
+    END_OF_LOOPS,
+};

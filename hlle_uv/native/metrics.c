@@ -1,13 +1,11 @@
 /* Loops of hlle_uv/metrics.py. */
 #include "common.h"
 
-MODULE(metrics)
-
 /* Term for term the numpy whole-array formulas (a test compares the two);
  * a triangle without 3D area divides by zero into nan/inf as they do.
  * out is (5, m): sigma1, sigma2, det, 3D area, signed UV area. */
-EXPORT void singular_values(const double *vertices, const idx_t *faces, idx_t m,
-                            const double *tuv, double *out) {
+LOOP void singular_values(const double *vertices, const idx_t *faces, idx_t m,
+                          const double *tuv, double *out) {
     for (idx_t t = 0; t < m; t++) {
         vec3 e1 = edge3(vertices, faces[3 * t], faces[3 * t + 1]);
         vec3 e2 = edge3(vertices, faces[3 * t], faces[3 * t + 2]);
@@ -40,7 +38,7 @@ EXPORT void singular_values(const double *vertices, const idx_t *faces, idx_t m,
 
 /* Corner 0 of every face first, then corner 1, then 2: the order of a
  * bincount over the corner columns (the whole-array formula). */
-EXPORT void angle_sums(const double *uv, const idx_t *faces, idx_t m, double *total) {
+LOOP void angle_sums(const double *uv, const idx_t *faces, idx_t m, double *total) {
     for (int k = 0; k < 3; k++) {
         int i = (k + 1) % 3, j = (k + 2) % 3;
         for (idx_t f = 0; f < m; f++) {
@@ -51,3 +49,9 @@ EXPORT void angle_sums(const double *uv, const idx_t *faces, idx_t m, double *to
         }
     }
 }
+
+LOOPS(metrics) = {
+    ENTRY(singular_values),
+    ENTRY(angle_sums),
+    END_OF_LOOPS,
+};

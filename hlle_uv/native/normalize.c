@@ -1,12 +1,10 @@
 /* Loops of hlle_uv/normalize.py. */
 #include "common.h"
 
-MODULE(normalize)
-
 /* Akl and Toussaint's octagon: the points strictly inside it are no hull
  * corners, and on a big layout nearly all points are inside, so the hull's
  * sweeps see few of them. */
-EXPORT void outside_octagon(const double *points, idx_t n, uint8_t *keep) {
+LOOP void outside_octagon(const double *points, idx_t n, uint8_t *keep) {
     idx_t corners[8] = {0};
     double best[8];
     for (int k = 0; k < 8; k++) best[k] = -INFINITY;
@@ -39,7 +37,7 @@ EXPORT void outside_octagon(const double *points, idx_t n, uint8_t *keep) {
 }
 
 /* The chain holds at most 2n entries: each sweep pushes n. */
-EXPORT idx_t monotone_chain(const double *points, idx_t n, double turn_tol, idx_t *chain) {
+LOOP idx_t monotone_chain(const double *points, idx_t n, double turn_tol, idx_t *chain) {
     idx_t size = 0;
     for (int sweep = 0; sweep < 2; sweep++) {
         idx_t start = size;
@@ -66,7 +64,7 @@ EXPORT idx_t monotone_chain(const double *points, idx_t n, double turn_tol, idx_
 
 /* Half the cross product of each face's UV edges b - a and c - a, into
  * out (m,). */
-EXPORT void signed_areas(const double *uv, const idx_t *faces, idx_t m, double *out) {
+LOOP void signed_areas(const double *uv, const idx_t *faces, idx_t m, double *out) {
     for (idx_t t = 0; t < m; t++) {
         idx_t a = faces[3 * t], b = faces[3 * t + 1], c = faces[3 * t + 2];
         double u1 = uv[2 * b] - uv[2 * a], v1 = uv[2 * b + 1] - uv[2 * a + 1];
@@ -74,3 +72,10 @@ EXPORT void signed_areas(const double *uv, const idx_t *faces, idx_t m, double *
         out[t] = 0.5 * (u1 * v2 - v1 * u2);
     }
 }
+
+LOOPS(normalize) = {
+    ENTRY(outside_octagon),
+    ENTRY(monotone_chain),
+    ENTRY(signed_areas),
+    END_OF_LOOPS,
+};

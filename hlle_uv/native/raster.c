@@ -1,8 +1,6 @@
 /* Loops of hlle_uv/raster.py. */
 #include "common.h"
 
-MODULE(raster)
-
 /* Edge a-b, lower endpoint first.  A horizontal edge is never active (its
  * half-open row range is empty); a zero slope keeps it finite. */
 typedef struct { double x0, y0, y1, slope; } edge;
@@ -43,7 +41,7 @@ static inline void cross(edge e, double rowf, double *left, double *right) {
 
 /* One loop over the triangles and their rows, rather than numpy passes
  * per row offset: no temporary per triangle or per row. */
-EXPORT void add_spans(const double *tri, idx_t m, idx_t res, int32_t *diff) {
+LOOP void add_spans(const double *tri, idx_t m, idx_t res, int32_t *diff) {
     idx_t width = res + 1;
     double scale = (double)res;
     for (idx_t t = 0; t < m; t++) {
@@ -75,3 +73,8 @@ EXPORT void add_spans(const double *tri, idx_t m, idx_t res, int32_t *diff) {
         }
     }
 }
+
+LOOPS(raster) = {
+    ENTRY(add_spans),
+    END_OF_LOOPS,
+};

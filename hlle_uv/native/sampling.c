@@ -1,12 +1,10 @@
 /* Loops of hlle_uv/sampling.py. */
 #include "common.h"
 
-MODULE(sampling)
-
 /* The run's nearest closeness is kept, not read back through best: a load
  * less in the chain from one key to the next. */
-EXPORT idx_t first_nearest(const idx_t *restrict key, const double *restrict closeness, idx_t n,
-                           idx_t *restrict out) {
+LOOP idx_t first_nearest(const idx_t *restrict key, const double *restrict closeness, idx_t n,
+                         idx_t *restrict out) {
     if (n == 0) return 0;
     idx_t runs = 0, best = 0;
     double nearest = closeness[0];
@@ -42,8 +40,8 @@ static inline idx_t cell_of(double x, double spacing) {
  * point.  That holds for finite quotients that fit int64, as the mesh's
  * are by far; a NaN or an overflow would give other (equally meaningless)
  * bounds than the cells' own. */
-EXPORT void cell_bounds(const double *restrict points, idx_t n, double spacing,
-                        idx_t *restrict low, idx_t *restrict high) {
+LOOP void cell_bounds(const double *restrict points, idx_t n, double spacing,
+                      idx_t *restrict low, idx_t *restrict high) {
     double least[3] = {points[0], points[1], points[2]};
     double most[3] = {points[0], points[1], points[2]};
     for (idx_t i = 1; i < n; i++) {
@@ -60,9 +58,9 @@ EXPORT void cell_bounds(const double *restrict points, idx_t n, double spacing,
     }
 }
 
-EXPORT idx_t count_cells(const double *restrict points, idx_t n, double spacing,
-                         const idx_t *restrict low, const idx_t *restrict extent,
-                         uint8_t *restrict occupied) {
+LOOP idx_t count_cells(const double *restrict points, idx_t n, double spacing,
+                       const idx_t *restrict low, const idx_t *restrict extent,
+                       uint8_t *restrict occupied) {
     idx_t count = 0;
     for (idx_t i = 0; i < n; i++) {
         idx_t key = 0;
@@ -75,3 +73,10 @@ EXPORT idx_t count_cells(const double *restrict points, idx_t n, double spacing,
     }
     return count;
 }
+
+LOOPS(sampling) = {
+    ENTRY(first_nearest),
+    ENTRY(cell_bounds),
+    ENTRY(count_cells),
+    END_OF_LOOPS,
+};

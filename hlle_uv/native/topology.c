@@ -1,8 +1,6 @@
 /* Loops of hlle_uv/topology.py. */
 #include "common.h"
 
-MODULE(topology)
-
 /* Heapsort of items by key[item]: in place, O(k log k) for the rare big
  * bucket (a high-valence vertex).  The order among equal keys does not
  * matter, since only the runs of equal keys are read. */
@@ -30,9 +28,9 @@ static void sort_by_key(idx_t *restrict items, idx_t k, const idx_t *restrict ke
 /* start (n_major + 1,) and order (k,) are scratch.  The counting sort
  * places with start[m]++, which leaves start[m] at the end of bucket m, so
  * it needs no second copy of the starts. */
-EXPORT idx_t bucket_pairs(const idx_t *restrict major, const idx_t *restrict minor, idx_t k,
-                          idx_t n_major, idx_t *restrict inverse, idx_t *restrict unique,
-                          idx_t *restrict counts, idx_t *restrict start, idx_t *restrict order) {
+LOOP idx_t bucket_pairs(const idx_t *restrict major, const idx_t *restrict minor, idx_t k,
+                        idx_t n_major, idx_t *restrict inverse, idx_t *restrict unique,
+                        idx_t *restrict counts, idx_t *restrict start, idx_t *restrict order) {
     for (idx_t m = 0; m <= n_major; m++) start[m] = 0;
     for (idx_t i = 0; i < k; i++) start[major[i] + 1]++;
     for (idx_t m = 0; m < n_major; m++) start[m + 1] += start[m];
@@ -68,9 +66,9 @@ EXPORT idx_t bucket_pairs(const idx_t *restrict major, const idx_t *restrict min
  * indptr[row]++, which leaves indptr[row] at the start of row + 1, and a
  * shift by one restores the starts. */
 #define SYMMETRIC_ROWS(name, index_t)                                                       \
-    EXPORT void name(const idx_t *restrict pairs, const double *restrict weight, idx_t e,   \
-                     idx_t n, index_t *restrict indptr, index_t *restrict indices,          \
-                     double *restrict data) {                                               \
+    LOOP void name(const idx_t *restrict pairs, const double *restrict weight, idx_t e,     \
+                   idx_t n, index_t *restrict indptr, index_t *restrict indices,            \
+                   double *restrict data) {                                                 \
         for (idx_t i = 0; i <= n; i++) indptr[i] = 0;                                       \
         for (idx_t k = 0; k < e; k++) {                                                     \
             indptr[pairs[2 * k] + 1]++;                                                     \
@@ -93,8 +91,8 @@ EXPORT idx_t bucket_pairs(const idx_t *restrict major, const idx_t *restrict min
 SYMMETRIC_ROWS(symmetric_rows, idx_t)
 SYMMETRIC_ROWS(symmetric_rows_int32, int32_t)
 
-EXPORT void face_normals(const double *restrict vertices, const idx_t *restrict faces, idx_t m,
-                         double *restrict out) {
+LOOP void face_normals(const double *restrict vertices, const idx_t *restrict faces, idx_t m,
+                       double *restrict out) {
     for (idx_t f = 0; f < m; f++) {
         vec3 c = cross3(edge3(vertices, faces[3 * f], faces[3 * f + 1]),
                         edge3(vertices, faces[3 * f], faces[3 * f + 2]));
@@ -104,7 +102,7 @@ EXPORT void face_normals(const double *restrict vertices, const idx_t *restrict 
     }
 }
 
-EXPORT void half_lengths(const double *restrict vectors, idx_t m, double *restrict out) {
+LOOP void half_lengths(const double *restrict vectors, idx_t m, double *restrict out) {
     for (idx_t i = 0; i < m; i++) {
         vec3 a = {vectors[3 * i], vectors[3 * i + 1], vectors[3 * i + 2]};
         out[i] = 0.5 * norm3(a);
@@ -114,8 +112,8 @@ EXPORT void half_lengths(const double *restrict vectors, idx_t m, double *restri
 /* Corner by corner in column order (every face's first corner, then its
  * second, its third): the order np.add.at sums in, so the sums are its
  * numbers to the bit. */
-EXPORT void accumulate_normals(const double *restrict face_normals, const idx_t *restrict faces,
-                               idx_t m, idx_t n, double *restrict out) {
+LOOP void accumulate_normals(const double *restrict face_normals, const idx_t *restrict faces,
+                             idx_t m, idx_t n, double *restrict out) {
     for (int k = 0; k < 3; k++) {
         for (idx_t f = 0; f < m; f++) {
             idx_t v = faces[3 * f + k];
@@ -150,8 +148,8 @@ static inline idx_t find_root(idx_t *parent, idx_t item) {
  * higher root always joins the lower, so a root is its set's lowest node
  * and one pass in node order labels every set before its other members.
  * parent (n,) is scratch. */
-EXPORT idx_t components(idx_t n, const idx_t *restrict a, const idx_t *restrict b, idx_t k,
-                        idx_t *restrict parent, idx_t *restrict labels) {
+LOOP idx_t components(idx_t n, const idx_t *restrict a, const idx_t *restrict b, idx_t k,
+                      idx_t *restrict parent, idx_t *restrict labels) {
     for (idx_t v = 0; v < n; v++) parent[v] = v;
     for (idx_t i = 0; i < k; i++) {
         idx_t ra = find_root(parent, a[i]), rb = find_root(parent, b[i]);
@@ -183,9 +181,9 @@ static inline void half_edge_corners(idx_t h, idx_t m, idx_t *start, idx_t *end)
 /* Vertices whose corners form more than one fan (see nonmanifold_vertices
  * in topology.py), ascending into out; returns their count.  first
  * (n_edges,), parent (3m,) and fans (n_vertices,) are scratch. */
-EXPORT idx_t nonmanifold_vertices(const idx_t *faces, idx_t m, const idx_t *counts,
-                                  const idx_t *inverse, idx_t n_edges, idx_t n_vertices,
-                                  idx_t *first, idx_t *parent, idx_t *fans, idx_t *out) {
+LOOP idx_t nonmanifold_vertices(const idx_t *faces, idx_t m, const idx_t *counts,
+                                const idx_t *inverse, idx_t n_edges, idx_t n_vertices,
+                                idx_t *first, idx_t *parent, idx_t *fans, idx_t *out) {
     for (idx_t e = 0; e < n_edges; e++) first[e] = -1;
     for (idx_t c = 0; c < 3 * m; c++) parent[c] = c;
     for (idx_t h = 0; h < 3 * m; h++) {
@@ -215,3 +213,15 @@ EXPORT idx_t nonmanifold_vertices(const idx_t *faces, idx_t m, const idx_t *coun
         if (fans[v] > 1) out[count++] = v;
     return count;
 }
+
+LOOPS(topology) = {
+    ENTRY(bucket_pairs),
+    ENTRY(face_normals),
+    ENTRY(half_lengths),
+    ENTRY(accumulate_normals),
+    ENTRY(components),
+    ENTRY(nonmanifold_vertices),
+    ENTRY(symmetric_rows),
+    ENTRY(symmetric_rows_int32),
+    END_OF_LOOPS,
+};
