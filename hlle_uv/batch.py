@@ -688,7 +688,8 @@ def run_dask(tasks, *, address, emit, on_done=None):
     try:
         from dask.distributed import Client, as_completed
     except ImportError:
-        raise UsageError("--dask needs Dask: pip install 'hlle-uv[dask]'") from None
+        raise UsageError("--dask needs Dask distributed, which hlle-uv's dask extra adds: "
+                         "pip install 'dask[distributed]>=2024.1'") from None
     ordered = _Ordered(len(tasks), emit)
     try:
         client = Client(address, timeout=DASK_CONNECT_TIMEOUT)

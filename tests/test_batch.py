@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -183,6 +184,19 @@ def test_dask_unreachable_scheduler(runner, tmp_path, monkeypatch):
                                   "--dask", "tcp://127.0.0.1:1", "-q"])
     assert result.exit_code == EXIT_INPUT
     assert len(result.stderr.strip().splitlines()) == 1 and "Dask scheduler" in result.stderr
+
+
+def test_dask_missing_says_how_to_install_it(runner, tmp_path, monkeypatch):
+    """The hint is a command that installs Dask into any environment (hlle-uv
+    is on no package index, so 'hlle-uv[dask]' alone would name nothing)."""
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)
+    result = runner.invoke(main, [str(SAMPLES[0]), "--out-dir", str(tmp_path / "o"),
+                                  "--dask", "tcp://127.0.0.1:1", "-q"])
+    assert result.exit_code == EXIT_USAGE
+    with open(REPO / "pyproject.toml", "rb") as f:
+        (extra,) = tomllib.load(f)["project"]["optional-dependencies"]["dask"]
+    assert f"pip install '{extra}'" in result.stderr
+    assert "'hlle-uv[dask]'" not in result.stderr
 
 
 def _copies(folder, n):
