@@ -76,13 +76,16 @@ def test_docs_have_commands():
     assert len(COMMANDS) >= 20
 
 
-def test_readme_opens_with_two_setup_commands():
+def test_readme_opens_with_the_setup_commands():
+    """The build tools, the editable install with a flattened sample, the tests."""
     readme = [c for c in COMMANDS if c.file == "README.md"]
     setup = [c for c in readme if c.role == "setup"]
-    assert [c.text for c in readme[:2]] == [c.text for c in setup]
-    assert len(setup) == 2
-    assert "pip install" in setup[0].text and "hlle-uv sample_meshes/" in setup[0].text
-    assert "pytest" in setup[1].text
+    assert [c.text for c in readme[:len(setup)]] == [c.text for c in setup]
+    assert len(setup) == 3
+    assert "pip install meson-python meson ninja" in setup[0].text
+    assert "pip install --no-build-isolation -e '.[test]'" in setup[1].text
+    assert "hlle-uv sample_meshes/" in setup[1].text
+    assert "pytest" in setup[2].text
 
 
 @pytest.mark.parametrize("cmd", [c for c in COMMANDS if c.kind in ("sh", "script")],
