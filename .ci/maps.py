@@ -5,7 +5,9 @@
 
 ``write`` flattens each mesh with the command line's defaults (one BLAS
 thread) using whatever ``hlle_uv`` the interpreter imports, and stores the
-UVs by file name; ``compare`` exits 1 when a mesh is missing from either
+UVs by file name.  By default the meshes are the bundled samples and, where
+``../shared/meshes`` is there, two curved scans whose refinement runs long
+enough that a changed last bit in any loop would show; ``compare`` exits 1 when a mesh is missing from either
 file or any UV differs by more than the tolerance.
 """
 
@@ -22,6 +24,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+SHARED = [REPO.parent / "shared" / "meshes" / "open" / name
+          for name in ("bunny_5holes.obj", "face_17k.obj")]
 
 
 def write(out, meshes):
@@ -29,7 +33,8 @@ def write(out, meshes):
     from hlle_uv.io import load_mesh
 
     maps = {}
-    for path in meshes or sorted((REPO / "sample_meshes").glob("*.obj")):
+    default = sorted((REPO / "sample_meshes").glob("*.obj")) + [p for p in SHARED if p.is_file()]
+    for path in meshes or default:
         mesh = load_mesh(path)
         maps[Path(path).name] = hlle_uv.unwrap(mesh.vertices, mesh.faces).uv
     np.savez(out, **maps)
