@@ -76,6 +76,7 @@ py.install_sources(
   'hlle_uv/refine.py',
   'hlle_uv/render.py',
   'hlle_uv/sampling.py',
+  'hlle_uv/scaffold.py',
   'hlle_uv/synthetic.py',
   'hlle_uv/texture.py',
   'hlle_uv/threads.py',

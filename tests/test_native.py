@@ -143,3 +143,13 @@ def test_compiled_loops_given_faces_refuse_out_of_range_indices(bad):
                  lambda: refine.reference_shapes(vertices, faces)):
         with pytest.raises(IndexError):
             call()
+
+
+def test_every_module_is_installed():
+    """meson.build installs every Python file of the package: a module left
+    out works in the source tree and is missing from the wheel."""
+    build = _meson_build()
+    package = ROOT / "hlle_uv"
+    missing = [p.name for p in sorted(package.glob("*.py"))
+               if p.name != "_version.py" and f"'hlle_uv/{p.name}'" not in build]
+    assert missing == []
