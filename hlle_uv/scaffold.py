@@ -224,8 +224,8 @@ class _Factor:
 
 
 class _NewtonSystem:
-    """Projected Newton steps: conjugate gradients preconditioned by a sparse
-    LDLᵀ factorization of a recent Hessian.
+    """Projected Newton steps by sparse LDLᵀ of the Hessian (optionally,
+    conjugate gradients preconditioned by the factorization of a recent one).
 
     Unknowns are interleaved, ``2 i + c`` for vertex ``i``'s coordinate
     ``c``, the layout of an (n, 2) array.  The factorization (of the mesh's
@@ -262,7 +262,7 @@ class _NewtonSystem:
         diagonal[2 * n] = 1.0
         upper = self._pattern.matrix(blocks, diagonal)
         rhs = np.append(rhs, 0.0)
-        if self._factor is not None:
+        if self._factor is not None and CG_ITERATIONS:
             whole = upper + sp.triu(upper, 1).T
             solution = _conjugate_gradients(whole.tocsr(), rhs, self._factor.solve)
             if solution is not None:
@@ -277,7 +277,12 @@ class _NewtonSystem:
 
 #: Conjugate gradient iterations allowed with a kept factorization, and the
 #: relative residual they must reach (else the Hessian is refactorized).
-CG_ITERATIONS = 8
+#: Off: on the hard meshes, steps from inexact solves were limited by the
+#: flip barrier far more often and the descent slowed (the ship hull's
+#: stretch after 100 iterations 283 against 12 with exact steps), and a
+#: kept factorization was a poor preconditioner from one iteration to the
+#: next (CG converged within 8 iterations in 9 of 51).
+CG_ITERATIONS = 0
 CG_TOLERANCE = 0.1
 
 
@@ -338,6 +343,10 @@ def _area_matched(x, ref):
 #: slivers or intrinsically distorted triangles must not hold every target
 #: back).
 PROGRESSIVE_QUANTILE = 0.99
+#: Iterations after which the targets are the 3D triangles whatever the
+#: reach: where slivers limit every step, progressive targets only slow
+#: the descent.
+PROGRESSIVE_ITERATIONS = 40
 PROGRESSIVE_BOUND = 4.0
 
 
@@ -417,6 +426,7 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
     report : BijectiveReport
     """
     start = time.perf_counter()
+    measured = ref
     n = len(uv)
     x = np.array(uv, dtype=np.float64)
     # The energy's minimum over scale sits where mean det = stretch: start
@@ -454,7 +464,7 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
             # the map is within the bound.
             x = _area_matched(x, ref)
             inverse, reach = _progressive_frames(x, ref)
-            if reach >= 1.0:
+            if reach >= 1.0 or iterations > PROGRESSIVE_ITERATIONS:
                 progressive = False
                 history = [_mesh_energy(x, ref)[0]]
         rebuild = scaffold is None or scaffold_limited or iterations - built_at >= REBUILD_EVERY
@@ -531,6 +541,7 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
         history.append(energy)
         if len(history) > WINDOW and history[-1 - WINDOW] - energy <= WINDOW_DECREASE * energy:
             break
+    squared = _mesh_energy(x, measured)[1]
     return x, BijectiveReport(iterations=iterations, stretch_l2=float(np.sqrt(squared)),
                               scaffold_rebuilds_failed=failed,
                               factorizations=system.factorizations,
