@@ -81,11 +81,11 @@ def test_readme_opens_with_the_setup_commands():
     readme = [c for c in COMMANDS if c.file == "README.md"]
     setup = [c for c in readme if c.role == "setup"]
     assert [c.text for c in readme[:len(setup)]] == [c.text for c in setup]
-    assert len(setup) == 3
+    assert len(setup) == 2
     assert "pip install meson-python meson ninja" in setup[0].text
-    assert "pip install --no-build-isolation -e '.[test]'" in setup[1].text
-    assert "hlle-uv sample_meshes/" in setup[1].text
-    assert "pytest" in setup[2].text
+    assert "pip install --no-build-isolation -e '.[test]'" in setup[0].text
+    assert "hlle-uv sample_meshes/" in setup[0].text
+    assert "pytest" in setup[1].text
 
 
 @pytest.mark.parametrize("cmd", [c for c in COMMANDS if c.kind in ("sh", "script")],
