@@ -343,11 +343,38 @@ def _area_matched(x, ref):
 #: slivers or intrinsically distorted triangles must not hold every target
 #: back).
 PROGRESSIVE_QUANTILE = 0.99
-#: Iterations after which the targets are the 3D triangles whatever the
-#: reach: where slivers limit every step, progressive targets only slow
-#: the descent.
-PROGRESSIVE_ITERATIONS = 40
 PROGRESSIVE_BOUND = 4.0
+
+
+#: Reference triangles thinner than this (smallest over largest singular
+#: value of the edge matrix, about the height over the longest edge) are
+#: thickened to it for the energy: a CAD sliver's exact shape would make
+#: its map ill conditioned, let it flip under the smallest step, and leave
+#: it too thin for the float32 numbers of a GLB; its area weight makes it
+#: count for next to nothing in the metric either way.
+SLIVER_RATIO = 0.05
+
+
+def _regularized(ref):
+    """``ref`` with every sliver's frame thickened to ``SLIVER_RATIO``, areas kept."""
+    b = ref.inverse_edges
+    inv = np.empty((b.shape[1], 2, 2))
+    inv[:, 0, 0], inv[:, 0, 1], inv[:, 1, 0], inv[:, 1, 1] = b[0], b[1], b[2], b[3]
+    det = inv[:, 0, 0] * inv[:, 1, 1] - inv[:, 0, 1] * inv[:, 1, 0]
+    ok = (ref.weights > 0) & np.isfinite(det) & (det != 0)
+    edges = np.zeros_like(inv)
+    edges[ok] = np.linalg.inv(inv[ok])
+    p, sigma, qt = np.linalg.svd(edges)
+    thin = ok & (sigma[:, 1] < SLIVER_RATIO * sigma[:, 0])
+    if not np.any(thin):
+        return ref
+    sigma[thin, 1] = SLIVER_RATIO * sigma[thin, 0]
+    fixed = np.linalg.inv(p[thin] * sigma[thin][:, None, :] @ qt[thin])
+    frames = b.copy()
+    frames[0, thin], frames[1, thin] = fixed[:, 0, 0], fixed[:, 0, 1]
+    frames[2, thin], frames[3, thin] = fixed[:, 1, 0], fixed[:, 1, 1]
+    return type(ref)(faces=ref.faces, inverse_edges=np.ascontiguousarray(frames),
+                     area=ref.area)
 
 
 def _singular(jac):
@@ -427,6 +454,7 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
     """
     start = time.perf_counter()
     measured = ref
+    ref = _regularized(ref)
     n = len(uv)
     x = np.array(uv, dtype=np.float64)
     # The energy's minimum over scale sits where mean det = stretch: start
@@ -464,7 +492,7 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
             # the map is within the bound.
             x = _area_matched(x, ref)
             inverse, reach = _progressive_frames(x, ref)
-            if reach >= 1.0 or iterations > PROGRESSIVE_ITERATIONS:
+            if reach >= 1.0:
                 progressive = False
                 history = [_mesh_energy(x, ref)[0]]
         rebuild = scaffold is None or scaffold_limited or iterations - built_at >= REBUILD_EVERY

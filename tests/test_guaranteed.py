@@ -236,3 +236,25 @@ def test_newton_terms_gradient_and_projection(kind, mu):
     lam, vec = np.linalg.eigh(0.5 * (hess + hess.T))
     projected = weight[0] * g_map.T @ ((vec * np.maximum(lam, 0)) @ vec.T) @ g_map
     assert np.allclose(block, projected, rtol=1e-4, atol=1e-5 * np.abs(projected).max())
+
+
+def test_slivers_are_thickened_for_the_energy_only():
+    """A reference sliver's frame is thickened to SLIVER_RATIO, a fat one's
+    is left as it is, and the area weights (the metric's) do not change."""
+    from hlle_uv import scaffold
+
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1e-6, 0], [0.5, 1.0, 0]])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    ref = refine.reference_shapes(vertices, faces)
+    thick = scaffold._regularized(ref)
+    assert np.array_equal(thick.area, ref.area)
+    for t in range(2):
+        b = ref.inverse_edges[:, t].reshape(2, 2)
+        b_thick = thick.inverse_edges[:, t].reshape(2, 2)
+        s = np.linalg.svd(np.linalg.inv(b), compute_uv=False)
+        s_thick = np.linalg.svd(np.linalg.inv(b_thick), compute_uv=False)
+        if s[1] < scaffold.SLIVER_RATIO * s[0]:
+            assert s_thick[0] == pytest.approx(s[0])
+            assert s_thick[1] == pytest.approx(scaffold.SLIVER_RATIO * s[0])
+        else:
+            assert np.allclose(b_thick, b)
