@@ -196,13 +196,13 @@ HULL_TURN_TOL = 1e-12
 #: every level) may spend this many L-BFGS vertex updates (one iteration
 #: over k vertices is k) per mesh vertex, a count rather than a clock so
 #: results stay deterministic.  When that is not enough, its map goes on
-#: to the Tutte path (hlle_uv.pipeline._guaranteed), whose stages are
-#: bounded by REFINE_MAX_ITER iterations over the mesh each.  The open
-#: meshes spend at most 112 per vertex (spothead; camelhead 79, igea 17),
-#: so none is near it; a fold that untangling cannot undo would otherwise
-#: run UNTANGLE_MAX_ROUNDS x REFINE_MAX_ITER = 30,000 per vertex (the
-#: 810-vertex hand) before the Tutte path starts.
-HLLE_REFINE_UPDATES_PER_VERTEX = 1000
+#: to the Tutte path (hlle_uv.pipeline._guaranteed), which is injective
+#: whatever this budget, so the budget only decides how much a map that
+#: will not come out valid may cost before that path starts.  The open
+#: meshes spend at most 112 per vertex (spothead; camelhead 79, igea 17);
+#: the airplane and the dragon range scan, whose refined HLLE maps stay
+#: folded or crossing, spent all of a budget of 1000 (6.5 and 28 s).
+HLLE_REFINE_UPDATES_PER_VERTEX = 300
 
 #: The bijective refinement from Tutte's embedding (hlle_uv.scaffold):
 #: at most this many projected Newton iterations, each one pass over the
