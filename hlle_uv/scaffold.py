@@ -55,7 +55,7 @@ BOX_MARGIN = 1.6
 #: Stop when the stretch energy drops by less than this fraction of itself
 #: within ``WINDOW`` iterations.
 WINDOW = 5
-WINDOW_DECREASE = 3e-4
+WINDOW_DECREASE = 1e-3
 #: The first step tried, as a fraction of the largest flip-free step.
 STEP_FRACTION = 0.8
 ARMIJO = 1e-4
