@@ -541,6 +541,14 @@ def _tutte_map(mesh, loops, refine, progress):
     start = refinement.tutte_embedding(mesh.vertices, mesh.faces, loops)
     if refine == "untangle":
         return start, refinement.RefineReport("untangle", 0, 0, True, False)
+    if mesh.n_vertices > tolerances.BIJECTIVE_MAX_VERTICES:
+        # The Newton system's factorization grows faster than the mesh:
+        # above this size the stretch stage's L-BFGS, whose crossing guard
+        # and flip-free line search keep every iterate injective too, at a
+        # cost bounded by the vertex count (multigrid preconditioner).
+        prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
+        return refinement.refine(mesh.vertices, mesh.faces, start, mode=refine,
+                                 progress=progress, prepared=prepared, injective=True)
     ref = refinement.reference_shapes(mesh.vertices, mesh.faces)
     uv, bijective = scaffold.refine_bijective(
         mesh.vertices, mesh.faces, start, loops, ref,

@@ -209,3 +209,11 @@ HLLE_REFINE_UPDATES_PER_VERTEX = 300
 #: mesh plus one sparse factorization, so its cost is bounded by a known
 #: multiple of the mesh's.
 BIJECTIVE_MAX_ITERATIONS = 200
+
+#: Above this many vertices the Tutte path refines by the stretch stage's
+#: L-BFGS (multigrid preconditioner, crossing guard) instead of the
+#: bijective Newton refinement, whose sparse factorization of the 2n x 2n
+#: system grows faster than the mesh (0.35 s per iteration at 31,000
+#: vertices, about 10x that per 10x vertices).  Both keep every iterate
+#: injective; the Newton refinement reaches lower stretch.
+BIJECTIVE_MAX_VERTICES = 150_000

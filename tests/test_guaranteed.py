@@ -258,3 +258,21 @@ def test_slivers_are_thickened_for_the_energy_only():
             assert s_thick[1] == pytest.approx(scaffold.SLIVER_RATIO * s[0])
         else:
             assert np.allclose(b_thick, b)
+
+
+def test_tutte_path_above_the_newton_size_stays_injective(monkeypatch):
+    """Above BIJECTIVE_MAX_VERTICES the Tutte path refines by L-BFGS with
+    the crossing guard: still injective, and no Newton iteration runs."""
+    from hlle_uv import pipeline, scaffold, tolerances
+
+    monkeypatch.setattr(tolerances, "BIJECTIVE_MAX_VERTICES", 100)
+
+    def no_newton(*args, **kwargs):
+        raise AssertionError("the Newton refinement ran above its size")
+
+    monkeypatch.setattr(scaffold, "refine_bijective", no_newton)
+    vertices, faces = _sphere_with_holes(n=600)
+    result = hlle_uv.unwrap(vertices, faces)
+    assert result.metrics["refine"]["path"] == "tutte"
+    loops = topology.boundary_loops(faces)
+    _assert_injective(result.uv, faces, loops)
