@@ -1061,7 +1061,8 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         iterations += its
         flip_free = _flip_free(x, faces, ref)
         log.debug("stretch stage: %d iterations, stretch_l2 %.4f", its, np.sqrt(energy))
-        if flip_free and loops and energy - 1.0 <= tolerances.CONFORMAL_POLISH_BELOW:
+        if (flip_free and loops and energy - 1.0 <= tolerances.CONFORMAL_POLISH_BELOW
+                and len(x) <= tolerances.CONFORMAL_POLISH_MAX_VERTICES):
             x, polished = _conformal_polish(x, ref, precondition, loops, energy)
     return x, RefineReport(mode, rounds, iterations, flip_free, polished)
 

@@ -187,6 +187,13 @@ KINK_ROUNDS = 3
 #: developable surface) is polished by one conformal solve, see
 #: hlle_uv.refine._conformal_polish.
 CONFORMAL_POLISH_BELOW = 1e-4
+#: ... and has at most this many vertices.  The polish is one sparse LDLᵀ
+#: of the 2n x 2n conformal system, whose fill grows faster than the mesh
+#: (about 100 s and most of a 3.9 GB peak at a million vertices), and its
+#: result is kept only when it lowers the stretch: above this size it
+#: would cost more than the rest of the run for a map that is already
+#: within 1e-4 of an isometry.
+CONFORMAL_POLISH_MAX_VERTICES = 30_000
 
 #: The best box's convex hull counts a turn as one when its sine exceeds
 #: this: points within rounding of a straight side are not corners.
