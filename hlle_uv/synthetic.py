@@ -15,7 +15,8 @@ faces : (m, 3) int64
     ``uv_true`` is seen counter-clockwise (the flattening preserves
     orientation).  For the rolled surfaces (swiss roll, strip, cone) that
     side is the outside, away from the roll/cylinder/cone axis.
-uv_true : (n, 2) float64, or None for :func:`wave_sheet_with_holes`
+uv_true : (n, 2) float64, or None for :func:`wave_sheet_with_holes` and
+    :func:`delaunay_wave_sheet_with_holes` (not developable)
     Exact flattening (same units as ``vertices``).
 
 All meshes are one connected, manifold, consistently oriented component
@@ -471,3 +472,111 @@ def wave_sheet_with_holes(*, n=3000, holes=2, seed=0, amplitude=0.5):
     vertices = np.concatenate([xy, z[:, None]], axis=1)
     vertices, faces = _compact(vertices, faces)
     return vertices, faces, None
+
+
+def _cell_holes(holes, length, width, rng):
+    """Round holes in their own cells of a grid over ``[0, length] x [0, width]``.
+
+    The grid has ``cols = ceil(sqrt(holes * length / width))`` columns and
+    ``ceil(holes / cols)`` rows; ``holes`` cells are picked by ``rng``, each
+    hole's centre offset from its cell's by up to a tenth of the cell, radius
+    a quarter of the cell's shorter side.  Holes never touch each other or
+    the border.
+
+    Returns
+    -------
+    ellipses : list of (cx, cy, r, r)
+    """
+    holes = int(holes)
+    if holes < 0:
+        raise ValueError(f"holes must be >= 0, got {holes!r}")
+    if holes == 0:
+        return []
+    cols = int(np.ceil(np.sqrt(holes * length / width)))
+    rows = int(np.ceil(holes / cols))
+    cell = np.array([length / cols, width / rows])
+    pick = rng.permutation(cols * rows)[:holes]
+    centre = (np.stack([pick % cols, pick // cols], axis=1) + 0.5) * cell
+    centre += rng.uniform(-0.1, 0.1, size=centre.shape) * cell
+    radius = 0.25 * float(cell.min())
+    return [(float(cx), float(cy), radius, radius) for cx, cy in centre]
+
+
+def delaunay_wave_sheet_with_holes(*, n=3000, holes=3, seed=0, jitter=0.3, amplitude=0.15):
+    """A heightfield ``z = a sin(3x) cos(2y)`` on the unit square, Delaunay, round holes.
+
+    Not developable.  The counterpart of :func:`wave_sheet_with_holes`
+    without its structure: the interior grid points are jittered and the 2D
+    points triangulated by :class:`scipy.spatial.Delaunay`, so the diagonals
+    of the grid squares go either way, at random.  Every boundary curve (the square and each
+    hole's circle) is sampled at the grid spacing; the holes are placed as
+    in :func:`_cell_holes` (cells and offsets from ``seed``).
+
+    Parameters
+    ----------
+    n : int
+        Approximate number of vertices.
+    holes : int
+        Number of holes.
+    seed : int
+        Seed of the jitter and of the hole placement.
+    jitter : float
+        Interior-point jitter, fraction of the spacing (``<= 0.4``).
+    amplitude : float
+        ``a``.
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+        Counter-clockwise seen from +z.
+    uv_true : None
+        The surface is not developable.
+    """
+    rng = np.random.default_rng(seed)
+    ellipses = _cell_holes(holes, 1.0, 1.0, rng)
+    # _rect_domain's default_rng(rng) is rng itself: one stream for both.
+    xy, faces = _rect_domain(1.0, 1.0, n, jitter, rng, ellipses=ellipses)
+    z = amplitude * np.sin(3.0 * xy[:, 0]) * np.cos(2.0 * xy[:, 1])
+    return np.concatenate([xy, z[:, None]], axis=1), faces, None
+
+
+#: :func:`cylinder_patch_with_holes`: the flat domain is ``_PATCH_LENGTH``
+#: x 1, rolled by ``_PATCH_TURN`` (90 degrees) about an axis along y.
+_PATCH_LENGTH = 2.0
+_PATCH_TURN = 0.5 * np.pi
+
+
+def cylinder_patch_with_holes(*, n=3000, holes=3, seed=0, jitter=0.2):
+    """A 2 x 1 sheet with round holes, gently rolled by 90 degrees around a cylinder.
+
+    Developable (so ``uv_true`` is exact) and only gently curved: the
+    radius is the length over the turn, ``2 / (pi / 2) ~ 1.27``, so a
+    stretch-minimizing map can come close to an isometry.  A jittered grid triangulated by
+    Delaunay, every boundary curve sampled at the grid spacing; the holes
+    are placed as in :func:`_cell_holes` (cells and offsets from ``seed``).
+
+    Parameters
+    ----------
+    n : int
+        Approximate number of vertices.
+    holes : int
+        Number of holes.
+    seed : int
+        Seed of the jitter and of the hole placement.
+    jitter : float
+        Interior-point jitter, fraction of the spacing (``<= 0.4``).
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+        Counter-clockwise in ``uv_true``; the normals point away from the
+        cylinder's axis.
+    uv_true : (n, 2) float64
+    """
+    rng = np.random.default_rng(seed)
+    ellipses = _cell_holes(holes, _PATCH_LENGTH, 1.0, rng)
+    uv, faces = _rect_domain(_PATCH_LENGTH, 1.0, n, jitter, rng, ellipses=ellipses)
+    radius = _PATCH_LENGTH / _PATCH_TURN
+    return _cylinder_embed(uv, radius=radius, width=1.0), faces, uv

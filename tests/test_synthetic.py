@@ -14,7 +14,10 @@ DEVELOPABLE = {
     "bent_strip": (synthetic.bent_strip_with_holes, 7),
     "cone": (synthetic.cone_patch_with_holes, 3),
     "strip": (synthetic.strip, 0),
+    "cylinder_patch": (synthetic.cylinder_patch_with_holes, 3),
 }
+
+CYLINDER_PATCH_RADIUS = synthetic._PATCH_LENGTH / synthetic._PATCH_TURN
 
 
 @pytest.fixture(scope="module", params=sorted(DEVELOPABLE))
@@ -91,12 +94,14 @@ def outward(name, points):
     elif name == "strip":
         radius = 3.0 / (2 * np.pi / 3)
         r = (points - [0, 0, radius]) * [1, 0, 1]
+    elif name == "cylinder_patch":
+        r = (points - [0, 0, CYLINDER_PATCH_RADIUS]) * [1, 0, 1]
     else:  # cone, apex at the origin, axis z
         r = points * [1, 1, 0]
     return r / np.linalg.norm(r, axis=1, keepdims=True)
 
 
-@pytest.mark.parametrize("name", ["swiss_roll", "strip", "cone"])
+@pytest.mark.parametrize("name", ["swiss_roll", "strip", "cone", "cylinder_patch"])
 def test_normals_point_outward(name):
     gen, _ = DEVELOPABLE[name]
     v, f, _ = gen(n=1500, seed=2)
@@ -113,6 +118,8 @@ def curvature_radius_min(name):
         return 3.0 / (4 * np.deg2rad(100.0))
     if name == "cone":
         return synthetic._CONE_RHO[0] * np.tan(synthetic._CONE_HALF_ANGLE)
+    if name == "cylinder_patch":
+        return CYLINDER_PATCH_RADIUS
     return 3.0 / (2 * np.pi / 3)
 
 
@@ -132,6 +139,8 @@ def embedding(name):
         return lambda uv: synthetic._clothoid_embed(uv, length=3.0, width=1.0, turn=np.deg2rad(100.0))
     if name == "cone":
         return lambda uv: synthetic._cone_embed(uv, half_angle=synthetic._CONE_HALF_ANGLE)
+    if name == "cylinder_patch":
+        return lambda uv: synthetic._cylinder_embed(uv, radius=CYLINDER_PATCH_RADIUS, width=1.0)
     return lambda uv: synthetic._cylinder_embed(uv, radius=3.0 / (2 * np.pi / 3), width=1.0)
 
 
@@ -213,3 +222,32 @@ def test_wave_sheet(holes):
     normals = topology.face_normals(v, f)
     assert np.all(normals[:, 2] > 0)
     np.testing.assert_allclose(v[:, 2], 0.5 * np.sin(v[:, 0]) * np.cos(v[:, 1]))
+
+
+# ------------------------------------------- scale families (issue 23)
+
+@pytest.mark.parametrize("holes", [0, 3])
+def test_delaunay_wave_sheet(holes):
+    v, f, uv = synthetic.delaunay_wave_sheet_with_holes(n=5000, holes=holes, seed=holes)
+    assert uv is None
+    check_topology(v, f, holes)
+    assert 0.9 * 5000 < len(v) < 1.1 * 5000
+    assert np.all(topology.face_normals(v, f)[:, 2] > 0)
+    np.testing.assert_allclose(v[:, 2], 0.15 * np.sin(3 * v[:, 0]) * np.cos(2 * v[:, 1]))
+    assert v[:, :2].min() == 0.0 and v[:, :2].max() == 1.0
+    # Mixed diagonals: about as many edges near 45 degrees as near 135.
+    edges, _, _ = topology.edge_counts(f)
+    d = v[edges[:, 1], :2] - v[edges[:, 0], :2]
+    angle = np.degrees(np.arctan2(d[:, 1], d[:, 0])) % 180
+    up, down = np.sum(np.abs(angle - 45) < 22.5), np.sum(np.abs(angle - 135) < 22.5)
+    assert 0.8 < up / down < 1.25
+
+
+@pytest.mark.parametrize("gen", [synthetic.delaunay_wave_sheet_with_holes,
+                                 synthetic.cylinder_patch_with_holes])
+def test_scale_families_deterministic_by_seed(gen):
+    a, b, c = gen(n=2000, seed=4), gen(n=2000, seed=4), gen(n=2000, seed=5)
+    assert all(x is y is None or np.array_equal(x, y) for x, y in zip(a, b))
+    assert len(a[0]) != len(c[0]) or not np.array_equal(a[0], c[0])
+    with pytest.raises(ValueError):
+        gen(n=2000, holes=-1)
