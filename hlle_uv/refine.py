@@ -1588,67 +1588,23 @@ def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinn
     return x, rounds, total_its
 
 
-def _mean_value_weights(vertices, faces):
-    """Floater's mean-value weights of every directed mesh edge, from 3D.
-
-    ``w_ij = (tan(α/2) + tan(β/2)) / |v_j - v_i|`` with ``α, β`` the angles at
-    ``i`` of the faces on either side of edge ``ij``.  Each is positive for
-    a non-degenerate triangle; a degenerate angle or edge is clamped to a
-    small positive value (and a non-finite weight replaced by the uniform
-    one), so the weights stay positive whatever the triangles' shapes.
-
-    Returns
-    -------
-    rows, cols : (k,) int64
-        Directed edges ``i -> j`` (duplicates summed by the caller).
-    values : (k,) float64
-    """
-    faces = np.asarray(faces, dtype=np.int64)
-    points = np.asarray(vertices, dtype=np.float64)
-    rows, cols, values = [], [], []
-    lengths = np.linalg.norm(points[np.roll(faces, -1, axis=1)] - points[faces], axis=2)
-    floor = 1e-12 * max(float(np.mean(lengths)), 1e-300)
-    for corner in range(3):
-        i = faces[:, corner]
-        j = faces[:, (corner + 1) % 3]
-        k = faces[:, (corner + 2) % 3]
-        e1, e2 = points[j] - points[i], points[k] - points[i]
-        l1 = np.maximum(np.linalg.norm(e1, axis=1), floor)
-        l2 = np.maximum(np.linalg.norm(e2, axis=1), floor)
-        cross = np.linalg.norm(np.cross(e1, e2), axis=1)
-        dot = np.einsum("ij,ij->i", e1, e2)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            half = cross / (l1 * l2 + dot)            # tan(angle / 2)
-        half = np.where(np.isfinite(half), np.maximum(half, 1e-12), 1.0)
-        for other, length in ((j, l1), (k, l2)):
-            w = half / length
-            w = np.where(np.isfinite(w) & (w > 0), w, 1.0 / length)
-            rows.append(i)
-            cols.append(other)
-            values.append(w)
-    return np.concatenate(rows), np.concatenate(cols), np.concatenate(values)
-
-
 def tutte_embedding(vertices, faces, loops):
-    """Tutte's embedding of the surface, its inner holes filled virtually.
+    """Tutte's uniform-weight embedding of the surface, its inner holes filled virtually.
 
     A start that is injective by construction, for maps HLLE and
     untangling leave folded: each inner boundary loop gets one virtual
     vertex joined to all of its vertices, which makes a genus-0 surface
     with holes a disk; the longest loop (by 3D length) is pinned on a
     circle, at arc lengths proportional to its 3D edge lengths, and every
-    other vertex, virtual ones included, sits at a convex combination of
-    its neighbours.  By Tutte's theorem, as Floater extended it to any
-    positive weights (a convex outer polygon), the real faces are then positively oriented and do not
+    other vertex, virtual ones included, sits at the average of its
+    neighbours.  By Tutte's theorem (uniform weights, a convex outer
+    polygon) the real faces are then positively oriented and do not
     overlap, and each inner loop is star-shaped around its virtual vertex,
     so no boundary edges cross.  The virtual vertices are dropped.
 
-    Floater's mean-value weights from the 3D triangles
-    (:func:`_mean_value_weights`), clamped to stay positive whatever the
+    Uniform weights, not mean-value ones: they are positive whatever the
     triangles' shapes, so a CAD sliver or a zero-length edge cannot break
-    the guarantee: any positive weights give an embedding (Floater 2003),
-    and these keep the 3D shapes better than uniform ones, so the
-    refinement that follows starts closer to its result.
+    the guarantee; the stretch stage that follows fixes the shapes.
 
     Parameters
     ----------
@@ -1668,24 +1624,16 @@ def tutte_embedding(vertices, faces, loops):
     lengths = [np.linalg.norm(vertices[np.roll(loop, -1)] - vertices[loop], axis=1)
                for loop in loops]
     outer = int(np.argmax([float(np.sum(length)) for length in lengths]))
-    size = n + len(loops) - 1
-    rows, cols, values = _mean_value_weights(vertices, faces)
-    # Each vertex's weights are normalized to sum to 1 (a convex
-    # combination); hub edges get the vertex's mean weight on one side and
-    # 1 on the other: any positive weights keep the guarantee.
-    real = sp.csr_matrix((values, (rows, cols)), shape=(n, n))
-    real.sum_duplicates()
-    degree = np.diff(real.indptr)
-    mean = np.asarray(real.sum(axis=1)).ravel() / np.maximum(degree, 1)
-    rows, cols, values = [rows], [cols], [values]
+    half = topology.directed_edges(faces)
+    rows, cols = [half[:, 0], half[:, 1]], [half[:, 1], half[:, 0]]
     for k, loop in enumerate(l for i, l in enumerate(loops) if i != outer):
         hub = np.full(len(loop), n + k, dtype=np.int64)
         rows += [loop, hub]
         cols += [hub, loop]
-        values += [mean[loop], np.ones(len(loop))]
-    rows, cols, values = np.concatenate(rows), np.concatenate(cols), np.concatenate(values)
-    adjacency = sp.csr_matrix((values, (rows, cols)), shape=(size, size))
-    adjacency.sum_duplicates()
+    size = n + len(loops) - 1
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    adjacency = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(size, size))
+    adjacency.data[:] = 1.0  # each interior edge appears in both directions
     laplacian = (sp.diags(np.asarray(adjacency.sum(axis=1)).ravel()) - adjacency).tocsr()
     loop = loops[outer]
     # Arc length, with every edge given a share of the circle so that a
