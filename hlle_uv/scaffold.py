@@ -53,7 +53,7 @@ SCAFFOLD_WEIGHT = 1e-2
 #: Half side of the scaffold's square, in units of the map's half extent.
 BOX_MARGIN = 1.6
 #: Stop when the stretch energy drops by less than this fraction of itself
-#: within ``WINDOW`` iterations.
+#: within ``WINDOW`` iterations, all of them whole Newton steps.
 WINDOW = 5
 WINDOW_DECREASE = 1e-3
 #: The first step tried, as a fraction of the largest flip-free step.
@@ -478,6 +478,7 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
     progressive = True
     scaffold_limited = False
     built_at = 0
+    full_steps = 0
     for iterations in range(1, max_iterations + 1):
         if budget is not None:
             if budget.exhausted:
@@ -567,7 +568,12 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
         if progressive:
             continue
         history.append(energy)
-        if len(history) > WINDOW and history[-1 - WINDOW] - energy <= WINDOW_DECREASE * energy:
+        full_steps = full_steps + 1 if t == 1.0 else 0
+        # Converged only when the last steps were whole Newton steps: steps
+        # cut short by the flip barrier (slivers) also drop the energy
+        # little, while the descent still has far to go.
+        if (len(history) > WINDOW and full_steps >= WINDOW
+                and history[-1 - WINDOW] - energy <= WINDOW_DECREASE * energy):
             break
     squared = _mesh_energy(x, measured)[1]
     return x, BijectiveReport(iterations=iterations, stretch_l2=float(np.sqrt(squared)),
