@@ -1,6 +1,16 @@
 """libigl peers for benchmarks: LSCM and SLIM, as the issue tracker measured them.
 
 Benchmark-only (the ``bench`` extra); never imported by the package.
+
+| peer | where | what |
+|---|---|---|
+| libigl LSCM | :func:`lscm` here | least-squares conformal, two boundary vertices pinned |
+| libigl SLIM | :func:`slim` here | symmetric Dirichlet, free boundary, from LSCM |
+| Blender Minimum Stretch | ``blender_peer.minimum_stretch`` | ``bpy.ops.uv.unwrap`` (SLIM in Blender) |
+| Blender Angle Based | ``blender_peer.angle_based`` | ``bpy.ops.uv.unwrap`` (ABF++) |
+
+The Blender peers (``benchmarks/blender_peer.py``) need ``bpy``, Blender
+as a Python module, which the ``bench`` extra installs on Python 3.11.
 """
 
 from __future__ import annotations
