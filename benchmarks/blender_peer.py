@@ -22,6 +22,10 @@ The operator then averages the island's scale and packs it into the unit
 square (rotated, uniformly scaled); that is inside the timed call.  The
 measured metrics are invariant to both.
 
+Minimum Stretch is not scale-invariant: on the reference meshes scaled
+by 1e-3 it mostly gives up (``Unwrap failed to solve 1 of 1 island(s)``,
+every UV left at 0), which the result's ``failed`` reports.
+
 Blender stores positions and UVs as float32.  The per-loop UVs are read
 back and turned into per-vertex UVs; :func:`per_vertex_uv` checks that
 every vertex's loops agree (Blender did not split the map) and the result
@@ -30,6 +34,10 @@ says how far they disagree at most.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -138,7 +146,10 @@ def unwrap(vertices, faces, method):
     info : dict
         ``spread`` and ``split`` of :func:`per_vertex_uv`, ``islands``
         (connected components of the faces through edges whose two loops'
-        UVs agree), ``result`` (the operator's return set).
+        UVs agree), ``result`` (the operator's return set), ``reports``
+        (the lines Blender printed during the call) and ``failed``: Blender
+        reported that it could not solve the island (its UVs are then all
+        0).
 
     Raises
     ------
@@ -155,9 +166,10 @@ def unwrap(vertices, faces, method):
         bpy.ops.object.mode_set(mode="EDIT")
         bpy.ops.mesh.select_mode(type="FACE")
         bpy.ops.mesh.select_all(action="SELECT")
-        start = time.perf_counter()
-        result = bpy.ops.uv.unwrap(method=method, **UNWRAP_ARGS)
-        seconds = time.perf_counter() - start
+        with _stdout_lines() as reports:
+            start = time.perf_counter()
+            result = bpy.ops.uv.unwrap(method=method, **UNWRAP_ARGS)
+            seconds = time.perf_counter() - start
         bpy.ops.object.mode_set(mode="OBJECT")
         mesh = obj.data
         n_loops = len(mesh.loops)
@@ -174,12 +186,34 @@ def unwrap(vertices, faces, method):
         _reset()
     loop_uv = loop_uv.reshape(-1, 2)
     uv, spread, split = per_vertex_uv(loop_vertex, loop_uv, len(vertices))
+    # A failed island is left at UV (0, 0) with a warning report.
+    failed = any("failed to solve" in line or "could not solve" in line for line in reports) \
+        or bool(np.ptp(loop_uv, axis=0).max() == 0)
     info = {"spread": spread, "split": split, "islands": _islands(faces, loop_uv),
-            "result": sorted(result)}
+            "result": sorted(result), "reports": reports, "failed": failed}
     if split:
         raise BlenderSplitError(f"Blender {method}: {split} vertices have loops with different "
                                 f"UVs (up to {spread:.3g} apart), {info['islands']} islands")
     return uv, seconds, info
+
+
+@contextlib.contextmanager
+def _stdout_lines():
+    """Collect what Blender writes to file descriptor 1 (its operator reports) meanwhile."""
+    lines = []
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        os.dup2(sink.fileno(), 1)
+        try:
+            yield lines
+        finally:
+            sys.stdout.flush()
+            os.dup2(saved, 1)
+            os.close(saved)
+            sink.seek(0)
+            text = sink.read().decode("utf-8", errors="replace")
+            lines.extend(line.strip() for line in text.splitlines() if line.strip())
 
 
 def _islands(faces, loop_uv):

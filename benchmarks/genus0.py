@@ -4,7 +4,7 @@ How to run it (from the repository, with the venv's ``bench`` extra,
 which brings ``bpy`` on Python 3.11)::
 
     .venv/bin/python benchmarks/genus0.py --peers-only          # Blender + LSCM targets only
-    .venv/bin/python benchmarks/genus0.py                       # the full benchmark, about an hour
+    .venv/bin/python benchmarks/genus0.py                       # the full benchmark, 1.5-2 hours
     .venv/bin/python benchmarks/genus0.py --hlle-uv /other/checkout/.venv/bin/hlle-uv \\
         --repeat 3 --only beetle --no-transforms --timeout 900
 
@@ -45,7 +45,12 @@ It writes ``benchmarks/results/genus0.json`` (every raw number) and
 ``genus0.md``; with ``--peers-only`` (only the untransformed meshes, no
 hlle-uv) ``genus0_peers.json`` and ``genus0_peers.md``.  Times are medians of
 ``--repeat`` runs; a hlle-uv run over ``--timeout`` seconds is killed
-(its process group) and recorded as a timeout.
+(its process group) and recorded as a timeout.  A run that fails with an
+import error (the command's installation was being changed: an editable
+install of a checkout someone works in) is retried after a minute, at most
+five times, and each run records the checkout's commit before and after.
+``--resume`` measures only the rows missing from the results file;
+``--render`` writes the tables again from it.
 """
 
 from __future__ import annotations
@@ -172,7 +177,49 @@ def _time_v(stderr):
     return own, seconds, (int(rss.group(1)) / 1024.0 if rss else None)
 
 
+#: A run that fails like this did not get to judge the mesh: the command's
+#: installation was being changed (an editable install rebuilt by a
+#: colleague).  It is retried after RETRY_SECONDS, at most RETRIES times.
+BROKEN_INSTALL = re.compile(r"ModuleNotFoundError|ImportError|cannot import name|"
+                            r"No such file or directory: .*\.venv")
+RETRIES, RETRY_SECONDS = 5, 60.0
+
+
+def checkout_state(command):
+    """(short commit, dirty) of the git checkout the command is installed from, or (None, None)."""
+    here = Path(command).resolve().parent
+    for folder in (here, *here.parents):
+        if (folder / ".git").exists():
+            def git(*a):
+                return subprocess.run(["git", "-C", str(folder), *a], capture_output=True,
+                                      text=True).stdout.strip()
+            return (git("rev-parse", "--short", "HEAD") or None,
+                    bool(git("status", "--porcelain", "--untracked-files=no")))
+    return None, None
+
+
 def run_hlle_uv(command, mesh_path, out_dir, timeout):
+    """:func:`run_once`, retried while the command's installation is broken."""
+    attempts = []
+    while True:
+        before = checkout_state(command)
+        started = datetime.datetime.now().isoformat(timespec="seconds")
+        record = run_once(command, mesh_path, out_dir, timeout)
+        after = checkout_state(command)
+        record.update(started=started, commit=before[0], dirty=before[1],
+                      commit_after=after[0], dirty_after=after[1])
+        broken = (record["exit"] not in (0, 3) and not record["timeout"]
+                  and BROKEN_INSTALL.search(record["stderr_all"]))
+        if not broken or len(attempts) >= RETRIES:
+            record["broken_install_attempts"] = attempts
+            return record
+        attempts.append({k: record[k] for k in ("started", "commit", "exit", "stderr_last")})
+        print(f"  hlle-uv broken installation (exit {record['exit']}: {record['stderr_last']}); "
+              f"retrying in {RETRY_SECONDS:.0f} s", flush=True)
+        time.sleep(RETRY_SECONDS)
+
+
+def run_once(command, mesh_path, out_dir, timeout):
     """One run of the command in an empty folder; every number it gives."""
     out_dir.mkdir(parents=True, exist_ok=True)
     for old in out_dir.iterdir():
@@ -200,6 +247,7 @@ def run_hlle_uv(command, mesh_path, out_dir, timeout):
         "peak_mib": rss,
         "stderr_last": lines[-1] if lines else "",
         "stderr_lines": len(lines),
+        "stderr_all": own[-4000:],
         "written": sorted(p.name for p in out_dir.iterdir()),
         "metrics": None,
     }
@@ -274,6 +322,15 @@ def _zero(value):
     return value is not None and value == 0
 
 
+def peer_failed(peer, n_faces):
+    """Blender reported that it could not solve the island, or every UV triangle collapsed."""
+    if not peer or peer.get("error"):
+        return False
+    if (peer.get("blender") or {}).get("failed"):
+        return True
+    return peer.get("degenerate") is not None and peer["degenerate"] == n_faces
+
+
 def acceptance(row):
     """Pass/fail of items (a), (b), (c) for one mesh and copy (None: not measurable)."""
     h = row.get("hlle_uv")
@@ -296,14 +353,16 @@ def acceptance(row):
     v = row["vertices"]
     t = None if h["timeout"] else h["seconds"]
     limits = {}
+    ms_failed = peer_failed(ms, row["faces"])
     if v < 10_000:
         limits["abs"] = 5.0
     else:
-        if ms.get("seconds") is not None:
+        # A failed solve's time (Blender gives up early) is no time to beat.
+        if ms.get("seconds") is not None and not ms_failed:
             limits["vs_ms"] = 0.5 * ms["seconds"]
         limits["per_100k"] = 60.0 * v / 100_000
     ok_c = t is not None and all(t <= lim for lim in limits.values())
-    return {"a": ok_a, "b": ok_b, "c": ok_c, "c_limits": limits}
+    return {"a": ok_a, "b": ok_b, "c": ok_c, "c_limits": limits, "ms_failed": ms_failed}
 
 
 # --------------------------------------------------------------------------- reports
@@ -329,6 +388,20 @@ def _g(value):
     if isinstance(value, float) and not math.isfinite(value):
         return "inf"
     return f"{value:.3f}" if abs(value) >= 1e-3 else f"{value:.1e}"
+
+
+def _at(h):
+    """The command's checkout commit during the run (* dirty; a → b when it moved)."""
+    if not h.get("commit"):
+        return "–"
+    cell = h["commit"] + ("*" if h.get("dirty") else "")
+    after = (h.get("commit_after") or "") + ("*" if h.get("dirty_after") else "")
+    return cell if after in ("", cell) else f"{cell} → {after}"
+
+
+def _ms_seconds(ms, n_faces):
+    cell = _peer_cell(ms, "seconds", lambda x: _f(x, 2))
+    return f"failed ({cell})" if peer_failed(ms, n_faces) else cell
 
 
 def _pf(value):
@@ -370,7 +443,7 @@ def peers_markdown(doc):
         p = row["peers"]
         ms, ab, ls = p.get("blender_ms", {}), p.get("blender_ab", {}), p.get("lscm", {})
         lines.append(
-            f"| {row['mesh']} | {row['vertices']:,} | {_peer_cell(ms, 'seconds', lambda x: _f(x, 2))} | "
+            f"| {row['mesh']} | {row['vertices']:,} | {_ms_seconds(ms, row['faces'])} | "
             f"{_peer_cell(ms, 'stretch_l2', _f)} | {_peer_cell(ms, 'flipped', str)} | "
             f"{_peer_cell(ms, 'boundary_intersections', str)} | {_peer_cell(ms, 'overlap', _sci)} | "
             f"{_peer_cell(ab, 'seconds', lambda x: _f(x, 2))} | {_peer_cell(ab, 'stretch_l2', _f)} | "
@@ -390,7 +463,10 @@ def full_markdown(doc):
         "",
         f"`python benchmarks/genus0.py{doc['argv']}` at commit {doc['commit']} of this "
         f"script, hlle-uv command `{doc['hlle_uv']['command']}` (version "
-        f"{doc['hlle_uv']['version']}, checkout commit {doc['hlle_uv']['commit']}), "
+        f"{doc['hlle_uv']['version']}, checkout commit {doc['hlle_uv']['commit']}"
+        + (f" at the start, {doc['hlle_uv']['commit_after']} at the end"
+           if doc["hlle_uv"].get("commit_after") not in (None, doc["hlle_uv"]["commit"]) else "")
+        + "), "
         f"{doc['date']}, Blender {doc['bpy']}, libigl {doc['igl']}, on a 2-core virtual machine "
         "shared with other work. hlle-uv: its whole process under `/usr/bin/time -v` "
         "(load, map, write OBJ + checker), metrics from its `--metrics` JSON. Peers: solve "
@@ -398,15 +474,18 @@ def full_markdown(doc):
         "into the unit square (a map mirrored as a whole mirrored back first)"
         + (f"; medians of {doc['repeat']} runs" if doc["repeat"] > 1 else "") + ".",
         "",
+        "\"at\": the commit of the command's checkout when it ran (* uncommitted changes in "
+        "tracked files; an editable install runs that checkout's files as they are).",
+        "",
         "Acceptance: (a) exit 0, flipped = degenerate = crossings = 0 and overlap = 0; "
         "(b) stretch_l2 ≤ Blender MS's and area distortion ≤ LSCM's (within 1e-9, rounding "
         "noise on developable meshes); (c) from 10k vertices "
         "≤ 0.5× Blender MS's solve time and ≤ 60 s per 100k vertices, below 10k ≤ 5 s.",
         "",
-        "| mesh | copy | V | exit | path | s | flipped | crossings | overlap | stretch_l2 | "
+        "| mesh | copy | V | at | exit | path | s | flipped | crossings | overlap | stretch_l2 | "
         "area distortion | Blender MS s | MS stretch_l2 | MS flipped | AB stretch_l2 | "
         "LSCM area distortion | (a) | (b) | (c) |",
-        "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
+        "|---|---|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
     ]
     for row in doc["rows"]:
         if "hlle_uv" not in row:
@@ -419,14 +498,19 @@ def full_markdown(doc):
         exit_cell = "timeout" if h["timeout"] else str(h["exit"])
         path = (m.get("refine") or {}).get("path", "–") if m else "–"
         lines.append(
-            f"| {row['mesh']} | {row['copy']} | {row['vertices']:,} | {exit_cell} | {path} | "
+            f"| {row['mesh']} | {row['copy']} | {row['vertices']:,} | {_at(h)} | {exit_cell} | {path} | "
             f"{_f(h['seconds'], 1)} | {m.get('flipped', '–')} | "
             f"{m.get('boundary_intersections', '–')} | {_sci(m.get('overlap'))} | "
             f"{_f(m.get('stretch_l2'))} | {_g(m.get('area'))} | "
-            f"{_peer_cell(ms, 'seconds', lambda x: _f(x, 2))} | {_peer_cell(ms, 'stretch_l2', _f)} | "
+            f"{_ms_seconds(ms, row['faces'])} | {_peer_cell(ms, 'stretch_l2', _f)} | "
             f"{_peer_cell(ms, 'flipped', str)} | {_peer_cell(ab, 'stretch_l2', _f)} | "
             f"{_peer_cell(ls, 'area', _g)} | {_pf(acc.get('a'))} | {_pf(acc.get('b'))} | "
-            f"{_pf(acc.get('c'))} |")
+            f"{_pf(acc.get('c'))}{'†' if acc.get('ms_failed') and row['vertices'] >= 10_000 else ''} |")
+    if any(r.get("acceptance", {}).get("ms_failed") for r in doc["rows"]):
+        lines += ["", "Blender MS \"failed\": Blender reported \"Unwrap failed to solve 1 of 1 "
+                  "island(s)\" and left every UV at (0, 0) (its time is that of giving up); † (c) "
+                  "is then judged by the 60 s per 100k vertices bound alone, and (b) holds against "
+                  "its infinite stretch."]
     refused = [r for r in doc["rows"] if "refused" in r]
     if refused:
         lines += ["", "Meshes of genus above 0, expected to be refused (exit 1, nothing written):",
@@ -473,6 +557,12 @@ def _notes(doc):
     notes = [f"- Resumed (`--resume`) on {r['date']} at commit {r['commit']}."
              for r in doc.get("resumed", [])]
     for row in doc["rows"]:
+        for key in ("hlle_uv", "refused"):
+            for a in (row.get(key) or {}).get("broken_install_attempts") or []:
+                notes.append(f"- {row['mesh']} ({row.get('copy', 'original')}): hlle-uv run at "
+                             f"{a['started']} ({a['commit']}) retried, its installation was "
+                             f"broken: exit {a['exit']}, `{a['stderr_last']}`")
+    for row in doc["rows"]:
         for name, p in (row.get("peers") or {}).items():
             if p.get("error"):
                 notes.append(f"- {row['mesh']} ({row['copy']}), {name}: {p['error']}")
@@ -501,15 +591,7 @@ def _command_facts(command):
     except (OSError, subprocess.TimeoutExpired):
         pass
     # The checkout the command is installed from: the folder holding its venv.
-    here = Path(command).resolve().parent
-    for folder in (here, *here.parents):
-        if (folder / ".git").exists():
-            run = lambda *a: subprocess.run(["git", "-C", str(folder), *a], capture_output=True,
-                                            text=True).stdout.strip()
-            facts["commit"] = run("rev-parse", "--short", "HEAD") or None
-            facts["dirty"] = bool(run("status", "--porcelain", "--untracked-files=no"))
-            facts["checkout"] = str(folder)
-            break
+    facts["commit"], facts["dirty"] = checkout_state(command)
     return facts
 
 
@@ -562,7 +644,13 @@ def main(argv=None):
     previous = out_dir / f"{stem}.json"
     if args.render:
         doc = _load(previous)
-        _write(doc, out_dir, stem, None if doc["peers_only"] else doc["hlle_uv"]["command"])
+        command = None if doc["peers_only"] else doc["hlle_uv"]["command"]
+        if command is not None:
+            for row in doc["rows"]:
+                if "hlle_uv" in row:
+                    row["acceptance"] = acceptance(row)
+            doc["summary"] = summarize(doc["rows"])
+        _write(doc, out_dir, stem, command)
         return
     if args.resume and previous.exists():
         old = _load(previous)
