@@ -40,7 +40,10 @@ def test_per_vertex_uv_reports_a_split_vertex():
 
 @pytest.mark.parametrize("method", ["MINIMUM_STRETCH", "ANGLE_BASED"])
 def test_unwrap_keeps_vertex_order_and_one_island(method):
-    pytest.importorskip("bpy")
+    try:
+        import bpy  # noqa: F401
+    except ImportError as exc:  # absent, or built for another Python or numpy
+        pytest.skip(f"bpy not importable: {exc}")
     # A flat 4x4 grid with one square hole: developable, so the map is a
     # similarity of the grid, which fixes every vertex's place.
     xs, ys = np.meshgrid(np.arange(5.0), np.arange(5.0))
