@@ -36,8 +36,7 @@ Acceptance items, per mesh and copy:
 - (a) exit 0 and ``flipped == degenerate == boundary_intersections == 0``,
   ``overlap == 0``;
 - (b) ``stretch_l2`` <= Blender Minimum Stretch's, and ``area`` (area
-  distortion) <= LSCM's (within ``TIE`` = 1e-6: on the developable meshes
-  both are 1e-13..1e-7, rounding noise, a tie);
+  distortion) <= LSCM's (within ``TIE`` = 1e-9);
 - (c) time: from 10k vertices, at most 0.5x Blender Minimum Stretch's
   solve time and at most 60 s per 100k vertices; below 10k, at most 5 s.
 
@@ -95,10 +94,11 @@ COPIES = ("original", "rigid", "scale 1e-3", "scale 1e3", "shuffled")
 METRIC_KEYS = ("stretch_l2", "stretch_linf", "area", "conformal", "flipped", "degenerate",
                "boundary_intersections", "branch_vertices", "overlap", "uv_fill")
 PEERS = ("blender_ms", "blender_ab", "lscm")
-#: (b) counts values within this of the peer's as ties: on the developable
-#: meshes (maze, woody) hlle-uv's and LSCM's area distortions are both
-#: 1e-13..1e-7, rounding noise (maze shuffled: 3.9e-8 against 3.2e-8).
-TIE = 1e-6
+#: (b) counts values within this of the peer's as ties, no wider: the
+#: acceptance item is "at most LSCM's", and a tolerance chosen so that a
+#: known failure passes would hide it (maze shuffled: 3.9e-8 against
+#: LSCM's 3.2e-8, both rounding noise, is reported as a failure).
+TIE = 1e-9
 
 
 # --------------------------------------------------------------------------- meshes
@@ -479,8 +479,8 @@ def full_markdown(doc):
         "tracked files; an editable install runs that checkout's files as they are).",
         "",
         "Acceptance: (a) exit 0, flipped = degenerate = crossings = 0 and overlap = 0; "
-        "(b) stretch_l2 ≤ Blender MS's and area distortion ≤ LSCM's (within 1e-6: rounding "
-        "noise on developable meshes); (c) from 10k vertices "
+        "(b) stretch_l2 ≤ Blender MS's and area distortion ≤ LSCM's (within 1e-9); "
+        "(c) from 10k vertices "
         "≤ 0.5× Blender MS's solve time and ≤ 60 s per 100k vertices, below 10k ≤ 5 s.",
         "",
         "| mesh | copy | V | at | exit | path | s | flipped | crossings | overlap | stretch_l2 | "
