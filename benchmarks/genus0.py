@@ -83,6 +83,7 @@ sys.path.insert(0, str(HERE))
 import blender_peer  # noqa: E402
 import peers  # noqa: E402
 import report  # noqa: E402
+from timing import time_v, write_ply  # noqa: E402
 
 from hlle_uv import checks, io, metrics, topology  # noqa: E402
 from hlle_uv.errors import InputError  # noqa: E402
@@ -146,37 +147,7 @@ def transformed_copies(vertices, faces, seed=0):
     yield "shuffled", vertices[perm], inverse[faces][rng.permutation(len(faces))]
 
 
-def write_ply(path, vertices, faces):
-    """Binary little-endian PLY: double x, y, z; uchar count, int indices."""
-    v = np.ascontiguousarray(vertices, dtype="<f8")
-    f = np.zeros(len(faces), dtype=[("n", "u1"), ("i", "<i4", 3)])
-    f["n"] = 3
-    f["i"] = faces
-    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(v)}\n"
-            "property double x\nproperty double y\nproperty double z\n"
-            f"element face {len(f)}\nproperty list uchar int vertex_indices\nend_header\n")
-    with open(path, "wb") as out:
-        out.write(head.encode("ascii"))
-        out.write(v.tobytes())
-        out.write(f.tobytes())
-
-
 # --------------------------------------------------------------------------- hlle-uv
-
-def _time_v(stderr):
-    """Split /usr/bin/time -v's report off stderr: (own stderr, wall s, peak MiB)."""
-    at = stderr.rfind("\tCommand being timed:")
-    own, rep = (stderr[:at], stderr[at:]) if at >= 0 else (stderr, "")
-    own = re.sub(r"Command (exited with non-zero status|terminated by signal) \d+\n?$", "", own)
-    wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (?:(\d+):)?(\d+):([\d.]+)",
-                     rep)
-    rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", rep)
-    seconds = None
-    if wall:
-        hours, minutes, secs = wall.groups()
-        seconds = int(hours or 0) * 3600 + int(minutes) * 60 + float(secs)
-    return own, seconds, (int(rss.group(1)) / 1024.0 if rss else None)
-
 
 #: A run that fails like this did not get to judge the mesh: the command's
 #: installation was being changed (an editable install rebuilt by a
@@ -239,7 +210,7 @@ def run_once(command, mesh_path, out_dir, timeout):
         stdout, stderr = proc.communicate()
         timed_out = True
     elapsed = time.perf_counter() - start
-    own, wall, rss = _time_v(stderr)
+    own, wall, rss = time_v(stderr)
     lines = [line for line in own.splitlines() if line.strip()]
     record = {
         "exit": None if timed_out else proc.returncode,
@@ -691,7 +662,7 @@ def main(argv=None):
                 mesh_path = path
                 if label != "original":
                     mesh_path = tmp / f"{path.stem}.{label.replace(' ', '_')}.ply"
-                    write_ply(mesh_path, vertices, faces)
+                    write_ply(mesh_path, vertices, faces, dtype="<f8")
                 loops = topology.boundary_loops(faces)
                 row = {"mesh": name, "copy": label, "vertices": len(vertices),
                        "faces": len(faces), "boundary_loops": len(loops), "genus": 0,

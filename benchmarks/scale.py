@@ -67,7 +67,6 @@ import compileall
 import json
 import math
 import os
-import re
 import shlex
 import signal
 import statistics
@@ -84,6 +83,7 @@ REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
 import report  # noqa: E402
+from timing import time_v, write_ply  # noqa: E402
 
 # The reference loads the mesh with libigl's own reader: a peer process
 # that imports nothing of hlle-uv.
@@ -114,12 +114,8 @@ def timed(cmd, timeout, env):
         return None
     if proc.returncode != 0:
         raise RuntimeError(f"{cmd[0]} failed ({proc.returncode}): {proc.stderr.strip()[-500:]}")
-    wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (?:(\d+):)?(\d+):([\d.]+)",
-                     proc.stderr)
-    rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr)
-    hours, minutes, seconds = wall.groups()
-    total = int(hours or 0) * 3600 + int(minutes) * 60 + float(seconds)
-    return total, int(rss.group(1)) / 1024.0, proc.stdout
+    _, total, peak = time_v(proc.stderr)
+    return total, peak, proc.stdout
 
 
 def main():
@@ -324,21 +320,6 @@ with open(json_path, "w") as out:
 """
 
 
-def write_ply(path, vertices, faces):
-    """Binary little-endian PLY: float32 x, y, z; faces as uchar-counted int lists."""
-    vertices = np.ascontiguousarray(vertices, dtype="<f4")
-    face_rows = np.empty(len(faces), dtype=[("n", "u1"), ("i", "<i4", (3,))])
-    face_rows["n"] = 3
-    face_rows["i"] = faces
-    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n"
-              "property float x\nproperty float y\nproperty float z\n"
-              f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
-    with open(path, "wb") as out:
-        out.write(header.encode("ascii"))
-        out.write(vertices.tobytes())
-        out.write(face_rows.tobytes())
-
-
 def midpoint_subdivide(vertices, faces):
     """Split every triangle into four at its edge midpoints (no smoothing).
 
@@ -451,20 +432,6 @@ def in_own_process(function, *args):
         return pool.submit(function, *args).result()
 
 
-def _time_v(stderr):
-    """(the command's own stderr, wall s, peak MiB) from ``/usr/bin/time -v`` output."""
-    cut = stderr.rfind("\tCommand being timed:")
-    own, report = (stderr[:cut], stderr[cut:]) if cut >= 0 else (stderr, "")
-    wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): (?:(\d+):)?(\d+):([\d.]+)",
-                     report)
-    rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", report)
-    seconds = None
-    if wall:
-        hours, minutes, secs = wall.groups()
-        seconds = int(hours or 0) * 3600 + int(minutes) * 60 + float(secs)
-    return own, seconds, (int(rss.group(1)) / 1024.0 if rss else None)
-
-
 def run_process(cmd, timeout, env):
     """``cmd`` under ``/usr/bin/time -v`` in its own session; killed after ``timeout`` s.
 
@@ -482,7 +449,7 @@ def run_process(cmd, timeout, env):
         _, stderr = proc.communicate()
         timed_out = True
     elapsed = time.perf_counter() - start
-    own, wall, rss = _time_v(stderr)
+    own, wall, rss = time_v(stderr)
     lines = [line for line in own.splitlines() if line.strip()]
     return {"exit": None if timed_out else proc.returncode, "timeout": timed_out,
             "wall": round(wall if wall is not None and not timed_out else elapsed, 3),

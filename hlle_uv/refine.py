@@ -1588,6 +1588,15 @@ def _untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinn
     return x, rounds, total_its
 
 
+def outer_loop(vertices, loops):
+    """Index in ``loops`` of the longest loop by 3D length: the one
+    :func:`tutte_embedding` pins on its circle, so the outer boundary of
+    every map refined from it."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    return int(np.argmax([float(np.sum(np.linalg.norm(vertices[np.roll(lp, -1)] - vertices[lp],
+                                                      axis=1))) for lp in loops]))
+
+
 def tutte_embedding(vertices, faces, loops):
     """Tutte's uniform-weight embedding of the surface, its inner holes filled virtually.
 
@@ -1621,9 +1630,7 @@ def tutte_embedding(vertices, faces, loops):
     """
     n = len(vertices)
     faces = np.asarray(faces, dtype=np.int64)
-    lengths = [np.linalg.norm(vertices[np.roll(loop, -1)] - vertices[loop], axis=1)
-               for loop in loops]
-    outer = int(np.argmax([float(np.sum(length)) for length in lengths]))
+    outer = outer_loop(vertices, loops)
     half = topology.directed_edges(faces)
     rows, cols = [half[:, 0], half[:, 1]], [half[:, 1], half[:, 0]]
     for k, loop in enumerate(l for i, l in enumerate(loops) if i != outer):
@@ -1638,7 +1645,7 @@ def tutte_embedding(vertices, faces, loops):
     loop = loops[outer]
     # Arc length, with every edge given a share of the circle so that a
     # zero-length edge cannot put two vertices on one point.
-    length = lengths[outer]
+    length = np.linalg.norm(vertices[np.roll(loop, -1)] - vertices[loop], axis=1)
     length = length + 1e-3 * max(float(length.mean()), 1e-300)
     angle = 2.0 * np.pi * np.concatenate([[0.0], np.cumsum(length)[:-1]]) / float(length.sum())
     x = np.zeros((size, 2))

@@ -42,7 +42,8 @@ import numpy as np
 import scipy.sparse as sp
 import qdldl
 
-from . import kernels, native, topology
+from . import kernels, native, normalize
+from .refine import _determinants, outer_loop
 from .errors import SolverError
 from .metrics import boundary_self_intersections
 
@@ -91,17 +92,6 @@ class _Scaffold:
 
     faces: np.ndarray          # (k, 3) int64, positively oriented
     box: np.ndarray            # (4, 2) float64
-
-
-def _outer_loop(vertices, loops):
-    lengths = [float(np.sum(np.linalg.norm(vertices[np.roll(lp, -1)] - vertices[lp], axis=1)))
-               for lp in loops]
-    return int(np.argmax(lengths))
-
-
-def _signed_areas(points, faces):
-    a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
-    return (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
 
 
 def build_scaffold(uv, loops, outer):
@@ -156,7 +146,7 @@ def build_scaffold(uv, loops, outer):
         return None
     faces = ids[order[at]].reshape(-1, 3)
     full = np.vstack([uv, box])
-    area = _signed_areas(full, faces)
+    area = normalize.signed_areas(full, faces)
     faces[area < 0] = faces[area < 0][:, [0, 2, 1]]
     if not np.all(np.abs(area) > 0):
         return None
@@ -224,15 +214,15 @@ class _Factor:
 
 
 class _NewtonSystem:
-    """Projected Newton steps by sparse LDLᵀ of the Hessian (optionally,
-    conjugate gradients preconditioned by the factorization of a recent one).
+    """Projected Newton steps by sparse LDLᵀ of the Hessian.
 
     Unknowns are interleaved, ``2 i + c`` for vertex ``i``'s coordinate
-    ``c``, the layout of an (n, 2) array.  The factorization (of the mesh's
-    and the scaffold's blocks) is the costly part of an iteration, and the
-    Hessian changes little from one iteration to the next: a factorization
-    is kept as long as conjugate gradients converge with it within
-    ``CG_ITERATIONS``, and redone (an exact solve) when they do not.
+    ``c``, the layout of an (n, 2) array.  The pattern is the mesh's plus
+    the current scaffold's: its symbolic analysis is redone only when the
+    scaffold is rebuilt, every other iteration refactorizes numerically.
+    (Conjugate gradients preconditioned by an older factorization were
+    tried: they rarely converged within a few iterations, and their
+    inexact steps slowed the barrier-limited descent.)
     """
 
     def __init__(self, faces, n):
@@ -256,70 +246,13 @@ class _NewtonSystem:
             local[local >= 2 * n] = 2 * n
             self._pattern = _Pattern(np.vstack([self._mesh_local, local]), 2 * n + 1,
                                      np.arange(36).reshape(6, 6))
-            self._pattern_changed = True
+            self._factor = _Factor()
         blocks = np.vstack([mesh_blocks, scaffold_blocks])
         diagonal = np.full(2 * n + 1, shift)
         diagonal[2 * n] = 1.0
-        upper = self._pattern.matrix(blocks, diagonal)
-        rhs = np.append(rhs, 0.0)
-        if self._factor is not None and CG_ITERATIONS:
-            whole = upper + sp.triu(upper, 1).T
-            solution = _conjugate_gradients(whole.tocsr(), rhs, self._factor.solve)
-            if solution is not None:
-                return solution[:2 * n]
-        if self._factor is None or self._pattern_changed:
-            self._factor = _Factor()
-            self._pattern_changed = False
-        self._factor.update(upper)
+        self._factor.update(self._pattern.matrix(blocks, diagonal))
         self.factorizations += 1
-        return self._factor.solve(rhs)[:2 * n]
-
-
-#: Conjugate gradient iterations allowed with a kept factorization, and the
-#: relative residual they must reach (else the Hessian is refactorized).
-#: Off: on the hard meshes, steps from inexact solves were limited by the
-#: flip barrier far more often and the descent slowed (the ship hull's
-#: stretch after 100 iterations 283 against 12 with exact steps), and a
-#: kept factorization was a poor preconditioner from one iteration to the
-#: next (CG converged within 8 iterations in 9 of 51).
-CG_ITERATIONS = 0
-CG_TOLERANCE = 0.1
-
-
-def _conjugate_gradients(matrix, rhs, precondition):
-    """Preconditioned CG; ``None`` unless it converges within ``CG_ITERATIONS``."""
-    x = np.zeros_like(rhs)
-    r = rhs.copy()
-    target = CG_TOLERANCE * float(np.linalg.norm(rhs))
-    z = precondition(r)
-    p = z.copy()
-    rz = float(r @ z)
-    for _ in range(CG_ITERATIONS):
-        hp = matrix @ p
-        curvature = float(p @ hp)
-        if not curvature > 0:
-            return None
-        alpha = rz / curvature
-        x += alpha * p
-        r -= alpha * hp
-        if float(np.linalg.norm(r)) <= target:
-            return x
-        z = precondition(r)
-        rz_next = float(r @ z)
-        p = z + (rz_next / rz) * p
-        rz = rz_next
-    return None
-
-
-def _vertex_blocks(blocks, faces, n):
-    """Sum the 2x2 per-corner diagonal blocks of (k, 36) triangle blocks per vertex."""
-    out = np.zeros((n, 3))
-    for c in range(3):
-        r = 2 * c
-        uu, uv, vv = blocks[:, 6 * r + r], blocks[:, 6 * r + r + 1], blocks[:, 6 * (r + 1) + r + 1]
-        for k, values in enumerate((uu, uv, vv)):
-            out[:, k] += np.bincount(faces[:, c], weights=values, minlength=n)[:n]
-    return out
+        return self._factor.solve(np.append(rhs, 0.0))[:2 * n]
 
 
 def _mesh_energy(uv, ref):
@@ -334,7 +267,7 @@ def _sd_energy(points, faces, inverse, weights):
 
 def _area_matched(x, ref):
     """``x`` scaled so that its area equals the surface's (the weights sum to 1)."""
-    area = float(np.dot(ref.weights, _det(x, ref)))
+    area = float(np.dot(ref.weights, _determinants(native.reals(x), ref)))
     return x * (1.0 / np.sqrt(area))
 
 
@@ -459,14 +392,14 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
     x = np.array(uv, dtype=np.float64)
     # The energy's minimum over scale sits where mean det = stretch: start
     # at the 3D area so the first steps shape the map instead of sizing it.
-    area = float(np.dot(ref.weights, np.abs(_det(x, ref))))
+    area = float(np.dot(ref.weights, np.abs(_determinants(native.reals(x), ref))))
     x = (x - x.mean(axis=0)) * np.sqrt(1.0 / max(area, 1e-300))
     energy, squared = _mesh_energy(x, ref)
     if not np.isfinite(energy):
         raise SolverError("the bijective refinement needs a flip-free start")
     if boundary_self_intersections(x, loops):
         raise SolverError("the bijective refinement needs a start without boundary crossings")
-    outer = _outer_loop(np.asarray(vertices, dtype=np.float64), loops)
+    outer = outer_loop(np.asarray(vertices, dtype=np.float64), loops)
     system = _NewtonSystem(np.asarray(faces, dtype=np.int64), n)
     corners = ref.corners
     mesh_blocks = np.empty((len(corners), 36))
@@ -581,8 +514,3 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
                               factorizations=system.factorizations,
                               seconds=time.perf_counter() - start)
 
-
-def _det(uv, ref):
-    out = np.empty(len(ref.corners))
-    kernels.determinants(native.reals(uv), ref.corners, ref.inverse_edges, out)
-    return out

@@ -116,19 +116,26 @@ def test_work_budget_bounds_refinement():
     assert free.iterations > 5
 
 
-@pytest.mark.parametrize("seed", range(12))
-def test_bijective_refinement_is_injective(seed):
-    """Every random genus-0 sheet with holes: Tutte, then the bijective
-    refinement, ends injective and less stretched than the start."""
+def _bijective(vertices, faces, *, max_iterations):
+    """Tutte's embedding and its bijective refinement, checked injective:
+    ``(start, ref, uv, report)``."""
     from hlle_uv import scaffold
 
-    vertices, faces = _random_sheet(seed)
     loops = topology.boundary_loops(faces)
     start = refine.tutte_embedding(vertices, faces, loops)
     ref = refine.reference_shapes(vertices, faces)
     uv, report = scaffold.refine_bijective(vertices, faces, start, loops, ref,
-                                           max_iterations=60)
+                                           max_iterations=max_iterations)
     _assert_injective(uv, faces, loops)
+    return start, ref, uv, report
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_bijective_refinement_is_injective(seed):
+    """Every random genus-0 sheet with holes: Tutte, then the bijective
+    refinement, ends injective and less stretched than the start."""
+    vertices, faces = _random_sheet(seed)
+    start, ref, uv, report = _bijective(vertices, faces, max_iterations=60)
     before = np.sqrt(refine.stretch_energy(start, ref)[0])
     after = np.sqrt(refine.stretch_energy(uv, ref)[0])
     assert after < before
@@ -136,17 +143,10 @@ def test_bijective_refinement_is_injective(seed):
 
 
 def test_bijective_refinement_of_folding_sphere_is_low_stretch():
-    from hlle_uv import scaffold
-
     vertices, faces = _sphere_with_holes(n=800, opening=15.0, radius=12.0,
                                          holes=((50, 0), (80, 90), (110, 180), (140, 270),
                                                 (95, 300)))
-    loops = topology.boundary_loops(faces)
-    start = refine.tutte_embedding(vertices, faces, loops)
-    ref = refine.reference_shapes(vertices, faces)
-    uv, report = scaffold.refine_bijective(vertices, faces, start, loops, ref,
-                                           max_iterations=200)
-    _assert_injective(uv, faces, loops)
+    _, _, _, report = _bijective(vertices, faces, max_iterations=200)
     assert report.stretch_l2 < 1.5
 
 
@@ -159,15 +159,15 @@ def test_scaffold_tiles_the_square():
     vertices, faces = _random_sheet(3)
     loops = topology.boundary_loops(faces)
     uv = refine.tutte_embedding(vertices, faces, loops)
-    outer = scaffold._outer_loop(vertices, loops)
+    outer = refine.outer_loop(vertices, loops)
     built = scaffold.build_scaffold(uv, loops, outer)
     assert built is not None
     points = np.vstack([uv, built.box])
-    s_area = scaffold._signed_areas(points, built.faces)
-    m_area = scaffold._signed_areas(uv, faces)
+    s_area = normalize.signed_areas(points, built.faces)
+    m_area = normalize.signed_areas(uv, faces)
     assert np.all(s_area > 0) and np.all(m_area > 0)
     box = np.ptp(built.box, axis=0).prod()
-    assert (s_area.sum() + m_area.sum()) / 2 == pytest.approx(box, rel=1e-9)
+    assert s_area.sum() + m_area.sum() == pytest.approx(box, rel=1e-9)
     inner = sum(len(lp) - 2 for k, lp in enumerate(loops) if k != outer)
     assert len(built.faces) == len(loops[outer]) + 4 + inner
 
@@ -263,7 +263,7 @@ def test_slivers_are_thickened_for_the_energy_only():
 def test_tutte_path_above_the_newton_size_stays_injective(monkeypatch):
     """Above BIJECTIVE_MAX_VERTICES the Tutte path refines by L-BFGS with
     the crossing guard: still injective, and no Newton iteration runs."""
-    from hlle_uv import pipeline, scaffold, tolerances
+    from hlle_uv import scaffold, tolerances
 
     monkeypatch.setattr(tolerances, "BIJECTIVE_MAX_VERTICES", 100)
 

@@ -53,6 +53,6 @@ def test_time_v_report_is_split_from_the_command_stderr():
     stderr = ("hlle-uv: warning: something\n\tCommand being timed: \"hlle-uv x\"\n"
               "\tElapsed (wall clock) time (h:mm:ss or m:ss): 1:02.50\n"
               "\tMaximum resident set size (kbytes): 204800\n")
-    own, wall, peak = scale._time_v(stderr)
+    own, wall, peak = scale.time_v(stderr)
     assert own == "hlle-uv: warning: something\n"
     assert wall == pytest.approx(62.5) and peak == pytest.approx(200.0)
