@@ -220,9 +220,10 @@ class _NewtonSystem:
     ``c``, the layout of an (n, 2) array.  The pattern is the mesh's plus
     the current scaffold's: its symbolic analysis is redone only when the
     scaffold is rebuilt, every other iteration refactorizes numerically.
-    (Conjugate gradients preconditioned by an older factorization were
-    tried: they rarely converged within a few iterations, and their
-    inexact steps slowed the barrier-limited descent.)
+    The solve is exact: the Hessian of a barrier energy changes too much
+    from one iteration to the next for an older factorization to
+    precondition it well, and inexact steps slow a descent that the flip
+    barrier already limits.
     """
 
     def __init__(self, faces, n):

@@ -207,8 +207,8 @@ HULL_TURN_TOL = 1e-12
 #: whatever this budget, so the budget only decides how much a map that
 #: will not come out valid may cost before that path starts.  The open
 #: meshes spend at most 112 per vertex (spothead; camelhead 79, igea 17);
-#: the airplane and the dragon range scan, whose refined HLLE maps stay
-#: folded or crossing, spent all of a budget of 1000 (6.5 and 28 s).
+#: a map that stays folded or crossing spends all of it (the airplane
+#: about 2 s, the dragon range scan about 8 s).
 HLLE_REFINE_UPDATES_PER_VERTEX = 300
 
 #: The bijective refinement from Tutte's embedding (hlle_uv.scaffold):
