@@ -1,5 +1,5 @@
 # hlle-uv's build: the Python package, and its compiled loops as one
-# extension module, hlle_uv._native (see docs/architecture.md, "Build").
+# extension module, hlle_uv._native._loops (see docs/architecture.md, "Build").
 # meson-python (pyproject.toml's build backend) runs it for `pip install`,
 # `python -m build` and editable installs.
 project(
@@ -23,24 +23,24 @@ cc = meson.get_compiler('c')
 loop_args = ['-ffp-contract=off', '-fno-math-errno', '-fwrapv']
 
 py.extension_module(
-  '_native',
-  'hlle_uv/native/module.c',
-  'hlle_uv/native/checks.c',
-  'hlle_uv/native/hessian.c',
-  'hlle_uv/native/interpolate.c',
-  'hlle_uv/native/io.c',
-  'hlle_uv/native/kernels.c',
-  'hlle_uv/native/metrics.c',
-  'hlle_uv/native/normalize.c',
-  'hlle_uv/native/raster.c',
-  'hlle_uv/native/sampling.c',
-  'hlle_uv/native/topology.c',
+  '_loops',
+  'hlle_uv/_native/module.c',
+  'hlle_uv/_native/checks.c',
+  'hlle_uv/_native/hessian.c',
+  'hlle_uv/_native/interpolate.c',
+  'hlle_uv/_native/io.c',
+  'hlle_uv/_native/kernels.c',
+  'hlle_uv/_native/metrics.c',
+  'hlle_uv/_native/normalize.c',
+  'hlle_uv/_native/raster.c',
+  'hlle_uv/_native/sampling.c',
+  'hlle_uv/_native/topology.c',
   c_args: loop_args,
   dependencies: cc.find_library('m', required: false),
   gnu_symbol_visibility: 'hidden',
   limited_api: '3.11',
   install: true,
-  subdir: 'hlle_uv',
+  subdir: 'hlle_uv/_native',
 )
 
 py.install_sources(
@@ -52,36 +52,71 @@ py.install_sources(
   subdir: 'hlle_uv',
 )
 
-# Every module of the package (a test checks this list against hlle_uv/).
+# Every module of the package, by subpackage (a test checks these lists
+# against hlle_uv/).
 py.install_sources(
   'hlle_uv/__init__.py',
-  'hlle_uv/atomic.py',
-  'hlle_uv/batch.py',
-  'hlle_uv/checks.py',
-  'hlle_uv/cli.py',
-  'hlle_uv/compare.py',
   'hlle_uv/errors.py',
-  'hlle_uv/files.py',
-  'hlle_uv/hessian.py',
-  'hlle_uv/interpolate.py',
-  'hlle_uv/io.py',
-  'hlle_uv/kernels.py',
-  'hlle_uv/mesh.py',
-  'hlle_uv/metrics.py',
-  'hlle_uv/native.py',
-  'hlle_uv/normalize.py',
+  'hlle_uv/execution.py',
   'hlle_uv/pipeline.py',
-  'hlle_uv/plot.py',
-  'hlle_uv/raster.py',
-  'hlle_uv/refine.py',
-  'hlle_uv/render.py',
-  'hlle_uv/sampling.py',
-  'hlle_uv/scaffold.py',
+  'hlle_uv/surface.py',
   'hlle_uv/synthetic.py',
-  'hlle_uv/texture.py',
-  'hlle_uv/threads.py',
   'hlle_uv/tolerances.py',
-  'hlle_uv/topology.py',
-  'hlle_uv/uvstats.py',
   subdir: 'hlle_uv',
+)
+py.install_sources(
+  'hlle_uv/_native/__init__.py',
+  'hlle_uv/_native/kernels.py',
+  subdir: 'hlle_uv/_native',
+)
+py.install_sources(
+  'hlle_uv/app/__init__.py',
+  'hlle_uv/app/batch.py',
+  'hlle_uv/app/compare.py',
+  'hlle_uv/app/files.py',
+  subdir: 'hlle_uv/app',
+)
+py.install_sources(
+  'hlle_uv/cli/__init__.py',
+  subdir: 'hlle_uv/cli',
+)
+py.install_sources(
+  'hlle_uv/formats/__init__.py',
+  'hlle_uv/formats/atomic.py',
+  'hlle_uv/formats/meshio.py',
+  'hlle_uv/formats/texture.py',
+  subdir: 'hlle_uv/formats',
+)
+py.install_sources(
+  'hlle_uv/geometry/__init__.py',
+  'hlle_uv/geometry/checks.py',
+  'hlle_uv/geometry/topology.py',
+  subdir: 'hlle_uv/geometry',
+)
+py.install_sources(
+  'hlle_uv/hlle/__init__.py',
+  'hlle_uv/hlle/extension.py',
+  'hlle_uv/hlle/hessian.py',
+  'hlle_uv/hlle/normalize.py',
+  'hlle_uv/hlle/sampling.py',
+  subdir: 'hlle_uv/hlle',
+)
+py.install_sources(
+  'hlle_uv/metrics/__init__.py',
+  'hlle_uv/metrics/distortion.py',
+  'hlle_uv/metrics/uvmesh.py',
+  subdir: 'hlle_uv/metrics',
+)
+py.install_sources(
+  'hlle_uv/pictures/__init__.py',
+  'hlle_uv/pictures/raster.py',
+  'hlle_uv/pictures/render.py',
+  'hlle_uv/pictures/uvplot.py',
+  subdir: 'hlle_uv/pictures',
+)
+py.install_sources(
+  'hlle_uv/refine/__init__.py',
+  'hlle_uv/refine/bijective.py',
+  'hlle_uv/refine/stage.py',
+  subdir: 'hlle_uv/refine',
 )

@@ -30,11 +30,14 @@ from PIL import Image, ImageDraw
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from hlle_uv import io, normalize, topology, unwrap  # noqa: E402
-from hlle_uv.metrics import distortion_metrics  # noqa: E402
-from hlle_uv.plot import _font, uv_plot  # noqa: E402
-from hlle_uv.render import preview  # noqa: E402
-from hlle_uv.texture import checker_texture  # noqa: E402
+from hlle_uv import unwrap
+from hlle_uv.formats import meshio as io
+from hlle_uv.hlle import normalize
+from hlle_uv.geometry import topology  # noqa: E402
+from hlle_uv.metrics.distortion import distortion_metrics  # noqa: E402
+from hlle_uv.pictures.uvplot import _font, uv_plot  # noqa: E402
+from hlle_uv.pictures.render import preview  # noqa: E402
+from hlle_uv.formats.texture import checker_texture  # noqa: E402
 
 MESHES = REPO.parent / "shared" / "meshes" / "open"
 OUT = REPO / "docs" / "images" / "gallery"
@@ -95,7 +98,7 @@ def save_small_png(img, path):
     triangles are exactly what must not disappear: they get their own
     palette entry back.
     """
-    from hlle_uv.plot import FLIP_RGB
+    from hlle_uv.pictures.uvplot import FLIP_RGB
 
     rgb = np.asarray(img.convert("RGB"))
     red = np.all(rgb == FLIP_RGB.astype(np.uint8), axis=2)
@@ -196,8 +199,8 @@ def write_doc(infos):
         "",
         "Every open mesh of `../shared/meshes/open`, flattened by hlle-uv and by",
         "libigl's LSCM and SLIM. Each sheet shows, per method, the checker-textured",
-        "surface (three-quarter view, `hlle_uv.render.preview`) above its UV layout",
-        "(`hlle_uv.plot.uv_plot`: texture faded outside the map, wireframe where edges are",
+        "surface (three-quarter view, `hlle_uv.pictures.render.preview`) above its UV layout",
+        "(`hlle_uv.pictures.uvplot.uv_plot`: texture faded outside the map, wireframe where edges are",
         "at least 6 px long, boundary loops thick and black, flipped triangles red, with a",
         "red dot where they are too small to see).",
         "",
@@ -217,8 +220,8 @@ def write_doc(infos):
         "  [--view three-quarter|front|back|left|right|top|bottom]` draws the map just computed;",
         "  `hlle-uv plot MESH_WITH_UVS` draws any mesh that has UVs (OBJ with `vt`, seams allowed,",
         "  or GLB/glTF), e.g. another tool's output, with `--texture`, `--checker`, `--size`.",
-        "- Python: `hlle_uv.plot.uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None)`",
-        "  and `hlle_uv.render.preview(vertices, faces, uv, texture, *, view='three-quarter', size=1024)`",
+        "- Python: `hlle_uv.pictures.uvplot.uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None)`",
+        "  and `hlle_uv.pictures.render.preview(vertices, faces, uv, texture, *, view='three-quarter', size=1024)`",
         "  return PIL images; `uv` is per vertex `(n, 2)` or per corner `(m, 3, 2)`.",
         "- Views are taken in a frame that follows the surface: \"front\" looks at the side its",
         "  area-weighted mean normal points to, with the model's +y up (`frame='model'`: +z front).",

@@ -21,7 +21,7 @@ peak RSS, the last stderr line, and the metrics JSON), then Blender's
 Minimum Stretch and Angle Based unwraps (``benchmarks/blender_peer.py``)
 and libigl's LSCM (``benchmarks/peers.py``) on the same arrays, in this
 process.  The peers' maps are measured with the function hlle-uv's own
-metrics use, :func:`hlle_uv.metrics.distortion_metrics` with the boundary
+metrics use, :func:`hlle_uv.metrics.distortion.distortion_metrics` with the boundary
 loops, after a uniform fit into the unit square (``overlap`` is measured
 there) and, for a map mirrored as a whole (negative total UV area), a
 mirror back.  Meshes of genus above 0 are run through ``hlle-uv`` once and
@@ -85,7 +85,10 @@ import peers  # noqa: E402
 import report  # noqa: E402
 from timing import time_v, write_ply  # noqa: E402
 
-from hlle_uv import checks, io, metrics, topology  # noqa: E402
+from hlle_uv.geometry import checks
+from hlle_uv.formats import meshio as io
+from hlle_uv.metrics import distortion as metrics
+from hlle_uv.geometry import topology  # noqa: E402
 from hlle_uv.errors import InputError  # noqa: E402
 
 SHARED = Path(os.environ.get("HLLE_UV_SHARED_MESHES") or REPO.parent / "shared" / "meshes")
@@ -398,7 +401,7 @@ def peers_markdown(doc):
         f"({doc['date']}, Blender {doc['bpy']}, libigl {doc['igl']}), on a 2-core virtual "
         "machine shared with other work. Solve seconds only (the `bpy.ops.uv.unwrap` call; "
         "`igl.lscm`)" + (f", medians of {doc['repeat']} runs" if doc["repeat"] > 1 else "")
-        + ". Metrics from `hlle_uv.metrics.distortion_metrics` (boundary loops given) after a "
+        + ". Metrics from `hlle_uv.metrics.distortion.distortion_metrics` (boundary loops given) after a "
         "uniform fit into the unit square; a map mirrored as a whole is mirrored back first "
         f"({_mirrored(doc)}). Crossings: pairs of boundary edges that cross in UV; overlap: the "
         "fraction of covered texels (1024²) covered twice. A map with degenerate (zero-area, "

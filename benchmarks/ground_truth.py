@@ -20,7 +20,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 import hlle_uv  # noqa: E402
-from hlle_uv import normalize, synthetic  # noqa: E402
+from hlle_uv import synthetic
+from hlle_uv.hlle import normalize  # noqa: E402
 
 SURFACES = [
     ("swiss roll, 1 hole", synthetic.swiss_roll_with_hole),

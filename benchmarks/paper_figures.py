@@ -34,11 +34,13 @@ from scipy.sparse.linalg import spsolve
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from hlle_uv import io, synthetic, topology, unwrap  # noqa: E402
-from hlle_uv.metrics import distortion_metrics  # noqa: E402
-from hlle_uv.plot import _font, uv_plot  # noqa: E402
-from hlle_uv.render import preview  # noqa: E402
-from hlle_uv.texture import checker_texture  # noqa: E402
+from hlle_uv import synthetic, unwrap
+from hlle_uv.formats import meshio as io
+from hlle_uv.geometry import topology  # noqa: E402
+from hlle_uv.metrics.distortion import distortion_metrics  # noqa: E402
+from hlle_uv.pictures.uvplot import _font, uv_plot  # noqa: E402
+from hlle_uv.pictures.render import preview  # noqa: E402
+from hlle_uv.formats.texture import checker_texture  # noqa: E402
 
 OUT = REPO / "docs" / "images" / "paper"
 OPEN = REPO.parent / "shared" / "meshes" / "open"

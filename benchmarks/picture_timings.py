@@ -19,9 +19,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hlle_uv import synthetic  # noqa: E402
-from hlle_uv.plot import uv_plot  # noqa: E402
-from hlle_uv.render import preview  # noqa: E402
-from hlle_uv.texture import checker_texture  # noqa: E402
+from hlle_uv.pictures.uvplot import uv_plot  # noqa: E402
+from hlle_uv.pictures.render import preview  # noqa: E402
+from hlle_uv.formats.texture import checker_texture  # noqa: E402
 
 
 def best(fn, repeat):

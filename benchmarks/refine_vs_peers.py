@@ -41,7 +41,11 @@ sys.path.insert(0, str(HERE))
 import peers  # noqa: E402
 import report  # noqa: E402
 
-from hlle_uv import io, metrics, texture, topology, unwrap  # noqa: E402
+from hlle_uv import unwrap
+from hlle_uv.formats import meshio as io
+from hlle_uv.metrics import distortion as metrics
+from hlle_uv.formats import texture
+from hlle_uv.geometry import topology  # noqa: E402
 
 MESHES = REPO.parent / "shared" / "meshes" / "open"
 NON_DEVELOPABLE_EXEMPT = {"maze.obj", "woody.obj"}  # flat: SLIM and we are both ~1

@@ -361,7 +361,8 @@ def make_family_mesh(family, size, path, beetle=None):
     ``size`` is the vertex count asked for, or for ``beetle`` the number of
     subdivisions.
     """
-    from hlle_uv import synthetic, topology
+    from hlle_uv import synthetic
+    from hlle_uv.geometry import topology
 
     start = time.perf_counter()
     facts = {}
@@ -372,7 +373,7 @@ def make_family_mesh(family, size, path, beetle=None):
     elif family == "cylinder":
         vertices, faces, _ = synthetic.cylinder_patch_with_holes(n=size, holes=3, seed=0)
     elif family == "beetle":
-        from hlle_uv import io
+        from hlle_uv.formats import meshio as io
 
         mesh = io.load_mesh(beetle)
         vertices, faces = mesh.vertices, mesh.faces
@@ -398,7 +399,9 @@ def measure_peer(mesh_path, uv_path):
     The map is mirrored first when its UV triangles turn clockwise overall
     (a peer's orientation is arbitrary) and moved into the unit square.
     """
-    from hlle_uv import io, metrics, topology
+    from hlle_uv.formats import meshio as io
+    from hlle_uv.metrics import distortion as metrics
+    from hlle_uv.geometry import topology
 
     mesh = io.load_mesh(mesh_path)
     uv = np.load(uv_path)

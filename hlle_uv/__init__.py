@@ -6,9 +6,9 @@ layer over it.
 
 # Written by the build from meson.build's project version, the one place
 # the version is set (the package metadata has it from there too).
-from ._version import version as __version__  # noqa: E402
+from hlle_uv._version import version as __version__  # noqa: E402
 
-from .errors import HlleUvError, InputError, SolverError, UsageError  # noqa: E402
+from hlle_uv.errors import HlleUvError, InputError, SolverError, UsageError  # noqa: E402
 
 __all__ = [
     "__version__",
@@ -25,7 +25,7 @@ def __getattr__(name):
     # Lazy, so that importing the command line does not load numpy before
     # it has chosen the BLAS thread count (see hlle_uv.cli).
     if name in ("unwrap", "UnwrapResult"):
-        from . import pipeline
+        from hlle_uv import pipeline
 
         return getattr(pipeline, name)
     raise AttributeError(f"module 'hlle_uv' has no attribute {name!r}")

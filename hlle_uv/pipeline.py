@@ -35,12 +35,19 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from . import __version__, checks, hessian, interpolate, metrics, normalize, sampling, tolerances, topology
-from . import refine as refinement
-from . import scaffold
-from .errors import HlleUvError, InputError, SolverError, UsageError, shown
-from .mesh import Mesh
-from .threads import second_core
+from hlle_uv import __version__, tolerances
+from hlle_uv.geometry import checks
+from hlle_uv.hlle import hessian
+from hlle_uv.hlle import extension as interpolate
+from hlle_uv.metrics import distortion as metrics
+from hlle_uv.hlle import normalize
+from hlle_uv.hlle import sampling
+from hlle_uv.geometry import topology
+from hlle_uv.refine import stage as refinement
+from hlle_uv.refine import bijective as scaffold
+from hlle_uv.errors import HlleUvError, InputError, SolverError, UsageError, shown
+from hlle_uv.surface import Mesh
+from hlle_uv.execution import second_core
 
 log = logging.getLogger("hlle_uv")
 
@@ -386,7 +393,7 @@ def _unfolded(vertices, faces, edges):
     vertices : (n, 3) float64
     faces : (m, 3) int64
     edges : tuple
-        :func:`hlle_uv.topology.edge_counts` of ``faces``.
+        :func:`hlle_uv.geometry.topology.edge_counts` of ``faces``.
 
     Returns
     -------
@@ -533,9 +540,9 @@ def _faults(mesh, uv, report, loops):
 def _tutte_map(mesh, loops, refine, progress):
     """Tutte's embedding, refined without ever leaving the injective maps.
 
-    The embedding is injective by construction (:func:`hlle_uv.refine.tutte_embedding`);
+    The embedding is injective by construction (:func:`hlle_uv.refine.stage.tutte_embedding`);
     ``"untangle"`` stops there (it is flip-free).  Otherwise the bijective
-    refinement (:mod:`hlle_uv.scaffold`) lowers its stretch, every iterate
+    refinement (:mod:`hlle_uv.refine.bijective`) lowers its stretch, every iterate
     flip-free and free of boundary crossings.
     """
     start = refinement.tutte_embedding(mesh.vertices, mesh.faces, loops)
@@ -603,7 +610,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         ``"isometric"`` (default) untangles the HLLE map and then minimizes
         its geometric stretch; ``"untangle"`` stops once it is flip-free;
         ``"none"`` keeps the raw HLLE map (the paper's result, folds and
-        all).  See :mod:`hlle_uv.refine`.
+        all).  See :mod:`hlle_uv.refine.stage`.
     margin : float
         Free border of the unit square on each side, in ``[0, 0.5)``.
     seed : int
@@ -625,7 +632,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         measure distortion in texel space (``texture_aspect``).
     store : callable, optional
         ``store(vertices, uv)`` returns the numbers an output file will hold
-        (e.g. :func:`hlle_uv.io.store_output` of the output path): an
+        (e.g. :func:`hlle_uv.formats.meshio.store_output` of the output path): an
         object with ``vertices`` and ``uv`` as a reader gets them back.
         The metrics are then measured on those, so they describe the file
         as written; the object is the result's ``stored``.

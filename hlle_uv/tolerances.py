@@ -44,15 +44,15 @@ HLLE_MIN_INTERIOR_VERTICES = 12
 
 #: A low-valence interior vertex of the full-resolution extension grows its
 #: 1-ring by the nearest points of its 2-ring up to this many points (a
-#: whole 2-ring is about 20; see hlle_uv.hessian.ring_neighbourhoods).
+#: whole 2-ring is about 20; see hlle_uv.hlle.hessian.ring_neighbourhoods).
 LOW_VALENCE_FILL = 9
 
 #: The Hessian extension to the full mesh factorizes its system up to this
 #: many free vertices and solves it by Jacobi-preconditioned conjugate
-#: gradients above (see hlle_uv.interpolate.hessian_extender), to this
+#: gradients above (see hlle_uv.hlle.extension.hessian_extender), to this
 #: relative residual, in at most this many iterations.
 DIRECT_EXTENSION_LIMIT = 50_000
-#: The solve starts from hlle_uv.interpolate.affine_guess, already within
+#: The solve starts from hlle_uv.hlle.extension.affine_guess, already within
 #: 2e-4 of the minimizer (of the extent) on a million-vertex sheet; 1e-6
 #: brings that to 2e-5 (a fiftieth of an edge there) in 80 iterations per
 #: coordinate, 1e-7 to 1e-5 in 170.  The refinement that follows moves
@@ -147,7 +147,7 @@ STRETCH_ISOMETRY_GAP = 1e-5
 REFINE_REFRESH = 10
 REFINE_MAX_STIFFNESS = 1e4
 #: From this many vertices the refinement's preconditioner is a multigrid
-#: cycle, not a factorization (see hlle_uv.refine._Preconditioner), whose
+#: cycle, not a factorization (see hlle_uv.refine.stage._Preconditioner), whose
 #: coarsest level has at most this many unknowns, of at most
 #: MULTIGRID_MAX_LEVELS levels (pyamg's default).
 MULTIGRID_MIN_VERTICES = 100_000
@@ -174,7 +174,7 @@ LOCAL_UNTANGLE_RINGS = (2, 4, 8)
 LOCAL_UNTANGLE_MAX_ITER = 300
 LOCAL_UNTANGLE_MAX_ROUNDS = 3
 #: After a local untangle, stretch is first reduced on the vertices it
-#: moved plus this many rings (see hlle_uv.refine._relax_locally).
+#: moved plus this many rings (see hlle_uv.refine.stage._relax_locally).
 LOCAL_RELAX_RINGS = 2
 
 #: A boundary detour that crosses its own loop is straightened when it is
@@ -185,7 +185,7 @@ KINK_ROUNDS = 3
 
 #: A stretch stage that ends with stretch_l2² within this of 1 (a nearly
 #: developable surface) is polished by one conformal solve, see
-#: hlle_uv.refine._conformal_polish.
+#: hlle_uv.refine.stage._conformal_polish.
 CONFORMAL_POLISH_BELOW = 1e-4
 #: ... and has at most this many vertices.  The polish is one sparse LDLᵀ
 #: of the 2n x 2n conformal system, whose fill grows faster than the mesh
@@ -211,7 +211,7 @@ HULL_TURN_TOL = 1e-12
 #: about 2 s, the dragon range scan about 8 s).
 HLLE_REFINE_UPDATES_PER_VERTEX = 300
 
-#: The bijective refinement from Tutte's embedding (hlle_uv.scaffold):
+#: The bijective refinement from Tutte's embedding (hlle_uv.refine.bijective):
 #: at most this many projected Newton iterations, each one pass over the
 #: mesh plus one sparse factorization, so its cost is bounded by a known
 #: multiple of the mesh's.

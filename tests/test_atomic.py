@@ -9,13 +9,13 @@ import textwrap
 
 import pytest
 
-from hlle_uv import atomic
+from hlle_uv.formats import atomic
 from hlle_uv.errors import InputError
 
 # A child that starts writing a 4 MB file and is SIGKILLed half way.
 _KILLED_WRITER = textwrap.dedent("""
     import os, signal, sys
-    from hlle_uv import atomic
+    from hlle_uv.formats import atomic
     if sys.argv[2] == "named":
         del os.O_TMPFILE  # as on a file system without anonymous files
     real = atomic._write_all
@@ -89,7 +89,7 @@ def test_a_character_device_is_written_in_place():
 
 
 def test_dev_stdout_reaches_the_pipe():
-    code = "from hlle_uv import atomic; atomic.write_bytes('/dev/stdout', b'through the pipe')"
+    code = "from hlle_uv.formats import atomic; atomic.write_bytes('/dev/stdout', b'through the pipe')"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == b"through the pipe"

@@ -1,14 +1,14 @@
-"""Refusal and repair of meshes before unwrapping (hlle_uv.checks)."""
+"""Refusal and repair of meshes before unwrapping (hlle_uv.geometry.checks)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from hlle_uv import topology
-from hlle_uv.checks import check_open_surface, clean, validate_arrays
+from hlle_uv.geometry import topology
+from hlle_uv.geometry.checks import check_open_surface, clean, validate_arrays
 from hlle_uv.errors import InputError
-from hlle_uv.mesh import Mesh
+from hlle_uv.surface import Mesh
 
 from conftest import shared_mesh_files
 
@@ -247,7 +247,7 @@ def test_validate_arrays_huge_unsigned_indices():
 
 
 def _load(path):
-    from hlle_uv.io import load_mesh
+    from hlle_uv.formats.meshio import load_mesh
 
     return load_mesh(path)
 
@@ -390,7 +390,7 @@ def test_nonmanifold_vertices_matches_reference(seed):
 
 
 def test_duplicate_faces_fast_and_lexsort_paths_agree():
-    from hlle_uv.checks import _duplicate_faces
+    from hlle_uv.geometry.checks import _duplicate_faces
 
     _, f = _messy_faces()
     fast = _duplicate_faces(f, 81)

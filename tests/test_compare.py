@@ -7,7 +7,7 @@ import pytest
 from click.testing import CliRunner
 
 from hlle_uv.cli import main
-from hlle_uv.compare import compare_metric, load_entries, parse_tolerance
+from hlle_uv.app.compare import compare_metric, load_entries, parse_tolerance
 from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_USAGE, InputError, UsageError
 
 METRICS = {"stretch_l2": 1.05, "stretch_linf": 1.8, "conformal": 1.02, "area": 0.03,
@@ -197,10 +197,10 @@ def test_json_lines_error_names_the_line(tmp_path):
 
 def test_file_size_is_bounded_before_reading(tmp_path, monkeypatch):
     path = _summary(tmp_path / "s.json", {"a.obj": {}})
-    monkeypatch.setattr("hlle_uv.compare.MAX_FILE_BYTES", path.stat().st_size - 1)
+    monkeypatch.setattr("hlle_uv.app.compare.MAX_FILE_BYTES", path.stat().st_size - 1)
     with pytest.raises(InputError, match="larger than"):
         load_entries(path)
-    monkeypatch.setattr("hlle_uv.compare.MAX_FILE_BYTES", path.stat().st_size)
+    monkeypatch.setattr("hlle_uv.app.compare.MAX_FILE_BYTES", path.stat().st_size)
     assert [e.key for e in load_entries(path)[0]] == ["a.obj"]
 
 
@@ -240,7 +240,7 @@ def test_fuzzed_files_load_or_raise_input_error(tmp_path):
     """Seeded mutations of valid files: InputError or entries, never another exception."""
     import numpy as np
 
-    from hlle_uv.compare import compare, format_table
+    from hlle_uv.app.compare import compare, format_table
 
     valid = [
         json.dumps(dict(METRICS, input="x/a.obj")),

@@ -9,7 +9,7 @@ import stat
 import pytest
 from click.testing import CliRunner
 
-from hlle_uv import files
+from hlle_uv.app import files
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE, InputError, UsageError
 
@@ -79,8 +79,8 @@ def test_a_collision_is_exit_2_and_touches_nothing(folder, case):
 
 
 def test_the_default_output_may_not_be_the_input(folder):
-    from hlle_uv.io import write_textured
-    from hlle_uv.texture import checker_texture
+    from hlle_uv.formats.meshio import write_textured
+    from hlle_uv.formats.texture import checker_texture
     import numpy as np
 
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
@@ -164,8 +164,8 @@ def test_check_plan_directly(tmp_path):
 def test_planned_mesh_files_are_the_written_ones(tmp_path):
     import numpy as np
 
-    from hlle_uv.io import write_textured
-    from hlle_uv.texture import checker_texture
+    from hlle_uv.formats.meshio import write_textured
+    from hlle_uv.formats.texture import checker_texture
 
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
     f = np.array([[0, 1, 2]])
@@ -204,7 +204,7 @@ def test_a_batch_may_not_replace_its_texture_or_summary_an_input(folder):
 def test_a_failed_picture_write_leaves_the_earlier_result(folder, monkeypatch):
     """The mesh, pictures and metrics are placed together: when one cannot
     be written, none is, and the files they would replace stay."""
-    from hlle_uv import atomic
+    from hlle_uv.formats import atomic
 
     real_replace = os.replace
     calls = {"n": 0}

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from hlle_uv import checks, topology
+from hlle_uv.geometry import checks
+from hlle_uv.geometry import topology
 from hlle_uv.errors import InputError
-from hlle_uv.mesh import Mesh
+from hlle_uv.surface import Mesh
 
 
 def _sheet_with_square_holes(n, holes):

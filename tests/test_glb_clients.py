@@ -14,9 +14,11 @@ import numpy as np
 import pytest
 
 import hlle_uv
-from hlle_uv import compare, topology, uvstats
-from hlle_uv import io as hio
-from hlle_uv.texture import Texture, checker_texture
+from hlle_uv.app import compare
+from hlle_uv.geometry import topology
+from hlle_uv.metrics import uvmesh as uvstats
+from hlle_uv.formats import meshio as hio
+from hlle_uv.formats.texture import Texture, checker_texture
 
 from conftest import REPO
 

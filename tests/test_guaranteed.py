@@ -5,7 +5,11 @@ import pytest
 from scipy.spatial import ConvexHull
 
 import hlle_uv
-from hlle_uv import metrics, normalize, refine, synthetic, topology
+from hlle_uv import synthetic
+from hlle_uv.metrics import distortion as metrics
+from hlle_uv.hlle import normalize
+from hlle_uv.refine import stage as refine
+from hlle_uv.geometry import topology
 
 
 def _sphere_with_holes(n=1500, opening=25.0, holes=((60, 0), (90, 120), (100, 240), (130, 60)),
@@ -119,7 +123,7 @@ def test_work_budget_bounds_refinement():
 def _bijective(vertices, faces, *, max_iterations):
     """Tutte's embedding and its bijective refinement, checked injective:
     ``(start, ref, uv, report)``."""
-    from hlle_uv import scaffold
+    from hlle_uv.refine import bijective as scaffold
 
     loops = topology.boundary_loops(faces)
     start = refine.tutte_embedding(vertices, faces, loops)
@@ -154,7 +158,7 @@ def test_scaffold_tiles_the_square():
     """Mesh and scaffold triangles cover the box exactly once: their
     positive areas add up to the box's, and the scaffold has the count a
     polygon with those holes must have."""
-    from hlle_uv import scaffold
+    from hlle_uv.refine import bijective as scaffold
 
     vertices, faces = _random_sheet(3)
     loops = topology.boundary_loops(faces)
@@ -177,7 +181,7 @@ def test_newton_terms_gradient_and_projection(kind, mu):
     """The compiled terms' gradient is the energy's (finite differences),
     and each triangle's block is symmetric positive semi-definite and equals
     the J-space Hessian projected through its eigensystem."""
-    from hlle_uv import kernels
+    from hlle_uv._native import kernels
 
     rng = np.random.default_rng(7)
     rest = rng.normal(size=(3, 2))
@@ -241,7 +245,7 @@ def test_newton_terms_gradient_and_projection(kind, mu):
 def test_slivers_are_thickened_for_the_energy_only():
     """A reference sliver's frame is thickened to SLIVER_RATIO, a fat one's
     is left as it is, and the area weights (the metric's) do not change."""
-    from hlle_uv import scaffold
+    from hlle_uv.refine import bijective as scaffold
 
     vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1e-6, 0], [0.5, 1.0, 0]])
     faces = np.array([[0, 1, 2], [0, 2, 3]])
@@ -263,7 +267,8 @@ def test_slivers_are_thickened_for_the_energy_only():
 def test_tutte_path_above_the_newton_size_stays_injective(monkeypatch):
     """Above BIJECTIVE_MAX_VERTICES the Tutte path refines by L-BFGS with
     the crossing guard: still injective, and no Newton iteration runs."""
-    from hlle_uv import scaffold, tolerances
+    from hlle_uv import tolerances
+    from hlle_uv.refine import bijective as scaffold
 
     monkeypatch.setattr(tolerances, "BIJECTIVE_MAX_VERTICES", 100)
 

@@ -5,7 +5,8 @@ import pytest
 import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
-from hlle_uv import hessian, topology
+from hlle_uv.hlle import hessian
+from hlle_uv.geometry import topology
 
 
 def _planar_patch(n=400, seed=0):

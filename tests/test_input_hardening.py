@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-import hlle_uv.io as hio
+import hlle_uv.formats.meshio as hio
 from hlle_uv.cli import main
 from hlle_uv.errors import InputError
 

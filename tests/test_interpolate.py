@@ -1,8 +1,11 @@
-"""The extension's first guess (hlle_uv.interpolate.affine_guess)."""
+"""The extension's first guess (hlle_uv.hlle.extension.affine_guess)."""
 
 import numpy as np
 
-from hlle_uv import interpolate, sampling, synthetic, topology
+from hlle_uv import synthetic
+from hlle_uv.hlle import extension as interpolate
+from hlle_uv.hlle import sampling
+from hlle_uv.geometry import topology
 
 
 def _guess(vertices, faces, values, n_samples=300):

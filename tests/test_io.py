@@ -1,4 +1,4 @@
-"""Mesh loading, textured writing and UV reading (hlle_uv.io)."""
+"""Mesh loading, textured writing and UV reading (hlle_uv.formats.meshio)."""
 
 from __future__ import annotations
 
@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hlle_uv import atomic
-from hlle_uv import io as hio
+from hlle_uv.formats import atomic
+from hlle_uv.formats import meshio as hio
 from hlle_uv.errors import InputError, UsageError
-from hlle_uv.texture import Texture, checker_texture
+from hlle_uv.formats.texture import Texture, checker_texture
 
 from conftest import REPO, shared_mesh_files
 
@@ -710,7 +710,7 @@ def test_shared_beetle_duplicate_positions_not_merged():
 
 def test_shared_spot_vt_seams_not_split():
     # trimesh would split spot at its UV seams into 13 pieces.
-    from hlle_uv.checks import check_open_surface
+    from hlle_uv.geometry.checks import check_open_surface
 
     mesh = hio.load_mesh(_shared("closed", "spot.obj"))
     assert mesh.n_vertices == 2930
@@ -732,8 +732,8 @@ def test_written_files_reload_in_trimesh_with_the_same_uvs(tmp_path, suffix):
 
     import hlle_uv
     from hlle_uv import synthetic
-    from hlle_uv.io import write_textured
-    from hlle_uv.texture import checker_texture
+    from hlle_uv.formats.meshio import write_textured
+    from hlle_uv.formats.texture import checker_texture
 
     vertices, faces, _ = synthetic.cone_patch_with_holes(n=800)
     uv = hlle_uv.unwrap(vertices, faces).uv

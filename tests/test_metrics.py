@@ -1,4 +1,4 @@
-"""Tests of hlle_uv.metrics and hlle_uv.raster."""
+"""Tests of hlle_uv.metrics.distortion and hlle_uv.pictures.raster."""
 
 from __future__ import annotations
 
@@ -6,13 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hlle_uv import metrics, synthetic, topology
-from hlle_uv.metrics import (
+from hlle_uv import synthetic
+from hlle_uv.metrics import distortion as metrics
+from hlle_uv.geometry import topology
+from hlle_uv.metrics.distortion import (
     boundary_self_intersections,
     distortion_metrics,
     triangle_singular_values,
 )
-from hlle_uv.raster import coverage_counts
+from hlle_uv.pictures.raster import coverage_counts
 
 DISTORTION = ("stretch_l2", "stretch_linf", "conformal", "area")
 ALL_FIELDS = DISTORTION + ("flipped", "degenerate", "uv_fill", "overlap",

@@ -10,9 +10,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hlle_uv import native
+from hlle_uv import _native as native
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+#: The Python module that declares each C file's loops.
+DECLARED_IN = {
+    "checks": "geometry/checks.py", "hessian": "hlle/hessian.py",
+    "interpolate": "hlle/extension.py", "io": "formats/meshio.py",
+    "kernels": "_native/kernels.py", "metrics": "metrics/distortion.py",
+    "normalize": "hlle/normalize.py", "raster": "pictures/raster.py",
+    "sampling": "hlle/sampling.py", "topology": "geometry/topology.py",
+}
 
 
 def _meson_build():
@@ -20,16 +30,16 @@ def _meson_build():
 
 
 def test_one_extension_module_holds_every_c_file():
-    """meson.build compiles every C file of hlle_uv/native/ into the one
-    extension module, hlle_uv._native, and module.c hands each file's table
-    to Python."""
-    sources = sorted(p.stem for p in (ROOT / "hlle_uv" / "native").glob("*.c"))
+    """meson.build compiles every C file of hlle_uv/_native/ into the one
+    extension module, hlle_uv._native._loops, and module.c hands each file's
+    table to Python."""
+    sources = sorted(p.stem for p in (ROOT / "hlle_uv" / "_native").glob("*.c"))
     assert sources == sorted([*native.MODULES, "module"])
     build = _meson_build()
     assert build.count("py.extension_module(") == 1
     for stem in sources:
-        assert f"'hlle_uv/native/{stem}.c'" in build, stem
-    module_c = (ROOT / "hlle_uv" / "native" / "module.c").read_text(encoding="utf-8")
+        assert f"'hlle_uv/_native/{stem}.c'" in build, stem
+    module_c = (ROOT / "hlle_uv" / "_native" / "module.c").read_text(encoding="utf-8")
     files = re.search(r"#define FILES\(X\)(.*?)\n\n", module_c, re.S).group(1)
     assert re.findall(r"X\((\w+)\)", files) == list(native.MODULES)
 
@@ -46,12 +56,13 @@ def test_the_flags_are_written_once():
 def test_meson_installs_every_python_module():
     """A module missing from meson.build's list would be missing from the wheel."""
     build = _meson_build()
-    listed = sorted(re.findall(r"'hlle_uv/(\w+)\.py'", build))
-    assert listed == sorted(p.stem for p in (ROOT / "hlle_uv").glob("*.py"))
+    listed = sorted(re.findall(r"'(hlle_uv/[\w/]+\.py)'", build))
+    package = ROOT / "hlle_uv"
+    assert listed == sorted(p.relative_to(ROOT).as_posix() for p in package.rglob("*.py"))
 
 
 def test_the_extension_module_is_real_and_has_every_c_file_s_loops():
-    from hlle_uv import _native
+    from hlle_uv._native import _loops as _native
 
     assert isinstance(_native.__spec__.loader, importlib.machinery.ExtensionFileLoader)
     assert sorted(_native.loops) == sorted(native.MODULES)
@@ -67,7 +78,7 @@ def test_every_table_entry_is_declared_by_its_python_module():
     no table entry is left over)."""
     declared = {}
     for module in native.MODULES:
-        text = (ROOT / "hlle_uv" / f"{module}.py").read_text(encoding="utf-8")
+        text = (ROOT / "hlle_uv" / DECLARED_IN[module]).read_text(encoding="utf-8")
         declared[module] = set(re.findall(r'"(\w+)"', text))
     for module in native.MODULES:
         missing = set(native.load(module).addresses) - declared[module]
@@ -82,7 +93,7 @@ def test_an_unknown_loop_is_an_error():
 
 
 def test_a_missing_extension_module_says_how_to_build_it(monkeypatch):
-    monkeypatch.setitem(sys.modules, "hlle_uv._native", None)
+    monkeypatch.setitem(sys.modules, "hlle_uv._native._loops", None)
     with pytest.raises(ImportError, match="pip install"):
         native.load("checks")
 
@@ -105,7 +116,7 @@ def test_the_version_is_the_metadata_s():
 
 def test_the_map_needs_no_jit_compiler():
     """The compiled loops are the package's own C: a run imports no JIT compiler."""
-    code = ("import sys, hlle_uv, hlle_uv.cli, hlle_uv.pipeline, hlle_uv.io, hlle_uv.refine;"
+    code = ("import sys, hlle_uv, hlle_uv.cli, hlle_uv.pipeline, hlle_uv.formats.meshio, hlle_uv.refine;"
             "print('numba' in sys.modules, 'llvmlite' in sys.modules)")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert run.stdout.split() == ["False", "False"]
@@ -114,7 +125,7 @@ def test_the_map_needs_no_jit_compiler():
 def test_wrong_arrays_are_refused_before_the_loop_runs():
     """The argument types check dtype and memory order: a caller's int32 or
     strided array is an error, never a misread buffer."""
-    from hlle_uv import checks
+    from hlle_uv.geometry import checks
 
     faces = np.zeros((2, 3), dtype=np.int64)
     code = np.empty(2, dtype=np.int64)
@@ -132,7 +143,9 @@ def test_wrong_arrays_are_refused_before_the_loop_runs():
 def test_compiled_loops_given_faces_refuse_out_of_range_indices(bad):
     """The loops do not check bounds: the functions that take a caller's faces
     raise numpy's IndexError instead of reading or writing past the arrays."""
-    from hlle_uv import metrics, refine, topology
+    from hlle_uv.metrics import distortion as metrics
+    from hlle_uv.refine import stage as refine
+    from hlle_uv.geometry import topology
 
     vertices = np.eye(3)
     faces = np.array([[0, 1, 2], [0, 1, bad]])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from hlle_uv import normalize
+from hlle_uv.hlle import normalize
 
 
 @pytest.mark.parametrize("kind", ["gaussian", "square", "disk", "grid"])

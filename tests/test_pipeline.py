@@ -4,7 +4,10 @@ import numpy as np
 import pytest
 
 import hlle_uv
-from hlle_uv import io, normalize, synthetic, topology
+from hlle_uv import synthetic
+from hlle_uv.formats import meshio as io
+from hlle_uv.hlle import normalize
+from hlle_uv.geometry import topology
 from hlle_uv.errors import InputError, UsageError
 
 GROUND_TRUTH = [
@@ -46,11 +49,13 @@ def test_developable_ground_truth_recovered(developable, samples, refine):
 
 def test_iterative_extension_matches_the_factorized_one(developable, monkeypatch):
     """Above DIRECT_EXTENSION_LIMIT the extension is solved by CG: same minimizer."""
-    from hlle_uv import interpolate, sampling, tolerances
+    from hlle_uv import tolerances
+    from hlle_uv.hlle import extension as interpolate
+    from hlle_uv.hlle import sampling
 
     vertices, faces, truth = developable
     sample = sampling.geodesic_sample(vertices, faces, n_samples=400)
-    mesh = hlle_uv.mesh.Mesh(vertices, faces)
+    mesh = hlle_uv.surface.Mesh(vertices, faces)
     normals = topology.vertex_normals(vertices, faces)
     boundary = np.zeros(len(vertices), dtype=bool)
     boundary[topology.boundary_edges(faces)[:, 0]] = True
@@ -75,7 +80,8 @@ def test_iterative_extension_matches_the_factorized_one(developable, monkeypatch
 def test_extension_is_solved_loosely_only_as_a_start(monkeypatch):
     """A refined map takes its extension as a start (EXTENSION_START_CG_TOL);
     the raw map ('none') is the extension itself, solved to EXTENSION_CG_TOL."""
-    from hlle_uv import interpolate, tolerances
+    from hlle_uv import tolerances
+    from hlle_uv.hlle import extension as interpolate
 
     vertices, faces, _ = synthetic.swiss_roll_with_hole()
     monkeypatch.setattr(tolerances, "DIRECT_EXTENSION_LIMIT", 0)
@@ -179,7 +185,7 @@ def test_stage_timings_reported():
 
 def test_sample_cells_follow_the_surface():
     """Geodesic cells never join the layers of the roll."""
-    from hlle_uv import sampling
+    from hlle_uv.hlle import sampling
 
     vertices, faces, truth = synthetic.swiss_roll_with_hole()
     sample = sampling.geodesic_sample(vertices, faces, n_samples=500)
@@ -196,7 +202,7 @@ def test_later_sampling_rounds_search_only_from_the_new_samples(monkeypatch):
     distances are those of a search from every sample."""
     from scipy.sparse import csgraph
 
-    from hlle_uv import sampling
+    from hlle_uv.hlle import sampling
 
     vertices, faces, _ = synthetic.swiss_roll_with_hole()
     searches = []
@@ -219,7 +225,7 @@ def test_later_sampling_rounds_search_only_from_the_new_samples(monkeypatch):
 
 
 def test_coarse_triangulation_is_the_surface_with_its_holes():
-    from hlle_uv import sampling
+    from hlle_uv.hlle import sampling
 
     vertices, faces, _ = synthetic.bent_strip_with_holes(n=3000)
     sample = sampling.geodesic_sample(vertices, faces, n_samples=600)
@@ -279,7 +285,7 @@ def test_full_resolution_folded_scan_gets_a_warm_start(shared_meshes):
 def test_voxel_spacing_is_the_counted_one():
     """The sampler keeps the spacing it counted (it once returned the midpoint
     of the narrowed bisection bounds: half of it when the first guess hit)."""
-    from hlle_uv import sampling
+    from hlle_uv.hlle import sampling
 
     vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
     area = topology.face_areas(vertices, faces).sum()

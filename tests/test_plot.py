@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from hlle_uv import plot
+from hlle_uv.pictures import uvplot as plot
 from hlle_uv.errors import UsageError
-from hlle_uv.metrics import distortion_metrics
+from hlle_uv.metrics.distortion import distortion_metrics
 
 
 def _grid(k=8):
@@ -137,7 +137,7 @@ def test_large_meshes_draw_the_colour_field_not_the_wireframe():
 from click.testing import CliRunner  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from hlle_uv import render  # noqa: E402
+from hlle_uv.pictures import render  # noqa: E402
 from hlle_uv.cli import PLOT_COLORS, PLOT_VIEWS, main  # noqa: E402
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE  # noqa: E402
 
@@ -232,7 +232,7 @@ def test_plot_command_errors(tmp_path):
 
 def test_title_numbers_match_the_metrics_module():
     from hlle_uv import synthetic
-    from hlle_uv.metrics import triangle_singular_values
+    from hlle_uv.metrics.distortion import triangle_singular_values
 
     v, f, _ = synthetic.cone_patch_with_holes(n=600)
     rng = np.random.default_rng(0)

@@ -4,7 +4,12 @@ import numpy as np
 import pytest
 
 import hlle_uv
-from hlle_uv import io, kernels, metrics, refine, synthetic, tolerances, topology
+from hlle_uv import synthetic, tolerances
+from hlle_uv.formats import meshio as io
+from hlle_uv._native import kernels
+from hlle_uv.metrics import distortion as metrics
+from hlle_uv.refine import stage as refine
+from hlle_uv.geometry import topology
 
 
 def _jacobian(uv, ref):

@@ -5,9 +5,9 @@ import pytest
 from PIL import Image
 from scipy import ndimage
 
-from hlle_uv import render
+from hlle_uv.pictures import render
 from hlle_uv.errors import UsageError
-from hlle_uv.texture import checker_texture
+from hlle_uv.formats.texture import checker_texture
 
 
 def _grid(k=10, z=0.0, size=1.0):

@@ -9,10 +9,10 @@ import pytest
 from click.testing import CliRunner
 
 import hlle_uv
-from hlle_uv import checks
+from hlle_uv.geometry import checks
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, InputError
-from hlle_uv.mesh import Mesh
+from hlle_uv.surface import Mesh
 
 
 def grid(rows, cols, h=1.0):
@@ -234,7 +234,7 @@ def _png_header_only(width, height):
 
 @pytest.mark.parametrize("width, height", [(30_000, 30_000), (16_385, 1)])
 def test_textures_above_the_budget_are_refused_in_one_line(tmp_path, width, height):
-    from hlle_uv import texture
+    from hlle_uv.formats import texture
 
     path = tmp_path / "bomb.png"
     path.write_bytes(_png_header_only(width, height))
@@ -257,7 +257,8 @@ def test_pictures_decode_textures_within_budget_whatever_pillows_limit(monkeypat
     # GLB was written; the same with a limit below a 256-pixel checker.
     from PIL import Image
 
-    from hlle_uv import plot, texture
+    from hlle_uv.pictures import uvplot as plot
+    from hlle_uv.formats import texture
 
     monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 10_000)
     vertices, faces = grid(4, 5)
@@ -275,7 +276,8 @@ def test_pictures_decode_textures_within_budget_whatever_pillows_limit(monkeypat
 def test_pictures_sample_a_large_texture_at_their_own_resolution():
     from PIL import Image
 
-    from hlle_uv import render, texture
+    from hlle_uv.pictures import render
+    from hlle_uv.formats import texture
 
     big = Image.new("RGB", (3000, 1500), (10, 200, 30))
     buffer = __import__("io").BytesIO()
@@ -288,7 +290,7 @@ def test_pictures_sample_a_large_texture_at_their_own_resolution():
 
 
 def test_the_checker_is_refused_above_the_budget():
-    from hlle_uv import texture
+    from hlle_uv.formats import texture
     from hlle_uv.errors import UsageError
 
     with pytest.raises(UsageError, match="at most 16384"):
@@ -314,7 +316,7 @@ def _linalg_failure(*args, **kwargs):
 
 @pytest.mark.parametrize("failure", [_arpack_failure, _assertion_failure, _linalg_failure])
 def test_numerical_failures_are_chained_one_line_solver_errors(monkeypatch, tmp_path, failure):
-    from hlle_uv import hessian
+    from hlle_uv.hlle import hessian
     from hlle_uv.errors import EXIT_SOLVER, SolverError
 
     monkeypatch.setattr(hessian, "flat_coordinates", failure)
@@ -331,7 +333,7 @@ def test_numerical_failures_are_chained_one_line_solver_errors(monkeypatch, tmp_
 
 
 def test_floating_point_warnings_do_not_reach_stderr(monkeypatch, capfd):
-    from hlle_uv import normalize
+    from hlle_uv.hlle import normalize
 
     real = normalize.orient_counter_clockwise
 
@@ -348,7 +350,7 @@ def test_floating_point_warnings_do_not_reach_stderr(monkeypatch, capfd):
 
 
 def test_a_non_finite_map_is_a_solver_error(monkeypatch):
-    from hlle_uv import refine
+    from hlle_uv.refine import stage as refine
     from hlle_uv.errors import SolverError
 
     real = refine.refine
@@ -368,7 +370,7 @@ def test_a_non_finite_map_is_a_solver_error(monkeypatch):
 def test_nan_in_the_hessian_is_refused_before_lapack(capfd):
     import scipy.sparse as sp
 
-    from hlle_uv import hessian
+    from hlle_uv.hlle import hessian
     from hlle_uv.errors import SolverError
 
     h = sp.csr_matrix(np.array([[1.0, np.nan, 0, 0], [np.nan, 1, 0, 0], [0, 0, 1, 0],
@@ -382,7 +384,9 @@ def test_nan_in_the_hessian_is_refused_before_lapack(capfd):
 
 
 def _calls_with_numpy_values():
-    from hlle_uv import plot, render, texture
+    from hlle_uv.pictures import uvplot as plot
+    from hlle_uv.pictures import render
+    from hlle_uv.formats import texture
 
     triangle = (np.eye(3), np.array([[0, 1, 2]]))
     return [
@@ -408,7 +412,8 @@ def test_a_large_jpeg_is_decoded_at_the_picture_resolution():
 
     from PIL import Image
 
-    from hlle_uv import render, texture
+    from hlle_uv.pictures import render
+    from hlle_uv.formats import texture
 
     buffer = _io.BytesIO()
     Image.new("RGB", (4000, 3000), (200, 100, 50)).save(buffer, format="JPEG", quality=90)
@@ -422,7 +427,7 @@ def test_a_large_jpeg_is_decoded_at_the_picture_resolution():
 def test_pictures_of_extreme_magnitudes_draw_without_overflow(tmp_path, scale):
     from PIL import Image
 
-    from hlle_uv import plot
+    from hlle_uv.pictures import uvplot as plot
 
     vertices, faces = grid(6, 9)
     result = hlle_uv.unwrap(vertices * scale, faces)

@@ -1,9 +1,9 @@
-"""Voxel counts of the sampling's spacing search (hlle_uv.sampling)."""
+"""Voxel counts of the sampling's spacing search (hlle_uv.hlle.sampling)."""
 
 import numpy as np
 import pytest
 
-from hlle_uv import sampling
+from hlle_uv.hlle import sampling
 
 
 def _distinct_cells(points, spacing):
@@ -55,7 +55,8 @@ def test_edge_length_graph_is_scipys_canonical_csr():
     """Written row by row, the graph has the arrays scipy's COO conversion gives."""
     import scipy.sparse as sp
 
-    from hlle_uv import synthetic, topology
+    from hlle_uv import synthetic
+    from hlle_uv.geometry import topology
 
     vertices, faces, _ = synthetic.cone_patch_with_holes(n=2000)
     faces = np.random.default_rng(1).permutation(faces)

@@ -12,7 +12,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 import scale  # noqa: E402
 
-from hlle_uv import io, synthetic, topology  # noqa: E402
+from hlle_uv import synthetic
+from hlle_uv.formats import meshio as io
+from hlle_uv.geometry import topology  # noqa: E402
 
 
 def test_midpoint_subdivide_keeps_topology_and_shape():

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hlle_uv import synthetic, topology
-from hlle_uv.metrics import distortion_metrics
+from hlle_uv import synthetic
+from hlle_uv.geometry import topology
+from hlle_uv.metrics.distortion import distortion_metrics
 
 # name -> (generator, number of holes)
 DEVELOPABLE = {

@@ -1,4 +1,4 @@
-"""Texture loading and the checker image (hlle_uv.texture)."""
+"""Texture loading and the checker image (hlle_uv.formats.texture)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from hlle_uv.errors import InputError, UsageError
-from hlle_uv.texture import Texture, checker_texture, load_texture
+from hlle_uv.formats.texture import Texture, checker_texture, load_texture
 
 
 def _image(width=16, height=8):

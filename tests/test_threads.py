@@ -4,7 +4,7 @@ import threading
 
 import pytest
 
-from hlle_uv.threads import on_second_core
+from hlle_uv.execution import on_second_core
 
 
 def _where():

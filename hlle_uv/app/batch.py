@@ -31,7 +31,7 @@ from multiprocessing import connection
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, HlleUvError, InputError, UsageError
+from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
 
@@ -258,7 +258,7 @@ def work(task):
         or ``None``), ``seconds``.
     """
     global _IN_TASK
-    from . import cli
+    from hlle_uv import cli
 
     _configure_worker_logging(task.log_level)
     _IN_TASK = True

@@ -1,7 +1,7 @@
 """Validation and light repair of a mesh before any numerical work.
 
 :func:`clean` removes what is safe to remove (unreferenced vertices,
-duplicate faces, zero-area faces) and is shared by :func:`hlle_uv.io.load_mesh`
+duplicate faces, zero-area faces) and is shared by :func:`hlle_uv.formats.meshio.load_mesh`
 and the API path.  :func:`check_open_surface` refuses what hlle-uv cannot
 flatten (closed, non-manifold, several pieces, non-orientable) and repairs an
 inconsistent face orientation.
@@ -16,11 +16,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import native, tolerances, topology
-from .errors import InputError, count_words
-from .mesh import Mesh
-from .threads import on_second_core
-from .tolerances import DEGENERATE_FACE_RELATIVE
+from hlle_uv import tolerances
+from hlle_uv import _native as native
+from hlle_uv.geometry import topology
+from hlle_uv.errors import InputError, count_words
+from hlle_uv.surface import Mesh
+from hlle_uv.execution import on_second_core
+from hlle_uv.tolerances import DEGENERATE_FACE_RELATIVE
 
 
 def _fewer_than_three_positions(points):
@@ -184,7 +186,7 @@ def degenerate_faces(vertices, faces, area=None):
     vertices : (n, 3) float64
     faces : (m, 3) int64
     area : (m,) float64, optional
-        :func:`hlle_uv.topology.face_areas`, if the caller has them.
+        :func:`hlle_uv.geometry.topology.face_areas`, if the caller has them.
 
     Returns
     -------
@@ -416,10 +418,10 @@ def _clean(mesh: Mesh):
     mesh : Mesh
         As :func:`clean`.
     area : (m',) float64
-        :func:`hlle_uv.topology.face_areas` of the kept faces (removing
+        :func:`hlle_uv.geometry.topology.face_areas` of the kept faces (removing
         vertices does not move the others, so it need not be recomputed).
     normals : (m', 3) float64
-        :func:`hlle_uv.topology.face_normals` of the kept faces.
+        :func:`hlle_uv.geometry.topology.face_normals` of the kept faces.
     kept : (n',) int64 or None
         Which vertices were kept (None: all of them).
     """
@@ -487,7 +489,7 @@ def surface_genus(faces, n_vertices, edges):
         Every one of the ``n_vertices`` vertices referenced.
     n_vertices : int
     edges : tuple
-        :func:`hlle_uv.topology.edge_counts` of ``faces``.
+        :func:`hlle_uv.geometry.topology.edge_counts` of ``faces``.
 
     Returns
     -------
@@ -530,14 +532,14 @@ def checked_surface(mesh: Mesh):
     work : Mesh
         The same mesh at its working positions (:meth:`Frame.apply`).
     edges : tuple or None
-        :func:`hlle_uv.topology.edge_counts` of the returned faces, or None
+        :func:`hlle_uv.geometry.topology.edge_counts` of the returned faces, or None
         when faces were re-oriented (its half-edge index would be stale).
     areas : (m,) float64 or None
-        :func:`hlle_uv.topology.face_areas` of the returned faces, or None
+        :func:`hlle_uv.geometry.topology.face_areas` of the returned faces, or None
         when faces were re-oriented (a reversed triangle's cross product
         rounds differently).
     normals : (m, 3) float64 or None
-        :func:`hlle_uv.topology.face_normals` of the returned faces, or
+        :func:`hlle_uv.geometry.topology.face_normals` of the returned faces, or
         None when faces were re-oriented.
 
     Raises

@@ -23,8 +23,10 @@ import qdldl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import native, tolerances, topology
-from .errors import SolverError
+from hlle_uv import tolerances
+from hlle_uv import _native as native
+from hlle_uv.geometry import topology
+from hlle_uv.errors import SolverError
 
 #: Neighbourhoods per stacked SVD/QR batch: large enough that numpy's
 #: per-call overhead vanishes, small enough for the cache.

@@ -24,15 +24,15 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import click  # noqa: E402
 
-from . import __version__  # noqa: E402
-from .errors import EXIT_GATE, EXIT_INPUT, EXIT_SOLVER, EXIT_USAGE, HlleUvError, InputError, UsageError
+from hlle_uv import __version__  # noqa: E402
+from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_SOLVER, EXIT_USAGE, HlleUvError, InputError, UsageError
 
 log = logging.getLogger("hlle_uv")
 
 OUTPUT_SUFFIXES = (".glb", ".obj")
 
 # Spelled out rather than imported so that --help stays instant; a test
-# checks they match hlle_uv.plot.COLOR_MEASURES and hlle_uv.render.VIEWS.
+# checks they match hlle_uv.pictures.uvplot.COLOR_MEASURES and hlle_uv.pictures.render.VIEWS.
 PLOT_COLORS = ("stretch", "conformal", "area")
 PLOT_VIEWS = ("three-quarter", "front", "back", "left", "right", "top", "bottom")
 
@@ -74,7 +74,7 @@ class _Progress:
     def __call__(self, stage, fraction, detail=None):
         if not self.enabled:
             return
-        from .pipeline import STAGES
+        from hlle_uv.pipeline import STAGES
 
         order = ("load",) + STAGES + ("write",)
         if self._start is None:
@@ -120,7 +120,7 @@ def write_json(target, data):
             sys.stdout = open(os.devnull, "w")  # see run(): stdout is gone
             raise InputError(f"cannot write to standard output: {exc.strerror or exc}") from exc
         return
-    from .atomic import write_bytes
+    from hlle_uv.formats.atomic import write_bytes
 
     write_bytes(target, text.encode("utf-8"))
 
@@ -299,7 +299,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     """Flatten one file and write its outputs.
 
     ``pictures`` (single-file runs only) holds the keyword arguments of
-    :func:`hlle_uv.plot.save_pictures` from --uv-plot, --uv-plot-color,
+    :func:`hlle_uv.pictures.uvplot.save_pictures` from --uv-plot, --uv-plot-color,
     --preview and --view.
 
     Returns
@@ -308,7 +308,9 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
         The metrics (also written to ``metrics_path`` when given).
     """
     # Imported here so that --help and --version stay instant.
-    from . import files, io, texture
+    from hlle_uv.app import files
+    from hlle_uv.formats import meshio as io
+    from hlle_uv.formats import texture
 
     out = _output_path(input_path, output)
     if texture_path is not None:
@@ -337,7 +339,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     mesh = io.load_mesh(input_path, clean=False)
     if image is None:
         image = texture.checker_texture(squares=checker, size=texture_size)
-    from . import pipeline
+    from hlle_uv import pipeline
 
     # Texels square on the surface; the metrics are measured on the
     # numbers the output file stores.
@@ -355,7 +357,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     outputs = io.stored_files(out, result.stored, result.mesh.faces, image)
     m = result.metrics
     if pictures.get("uv_plot_path") or pictures.get("preview_path"):
-        from .plot import picture_files
+        from hlle_uv.pictures.uvplot import picture_files
 
         outputs.update(picture_files(result.mesh.vertices, result.mesh.faces, result.uv,
                                      texture=image, name=Path(input_path).name, metrics=m,
@@ -365,7 +367,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     m["texture"] = str(texture_path) if texture_path else f"checker {checker}x{checker} @ {texture_size}px"
     if metrics_path is not None and metrics_path != "-":
         outputs[Path(metrics_path)] = json_text(m).encode("utf-8")
-    from .atomic import write_all
+    from hlle_uv.formats.atomic import write_all
 
     written = write_all(outputs)
     progress.close()
@@ -380,7 +382,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
 
 def _gate_code(input_path, metrics, gates):
     """EXIT_GATE (after one stderr line) when a quality gate is exceeded."""
-    from .batch import gate_failures
+    from hlle_uv.app.batch import gate_failures
 
     failures = gate_failures(metrics, **gates)
     if not failures:
@@ -400,7 +402,8 @@ def _check_batch_files(tasks, *, texture_path, summary_path):
     texture (which an OBJ's image would replace) and the summary.  Folders
     are checked after --out-dir is made, by the writers.
     """
-    from . import files, texture
+    from hlle_uv.app import files
+    from hlle_uv.formats import texture
 
     suffix = ".png"  # the checker's
     if texture_path is not None:
@@ -423,7 +426,8 @@ def _check_batch_files(tasks, *, texture_path, summary_path):
 def _run_batch(inputs, out_dir, *, output, metrics_path, out_format, jobs, summary_path,
                dask_address, options, gates, level, verbose):
     """The batch mode of the main command; returns the exit code."""
-    from . import batch, io
+    from hlle_uv.app import batch
+    from hlle_uv.formats import meshio as io
 
     def fail(exc):
         click.echo(f"hlle-uv: error: {exc}", err=True)
@@ -447,7 +451,7 @@ def _run_batch(inputs, out_dir, *, output, metrics_path, out_format, jobs, summa
             Path(out_dir).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise InputError(f"cannot create {out_dir}: {exc.strerror or exc}") from None
-        from . import files
+        from hlle_uv.app import files
 
         files.check_plan(files.Plan().write(summary_path, "summary"))
     except HlleUvError as exc:
@@ -564,7 +568,10 @@ def metrics_command(meshes, output, coverage_resolution, max_flipped, max_crossi
     meshes a summary that 'hlle-uv compare' reads.  Exit codes: 0, 1 bad
     input, 3 gate exceeded, 4 internal failure (the largest over meshes).
     """
-    from . import batch, files, io, uvstats
+    from hlle_uv.app import batch
+    from hlle_uv.app import files
+    from hlle_uv.formats import meshio as io
+    from hlle_uv.metrics import uvmesh as uvstats
 
     _configure_logging(0, quiet)
     gates = dict(max_flipped=max_flipped, max_crossings=max_crossings, max_stretch=max_stretch,
@@ -639,7 +646,7 @@ def compare_command(baseline, current, rtol, atol, tolerance_specs, ignore, show
     table of what changed.  Exit codes: 0 within tolerance, 3 regression,
     1 unreadable input, 2 bad usage (see docs/ci.md).
     """
-    from . import compare
+    from hlle_uv.app import compare
 
     try:
         specs = [compare.parse_tolerance(t) for t in tolerance_specs]
@@ -695,9 +702,10 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
     Exit codes: 0 success, 1 bad input or unwritable file, 2 bad usage,
     4 internal failure.
     """
-    from . import io, uvstats
-    from . import texture as textures
-    from .plot import save_pictures
+    from hlle_uv.formats import meshio as io
+    from hlle_uv.metrics import uvmesh as uvstats
+    from hlle_uv.formats import texture as textures
+    from hlle_uv.pictures.uvplot import save_pictures
 
     _configure_logging(0, quiet)
     if uv_plot_path is None and preview_path is None:
@@ -705,7 +713,7 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
         uv_plot_path, preview_path = f"{stem}.uv.png", f"{stem}.preview.png"
     where = mesh
     try:
-        from . import files
+        from hlle_uv.app import files
 
         plan = files.Plan().read(mesh, "mesh").read(texture, "texture")
         plan.write(uv_plot_path, "UV plot").write(preview_path, "preview")

@@ -39,11 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import native
-from .atomic import write_all
-from .errors import InputError, UsageError, count_words
-from .files import MAX_INPUT_BYTES
-from .mesh import Mesh
+from hlle_uv import _native as native
+from hlle_uv.formats.atomic import write_all
+from hlle_uv.errors import InputError, UsageError, count_words
+from hlle_uv.app.files import MAX_INPUT_BYTES
+from hlle_uv.surface import Mesh
 
 _native_io = native.load("io")
 
@@ -76,7 +76,7 @@ def _clean_message(text: str) -> str:
     return re.sub(r"np\.(?:str_|float\d*|int\d*|uint\d*|bool_?)\(([^()]*)\)", r"\1", text)
 
 
-#: The largest mesh file read, in bytes (:data:`hlle_uv.files.MAX_INPUT_BYTES`,
+#: The largest mesh file read, in bytes (:data:`hlle_uv.app.files.MAX_INPUT_BYTES`,
 #: the bound of every input): a bigger file is refused before anything is
 #: allocated.
 MAX_FILE_BYTES = MAX_INPUT_BYTES
@@ -1052,7 +1052,7 @@ def _triangulated(vertices, indices, counts):
     """Vertices and triangles of polygons given as flat ``indices`` and ``counts``.
 
     Indices and coordinates are checked first (with the wording of
-    :func:`hlle_uv.checks.validate_arrays`), as triangulating needs both.
+    :func:`hlle_uv.geometry.checks.validate_arrays`), as triangulating needs both.
     """
     n = len(vertices)
     bad = (indices < 0) | (indices >= n)
@@ -1562,7 +1562,7 @@ def load_mesh(path, *, clean=True) -> Mesh:
             )
     # Imported only now (it brings scipy): the command imports the pipeline
     # on the second core while this thread reads the file.
-    from . import checks
+    from hlle_uv.geometry import checks
 
     vertices, faces = checks.validate_arrays(vertices, faces)
     _check_coordinates(vertices)
@@ -1676,7 +1676,7 @@ class UVMesh:
     faces : (m, 3) int64
     corner_uv : (m, 3, 2) float64
         UV of each face corner in the OBJ convention (v up).
-    texture : hlle_uv.texture.Texture or None
+    texture : hlle_uv.formats.texture.Texture or None
         The base-colour image the file refers to (embedded in a GLB, or an
         OBJ's ``map_Kd``), when there is one and it can be read.
     """
@@ -1731,7 +1731,7 @@ def read_uv_mesh(path, *, texture=True) -> UVMesh:
     -------
     UVMesh
     """
-    from . import checks
+    from hlle_uv.geometry import checks
 
     path, data = _read_input(path)
     suffix = path.suffix.lower()
@@ -1760,7 +1760,7 @@ def read_uv_mesh(path, *, texture=True) -> UVMesh:
 def _trimesh_uv_mesh(path, suffix):
     """Vertices, faces and per-corner UVs of a glTF through trimesh (what
     :func:`_read_gltf` leaves to it: compressed or sparse data, extensions)."""
-    from . import checks
+    from hlle_uv.geometry import checks
 
     parts = _trimesh_parts(_trimesh_load(path, suffix))
     uvs = [getattr(p.visual, "uv", None) for p in parts]
@@ -1775,7 +1775,7 @@ def _trimesh_uv_mesh(path, suffix):
 
 def _obj_texture(path, data):
     """The first ``map_Kd`` image of an OBJ's first material library, or None."""
-    from .texture import texture_from_bytes
+    from hlle_uv.formats.texture import texture_from_bytes
 
     found = re.search(rb"(?m)^[ \t]*mtllib[ \t]+([^\r\n#]+?)[ \t]*$", data)
     if found is None:
@@ -1847,7 +1847,7 @@ def _uri_bytes(path, uri):
 def _read_side_file(path, what):
     """Bytes of a file a model refers to (a glTF buffer, an MTL, an image):
     a regular file of bounded size, as the model itself."""
-    from .files import read_input_file
+    from hlle_uv.app.files import read_input_file
 
     return read_input_file(path, what, max_bytes=MAX_FILE_BYTES)
 
@@ -1993,7 +1993,7 @@ def _transformed(points, matrix):
 
 def _gltf_texture(doc, materials, view_bytes, path):
     """The base-colour image of the first textured material used, or None."""
-    from .texture import texture_from_bytes
+    from hlle_uv.formats.texture import texture_from_bytes
 
     try:
         for index in materials:
@@ -2145,7 +2145,7 @@ def _translation(origin):
 def _normals(offsets, faces):
     """Area-weighted unit vertex normals; (0, 0, 1) where a vertex's faces
     have no area or cancel (every vector is a unit vector, as glTF requires)."""
-    from . import topology
+    from hlle_uv.geometry import topology
 
     return topology.vertex_normals(offsets, faces)
 
@@ -2159,7 +2159,7 @@ def _glb_bytes(stored, faces, texture) -> bytearray:
         Of a ``.glb`` path.
     faces : (m, 3) int64
         Indices in 0..n-1.
-    texture : hlle_uv.texture.Texture
+    texture : hlle_uv.formats.texture.Texture
 
     Returns
     -------
@@ -2311,7 +2311,7 @@ def write_textured(path, vertices, faces, uv, texture) -> list[Path]:
     faces : (m, 3) int
     uv : (n, 2) float
         One texture coordinate per vertex, OBJ convention (v up).
-    texture : hlle_uv.texture.Texture
+    texture : hlle_uv.formats.texture.Texture
 
     Returns
     -------
@@ -2348,7 +2348,7 @@ def write_stored(path, stored, faces, texture) -> list[Path]:
         With the suffix ``stored`` was made for.
     stored : StoredOutput
     faces : (m, 3) int
-    texture : hlle_uv.texture.Texture
+    texture : hlle_uv.formats.texture.Texture
 
     Returns
     -------
@@ -2377,7 +2377,7 @@ def stored_files(path, stored, faces, texture) -> dict[Path, bytes]:
     """The files :func:`write_stored` writes, by path, without writing them.
 
     For a caller that places them together with other outputs
-    (:func:`hlle_uv.atomic.write_all`).  Arguments as :func:`write_stored`,
+    (:func:`hlle_uv.formats.atomic.write_all`).  Arguments as :func:`write_stored`,
     already checked.
 
     Returns

@@ -20,7 +20,7 @@ without boundary crossings) stays injective through every iterate:
   weight that follows the mesh's energy (1% of it);
 - each step solves the projected Newton system (per-triangle Hessians
   made positive semi-definite through their analytic eigensystem, see
-  :func:`hlle_uv.kernels.newton_terms`) with a sparse LDLᵀ factorization
+  :func:`hlle_uv._native.kernels.newton_terms`) with a sparse LDLᵀ factorization
   whose symbolic analysis is done once: the scaffold enters the system
   only through its per-vertex 2x2 blocks, so the matrix's pattern is the
   mesh's, and every refactorization is numeric only;
@@ -42,10 +42,12 @@ import numpy as np
 import scipy.sparse as sp
 import qdldl
 
-from . import kernels, native, normalize
-from .refine import _determinants, outer_loop
-from .errors import SolverError
-from .metrics import boundary_self_intersections
+from hlle_uv._native import kernels
+from hlle_uv import _native as native
+from hlle_uv.hlle import normalize
+from hlle_uv.refine.stage import _determinants, outer_loop
+from hlle_uv.errors import SolverError
+from hlle_uv.metrics.distortion import boundary_self_intersections
 
 log = logging.getLogger("hlle_uv")
 
@@ -371,12 +373,12 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
         crossings: Tutte's embedding, for example.
     loops : list of (k,) int64
         Boundary loops.
-    ref : hlle_uv.refine.Reference
+    ref : hlle_uv.refine.stage.Reference
         The 3D triangles' frames and area weights.
     max_iterations : int
     progress : callable, optional
         ``progress(text)`` every few iterations.
-    budget : hlle_uv.refine.WorkBudget, optional
+    budget : hlle_uv.refine.stage.WorkBudget, optional
         Each iteration spends ``n`` vertex updates; the loop ends when it
         is exhausted.
 

@@ -30,7 +30,7 @@ import re
 import stat
 from pathlib import Path
 
-from .errors import InputError
+from hlle_uv.errors import InputError
 
 #: Temporary names: ``.<final name>.<pid>.hlle-uv.tmp``.
 _TEMP_NAME = re.compile(r"^\..+\.(\d+)\.hlle-uv\.tmp$")

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from .errors import InputError, UsageError, shown
+from hlle_uv.errors import InputError, UsageError, shown
 
 #: The largest texture hlle-uv embeds or draws, per side and in all: what
 #: glTF viewers commonly support.  Pillow's own decompression-bomb limit
@@ -24,7 +24,7 @@ from .errors import InputError, UsageError, shown
 #: checker and warn on stderr for a 12,000-pixel photograph; this budget
 #: replaces it, checked from the file's header before anything is decoded.
 #: Pictures (UV plot, preview) sample the texture at their own resolution,
-#: never from a full-size copy (see hlle_uv.render.texture_array).
+#: never from a full-size copy (see hlle_uv.pictures.render.texture_array).
 MAX_TEXTURE_SIDE = 16_384
 MAX_TEXTURE_PIXELS = MAX_TEXTURE_SIDE * MAX_TEXTURE_SIDE
 
@@ -125,7 +125,7 @@ def load_texture(path) -> Texture:
         file, or one above
         MAX_TEXTURE_PIXELS (one line, no path).
     """
-    from .files import read_input_file
+    from hlle_uv.app.files import read_input_file
 
     # A FIFO would block the read and a device never end; the size is
     # bounded before anything is read.

@@ -5,16 +5,17 @@ Jacobian from its 3D plane to its UV triangle is computed after scaling the
 UVs uniformly so that the total UV area equals the total 3D area; its
 singular values ``s1 >= s2`` give stretch, conformal and area distortion.
 Coverage fields are measured on the UVs as given (no rescaling) on a texel
-grid of the unit square (see :mod:`hlle_uv.raster`).
+grid of the unit square (see :mod:`hlle_uv.pictures.raster`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import native, tolerances
-from .raster import coverage_counts
-from .threads import on_second_core
+from hlle_uv import tolerances
+from hlle_uv import _native as native
+from hlle_uv.pictures.raster import coverage_counts
+from hlle_uv.execution import on_second_core
 
 #: Candidate pairs of boundary edges tested per chunk; bounds memory.
 _PAIRS_PER_CHUNK = 1 << 22

@@ -18,7 +18,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import InputError, UsageError
+from hlle_uv.errors import InputError, UsageError
 
 #: Direction of each compared metric: -1 lower is better, +1 higher is
 #: better, 0 any change is a change for the worse (facts of the mesh).
@@ -191,7 +191,7 @@ def _read_text(path):
     except OSError as exc:
         raise InputError(f"cannot read file: {exc.strerror or exc}") from exc
     if data is None or len(data) > MAX_FILE_BYTES:
-        raise InputError(f"larger than {MAX_FILE_BYTES:,} bytes (hlle_uv.compare.MAX_FILE_BYTES)")
+        raise InputError(f"larger than {MAX_FILE_BYTES:,} bytes (hlle_uv.app.compare.MAX_FILE_BYTES)")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import kernels, native, tolerances
-from .errors import SolverError
+from hlle_uv import tolerances
+from hlle_uv._native import kernels
+from hlle_uv import _native as native
+from hlle_uv.errors import SolverError
 
 
 def isometric_linear_fit(coords, vertices, edges, faces=None):

@@ -13,7 +13,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from . import native, topology
+from hlle_uv import _native as native
+from hlle_uv.geometry import topology
 
 _library = native.load("sampling")
 
@@ -214,9 +215,9 @@ def geodesic_sample(vertices, faces, *, n_samples, graph=None, areas=None, max_r
     n_samples : int
         Requested sample size; the result is within a few percent of it.
     graph : (n, n) sparse, optional
-        Edge-length graph (:func:`hlle_uv.topology.edge_length_graph`).
+        Edge-length graph (:func:`hlle_uv.geometry.topology.edge_length_graph`).
     areas : (m,) float, optional
-        :func:`hlle_uv.topology.face_areas`, if the caller has them.
+        :func:`hlle_uv.geometry.topology.face_areas`, if the caller has them.
 
     Returns
     -------

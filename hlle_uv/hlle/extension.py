@@ -13,9 +13,10 @@ import numpy as np
 import qdldl
 import scipy.sparse as sp
 
-from . import native, tolerances
-from .errors import SolverError
-from .threads import second_core
+from hlle_uv import tolerances
+from hlle_uv import _native as native
+from hlle_uv.errors import SolverError
+from hlle_uv.execution import second_core
 
 
 def affine_guess(vertices, normals, fixed, cell, adjacency):
@@ -95,7 +96,7 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
     Parameters
     ----------
     h : (n, n) sparse symmetric PSD
-        Full-resolution Hessian energy (:func:`hlle_uv.hessian.hessian_energy`).
+        Full-resolution Hessian energy (:func:`hlle_uv.hlle.hessian.hessian_energy`).
     fixed : (s,) int
         Vertices whose UVs are known.
     guess : callable, optional

@@ -40,10 +40,13 @@ import scipy.linalg
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 import qdldl
 
-from . import kernels, native, tolerances, topology
-from .threads import second_core
-from .errors import SolverError
-from .metrics import boundary_crossings, boundary_self_intersections
+from hlle_uv import tolerances
+from hlle_uv._native import kernels
+from hlle_uv import _native as native
+from hlle_uv.geometry import topology
+from hlle_uv.execution import second_core
+from hlle_uv.errors import SolverError
+from hlle_uv.metrics.distortion import boundary_crossings, boundary_self_intersections
 
 log = logging.getLogger("hlle_uv")
 
@@ -69,7 +72,7 @@ class Reference:
         3D areas, the weights of every energy.
 
     Every energy, gradient and step bound reads these in one compiled loop
-    over the triangles (:mod:`hlle_uv.kernels`), so no sparse (m, n) edge
+    over the triangles (:mod:`hlle_uv._native.kernels`), so no sparse (m, n) edge
     gather matrix is built (at a million vertices one would take 96 MB).
     """
 
@@ -94,7 +97,7 @@ class Reference:
 
 def reference_shapes(vertices, faces):
     """Per-triangle reference frames, see :class:`Reference`."""
-    # C-ordered int64: the layout hlle_uv.kernels is compiled for.
+    # C-ordered int64: the layout hlle_uv._native.kernels is compiled for.
     faces = np.ascontiguousarray(faces, dtype=np.int64)
     # One compiled pass: numpy passes would hold the interpreter lock, and
     # run several times slower beside the second core's Hessian.
@@ -160,7 +163,7 @@ def stretch_energy(uv, ref):
 
     Returns ``inf`` (and no gradient) if any weighted triangle is inverted
     or degenerate.  One compiled loop over the triangles for the sums, one
-    for the gradient (:mod:`hlle_uv.kernels`).
+    for the gradient (:mod:`hlle_uv._native.kernels`).
 
     Returns
     -------
@@ -192,7 +195,7 @@ def max_safe_step(uv, direction, ref):
 
     The signed UV area of a triangle is quadratic in the step ``t``; the
     smallest positive root over the triangles (with positive 3D area) is
-    returned, or ``inf`` (one compiled loop, :func:`hlle_uv.kernels.safe_step`).
+    returned, or ``inf`` (one compiled loop, :func:`hlle_uv._native.kernels.safe_step`).
     """
     return kernels.safe_step(uv, direction, ref.corners, ref.weights)
 
@@ -471,7 +474,7 @@ def _mark_canonical(matrix):
 def _cotangents(vertices, faces):
     """Cotangent of every face's angle at each corner, (m, 3).
 
-    One compiled pass (:func:`hlle_uv.kernels.cotangents`): numpy passes
+    One compiled pass (:func:`hlle_uv._native.kernels.cotangents`): numpy passes
     would hold the interpreter lock, and run several times slower beside
     the second core's Hessian.
     """
@@ -489,7 +492,7 @@ class _WCycle:
     it from a zero start, but without the two residual norms on the finest
     level that only its stopping test reads (two matrix products of four
     per level), and as one compiled call that releases the interpreter lock
-    (:class:`hlle_uv.kernels.WCycle`), so that the two coordinates' solves
+    (:class:`hlle_uv._native.kernels.WCycle`), so that the two coordinates' solves
     run on both cores.
 
     Parameters

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import native
+from hlle_uv import _native as native
 
 
 def coverage_counts(tri_uv, resolution):

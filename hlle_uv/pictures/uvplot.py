@@ -10,7 +10,7 @@ It stays readable from a few hundred to a million triangles: the wireframe
 is drawn only while edges are long enough on screen to be told apart
 (otherwise the picture is the colour field alone), and flipped triangles
 too small to see get a red dot as well.  Everything is vectorized numpy +
-Pillow (see :mod:`hlle_uv.render` for the rasterizer).
+Pillow (see :mod:`hlle_uv.pictures.render` for the rasterizer).
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from . import render
-from .errors import UsageError, shown
-from .metrics import _corner_uv, triangle_singular_values
+from hlle_uv.pictures import render
+from hlle_uv.errors import UsageError, shown
+from hlle_uv.metrics.distortion import _corner_uv, triangle_singular_values
 
 #: Distortion measures ``color=`` accepts.
 COLOR_MEASURES = ("stretch", "conformal", "area")
@@ -70,18 +70,18 @@ def colormap(values, *, diverging=False):
 
 
 def summary_metrics(singular, n_vertices):
-    """The distortion fields of :func:`hlle_uv.metrics.distortion_metrics`
+    """The distortion fields of :func:`hlle_uv.metrics.distortion.distortion_metrics`
     from precomputed singular values, without the coverage fields.
 
     The UV plot needs the singular values for its colours anyway; computing
     the title's numbers from them saves a second pass over a million
     triangles.  The formulas and tolerances are those of
-    :mod:`hlle_uv.metrics` (a test checks that both agree).
+    :mod:`hlle_uv.metrics.distortion` (a test checks that both agree).
 
     Parameters
     ----------
     singular : tuple
-        What :func:`hlle_uv.metrics.triangle_singular_values` returns.
+        What :func:`hlle_uv.metrics.distortion.triangle_singular_values` returns.
     n_vertices : int
 
     Returns
@@ -90,7 +90,7 @@ def summary_metrics(singular, n_vertices):
         ``stretch_l2``, ``stretch_linf``, ``conformal``, ``area``,
         ``flipped``, ``degenerate``, ``n_vertices``, ``n_faces``.
     """
-    from . import tolerances
+    from hlle_uv import tolerances
 
     s1, s2, _, area3d, area_uv = singular
     n_faces = len(s1)
@@ -120,7 +120,7 @@ def face_distortion(vertices, faces, uv, measure, *, singular=None):
     """Per-triangle distortion and the value range to colour it with.
 
     The UVs are scaled uniformly so that their total area equals the 3D
-    area (as in :mod:`hlle_uv.metrics`).
+    area (as in :mod:`hlle_uv.metrics.distortion`).
 
     Parameters
     ----------
@@ -128,7 +128,7 @@ def face_distortion(vertices, faces, uv, measure, *, singular=None):
     faces : (m, 3) int
     uv : (n, 2) or (m, 3, 2) float
     singular : tuple, optional
-        :func:`hlle_uv.metrics.triangle_singular_values` of the map, when
+        :func:`hlle_uv.metrics.distortion.triangle_singular_values` of the map, when
         already computed.
     measure : {"stretch", "conformal", "area"}
         ``stretch``: L2 stretch ``sqrt((1/s1^2 + 1/s2^2) / 2)``;
@@ -303,7 +303,7 @@ def plot_title(name, metrics):
     ----------
     name : str
     metrics : dict
-        As :func:`hlle_uv.metrics.distortion_metrics` returns.
+        As :func:`hlle_uv.metrics.distortion.distortion_metrics` returns.
 
     Returns
     -------
@@ -558,7 +558,7 @@ def save_pictures(vertices, faces, uv, *, uv_plot_path=None, preview_path=None, 
     texture, color, name, metrics
         As for :func:`uv_plot` (``texture`` is used by the preview too).
     view : str
-        As for :func:`hlle_uv.render.preview`.
+        As for :func:`hlle_uv.pictures.render.preview`.
     size : int
         Plot area / preview side in pixels.
 
@@ -574,7 +574,7 @@ def save_pictures(vertices, faces, uv, *, uv_plot_path=None, preview_path=None, 
     InputError
         A file cannot be written.
     """
-    from .atomic import write_all
+    from hlle_uv.formats.atomic import write_all
 
     files = picture_files(vertices, faces, uv, uv_plot_path=uv_plot_path,
                           preview_path=preview_path, texture=texture, color=color, view=view,
@@ -587,7 +587,7 @@ def picture_files(vertices, faces, uv, *, uv_plot_path=None, preview_path=None, 
     """The PNG files of :func:`save_pictures`, by path, drawn but not written.
 
     For a caller that writes them together with other outputs
-    (:func:`hlle_uv.atomic.write_all`).  Parameters and errors as
+    (:func:`hlle_uv.formats.atomic.write_all`).  Parameters and errors as
     :func:`save_pictures`.
 
     Returns

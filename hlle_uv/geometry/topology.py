@@ -10,7 +10,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse import csgraph
 
-from . import native
+from hlle_uv import _native as native
 
 _library = native.load("topology")
 
@@ -473,7 +473,7 @@ def _face_normals(vertices, faces, out):
     ----------
     vertices : (n, 3) float
     faces : (m, 3) int
-        Checked to index ``vertices`` (:func:`hlle_uv.native.vertex_indices`).
+        Checked to index ``vertices`` (:func:`hlle_uv._native.vertex_indices`).
     out : (m, 3) float64, written
     """
     faces = native.indices(faces)
@@ -650,7 +650,7 @@ def _accumulate_normals(face_normals, faces, out):
     ----------
     face_normals : (m, 3) float
     faces : (m, 3) int
-        Checked to index ``out``'s rows (:func:`hlle_uv.native.vertex_indices`).
+        Checked to index ``out``'s rows (:func:`hlle_uv._native.vertex_indices`).
     out : (n, 3) float64
         Zeros; written.
     """

@@ -28,8 +28,8 @@ import logging
 import numpy as np
 from PIL import Image
 
-from .atomic import write_bytes
-from .errors import UsageError, shown
+from hlle_uv.formats.atomic import write_bytes
+from hlle_uv.errors import UsageError, shown
 
 log = logging.getLogger("hlle_uv")
 
@@ -221,7 +221,7 @@ def texture_array(texture, *, max_side=None):
 
     Parameters
     ----------
-    texture : hlle_uv.texture.Texture, PIL.Image.Image, (h, w, 3|4) array or None
+    texture : hlle_uv.formats.texture.Texture, PIL.Image.Image, (h, w, 3|4) array or None
         ``None`` gives the default 8 x 8 checker at 1024 px.
     max_side : int, optional
         A larger texture is reduced (box filter, aspect kept) to the
@@ -239,10 +239,10 @@ def texture_array(texture, *, max_side=None):
     UsageError
         An array of the wrong shape or an unsupported type.
     InputError
-        Encoded bytes above hlle_uv.texture.MAX_TEXTURE_PIXELS.
+        Encoded bytes above hlle_uv.formats.texture.MAX_TEXTURE_PIXELS.
     """
     if texture is None:
-        from .texture import checker_texture
+        from hlle_uv.formats.texture import checker_texture
 
         texture = checker_texture()
     if isinstance(texture, np.ndarray):
@@ -259,7 +259,7 @@ def texture_array(texture, *, max_side=None):
         data = getattr(texture, "data", None)
         if data is None:
             raise UsageError(f"unsupported texture type {type(texture).__name__}")
-        from .texture import open_image
+        from hlle_uv.formats.texture import open_image
 
         texture = open_image(data)
     if max_side is not None and max(texture.size) > max_side:
@@ -421,7 +421,7 @@ def camera(vertices, faces, *, view="three-quarter", frame="auto"):
 
 
 def _corner_uv(faces, uv):
-    from .metrics import _corner_uv as corner
+    from hlle_uv.metrics.distortion import _corner_uv as corner
 
     return corner(faces, uv)
 

@@ -19,7 +19,7 @@ import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import InputError, UsageError
+from hlle_uv.errors import InputError, UsageError
 
 #: Output formats of the mesh, by suffix.
 MESH_SUFFIXES = (".glb", ".obj")
@@ -87,14 +87,14 @@ def read_input_file(path, what="file", *, max_bytes=MAX_INPUT_BYTES) -> bytes:
 
 
 def textured_mesh_files(path, texture_suffix) -> list[Path]:
-    """The files :func:`hlle_uv.io.write_textured` writes for ``path``.
+    """The files :func:`hlle_uv.formats.meshio.write_textured` writes for ``path``.
 
     Parameters
     ----------
     path : path
         A ``.glb`` or ``.obj`` path.
     texture_suffix : str
-        ``'.png'`` or ``'.jpg'`` (:attr:`hlle_uv.texture.Texture.suffix`).
+        ``'.png'`` or ``'.jpg'`` (:attr:`hlle_uv.formats.texture.Texture.suffix`).
 
     Returns
     -------

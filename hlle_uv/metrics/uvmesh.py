@@ -5,7 +5,7 @@ xatlas, Blender and glTF exporters split a 3D vertex into one vertex per UV.
 The mesh is welded back by exact 3D position first (where the copies belong to
 one surface: :func:`weld`), so that seams and charts are counted on the
 surface itself, and the distortion fields are those of
-:func:`hlle_uv.metrics.distortion_metrics` on the welded mesh with the file's
+:func:`hlle_uv.metrics.distortion.distortion_metrics` on the welded mesh with the file's
 per-corner UVs (welding changes no triangle, so it changes no distortion
 field; it only makes ``n_vertices`` the surface's vertex count).
 """
@@ -16,7 +16,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from . import __version__, metrics, topology
+from hlle_uv import __version__
+from hlle_uv.metrics import distortion as metrics
+from hlle_uv.geometry import topology
 
 
 def weld(vertices, faces):
@@ -177,12 +179,12 @@ def uv_mesh_metrics(vertices, faces, corner_uv, *, name="mesh", coverage_resolut
     aspect : float
         Width over height of the file's texture: distortion is measured in
         texel space, as the run that made the map measures it
-        (``texture_aspect``; see :func:`hlle_uv.metrics.distortion_metrics`).
+        (``texture_aspect``; see :func:`hlle_uv.metrics.distortion.distortion_metrics`).
 
     Returns
     -------
     dict
-        Every field of :func:`hlle_uv.metrics.distortion_metrics` on the
+        Every field of :func:`hlle_uv.metrics.distortion.distortion_metrics` on the
         welded mesh, plus ``seams``, ``charts``, ``name``, ``version`` and,
         when the map has one UV per welded vertex and a manifold boundary,
         ``boundary_loops``, ``boundary_intersections`` and

@@ -81,10 +81,10 @@ class Library:
 
 def _extension():
     try:
-        _native = importlib.import_module(f"{__package__}._native")
+        _native = importlib.import_module(f"{__package__}._loops")
     except ImportError as error:
         raise ImportError(
-            f"hlle-uv's compiled loops (the extension module hlle_uv._native) are not "
+            f"hlle-uv's compiled loops (the extension module hlle_uv._native._loops) are not "
             f"built: {error}. Install hlle-uv (`pip install` of a wheel, the repository "
             "or a source distribution), or for development "
             "`pip install --no-build-isolation -e .` after `pip install meson-python meson ninja`"

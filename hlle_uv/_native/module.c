@@ -1,4 +1,4 @@
-/* hlle_uv._native: the extension module that holds hlle-uv's compiled loops.
+/* hlle_uv._native._loops: the extension module that holds hlle-uv's compiled loops.
  *
  * The loops are plain C over raw arrays (common.h); Python calls them
  * through ctypes, which checks every argument's dtype and memory order
@@ -6,7 +6,7 @@
  * This module is how they get into the process: importing it loads the one
  * shared library, and its attribute `loops` maps each C file to its table,
  * {loop name: address}, from which hlle_uv.native makes ctypes functions.
- * No symbol but PyInit__native is exported (meson.build hides the rest).
+ * No symbol but PyInit__loops is exported (meson.build hides the rest).
  *
  * Only the limited API (3.11) is used, so one wheel serves CPython 3.11 on.
  */
@@ -65,11 +65,11 @@ static PyModuleDef_Slot slots[] = {
 
 static struct PyModuleDef definition = {
     PyModuleDef_HEAD_INIT,
-    .m_name = "hlle_uv._native",
+    .m_name = "hlle_uv._native._loops",
     .m_doc = "hlle-uv's compiled loops: `loops` maps each C file of hlle_uv/native/ to "
              "{loop name: address}, which hlle_uv.native calls through ctypes.",
     .m_size = 0,
     .m_slots = slots,
 };
 
-PyMODINIT_FUNC PyInit__native(void) { return PyModuleDef_Init(&definition); }
+PyMODINIT_FUNC PyInit__loops(void) { return PyModuleDef_Init(&definition); }

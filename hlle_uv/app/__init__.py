@@ -1,0 +1,1 @@
+"""The application layer: one file's job, batches, gates and comparisons (no click)."""

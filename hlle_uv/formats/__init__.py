@@ -1,0 +1,1 @@
+"""Mesh and texture files: readers by format, the writers, atomic writes."""

@@ -1,0 +1,1 @@
+"""Mesh topology, measures and the input checks."""

@@ -1,0 +1,1 @@
+"""Hessian LLE: neighbourhoods, the estimator's null space, sampling, extension, normalization."""

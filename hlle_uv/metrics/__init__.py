@@ -1,0 +1,1 @@
+"""Distortion metrics and facts about UV meshes."""

@@ -1,0 +1,1 @@
+"""Pictures: the rasterizer, the UV plot and the rendered preview."""

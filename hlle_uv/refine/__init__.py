@@ -1,0 +1,1 @@
+"""Refinement of a flat map: untangling, stretch minimization, the Tutte path."""
