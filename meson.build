@@ -73,11 +73,24 @@ py.install_sources(
   'hlle_uv/app/__init__.py',
   'hlle_uv/app/batch.py',
   'hlle_uv/app/compare.py',
+  'hlle_uv/app/dask.py',
   'hlle_uv/app/files.py',
+  'hlle_uv/app/gates.py',
+  'hlle_uv/app/job.py',
+  'hlle_uv/app/jsonio.py',
+  'hlle_uv/app/outcomes.py',
+  'hlle_uv/app/pool.py',
+  'hlle_uv/app/progress.py',
   subdir: 'hlle_uv/app',
 )
 py.install_sources(
   'hlle_uv/cli/__init__.py',
+  'hlle_uv/cli/compare.py',
+  'hlle_uv/cli/map.py',
+  'hlle_uv/cli/metrics.py',
+  'hlle_uv/cli/options.py',
+  'hlle_uv/cli/plot.py',
+  'hlle_uv/cli/runner.py',
   subdir: 'hlle_uv/cli',
 )
 py.install_sources(

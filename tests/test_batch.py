@@ -179,7 +179,7 @@ def test_dask_local_cluster_matches_j1(runner, tmp_path):
 
 def test_dask_unreachable_scheduler(runner, tmp_path, monkeypatch):
     pytest.importorskip("dask.distributed")
-    monkeypatch.setattr("hlle_uv.app.batch.DASK_CONNECT_TIMEOUT", "1s")
+    monkeypatch.setattr("hlle_uv.app.dask.DASK_CONNECT_TIMEOUT", "1s")
     result = runner.invoke(main, [str(SAMPLES[0]), "--out-dir", str(tmp_path / "o"),
                                   "--dask", "tcp://127.0.0.1:1", "-q"])
     assert result.exit_code == EXIT_INPUT
@@ -315,7 +315,8 @@ def test_outputs_that_collide_or_overwrite_an_input_are_usage(runner, tmp_path):
 
 
 def test_temporaries_are_matched_by_exact_name(tmp_path):
-    from hlle_uv.app.batch import _remove_temporaries, plan
+    from hlle_uv.app.batch import plan
+    from hlle_uv.app.pool import remove_temporaries
 
     tasks = plan(["in/scan[1].obj", "in/*.obj"], tmp_path, fmt="obj", options={},
                  gates={}, log_level=0)
@@ -323,10 +324,10 @@ def test_temporaries_are_matched_by_exact_name(tmp_path):
              ".scan1.obj.d4.tmp", ".other.obj.e5.tmp", ".scan[1].obj.extra.glb"]
     for name in names:
         (tmp_path / name).write_bytes(b"")
-    _remove_temporaries(tasks[:1])
+    remove_temporaries(tasks[:1])
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
         [".*.mtl.c3.tmp", ".scan1.obj.d4.tmp", ".other.obj.e5.tmp", ".scan[1].obj.extra.glb"])
-    _remove_temporaries(tasks[1:])
+    remove_temporaries(tasks[1:])
     assert ".*.mtl.c3.tmp" not in {p.name for p in tmp_path.iterdir()}
     assert ".other.obj.e5.tmp" in {p.name for p in tmp_path.iterdir()}
 
@@ -335,7 +336,8 @@ def test_failing_emit_stops_the_workers(tmp_path):
     """An exception in the parent (stdout a closed pipe) leaves no worker running."""
     import multiprocessing
 
-    from hlle_uv.app.batch import plan, run_pool
+    from hlle_uv.app.batch import plan
+    from hlle_uv.app.pool import run_pool
 
     files = _copies(tmp_path / "in", 4)
     tasks = plan([str(f) for f in files], tmp_path / "out", fmt="glb", options={}, gates={},
@@ -417,7 +419,7 @@ def test_a_folding_map_is_exit_3_by_default(runner, tmp_path):
 
 
 def test_gate_failures_counts_crossings():
-    from hlle_uv.app.batch import gate_failures
+    from hlle_uv.app.gates import gate_failures
 
     assert gate_failures({"flipped": 0, "boundary_intersections": 2}, max_crossings=0) == [
         "boundary_intersections 2 > 0"]

@@ -143,9 +143,10 @@ def test_reference_defective_meshes(runner, tmp_path, path):
 
 def test_progress_line_names_the_stage_with_a_rising_share(capsys, tmp_path):
     """On a terminal: stage, share of stages done and elapsed seconds, one line."""
-    from hlle_uv import cli, pipeline
+    from hlle_uv import pipeline
+    from hlle_uv.app.progress import StageProgress
 
-    progress = cli._Progress(enabled=True)
+    progress = StageProgress(enabled=True)
     shares = []
     for stage in ("load",) + pipeline.STAGES + ("write",):
         progress(stage, 0.0)
@@ -160,7 +161,7 @@ def test_progress_line_names_the_stage_with_a_rising_share(capsys, tmp_path):
     assert shares == sorted(shares) and shares[0] == 0 and shares[-1] == 100
     assert "refine: working" in err
     # Off the terminal (or under -q) nothing is written.
-    quiet = cli._Progress(enabled=False)
+    quiet = StageProgress(enabled=False)
     quiet("refine", 0.5, "working")
     assert capsys.readouterr().err == ""
 

@@ -138,7 +138,8 @@ from click.testing import CliRunner  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from hlle_uv.pictures import render  # noqa: E402
-from hlle_uv.cli import PLOT_COLORS, PLOT_VIEWS, main  # noqa: E402
+from hlle_uv.cli import main  # noqa: E402
+from hlle_uv.cli.options import PLOT_COLORS, PLOT_VIEWS  # noqa: E402
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE  # noqa: E402
 
 from conftest import REPO  # noqa: E402
