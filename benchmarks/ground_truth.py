@@ -3,7 +3,7 @@
     python benchmarks/ground_truth.py
 
 Writes benchmarks/results/ground_truth.md.  The same checks, with the 1e-3
-threshold, are assertions in tests/test_pipeline.py; this script records the
+threshold, are assertions in tests/unit/pipeline/test_pipeline.py; this script records the
 measured numbers.
 """
 

@@ -39,3 +39,12 @@ def shared_mesh_files(kind: str):
     if not folder.is_dir():
         return []
     return sorted(p for p in folder.iterdir() if p.suffix.lower() in {".obj", ".off", ".ply", ".stl", ".glb"})
+
+
+def pytest_collection_modifyitems(items):
+    """Tests against peer tools (tests/oracle/: libigl, Blender) are marked
+    ``slow``: ``pytest -m "not slow"`` leaves them out of a quick run, the
+    README's test command runs them."""
+    for item in items:
+        if "/tests/oracle/" in item.path.as_posix():
+            item.add_marker(pytest.mark.slow)

@@ -36,10 +36,10 @@ copy-pastes into separate terminals.
 
 Usage::
 
-    .venv/bin/python tests/doc_commands.py            # run everything
-    .venv/bin/python tests/doc_commands.py --list     # show, run nothing
-    .venv/bin/python tests/doc_commands.py --fresh-clone   # also the quick start
-    .venv/bin/python tests/doc_commands.py --keep -v  # keep the folder, show output
+    .venv/bin/python tests/integration/doc_commands.py            # run everything
+    .venv/bin/python tests/integration/doc_commands.py --list     # show, run nothing
+    .venv/bin/python tests/integration/doc_commands.py --fresh-clone   # also the quick start
+    .venv/bin/python tests/integration/doc_commands.py --keep -v  # keep the folder, show output
 
 The module is also imported by ``tests/test_doc_commands.py``, which checks
 that the blocks are well formed without running them.
@@ -58,7 +58,7 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 SHELL_LANGS = {"sh", "bash", "shell", "console"}
 PYTHON_LANGS = {"python", "py"}
 FENCE = re.compile(r"^(\s*)(`{3,}|~{3,})\s*([\w+-]*)")

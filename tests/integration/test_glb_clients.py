@@ -24,7 +24,7 @@ from conftest import REPO
 
 NODE_MODULES = REPO / ".ci" / "node" / "node_modules"
 VALIDATOR_SCRIPT = REPO / ".ci" / "validate_gltf.mjs"
-THREE_SCRIPT = REPO / "tests" / "js" / "read_glb.mjs"
+THREE_SCRIPT = REPO / "tests" / "integration" / "js" / "read_glb.mjs"
 STRIP = REPO / "sample_meshes" / "strip_7holes.obj"
 
 # Georeferenced offsets: a national grid (1e6 m) and UTM northings (5e6 m).

@@ -9,7 +9,7 @@ in exactly one ``hlle-uv: error:`` line (exit 1, nothing written): never
 a traceback, an internal error or an escaping exception.
 
 The cases are fixed (seed = case number), so a failure names the case to
-rerun: ``pytest tests/test_fuzz.py -k 'case_0123'`` or
+rerun: ``pytest tests/integration/test_fuzz.py -k 'case_0123'`` or
 :func:`mutated` (format, case) for the bytes.
 """
 
@@ -357,7 +357,7 @@ def _check_case(runner, tmp_path, fmt, case):
     args = [str(path), "-o", str(out), "-q", "--texture-size", "16"]
     if case % DEFAULT_REFINE_EVERY:
         args += ["--refine", "none"]
-    where = f"fuzz case {fmt} {case} ({kind}; reproduce: tests/test_fuzz.py mutated({fmt!r}, {case}))"
+    where = f"fuzz case {fmt} {case} ({kind}; reproduce: tests/integration/test_fuzz.py mutated({fmt!r}, {case}))"
     result = runner.invoke(main, args)
     assert result.exception is None or isinstance(result.exception, SystemExit), (
         f"{where}: exception escaped: {result.exception!r}")

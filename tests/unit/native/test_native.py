@@ -12,7 +12,7 @@ import pytest
 
 from hlle_uv import _native as native
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 
 
 #: The Python module that declares each C file's loops.

@@ -1,6 +1,6 @@
 """The docs' command blocks are well formed (nothing heavy is run here).
 
-``tests/doc_commands.py`` runs them all; these tests only parse them: every
+``tests/integration/doc_commands.py`` runs them all; these tests only parse them: every
 shell command is valid bash, every ``hlle-uv`` option it uses exists, every
 documented exit code is one the command has, the Python blocks compile,
 and docs/cli.md lists every option of the four ``--help`` pages.  Set
