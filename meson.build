@@ -58,6 +58,7 @@ py.install_sources(
   'hlle_uv/__init__.py',
   'hlle_uv/errors.py',
   'hlle_uv/execution.py',
+  'hlle_uv/options.py',
   'hlle_uv/pipeline.py',
   'hlle_uv/surface.py',
   'hlle_uv/synthetic.py',
@@ -108,6 +109,11 @@ py.install_sources(
   subdir: 'hlle_uv/metrics',
 )
 py.install_sources(
+  'hlle_uv/optim/__init__.py',
+  'hlle_uv/optim/lbfgs.py',
+  subdir: 'hlle_uv/optim',
+)
+py.install_sources(
   'hlle_uv/pictures/__init__.py',
   'hlle_uv/pictures/raster.py',
   'hlle_uv/pictures/render.py',
@@ -117,6 +123,12 @@ py.install_sources(
 py.install_sources(
   'hlle_uv/refine/__init__.py',
   'hlle_uv/refine/bijective.py',
+  'hlle_uv/refine/budget.py',
+  'hlle_uv/refine/polish.py',
+  'hlle_uv/refine/preconditioner.py',
+  'hlle_uv/refine/reference.py',
   'hlle_uv/refine/stage.py',
+  'hlle_uv/refine/tutte.py',
+  'hlle_uv/refine/untangle.py',
   subdir: 'hlle_uv/refine',
 )

@@ -43,8 +43,11 @@ from hlle_uv.metrics import distortion as metrics
 from hlle_uv.hlle import normalize
 from hlle_uv.hlle import sampling
 from hlle_uv.geometry import topology
+from hlle_uv.options import RefineMode
 from hlle_uv.refine import stage as refinement
 from hlle_uv.refine import bijective as scaffold
+from hlle_uv.refine import budget as refine_budget
+from hlle_uv.refine import reference, tutte
 from hlle_uv.errors import HlleUvError, InputError, SolverError, UsageError, shown
 from hlle_uv.surface import Mesh
 from hlle_uv.execution import second_core
@@ -332,7 +335,7 @@ def _coarse_start(mesh, sample, uv, extender, loops, progress):
     start = uv[sample.vertices]
     start = np.vstack([start] + [start[coarse_loops[k]].mean(axis=0)[None] for k in sealed])
     coarse_uv, report = refinement.refine(sealed_vertices, sealed_faces, start,
-                                          mode=refinement.COARSE_MODE, progress=progress)
+                                          mode=RefineMode.COARSE, progress=progress)
     coarse_uv = coarse_uv[:sample.n_samples]
     record.update(iterations=report.iterations, flip_free=report.flip_free,
                   sealed_holes=len(sealed))
@@ -540,14 +543,14 @@ def _faults(mesh, uv, report, loops):
 def _tutte_map(mesh, loops, refine, progress):
     """Tutte's embedding, refined without ever leaving the injective maps.
 
-    The embedding is injective by construction (:func:`hlle_uv.refine.stage.tutte_embedding`);
+    The embedding is injective by construction (:func:`hlle_uv.refine.tutte.tutte_embedding`);
     ``"untangle"`` stops there (it is flip-free).  Otherwise the bijective
     refinement (:mod:`hlle_uv.refine.bijective`) lowers its stretch, every iterate
     flip-free and free of boundary crossings.
     """
-    start = refinement.tutte_embedding(mesh.vertices, mesh.faces, loops)
-    if refine == "untangle":
-        return start, refinement.RefineReport("untangle", 0, 0, True, False)
+    start = tutte.tutte_embedding(mesh.vertices, mesh.faces, loops)
+    if refine == RefineMode.UNTANGLE:
+        return start, refinement.RefineReport(RefineMode.UNTANGLE.value, 0, 0, True, False)
     if mesh.n_vertices > tolerances.BIJECTIVE_MAX_VERTICES:
         # The Newton system's factorization grows faster than the mesh:
         # above this size the stretch stage's L-BFGS, whose crossing guard
@@ -556,14 +559,15 @@ def _tutte_map(mesh, loops, refine, progress):
         prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
         return refinement.refine(mesh.vertices, mesh.faces, start, mode=refine,
                                  progress=progress, prepared=prepared, injective=True)
-    ref = refinement.reference_shapes(mesh.vertices, mesh.faces)
+    ref = reference.reference_shapes(mesh.vertices, mesh.faces)
     uv, bijective = scaffold.refine_bijective(
         mesh.vertices, mesh.faces, start, loops, ref,
         max_iterations=tolerances.BIJECTIVE_MAX_ITERATIONS, progress=progress)
     log.debug("bijective refinement: %d iterations, stretch_l2 %.4f, %.2f s",
               bijective.iterations, bijective.stretch_l2, bijective.seconds)
     flip_free = bool(np.all(normalize.signed_areas(uv, mesh.faces) > 0))
-    return uv, refinement.RefineReport(refine, 0, bijective.iterations, flip_free, False)
+    return uv, refinement.RefineReport(RefineMode(refine).value, 0, bijective.iterations,
+                                       flip_free, False)
 
 
 def _guaranteed(mesh, stages, uv, report, loops, refine, progress):
@@ -606,7 +610,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         ``"auto"`` uses every vertex up to ``FULL_RESOLUTION_LIMIT``, then
         ``DEFAULT_SAMPLES``, and one in ``VERTICES_PER_SAMPLE`` beyond
         256,000 vertices.
-    refine : {"isometric", "untangle", "none"}
+    refine : {"isometric", "untangle", "none"} or hlle_uv.options.RefineMode
         ``"isometric"`` (default) untangles the HLLE map and then minimizes
         its geometric stretch; ``"untangle"`` stops once it is flip-free;
         ``"none"`` keeps the raw HLLE map (the paper's result, folds and
@@ -654,9 +658,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         raise UsageError(f"margin must be in [0, 0.5), not {margin}")
     if not (np.isfinite(float(aspect)) and float(aspect) > 0):
         raise UsageError(f"aspect must be a positive number, not {aspect}")
-    if refine not in refinement.REFINE_MODES:
-        raise UsageError(
-            f"refine must be one of {', '.join(refinement.REFINE_MODES)}, not {shown(refine)}")
+    refine = RefineMode.parse(refine)
     start = time.perf_counter()
     stages = _Stages(progress)
     given = Mesh(np.asarray(vertices), np.asarray(faces), name=name, repairs=tuple(repairs))
@@ -677,7 +679,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     boundary = np.zeros(mesh.n_vertices, dtype=bool)
     boundary[topology.boundary_edges(mesh.faces, edges=edges)[:, 0]] = True
     loops = topology.boundary_loops(mesh.faces, edges=edges)
-    with refinement.work_budget(tolerances.HLLE_REFINE_UPDATES_PER_VERTEX * mesh.n_vertices) as budget:
+    with refine_budget.work_budget(tolerances.HLLE_REFINE_UPDATES_PER_VERTEX * mesh.n_vertices) as budget:
         uv, report, sample, evals, coarse = _map(
             mesh, stages, n_samples, normals, boundary, edges, areas, loops, refine, seed,
             progress)
@@ -713,7 +715,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         refine={"mode": report.mode, "flip_free": report.flip_free,
                 "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
                 "conformal_polish": report.conformal_polish, "coarse": coarse, "path": path},
-        options={"samples": samples, "refine": refine, "margin": float(margin), "seed": int(seed),
+        options={"samples": samples, "refine": refine.value, "margin": float(margin), "seed": int(seed),
                  "aspect": float(aspect)},
         # (in stage order: a stage of the second core ends out of turn)
         seconds=dict(sorted(stages.seconds.items(), key=lambda item: STAGES.index(item[0])),

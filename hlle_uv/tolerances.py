@@ -147,7 +147,7 @@ STRETCH_ISOMETRY_GAP = 1e-5
 REFINE_REFRESH = 10
 REFINE_MAX_STIFFNESS = 1e4
 #: From this many vertices the refinement's preconditioner is a multigrid
-#: cycle, not a factorization (see hlle_uv.refine.stage._Preconditioner), whose
+#: cycle, not a factorization (see hlle_uv.refine.preconditioner.Preconditioner), whose
 #: coarsest level has at most this many unknowns, of at most
 #: MULTIGRID_MAX_LEVELS levels (pyamg's default).
 MULTIGRID_MIN_VERTICES = 100_000
@@ -174,7 +174,7 @@ LOCAL_UNTANGLE_RINGS = (2, 4, 8)
 LOCAL_UNTANGLE_MAX_ITER = 300
 LOCAL_UNTANGLE_MAX_ROUNDS = 3
 #: After a local untangle, stretch is first reduced on the vertices it
-#: moved plus this many rings (see hlle_uv.refine.stage._relax_locally).
+#: moved plus this many rings (see hlle_uv.refine.untangle._relax_locally).
 LOCAL_RELAX_RINGS = 2
 
 #: A boundary detour that crosses its own loop is straightened when it is
@@ -185,7 +185,7 @@ KINK_ROUNDS = 3
 
 #: A stretch stage that ends with stretch_l2² within this of 1 (a nearly
 #: developable surface) is polished by one conformal solve, see
-#: hlle_uv.refine.stage._conformal_polish.
+#: hlle_uv.refine.polish.conformal_polish.
 CONFORMAL_POLISH_BELOW = 1e-4
 #: ... and has at most this many vertices.  The polish is one sparse LDLᵀ
 #: of the 2n x 2n conformal system, whose fill grows faster than the mesh

@@ -8,6 +8,8 @@ import hlle_uv
 from hlle_uv import synthetic
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.hlle import normalize
+from hlle_uv.refine import reference, tutte
+from hlle_uv.refine.budget import work_budget
 from hlle_uv.refine import stage as refine
 from hlle_uv.geometry import topology
 
@@ -94,7 +96,7 @@ def _random_sheet(seed):
 def test_tutte_start_is_injective(seed):
     vertices, faces = _random_sheet(seed)
     loops = topology.boundary_loops(faces)
-    uv = refine.tutte_embedding(vertices, faces, loops)
+    uv = tutte.tutte_embedding(vertices, faces, loops)
     _assert_injective(uv, faces, loops)
 
 
@@ -104,15 +106,15 @@ def test_tutte_start_of_sphere_with_holes_is_injective():
                                                 (95, 300)))
     loops = topology.boundary_loops(faces)
     assert len(loops) == 6
-    uv = refine.tutte_embedding(vertices, faces, loops)
+    uv = tutte.tutte_embedding(vertices, faces, loops)
     _assert_injective(uv, faces, loops)
 
 
 def test_work_budget_bounds_refinement():
     vertices, faces = _sphere_with_holes(n=600)
     loops = topology.boundary_loops(faces)
-    start = refine.tutte_embedding(vertices, faces, loops)
-    with refine.work_budget(5 * len(vertices)) as budget:
+    start = tutte.tutte_embedding(vertices, faces, loops)
+    with work_budget(5 * len(vertices)) as budget:
         _, report = refine.refine(vertices, faces, start, injective=True)
     assert report.iterations <= 5
     assert budget.exhausted and budget.spent == 5 * len(vertices)
@@ -126,8 +128,8 @@ def _bijective(vertices, faces, *, max_iterations):
     from hlle_uv.refine import bijective as scaffold
 
     loops = topology.boundary_loops(faces)
-    start = refine.tutte_embedding(vertices, faces, loops)
-    ref = refine.reference_shapes(vertices, faces)
+    start = tutte.tutte_embedding(vertices, faces, loops)
+    ref = reference.reference_shapes(vertices, faces)
     uv, report = scaffold.refine_bijective(vertices, faces, start, loops, ref,
                                            max_iterations=max_iterations)
     _assert_injective(uv, faces, loops)
@@ -140,8 +142,8 @@ def test_bijective_refinement_is_injective(seed):
     refinement, ends injective and less stretched than the start."""
     vertices, faces = _random_sheet(seed)
     start, ref, uv, report = _bijective(vertices, faces, max_iterations=60)
-    before = np.sqrt(refine.stretch_energy(start, ref)[0])
-    after = np.sqrt(refine.stretch_energy(uv, ref)[0])
+    before = np.sqrt(reference.stretch_energy(start, ref)[0])
+    after = np.sqrt(reference.stretch_energy(uv, ref)[0])
     assert after < before
     assert report.stretch_l2 == pytest.approx(after)
 
@@ -162,8 +164,8 @@ def test_scaffold_tiles_the_square():
 
     vertices, faces = _random_sheet(3)
     loops = topology.boundary_loops(faces)
-    uv = refine.tutte_embedding(vertices, faces, loops)
-    outer = refine.outer_loop(vertices, loops)
+    uv = tutte.tutte_embedding(vertices, faces, loops)
+    outer = tutte.outer_loop(vertices, loops)
     built = scaffold.build_scaffold(uv, loops, outer)
     assert built is not None
     points = np.vstack([uv, built.box])
@@ -249,7 +251,7 @@ def test_slivers_are_thickened_for_the_energy_only():
 
     vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1e-6, 0], [0.5, 1.0, 0]])
     faces = np.array([[0, 1, 2], [0, 2, 3]])
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     thick = scaffold._regularized(ref)
     assert np.array_equal(thick.area, ref.area)
     for t in range(2):

@@ -144,7 +144,7 @@ def test_compiled_loops_given_faces_refuse_out_of_range_indices(bad):
     """The loops do not check bounds: the functions that take a caller's faces
     raise numpy's IndexError instead of reading or writing past the arrays."""
     from hlle_uv.metrics import distortion as metrics
-    from hlle_uv.refine import stage as refine
+    from hlle_uv.refine import reference
     from hlle_uv.geometry import topology
 
     vertices = np.eye(3)
@@ -153,7 +153,7 @@ def test_compiled_loops_given_faces_refuse_out_of_range_indices(bad):
                  lambda: topology.vertex_normals(vertices, faces),
                  lambda: topology.face_areas(vertices, faces),
                  lambda: metrics.triangle_singular_values(vertices, faces, np.zeros((3, 2))),
-                 lambda: refine.reference_shapes(vertices, faces)):
+                 lambda: reference.reference_shapes(vertices, faces)):
         with pytest.raises(IndexError):
             call()
 

@@ -8,6 +8,8 @@ from hlle_uv import synthetic, tolerances
 from hlle_uv.formats import meshio as io
 from hlle_uv._native import kernels
 from hlle_uv.metrics import distortion as metrics
+from hlle_uv.optim import lbfgs
+from hlle_uv.refine import polish, preconditioner, reference, tutte, untangle
 from hlle_uv.refine import stage as refine
 from hlle_uv.geometry import topology
 
@@ -51,36 +53,36 @@ def _finite_difference(fun, x, rng, h=1e-6):
 
 def test_energy_gradients_match_finite_differences(strip):
     vertices, faces, truth = strip
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     rng = np.random.default_rng(0)
     x = truth * 1.1 + 0.002 * rng.normal(size=truth.shape)
-    for fun in (lambda z: refine.untangle_energy(z, ref, 0.05), lambda z: refine.stretch_energy(z, ref)):
+    for fun in (lambda z: reference.untangle_energy(z, ref, 0.05), lambda z: reference.stretch_energy(z, ref)):
         numeric, analytic = _finite_difference(fun, x, rng)
         assert analytic == pytest.approx(numeric, rel=1e-5)
     # The foldover-free energy is finite and smooth on inverted triangles too.
     mirrored = x * [-1.0, 1.0]
-    numeric, analytic = _finite_difference(lambda z: refine.untangle_energy(z, ref, 0.05), mirrored, rng)
+    numeric, analytic = _finite_difference(lambda z: reference.untangle_energy(z, ref, 0.05), mirrored, rng)
     assert np.isfinite(numeric) and analytic == pytest.approx(numeric, rel=1e-5)
-    assert refine.stretch_energy(mirrored, ref)[0] == np.inf
+    assert reference.stretch_energy(mirrored, ref)[0] == np.inf
 
 
 def test_stretch_energy_is_stretch_l2_squared(strip):
     vertices, faces, truth = strip
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     x = truth @ np.array([[1.3, 0.2], [0.0, 0.8]])
-    energy, _ = refine.stretch_energy(x, ref)
+    energy, _ = reference.stretch_energy(x, ref)
     measured = metrics.distortion_metrics(vertices, faces, x)["stretch_l2"]
     assert np.sqrt(energy) == pytest.approx(measured, rel=1e-9)
     # Scale invariant, like the metric.
-    assert refine.stretch_energy(x * 7.0, ref)[0] == pytest.approx(energy, rel=1e-12)
+    assert reference.stretch_energy(x * 7.0, ref)[0] == pytest.approx(energy, rel=1e-12)
 
 
 def test_max_safe_step_stops_before_the_first_collapse(strip):
     vertices, faces, truth = strip
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     rng = np.random.default_rng(1)
     direction = rng.normal(size=truth.shape)
-    t = refine.max_safe_step(truth, direction, ref)
+    t = reference.max_safe_step(truth, direction, ref)
     assert 0 < t < np.inf
 
     def min_area(step):
@@ -96,8 +98,8 @@ def test_max_safe_step_is_the_first_collapse_and_skips_zero_area_triangles(strip
     vertices, faces, truth = strip
     rng = np.random.default_rng(1)
     direction = rng.normal(size=truth.shape)
-    ref = refine.reference_shapes(vertices, faces)
-    whole = refine.max_safe_step(truth, direction, ref)
+    ref = reference.reference_shapes(vertices, faces)
+    whole = reference.max_safe_step(truth, direction, ref)
     # Against the signed areas' quadratics solved with numpy's roots.
     (a, b, c), (p, q, r) = (truth[faces[:, k]] for k in range(3)), (direction[faces[:, k]] for k in range(3))
     cross = lambda x, y: x[:, 0] * y[:, 1] - x[:, 1] * y[:, 0]  # noqa: E731
@@ -107,11 +109,11 @@ def test_max_safe_step_is_the_first_collapse_and_skips_zero_area_triangles(strip
     real = roots[np.isreal(roots)].real
     assert whole == pytest.approx(real[real > 0].min(), rel=1e-9)
     # The triangle that collapses first, given no 3D area, no longer counts.
-    collapse = np.argmin([refine.max_safe_step(truth, direction, refine.Reference(
+    collapse = np.argmin([reference.max_safe_step(truth, direction, reference.Reference(
         faces[[k]], ref.inverse_edges[:, [k]], ref.area[[k]])) for k in range(len(faces))])
     area = ref.area.copy()
     area[collapse] = 0.0
-    later = refine.max_safe_step(truth, direction, refine.Reference(
+    later = reference.max_safe_step(truth, direction, reference.Reference(
         ref.faces, ref.inverse_edges, area))
     assert later > whole
 
@@ -124,8 +126,8 @@ def test_frames_and_cotangents_match_the_vector_formulas():
                     / np.maximum(np.linalg.norm(np.cross(v[:, (k + 1) % 3] - v[:, k],
                                                          v[:, (k + 2) % 3] - v[:, k]), axis=1), 1e-300)
                     for k in range(3)], axis=1)
-    np.testing.assert_allclose(refine._cotangents(vertices, faces), cot, rtol=1e-12)
-    ref = refine.reference_shapes(vertices, faces)
+    np.testing.assert_allclose(preconditioner._cotangents(vertices, faces), cot, rtol=1e-12)
+    ref = reference.reference_shapes(vertices, faces)
     e1, e2 = v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]
     assert ref.area[-1] == 0.0
     np.testing.assert_allclose(ref.area, 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1), rtol=1e-12)
@@ -139,7 +141,7 @@ def test_frames_and_cotangents_match_the_vector_formulas():
 
 def test_stretch_energy_is_the_whole_array_formula(strip):
     vertices, faces, truth = strip
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     rng = np.random.default_rng(2)
     x = truth * 1.1 + 0.002 * rng.normal(size=truth.shape)
     # Whole arrays, written out: the gradient by the Jacobians' chain rule.
@@ -151,13 +153,13 @@ def test_stretch_energy_is_the_whole_array_formula(strip):
     a, c = w * s / det ** 2, w * (q - s * frob / det ** 3)
     expected = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10,
                                a * j10 - c * j01, a * j11 + c * j00)
-    energy, gradient = refine.stretch_energy(x, ref)
+    energy, gradient = reference.stretch_energy(x, ref)
     assert energy == pytest.approx(s * q, rel=1e-13)
     np.testing.assert_allclose(gradient, expected, rtol=1e-10, atol=1e-14 * np.abs(expected).max())
     # Deterministic: the same numbers again, also from the second thread.
     from concurrent.futures import ThreadPoolExecutor
     with ThreadPoolExecutor(2) as pool:
-        again = list(pool.map(lambda _: refine.stretch_energy(x, ref), range(4)))
+        again = list(pool.map(lambda _: reference.stretch_energy(x, ref), range(4)))
     assert all(e == energy and np.array_equal(g, gradient) for e, g in again)
     # One triangle inverted, the last one: no energy.  Zero-area
     # triangles do not count, whatever their image.
@@ -165,11 +167,11 @@ def test_stretch_energy_is_the_whole_array_formula(strip):
     bent = x.copy()
     bent[faces[last, 0]] = x[faces[last, 1]] + 3.0 * (x[faces[last, 1]] - x[faces[last, 0]])
     inverted = np.flatnonzero(_det(*_jacobian(bent, ref)) <= 0)
-    assert len(inverted) and refine.stretch_energy(bent, ref) == (np.inf, None)
+    assert len(inverted) and reference.stretch_energy(bent, ref) == (np.inf, None)
     area = ref.area.copy()
     area[inverted] = 0.0
-    flat = refine.Reference(ref.faces, ref.inverse_edges, area)
-    energy, gradient = refine.stretch_energy(bent, flat)
+    flat = reference.Reference(ref.faces, ref.inverse_edges, area)
+    energy, gradient = reference.stretch_energy(bent, flat)
     assert np.isfinite(energy) and np.all(np.isfinite(gradient))
 
 
@@ -194,7 +196,7 @@ def test_history_direction_is_the_two_loop_recursion():
     n, memory = 50, 4
     spd = rng.normal(size=(2 * n, 2 * n))
     spd = spd @ spd.T + 2 * n * np.eye(2 * n)  # a stand-in P
-    history = refine._History(memory, 2 * n)
+    history = lbfgs.History(memory, 2 * n)
     pairs = []
     for step in range(9):  # the ring wraps at step 4, and is cleared at step 6
         s = rng.normal(size=(n, 2))
@@ -212,7 +214,7 @@ def test_history_direction_is_the_two_loop_recursion():
         np.testing.assert_allclose(history.direction(g, h), expected, rtol=1e-10,
                                    atol=1e-12 * np.abs(expected).max())
     assert len(history) == 2
-    empty = refine._History(memory, 2 * n)
+    empty = lbfgs.History(memory, 2 * n)
     assert np.array_equal(empty.direction(g, h), -h)
 
 
@@ -268,10 +270,10 @@ def _blocks(stencils):
 def test_stretch_blocks_are_the_projected_newton_hessian(strip):
     """Against a dense assembly: per-triangle Hessian of q + μ s by eigh, clipped."""
     vertices, faces, truth = strip
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     rng = np.random.default_rng(4)
     x = truth @ np.array([[1.2, 0.3], [-0.1, 0.9]]) + 0.003 * rng.normal(size=truth.shape)
-    stencils = refine._stretch_stencils(x, ref)
+    stencils = preconditioner.stretch_stencils(x, ref)
     blocks = _blocks(stencils)
     j = np.stack(_jacobian(x, ref), axis=1)
     a, d = np.einsum("mi,mi->m", j, j), j[:, 0] * j[:, 3] - j[:, 1] * j[:, 2]
@@ -286,7 +288,7 @@ def test_stretch_blocks_are_the_projected_newton_hessian(strip):
         expected = np.einsum("mai,mab,mbj->mij", grad, hess[:, rows, rows], grad)
         np.testing.assert_allclose(blocks[k], expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
     # The preconditioner built from them solves with their assembled matrices.
-    pre = refine._Preconditioner(vertices, faces, ref)
+    pre = preconditioner.Preconditioner(vertices, faces, ref)
     pre.reweight_stencils(stencils)
     g = rng.normal(size=x.shape)
     out = pre.solve(g)
@@ -302,13 +304,13 @@ def test_stretch_blocks_are_the_projected_newton_hessian(strip):
 
 def test_symmetric_dirichlet_energy_and_blocks(strip):
     vertices, faces, truth = strip
-    ref = refine.reference_shapes(vertices, faces)
-    assert refine.symmetric_dirichlet_energy(truth, ref)[0] == pytest.approx(4.0, rel=1e-7)
+    ref = reference.reference_shapes(vertices, faces)
+    assert reference.symmetric_dirichlet_energy(truth, ref)[0] == pytest.approx(4.0, rel=1e-7)
     rng = np.random.default_rng(6)
     x = truth @ np.array([[1.2, 0.3], [-0.1, 0.9]]) + 0.003 * rng.normal(size=truth.shape)
-    numeric, analytic = _finite_difference(lambda z: refine.symmetric_dirichlet_energy(z, ref), x, rng)
+    numeric, analytic = _finite_difference(lambda z: reference.symmetric_dirichlet_energy(z, ref), x, rng)
     assert analytic == pytest.approx(numeric, rel=1e-5)
-    assert refine.symmetric_dirichlet_energy(x * [-1.0, 1.0], ref)[0] == np.inf
+    assert reference.symmetric_dirichlet_energy(x * [-1.0, 1.0], ref)[0] == np.inf
     # Blocks: per-triangle Hessian of ‖J‖² + ‖J‖²/det², eigenvalues clipped.
     j = np.stack(_jacobian(x, ref), axis=1)
     a, d = np.einsum("mi,mi->m", j, j), j[:, 0] * j[:, 3] - j[:, 1] * j[:, 2]
@@ -318,7 +320,7 @@ def test_symmetric_dirichlet_energy_and_blocks(strip):
     hess = np.einsum("mij,mj,mkj->mik", vec, np.maximum(lam, 0) * w[:, None], vec)
     b00, b01, b10, b11 = ref.inverse_edges
     grad = np.stack([np.stack([-b00 - b10, b00, b10], 1), np.stack([-b01 - b11, b01, b11], 1)], 1)
-    blocks = _blocks(refine._symmetric_stencils(x, ref))
+    blocks = _blocks(preconditioner.symmetric_stencils(x, ref))
     for k, rows in enumerate((slice(0, 2), slice(2, 4))):
         expected = np.einsum("mai,mab,mbj->mij", grad, hess[:, rows, rows], grad)
         np.testing.assert_allclose(blocks[k], expected, rtol=1e-9, atol=1e-12 * np.abs(expected).max())
@@ -326,10 +328,10 @@ def test_symmetric_dirichlet_energy_and_blocks(strip):
 
 def test_laplacian_preconditioner_keeps_pinned_vertices(strip):
     vertices, faces, _ = strip
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     pinned = np.zeros(len(vertices), dtype=bool)
     pinned[::7] = True
-    pre = refine._Preconditioner(vertices, faces, ref, pinned=pinned)
+    pre = preconditioner.Preconditioner(vertices, faces, ref, pinned=pinned)
     pre.reweight(np.linspace(1.0, 3.0, len(faces)))
     g = np.random.default_rng(5).normal(size=(len(vertices), 2))
     g[pinned] = 0.0
@@ -353,14 +355,14 @@ def _warped_strip():
 def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, monkeypatch):
     """Above MULTIGRID_MIN_VERTICES a solve is one W-cycle: SPD, like the factorization."""
     vertices, faces, truth = strip
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     rng = np.random.default_rng(3)
     x = truth + 0.01 * rng.normal(size=truth.shape)
-    blocks = refine._stretch_stencils(x, ref)
-    exact = refine._Preconditioner(vertices, faces, ref)
+    blocks = preconditioner.stretch_stencils(x, ref)
+    exact = preconditioner.Preconditioner(vertices, faces, ref)
     exact.reweight_stencils(blocks)
     _force_multigrid(monkeypatch)
-    cycle = refine._Preconditioner(vertices, faces, ref)
+    cycle = preconditioner.Preconditioner(vertices, faces, ref)
     assert cycle._multigrid
     cycle.reweight_stencils(blocks)
     a, b = rng.normal(size=(2, len(vertices), 2))
@@ -374,12 +376,12 @@ def test_multigrid_preconditioner_is_symmetric_and_follows_the_blocks(strip, mon
     plain = np.sum(a * qa, axis=0) / np.linalg.norm(a, axis=0) / np.linalg.norm(qa, axis=0)
     assert np.all(cosine > 0.9) and np.all(cosine > plain + 0.2)
     # Deterministic: a second hierarchy of the same matrix solves bit for bit alike.
-    again = refine._Preconditioner(vertices, faces, ref)
+    again = preconditioner.Preconditioner(vertices, faces, ref)
     again.reweight_stencils(blocks)
     assert np.array_equal(again.solve(a), pa)
     # A refresh reuses the first hierarchy's aggregates: same shapes, new numbers.
     coarse = [p.shape for p in cycle._prolongators]
-    cycle.reweight_stencils(refine._stretch_stencils(truth, ref))
+    cycle.reweight_stencils(preconditioner.stretch_stencils(truth, ref))
     assert [p.shape for p in cycle._prolongators] == coarse
     assert not np.allclose(cycle.solve(a), pa)
 
@@ -391,10 +393,10 @@ def test_multigrid_hierarchy_is_pyamgs_bit_for_bit():
     import scipy.sparse as sp
 
     vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
-    ref = refine.reference_shapes(vertices, faces)
-    laplacian = refine._Preconditioner(vertices, faces, ref).exact_laplacian()
+    ref = reference.reference_shapes(vertices, faces)
+    laplacian = preconditioner.Preconditioner(vertices, faces, ref).exact_laplacian()
     matrix = sp.csr_array(laplacian + 1e-6 * sp.identity(len(vertices), format="csr"))
-    ours = refine._Preconditioner._aggregate(None, matrix.copy())
+    ours = preconditioner.Preconditioner._aggregate(None, matrix.copy())
     hierarchy = pyamg.smoothed_aggregation_solver(
         matrix.copy(), symmetry="symmetric", max_coarse=tolerances.MULTIGRID_MAX_COARSE,
         smooth=("jacobi", {"omega": 4.0 / 3.0, "weighting": "local"}))
@@ -413,10 +415,10 @@ def _strip_hierarchy():
     import scipy.sparse as sp
 
     vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
-    ref = refine.reference_shapes(vertices, faces)
-    laplacian = refine._Preconditioner(vertices, faces, ref).exact_laplacian()
+    ref = reference.reference_shapes(vertices, faces)
+    laplacian = preconditioner.Preconditioner(vertices, faces, ref).exact_laplacian()
     matrix = sp.csr_array(laplacian + 1e-3 * sp.identity(len(vertices), format="csr"))
-    prolongators = refine._Preconditioner._aggregate(None, matrix.copy())
+    prolongators = preconditioner.Preconditioner._aggregate(None, matrix.copy())
     restrictions = [p.T.tocsr() for p in prolongators]
     matrices = [matrix]
     for p, r in zip(prolongators, restrictions):
@@ -443,13 +445,13 @@ def test_w_cycle_is_pyamgs_preconditioner_bit_for_bit():
     smoother = ("gauss_seidel", {"sweep": "symmetric", "iterations": 1})
     change_smoothers(hierarchy, smoother, smoother)
     theirs = hierarchy.aspreconditioner(cycle="W")
-    ours = refine._WCycle(matrices, prolongators, restrictions)
+    ours = preconditioner._WCycle(matrices, prolongators, restrictions)
     assert len(matrices) >= 3  # a W-cycle visits the middle level twice
     b = np.random.default_rng(8).normal(size=matrices[0].shape[0])
     assert np.array_equal(ours.solve(b), theirs.matvec(b))
     # One level only: the pseudo-inverse solve.
     small = sp.csr_array(matrices[-1])
-    alone = refine._WCycle([small], [], [])
+    alone = preconditioner._WCycle([small], [], [])
     c = b[:small.shape[0]]
     np.testing.assert_allclose(small @ alone.solve(c), c, rtol=1e-8, atol=1e-10 * np.abs(c).max())
 
@@ -461,7 +463,7 @@ def test_w_cycle_on_two_threads_at_once_gives_each_its_own_numbers():
     import threading
 
     matrices, prolongators, restrictions = _strip_hierarchy()
-    cycle = refine._WCycle(matrices, prolongators, restrictions)
+    cycle = preconditioner._WCycle(matrices, prolongators, restrictions)
     rng = np.random.default_rng(3)
     rhs = [rng.normal(size=matrices[0].shape[0]) for _ in range(2)]
     alone = [cycle.solve(b) for b in rhs]
@@ -484,10 +486,10 @@ def test_canonical_flag_only_without_duplicates():
     import scipy.sparse as sp
 
     clean = sp.csr_array((np.ones(3), np.array([2, 0, 1]), np.array([0, 2, 3])), shape=(2, 3))
-    refine._mark_canonical(clean)
+    preconditioner._mark_canonical(clean)
     assert clean.has_canonical_format and list(clean.indices) == [0, 2, 1]
     repeated = sp.csr_array((np.ones(3), np.array([1, 1, 0]), np.array([0, 2, 3])), shape=(2, 3))
-    refine._mark_canonical(repeated)
+    preconditioner._mark_canonical(repeated)
     assert not repeated.has_canonical_format
     repeated.sum_duplicates()
     assert repeated.nnz == 2
@@ -534,14 +536,16 @@ def test_speculative_first_trials_change_no_bit(monkeypatch):
     monkeypatch.setattr(tolerances, "SPECULATIVE_TRIAL_MIN_VERTICES", 10**12)
     serial, serial_report = refine.refine(vertices, faces, start)
     submitted = []
-    executor = refine.second_core()
+    executor = lbfgs.second_core()
 
     class Counting:
         def submit(self, fn, *args):
             submitted.append(fn)
             return executor.submit(fn, *args)
 
-    monkeypatch.setattr(refine, "second_core", Counting)
+    # (both modules that submit work: the trials, and the factorizations and solves)
+    monkeypatch.setattr(lbfgs, "second_core", Counting)
+    monkeypatch.setattr(preconditioner, "second_core", Counting)
     monkeypatch.setattr(tolerances, "SPECULATIVE_TRIAL_MIN_VERTICES", 1)
     speculative, report = refine.refine(vertices, faces, start)
     # The start's energy and first trials, but not one per iteration: after
@@ -630,7 +634,7 @@ def test_kinks_are_found_and_straightened(monkeypatch):
     vertices, faces, x, chain = _kinked_strip()
     loops = topology.boundary_loops(faces)
     assert metrics.boundary_self_intersections(x, loops) == 1
-    runs = refine._kinks(x, loops)
+    runs = untangle._kinks(x, loops)
     assert len(runs) == 1 and list(runs[0]) == list(chain)
     uv, report = refine.refine(vertices, faces, x, mode="isometric")
     m = metrics.distortion_metrics(vertices, faces, uv, boundary_loops=loops)
@@ -641,7 +645,7 @@ def test_kinks_are_found_and_straightened(monkeypatch):
     # back as well, so it is off here.)
     with monkeypatch.context() as patch:
         patch.setattr(refine.tolerances, "KINK_ROUNDS", 0)
-        patch.setattr(refine, "_tutte_fill", lambda x, faces, pinned: x)
+        patch.setattr(tutte, "tutte_fill", lambda x, faces, pinned: x)
         kinked, report = refine.refine(vertices, faces, x, mode="untangle")
     assert report.flip_free and metrics.boundary_self_intersections(kinked, loops) == 1
     # A start that is flip-free but kinked (a prolonged warm start can be)
@@ -664,21 +668,21 @@ def _interior_fold():
 
 def test_tutte_fill_undoes_an_interior_fold():
     vertices, faces, truth, x, patch = _interior_fold()
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     assert np.count_nonzero(_det(*_jacobian(x, ref)) <= 0) > 10
     adjacency = topology.vertex_adjacency(faces, len(x)).astype(bool)
     region = patch | (adjacency @ patch)
-    used, sub_faces, pinned = refine._submesh(faces, region)
-    sub_ref = refine.reference_shapes(vertices[used], sub_faces)
-    filled = refine._tutte_fill(x[used], sub_faces, pinned)
+    used, sub_faces, pinned = untangle._submesh(faces, region)
+    sub_ref = reference.reference_shapes(vertices[used], sub_faces)
+    filled = tutte.tutte_fill(x[used], sub_faces, pinned)
     # The rim (held) is where it was; the fill keeps it and lies inside it.
     np.testing.assert_array_equal(filled[pinned], x[used][pinned])
     # The rim is a convex-ish ring of the exact flattening: Tutte's theorem
     # makes the fill an embedding.
     assert np.all(_det(*_jacobian(filled, sub_ref)) > 0)
     # The lower-energy start is chosen, in either argument order.
-    assert refine._better_start(x[used], filled, sub_ref) is filled
-    assert refine._better_start(filled, x[used], sub_ref) is filled
+    assert untangle._better_start(x[used], filled, sub_ref) is filled
+    assert untangle._better_start(filled, x[used], sub_ref) is filled
     # And the whole refinement comes out flip-free and isometric.
     uv, report = refine.refine(vertices, faces, x, mode="isometric")
     m = metrics.distortion_metrics(vertices, faces, uv)
@@ -703,44 +707,44 @@ def _twisted_hole(seed=0):
 
 def test_twisted_holes_are_found_but_not_the_outer_loop():
     vertices, faces, truth, x, loops, hole, outer = _twisted_hole()
-    assert refine._twisted_holes(vertices, truth, loops) == []
-    assert refine._twisted_holes(vertices, x, loops) == [hole]
+    assert untangle._twisted_holes(vertices, truth, loops) == []
+    assert untangle._twisted_holes(vertices, x, loops) == [hole]
     # The outer loop crossing itself is not a hole to seal.
     y = truth.copy()
     half = loops[outer][: len(loops[outer]) // 2]
     centre = y[loops[outer]].mean(axis=0)
     y[half] = centre - (y[half] - centre)
     assert metrics.boundary_self_intersections(y, loops) > 0
-    assert outer not in refine._twisted_holes(vertices, y, loops)
+    assert outer not in untangle._twisted_holes(vertices, y, loops)
 
 
 def test_sealed_untangle_untwists_a_hole():
     vertices, faces, truth, x, loops, hole, outer = _twisted_hole()
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     assert metrics.boundary_self_intersections(x, loops) > 0
-    y, iterations = refine._untangle_sealed(vertices, faces, x, loops, [hole], max_iter=1000)
+    y, iterations = untangle._untangle_sealed(vertices, faces, x, loops, [hole], max_iter=1000)
     assert y.shape == x.shape and iterations > 0
-    assert refine._flip_free(y, faces, ref)
+    assert reference.flip_free(y, faces, ref)
     assert metrics.boundary_self_intersections(y, loops) == 0
 
 
 def test_inverted_holes_are_found_and_turned_back():
     vertices, faces, truth, _, loops, hole, outer = _twisted_hole()
-    ref = refine.reference_shapes(vertices, faces)
-    assert refine._inverted_holes(vertices, truth, loops) == []
+    ref = reference.reference_shapes(vertices, faces)
+    assert untangle._inverted_holes(vertices, truth, loops) == []
     # Mirrored, every loop turns the other way: each hole counts, the outer one does not.
     mirrored = truth * [-1.0, 1.0]
-    assert refine._inverted_holes(vertices, mirrored, loops) == [k for k in range(len(loops)) if k != outer]
+    assert untangle._inverted_holes(vertices, mirrored, loops) == [k for k in range(len(loops)) if k != outer]
     # One hole's loop mirrored across a line through its centre: turned inside out.
     x = truth.copy()
     centre = x[loops[hole]].mean(axis=0)
     x[loops[hole], 0] = 2 * centre[0] - x[loops[hole], 0]
-    assert refine._inverted_holes(vertices, x, loops) == [hole]
-    y, iterations = refine._restore_inverted_holes(vertices, faces, x, ref, loops, max_iter=1000)
-    assert iterations > 0 and refine._inverted_holes(vertices, y, loops) == []
-    assert refine._flip_free(y, faces, ref) and metrics.boundary_self_intersections(y, loops) == 0
+    assert untangle._inverted_holes(vertices, x, loops) == [hole]
+    y, iterations = untangle.restore_inverted_holes(vertices, faces, x, ref, loops, max_iter=1000)
+    assert iterations > 0 and untangle._inverted_holes(vertices, y, loops) == []
+    assert reference.flip_free(y, faces, ref) and metrics.boundary_self_intersections(y, loops) == 0
     # Nothing to restore: the same map back, no work.
-    same, none = refine._restore_inverted_holes(vertices, faces, truth, ref, loops, max_iter=1000)
+    same, none = untangle.restore_inverted_holes(vertices, faces, truth, ref, loops, max_iter=1000)
     assert same is truth and none == 0
 
 
@@ -771,11 +775,11 @@ def test_crossing_guard_holds_the_vertices_at_fault():
         # Vertex 3 may not move at all (it would cross something).
         return np.array([3]) if np.any(z[3] != x0[3]) else None
 
-    x, f, its = refine._lbfgs(fun, x0, Identity(), max_iter=50, guard=guard)
+    x, f, its = lbfgs.minimize(fun, x0, Identity(), lbfgs.LbfgsOptions(max_iter=50, guard=guard))
     assert np.allclose(x[:3], target[:3], atol=1e-4) and np.array_equal(x[3], x0[3])
     # Without naming the vertex the guard can only shorten steps: no progress.
-    x, f, its = refine._lbfgs(fun, x0, Identity(), max_iter=50,
-                              guard=lambda z: np.zeros(0, dtype=int) if np.any(z[3] != x0[3]) else None)
+    x, f, its = lbfgs.minimize(fun, x0, Identity(), lbfgs.LbfgsOptions(
+        max_iter=50, guard=lambda z: np.zeros(0, dtype=int) if np.any(z[3] != x0[3]) else None))
     assert np.array_equal(x, x0)
 
 
@@ -800,10 +804,10 @@ def test_conformal_polish_makes_a_developable_map_exact():
 def test_conformal_polish_is_not_kept_where_it_stretches_more():
     vertices, faces, _ = synthetic.wave_sheet_with_holes(n=1500)
     uv, report = refine.refine(vertices, faces, hlle_uv.unwrap(vertices, faces, refine="none").uv)
-    ref = refine.reference_shapes(vertices, faces)
-    energy, _ = refine.stretch_energy(uv, ref)
-    pre = refine._Preconditioner(vertices, faces, ref)
-    out, used = refine._conformal_polish(uv, ref, pre, topology.boundary_loops(faces), energy)
+    ref = reference.reference_shapes(vertices, faces)
+    energy, _ = reference.stretch_energy(uv, ref)
+    pre = preconditioner.Preconditioner(vertices, faces, ref)
+    out, used = polish.conformal_polish(uv, ref, pre, topology.boundary_loops(faces), energy)
     assert not used and out is uv
 
 
@@ -823,14 +827,14 @@ def test_determinants_are_the_jacobians(strip):
     """The compiled determinants give the gathered Jacobians' numbers, signed
     zeros of degenerate UV triangles too."""
     vertices, faces, truth = strip
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     x = truth @ np.array([[1.1, 0.2], [-0.3, 0.8]])
     x[faces[0, 1]] = x[faces[0, 0]]  # a collapsed edge
     x[faces[1]] = -0.0
     expected = _det(*_jacobian(x, ref))
-    got = refine._determinants(x, ref)
+    got = reference.determinants(x, ref)
     assert np.array_equal(got, expected) and np.array_equal(np.signbit(got), np.signbit(expected))
-    assert refine._min_det(x * [-1.0, 1.0], ref) < 0 < refine._min_det(truth, ref)
+    assert reference.min_determinant(x * [-1.0, 1.0], ref) < 0 < reference.min_determinant(truth, ref)
 
 
 def test_untangle_and_symmetric_energies_are_the_whole_array_formulas(strip):
@@ -838,7 +842,7 @@ def test_untangle_and_symmetric_energies_are_the_whole_array_formulas(strip):
     energy on a map with inverted triangles, the symmetric Dirichlet energy
     on a positive one (and none once a triangle inverts)."""
     vertices, faces, truth = strip
-    ref = refine.reference_shapes(vertices, faces)
+    ref = reference.reference_shapes(vertices, faces)
     rng = np.random.default_rng(5)
     w = ref.area / ref.total_area
     x = truth * 1.1 + 0.002 * rng.normal(size=truth.shape)
@@ -848,11 +852,11 @@ def test_untangle_and_symmetric_energies_are_the_whole_array_formulas(strip):
     j00, j01, j10, j11 = _jacobian(folded, ref)
     det = j00 * j11 - j01 * j10
     assert np.any(det <= 0)
-    chi, root = refine._chi(det, eps)
+    chi, root = reference.regularized_determinant(det, eps)
     frob = j00 ** 2 + j01 ** 2 + j10 ** 2 + j11 ** 2
     f = ((1 - theta) * frob + theta * (det * det + 1)) / chi
     a, c = w * (1 - theta) * 2 / chi, w * (theta * 2 * det / chi - f / root)
-    energy, gradient = refine.untangle_energy(folded, ref, eps)
+    energy, gradient = reference.untangle_energy(folded, ref, eps)
     expected = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
     assert energy == pytest.approx(float(np.dot(w, f)), rel=1e-13)
     np.testing.assert_allclose(gradient, expected, rtol=1e-10, atol=1e-14 * np.abs(expected).max())
@@ -861,8 +865,8 @@ def test_untangle_and_symmetric_energies_are_the_whole_array_formulas(strip):
     det = j00 * j11 - j01 * j10
     frob = j00 ** 2 + j01 ** 2 + j10 ** 2 + j11 ** 2
     a, c = w * 2 * (1 + 1 / det ** 2), w * (-2 * frob / det ** 3)
-    energy, gradient = refine.symmetric_dirichlet_energy(x, ref)
+    energy, gradient = reference.symmetric_dirichlet_energy(x, ref)
     expected = _scatter(ref, a * j00 + c * j11, a * j01 - c * j10, a * j10 - c * j01, a * j11 + c * j00)
     assert energy == pytest.approx(float(np.dot(w, frob * (1 + 1 / det ** 2))), rel=1e-13)
     np.testing.assert_allclose(gradient, expected, rtol=1e-10, atol=1e-14 * np.abs(expected).max())
-    assert refine.symmetric_dirichlet_energy(folded, ref) == (np.inf, None)
+    assert reference.symmetric_dirichlet_energy(folded, ref) == (np.inf, None)

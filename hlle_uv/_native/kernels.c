@@ -462,7 +462,7 @@ typedef struct {
 } csr_matrix;
 
 /* The coarsest level's solve, x = pinv(A) b, which Python computes: numpy's
- * own product, as refine._WCycle uses when there is no level to smooth. */
+ * own product, as refine.preconditioner._WCycle uses when there is no level to smooth. */
 typedef void (*coarse_solve)(const double *b, double *x);
 
 static void w_cycle_level(idx_t level, idx_t levels, const csr_matrix *matrices,
@@ -493,7 +493,7 @@ static void w_cycle_level(idx_t level, idx_t levels, const csr_matrix *matrices,
 }
 
 /* One W-cycle from x (zero on entry for a preconditioner) for b: the cycle
- * of refine._WCycle, each level's sweeps, residual, restriction, two visits
+ * of refine.preconditioner._WCycle, each level's sweeps, residual, restriction, two visits
  * of the next level (one solve on the last) and prolongation, without
  * coming back to Python between them.  scratch holds, level by level, the
  * residual and the next level's right-hand side and correction. */

@@ -14,7 +14,7 @@ result is deterministic: every expression keeps the grouping and order
 written (see ``hlle_uv/native/kernels.c``), so its numbers are the same,
 to the bit, on every CPU.
 
-Conventions, as in :mod:`hlle_uv.refine.stage`: ``uv`` is (n, 2) float64,
+Conventions, as in :mod:`hlle_uv.refine.reference`: ``uv`` is (n, 2) float64,
 ``faces`` (m, 3) int, ``inverse_edges`` (4, m) with the entries ``b00, b01,
 b10, b11`` of each reference triangle's ``E⁻¹``, and ``weights`` (m,) the
 triangles' areas over the total (zero for a degenerate reference triangle,
@@ -102,7 +102,7 @@ def stretch_sums(uv, faces, inverse_edges, weights, positive):
 
 
 def untangle_energy(uv, faces, inverse_edges, weights, eps, theta, gradient):
-    """Garanzha's foldover-free energy (see :func:`hlle_uv.refine.stage.untangle_energy`)
+    """Garanzha's foldover-free energy (see :func:`hlle_uv.refine.reference.untangle_energy`)
     and its gradient into ``gradient``, in one pass.
 
     Per triangle ``f = [(1-θ)‖J‖² + θ(det² + 1)] / χ(det, ε)`` with
@@ -203,7 +203,7 @@ def coordinate_blocks(j00, j01, j10, j11, f_a, f_d, f_ad, f_dd, w, uu, vv):
 
 def _stencils(uv, faces, inverse_edges, weights, kind, mu, out):
     """Projected Newton stencils of every triangle into ``out``, (2, 6, m)
-    float64, C-ordered (see :func:`hlle_uv.refine.stage._stretch_stencils`).
+    float64, C-ordered (see :func:`hlle_uv.refine.preconditioner.stretch_stencils`).
 
     ``kind`` 0: the stretch terms ``a/2d² + μ d``; 1: the symmetric
     Dirichlet terms ``a + a/d²``, each with the clipped Hessian of
@@ -227,7 +227,7 @@ def symmetric_stencils(uv, faces, inverse_edges, weights, out):
 
 
 def reference_frames(vertices, faces, inverse_edges, area):
-    """Each triangle's ``E⁻¹`` and 3D area, see :class:`hlle_uv.refine.stage.Reference`.
+    """Each triangle's ``E⁻¹`` and 3D area, see :class:`hlle_uv.refine.reference.Reference`.
 
     ``E = [[l1, e2·x], [0, e2·y]]`` in the frame ``x`` along the first edge,
     ``y = n × x``; a triangle with a zero edge or area gets the identity and
@@ -384,13 +384,13 @@ _w_cycle = native.declare(_native, "w_cycle", None, native.INT, ctypes.c_void_p,
 
 
 class WCycle:
-    """A multigrid W-cycle run as one compiled call (see :class:`hlle_uv.refine.stage._WCycle`).
+    """A multigrid W-cycle run as one compiled call (see :class:`hlle_uv.refine.preconditioner._WCycle`).
 
     Each level's two symmetric Gauss-Seidel sweeps, residual, restriction
     and prolongation are :func:`gauss_seidel` and :func:`multiply_add`, in
     the order of pyamg's cycle; only the coarsest level's product with its
     pseudo-inverse comes back to Python, where numpy computes it as
-    :class:`hlle_uv.refine.stage._WCycle` does when there is no level to smooth.
+    :class:`hlle_uv.refine.preconditioner._WCycle` does when there is no level to smooth.
     The two coordinates' cycles then run on both cores without handing the
     interpreter lock back and forth at every sweep and product.
 

@@ -26,6 +26,7 @@ import click  # noqa: E402
 
 from hlle_uv import __version__  # noqa: E402
 from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_SOLVER, EXIT_USAGE, HlleUvError, InputError, UsageError
+from hlle_uv.options import RefineMode  # noqa: E402
 
 log = logging.getLogger("hlle_uv")
 
@@ -197,7 +198,7 @@ def gate_options(*, valid_map_required):
               show_default=True, help="Pixel size of the generated checker.")
 @click.option("--samples", callback=_parse_samples, default="auto", show_default=True,
               help="Vertices HLLE runs on (N, 'all' or 'auto'); the rest are interpolated.")
-@click.option("--refine", type=click.Choice(["isometric", "untangle", "none"]),
+@click.option("--refine", type=click.Choice(RefineMode.choices()),
               default="isometric", show_default=True,
               help="Post-process: untangle folds, then minimize stretch ('isometric'); "
                    "only untangle; or keep the raw HLLE map ('none').")

@@ -45,7 +45,8 @@ import qdldl
 from hlle_uv._native import kernels
 from hlle_uv import _native as native
 from hlle_uv.hlle import normalize
-from hlle_uv.refine.stage import _determinants, outer_loop
+from hlle_uv.refine.reference import determinants
+from hlle_uv.refine.tutte import outer_loop
 from hlle_uv.errors import SolverError
 from hlle_uv.metrics.distortion import boundary_self_intersections
 
@@ -270,7 +271,7 @@ def _sd_energy(points, faces, inverse, weights):
 
 def _area_matched(x, ref):
     """``x`` scaled so that its area equals the surface's (the weights sum to 1)."""
-    area = float(np.dot(ref.weights, _determinants(native.reals(x), ref)))
+    area = float(np.dot(ref.weights, determinants(native.reals(x), ref)))
     return x * (1.0 / np.sqrt(area))
 
 
@@ -373,12 +374,12 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
         crossings: Tutte's embedding, for example.
     loops : list of (k,) int64
         Boundary loops.
-    ref : hlle_uv.refine.stage.Reference
+    ref : hlle_uv.refine.reference.Reference
         The 3D triangles' frames and area weights.
     max_iterations : int
     progress : callable, optional
         ``progress(text)`` every few iterations.
-    budget : hlle_uv.refine.stage.WorkBudget, optional
+    budget : hlle_uv.refine.budget.WorkBudget, optional
         Each iteration spends ``n`` vertex updates; the loop ends when it
         is exhausted.
 
@@ -389,60 +390,137 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
     report : BijectiveReport
     """
     start = time.perf_counter()
-    measured = ref
-    ref = _regularized(ref)
-    n = len(uv)
-    x = np.array(uv, dtype=np.float64)
-    # The energy's minimum over scale sits where mean det = stretch: start
-    # at the 3D area so the first steps shape the map instead of sizing it.
-    area = float(np.dot(ref.weights, np.abs(_determinants(native.reals(x), ref))))
-    x = (x - x.mean(axis=0)) * np.sqrt(1.0 / max(area, 1e-300))
-    energy, squared = _mesh_energy(x, ref)
-    if not np.isfinite(energy):
-        raise SolverError("the bijective refinement needs a flip-free start")
-    if boundary_self_intersections(x, loops):
-        raise SolverError("the bijective refinement needs a start without boundary crossings")
-    outer = outer_loop(np.asarray(vertices, dtype=np.float64), loops)
-    system = _NewtonSystem(np.asarray(faces, dtype=np.int64), n)
-    corners = ref.corners
-    mesh_blocks = np.empty((len(corners), 36))
-    protect = np.ones(len(corners))
-    scaffold = None
-    failed = 0
-    history = [energy]
-    iterations = 0
-    progressive = True
-    scaffold_limited = False
-    built_at = 0
-    full_steps = 0
-    for iterations in range(1, max_iterations + 1):
-        if budget is not None:
-            if budget.exhausted:
+    descent = _Descent(vertices, faces, uv, loops, ref)
+    x, iterations = descent.run(max_iterations, progress, budget)
+    squared = _mesh_energy(x, ref)[1]
+    return x, BijectiveReport(iterations=iterations, stretch_l2=float(np.sqrt(squared)),
+                              scaffold_rebuilds_failed=descent.failed,
+                              factorizations=descent.system.factorizations,
+                              seconds=time.perf_counter() - start)
+
+
+@dataclass
+class _Terms:
+    """What one iteration's line search needs of its Newton system."""
+
+    points: np.ndarray  # (n + 4, 2): the map and the scaffold's box
+    s_inverse: np.ndarray  # scaffold rest frames
+    s_weights: np.ndarray  # scaffold triangle weights
+    total: float  # mesh plus scaffold energy at the iterate
+    measure: object  # the mesh energy the step must lower, of (n, 2)
+
+
+class _Descent:
+    """The state of one :func:`refine_bijective`: the iterate, its scaffold and targets."""
+
+    def __init__(self, vertices, faces, uv, loops, ref):
+        self.ref = ref = _regularized(ref)
+        self.n = n = len(uv)
+        x = np.array(uv, dtype=np.float64)
+        # The energy's minimum over scale sits where mean det = stretch: start
+        # at the 3D area so the first steps shape the map instead of sizing it.
+        area = float(np.dot(ref.weights, np.abs(determinants(native.reals(x), ref))))
+        x = (x - x.mean(axis=0)) * np.sqrt(1.0 / max(area, 1e-300))
+        energy, _ = _mesh_energy(x, ref)
+        if not np.isfinite(energy):
+            raise SolverError("the bijective refinement needs a flip-free start")
+        if boundary_self_intersections(x, loops):
+            raise SolverError("the bijective refinement needs a start without boundary crossings")
+        self.x, self.loops = x, loops
+        self.outer = outer_loop(np.asarray(vertices, dtype=np.float64), loops)
+        self.system = _NewtonSystem(np.asarray(faces, dtype=np.int64), n)
+        self.corners = ref.corners
+        self.mesh_blocks = np.empty((len(self.corners), 36))
+        self.protect = np.ones(len(self.corners))
+        self.scaffold = None
+        self.failed = 0
+        self.history = [energy]
+        self.progressive = True
+        self.inverse = self.reach = None
+        self.scaffold_limited = False
+        self.built_at = 0
+        self.full_steps = 0
+
+    def run(self, max_iterations, progress, budget):
+        """Iterate until converged, stuck or out of budget: ``(x, iterations)``."""
+        iterations = 0
+        for iterations in range(1, max_iterations + 1):
+            if budget is not None:
+                if budget.exhausted:
+                    break
+                budget.spend(self.n)
+            if self._iterate(iterations, progress):
                 break
-            budget.spend(n)
-        if progressive:
-            # Progressive references (Liu et al. 2018): each triangle's
-            # target is moved from the current shape toward its 3D one
-            # only as far as keeps the current map's distortion against it
-            # bounded, so every Newton step is well conditioned however
-            # distorted the start; the targets reach the 3D triangles once
-            # the map is within the bound.
-            x = _area_matched(x, ref)
-            inverse, reach = _progressive_frames(x, ref)
-            if reach >= 1.0:
-                progressive = False
-                history = [_mesh_energy(x, ref)[0]]
-        rebuild = scaffold is None or scaffold_limited or iterations - built_at >= REBUILD_EVERY
+        return self.x, iterations
+
+    def _iterate(self, iterations, progress):
+        """One Newton step and its line search; True when the descent stops."""
+        if self.progressive:
+            self._move_targets()
+        rebuild = self._rebuild_scaffold(iterations)
+        step, slope, terms = self._newton_step(rebuild)
+        if not slope < 0:
+            return self._leave_progressive()
+        found = self._line_search(step, slope, terms)
+        if found is None:
+            return self._leave_progressive()
+        t, self.x, limit = found
+        energy, squared = _mesh_energy(self.x, self.ref)
+        if progress is not None and iterations % 5 == 0:
+            progress(f"bijective refinement, iteration {iterations}, "
+                     f"stretch_l2 {np.sqrt(squared):.4f}")
+        log.debug("bijective %d: %s t %.3g, limit %.3g, stretch_l2 %.5g", iterations,
+                  f"progressive, reach {self.reach:.3g}," if self.progressive else "stretch,", t,
+                  limit, np.sqrt(squared))
+        if self.progressive:
+            return False
+        self.history.append(energy)
+        self.full_steps = self.full_steps + 1 if t == 1.0 else 0
+        # Converged only when the last steps were whole Newton steps: steps
+        # cut short by the flip barrier (slivers) also drop the energy
+        # little, while the descent still has far to go.
+        return (len(self.history) > WINDOW and self.full_steps >= WINDOW
+                and self.history[-1 - WINDOW] - energy <= WINDOW_DECREASE * energy)
+
+    def _leave_progressive(self):
+        """After a failed step: the progressive targets end, or (without them) the descent."""
+        if self.progressive:
+            self.progressive = False
+            return False
+        return True
+
+    def _move_targets(self):
+        # Progressive references (Liu et al. 2018): each triangle's target
+        # is moved from the current shape toward its 3D one only as far as
+        # keeps the current map's distortion against it bounded, so every
+        # Newton step is well conditioned however distorted the start; the
+        # targets reach the 3D triangles once the map is within the bound.
+        self.x = _area_matched(self.x, self.ref)
+        self.inverse, self.reach = _progressive_frames(self.x, self.ref)
+        if self.reach >= 1.0:
+            self.progressive = False
+            self.history = [_mesh_energy(self.x, self.ref)[0]]
+
+    def _rebuild_scaffold(self, iterations):
+        """A fresh scaffold when due (or the last one limited a step); True if rebuilt."""
+        rebuild = (self.scaffold is None or self.scaffold_limited
+                   or iterations - self.built_at >= REBUILD_EVERY)
         if rebuild:
-            rebuilt = build_scaffold(x, loops, outer)
+            rebuilt = build_scaffold(self.x, self.loops, self.outer)
             if rebuilt is None:
-                failed += 1
-                if scaffold is None:
+                self.failed += 1
+                if self.scaffold is None:
                     raise SolverError("the free space around the start could not be "
                                       "triangulated")
                 rebuild = False
             else:
-                scaffold, built_at = rebuilt, iterations
+                self.scaffold, self.built_at = rebuilt, iterations
+        return rebuild
+
+    def _newton_step(self, rebuilt):
+        """The projected Newton step of mesh and scaffold: ``(step (n, 2), slope, _Terms)``."""
+        x, ref, n, corners, scaffold = self.x, self.ref, self.n, self.corners, self.scaffold
+        mesh_blocks = self.mesh_blocks
         points = np.vstack([x, scaffold.box])
         # Each scaffold triangle's rest shape is its current one, so the
         # scaffold resists only this iteration's squeezing, not what
@@ -450,7 +528,8 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
         # step is limited by it).
         s_inverse, _ = _rest_frames(points, scaffold.faces)
         gradient = np.zeros((n + 4, 2))
-        if progressive:
+        if self.progressive:
+            inverse = self.inverse
             energy = kernels.newton_terms(x, corners, inverse, ref.weights, 1, 0.0,
                                           gradient[:n], mesh_blocks)
             measure = lambda z: _sd_energy(z, corners, inverse, ref.weights)  # noqa: E731
@@ -464,56 +543,28 @@ def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progres
                                         gradient, s_blocks)
         g = gradient[:n].ravel()
         shift = 1e-10 * float(np.mean(mesh_blocks[:, 0] + mesh_blocks[:, 7])) + 1e-300
-        step = -system.step(mesh_blocks, s_blocks, scaffold.faces, g, shift,
-                            rebuilt=rebuild).reshape(n, 2)
+        step = -self.system.step(mesh_blocks, s_blocks, scaffold.faces, g, shift,
+                                 rebuilt=rebuilt).reshape(n, 2)
         slope = float(g @ step.ravel())
-        if not slope < 0:
-            if progressive:
-                progressive = False
-                continue
-            break
+        return step, slope, _Terms(points, s_inverse, s_weights, energy + s_energy, measure)
+
+    def _line_search(self, step, slope, terms):
+        """Armijo backtracking below the flip-free bound: ``(t, x_new, limit)`` or None."""
+        x, scaffold = self.x, self.scaffold
         full_step = np.vstack([step, np.zeros((4, 2))])
-        mesh_limit = kernels.safe_step(x, step, corners, protect)
-        scaffold_limit = kernels.safe_step(points, full_step, scaffold.faces, s_weights)
+        mesh_limit = kernels.safe_step(x, step, self.corners, self.protect)
+        scaffold_limit = kernels.safe_step(terms.points, full_step, scaffold.faces,
+                                           terms.s_weights)
         limit = min(mesh_limit, scaffold_limit)
-        scaffold_limited = scaffold_limit < min(mesh_limit, 1.0 / STEP_FRACTION)
+        self.scaffold_limited = scaffold_limit < min(mesh_limit, 1.0 / STEP_FRACTION)
         t = min(1.0, STEP_FRACTION * limit)
-        total = energy + s_energy
         while t > 1e-16:
             trial = x + t * step
-            trial_energy = measure(trial)
+            trial_energy = terms.measure(trial)
             if np.isfinite(trial_energy):
                 s_trial = _sd_energy(np.vstack([trial, scaffold.box]), scaffold.faces,
-                                     s_inverse, s_weights)
-                if trial_energy + s_trial <= total + ARMIJO * t * slope:
-                    break
+                                     terms.s_inverse, terms.s_weights)
+                if trial_energy + s_trial <= terms.total + ARMIJO * t * slope:
+                    return t, trial, limit
             t *= 0.5
-        else:
-            if progressive:
-                progressive = False
-                continue
-            break
-        x = trial
-        energy, squared = _mesh_energy(x, ref)
-        if progress is not None and iterations % 5 == 0:
-            progress(f"bijective refinement, iteration {iterations}, "
-                     f"stretch_l2 {np.sqrt(squared):.4f}")
-        log.debug("bijective %d: %s t %.3g, limit %.3g, stretch_l2 %.5g", iterations,
-                  f"progressive, reach {reach:.3g}," if progressive else "stretch,", t, limit,
-                  np.sqrt(squared))
-        if progressive:
-            continue
-        history.append(energy)
-        full_steps = full_steps + 1 if t == 1.0 else 0
-        # Converged only when the last steps were whole Newton steps: steps
-        # cut short by the flip barrier (slivers) also drop the energy
-        # little, while the descent still has far to go.
-        if (len(history) > WINDOW and full_steps >= WINDOW
-                and history[-1 - WINDOW] - energy <= WINDOW_DECREASE * energy):
-            break
-    squared = _mesh_energy(x, measured)[1]
-    return x, BijectiveReport(iterations=iterations, stretch_l2=float(np.sqrt(squared)),
-                              scaffold_rebuilds_failed=failed,
-                              factorizations=system.factorizations,
-                              seconds=time.perf_counter() - start)
-
+        return None

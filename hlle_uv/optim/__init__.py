@@ -1,0 +1,1 @@
+"""Numerical optimizers the refinement runs: preconditioned, bound-aware L-BFGS."""

@@ -1,0 +1,47 @@
+"""Option values shared by the command line, the library and the stages."""
+
+from __future__ import annotations
+
+import enum
+
+from hlle_uv.errors import UsageError, shown
+
+
+class RefineMode(str, enum.Enum):
+    """What refinement does after HLLE (``--refine``, ``unwrap(refine=...)``).
+
+    A ``str`` enum: members compare equal to their values.  Anything
+    written (metrics, messages) takes ``.value``, the plain string, since
+    ``format()`` of a member gives its name.
+    """
+
+    #: Untangle folds, then minimize the geometric stretch.
+    ISOMETRIC = "isometric"
+    #: Stop once the map is flip-free.
+    UNTANGLE = "untangle"
+    #: Keep the raw HLLE map.
+    NONE = "none"
+    #: Not offered to users: the coarse level of the pipeline untangles,
+    #: then minimizes the symmetric Dirichlet energy (see hlle_uv.pipeline).
+    COARSE = "symmetric"
+
+    @classmethod
+    def choices(cls):
+        """The values users may give, in the order the help lists them: a tuple of str."""
+        return tuple(mode.value for mode in cls if mode is not cls.COARSE)
+
+    @classmethod
+    def parse(cls, value, *, internal=False):
+        """The member of a user's (or, with ``internal``, a stage's) mode value.
+
+        Raises
+        ------
+        UsageError
+            ``value`` is not one of :meth:`choices` (nor, with ``internal``,
+            the coarse mode).
+        """
+        allowed = cls.choices() + ((cls.COARSE.value,) if internal else ())
+        if value not in allowed:
+            raise UsageError(f"refine must be one of {', '.join(cls.choices())}, "
+                             f"not {shown(value)}")
+        return cls(value)
