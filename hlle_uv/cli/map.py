@@ -25,6 +25,7 @@ from hlle_uv.cli.options import (CONTEXT_SETTINGS, gate_limits, gate_options, lo
                                  parse_samples, picture_options, texture_options)
 from hlle_uv.cli.runner import Guard, report, report_record, stage_progress
 from hlle_uv.errors import HlleUvError, UsageError
+from hlle_uv.options import RefineMode
 
 log = logging.getLogger("hlle_uv")
 
@@ -39,7 +40,7 @@ log = logging.getLogger("hlle_uv")
               show_default=True, help="Pixel size of the generated checker.")
 @click.option("--samples", callback=parse_samples, default="auto", show_default=True,
               help="Vertices HLLE runs on (N, 'all' or 'auto'); the rest are interpolated.")
-@click.option("--refine", type=click.Choice(["isometric", "untangle", "none"]),
+@click.option("--refine", type=click.Choice(RefineMode.choices()),
               default="isometric", show_default=True,
               help="Post-process: untangle folds, then minimize stretch ('isometric'); "
                    "only untangle; or keep the raw HLLE map ('none').")
