@@ -59,6 +59,7 @@ py.install_sources(
   'hlle_uv/errors.py',
   'hlle_uv/execution.py',
   'hlle_uv/pipeline.py',
+  'hlle_uv/starts.py',
   'hlle_uv/surface.py',
   'hlle_uv/synthetic.py',
   'hlle_uv/tolerances.py',
@@ -90,12 +91,14 @@ py.install_sources(
 py.install_sources(
   'hlle_uv/geometry/__init__.py',
   'hlle_uv/geometry/checks.py',
+  'hlle_uv/geometry/frame.py',
   'hlle_uv/geometry/topology.py',
   subdir: 'hlle_uv/geometry',
 )
 py.install_sources(
   'hlle_uv/hlle/__init__.py',
   'hlle_uv/hlle/extension.py',
+  'hlle_uv/hlle/flatten.py',
   'hlle_uv/hlle/hessian.py',
   'hlle_uv/hlle/normalize.py',
   'hlle_uv/hlle/sampling.py',

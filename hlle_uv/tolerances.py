@@ -1,4 +1,11 @@
-"""Every numerical tolerance of hlle-uv, in one place."""
+"""Every numerical tolerance of hlle-uv, in one place.
+
+The mesh sizes from which work goes to a second thread decide speed, not
+numbers: they are in hlle_uv.execution.
+"""
+
+# Read here by hlle_uv.refine until its split takes them from hlle_uv.execution.
+from hlle_uv.execution import PARALLEL_SOLVE_MIN, SPECULATIVE_TRIAL_MIN_VERTICES  # noqa: F401
 
 #: Triangles whose 3D area is below this fraction of the mean area are
 #: treated as zero-area by the metrics and the UV plot.
@@ -32,7 +39,7 @@ DEGENERATE_UV_RELATIVE = 1e-12
 MIN_NEIGHBOURHOOD = 7
 
 #: Meshes with fewer interior vertices are laid flat face by face instead
-#: of by HLLE (see hlle_uv.pipeline._unfolds).  HLLE's Hessian estimates
+#: of by HLLE (see hlle_uv.hlle.flatten.unfolds).  HLLE's Hessian estimates
 #: hold at interior vertices, whose neighbourhoods surround them; a
 #: boundary vertex's is one-sided and, where the boundary is a conic (the
 #: two rows of a strip, the arc of a fan), cannot tell flat from curved.
@@ -153,15 +160,6 @@ REFINE_MAX_STIFFNESS = 1e4
 MULTIGRID_MIN_VERTICES = 100_000
 MULTIGRID_MAX_COARSE = 500
 MULTIGRID_MAX_LEVELS = 10
-#: From this many vertices the refinement's two coordinates are solved
-#: concurrently (below it the thread hand-off costs more than it saves).
-PARALLEL_SOLVE_MIN = 5000
-#: From this many vertices the stretch stage evaluates each line search's
-#: first trial on the second core while the flip-free step bound is found.
-SPECULATIVE_TRIAL_MIN_VERTICES = 20_000
-#: From this many faces the check runs its independent tests in pairs, and
-#: the metrics their coverage raster, on the two cores.
-PARALLEL_CHECK_MIN_FACES = 100_000
 #: Times per step the crossing guard may hold the vertices of offending
 #: boundary edges still before the step is shortened instead.
 GUARD_HOLDS = 5

@@ -56,14 +56,11 @@ def test_iterative_extension_matches_the_factorized_one(developable, monkeypatch
     vertices, faces, truth = developable
     sample = sampling.geodesic_sample(vertices, faces, n_samples=400)
     mesh = hlle_uv.surface.Mesh(vertices, faces)
-    normals = topology.vertex_normals(vertices, faces)
-    boundary = np.zeros(len(vertices), dtype=bool)
-    boundary[topology.boundary_edges(faces)[:, 0]] = True
-    from hlle_uv import pipeline
+    from hlle_uv.hlle import flatten
 
-    direct = pipeline._extension(mesh, sample, normals, boundary)
+    direct = flatten.extension(mesh, sample)
     monkeypatch.setattr(tolerances, "DIRECT_EXTENSION_LIMIT", 0)
-    iterative = pipeline._extension(mesh, sample, normals, boundary)
+    iterative = flatten.extension(mesh, sample)
     known = truth[sample.vertices]
     a, b = direct(known), iterative(known)
     scale = np.abs(truth).max()

@@ -12,16 +12,16 @@ that does not name the file (the CLI adds ``PATH: ``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
-from hlle_uv import tolerances
 from hlle_uv import _native as native
 from hlle_uv.geometry import topology
+from hlle_uv.geometry.frame import bounds, frame_of, outlier_notes
 from hlle_uv.errors import InputError, count_words
 from hlle_uv.surface import Mesh
-from hlle_uv.execution import on_second_core
+from hlle_uv import execution
 from hlle_uv.tolerances import DEGENERATE_FACE_RELATIVE
 
 
@@ -198,7 +198,7 @@ def degenerate_faces(vertices, faces, area=None):
     # below the threshold for that length need their own edges (gathering
     # every face's would be one of the check's costliest passes).
     if len(vertices):
-        lo, hi = _bounds(vertices)
+        lo, hi = bounds(vertices)
         diagonal2 = float(np.sum((hi - lo) ** 2))
     else:
         diagonal2 = 0.0
@@ -213,173 +213,6 @@ def degenerate_faces(vertices, faces, area=None):
         # A zero-length longest edge (three coincident corners) counts too.
         degenerate[doubtful] = area[doubtful] <= DEGENERATE_FACE_RELATIVE * longest
     return degenerate
-
-
-#: See :func:`frame_of`: a mesh whose centre is within 2^(_CENTRE_STEP - 1)
-#: extents of the origin is not moved.
-_CENTRE_STEP = 20
-
-
-@dataclass(frozen=True)
-class Frame:
-    """Where and how large the mesh is: working positions are
-    ``ldexp(ldexp(x, -exponent) - centre, -scale_exponent)``.
-
-    Powers of two scale exactly, and the centre is a coarse multiple of the
-    extent (zero unless the mesh lies far from the origin), so the rest of
-    the mesh (without its outliers) spans about one unit, within a million
-    units of the origin, whatever the input's units (1e-300 or 1e308: no
-    stage can overflow).
-
-    Attributes
-    ----------
-    exponent : int
-        Of the largest coordinate magnitude (``ldexp(x, -exponent)`` is
-        below 1 in magnitude).
-    centre : (3,) float64
-        In those units.
-    scale_exponent : int
-    outliers : tuple of (int, float)
-        Vertex index and distance from the rest in extents of the rest.
-    """
-
-    exponent: int
-    centre: np.ndarray
-    scale_exponent: int
-    outliers: tuple = ()
-
-    def apply(self, vertices):
-        """Working positions of ``vertices`` (n, 3)."""
-        q = _times_power_of_two(vertices, -self.exponent)
-        q -= self.centre
-        return _times_power_of_two(q, -self.scale_exponent, out=q)
-
-
-def _times_power_of_two(x, exponent, out=None):
-    """``np.ldexp(x, exponent)``: a product by 2^exponent where that is a
-    normal float (as exact, ten times faster on a million points)."""
-    if -1000 < exponent < 1000:
-        return np.multiply(x, 2.0 ** exponent, out=out)
-    return np.ldexp(x, exponent, out=out)
-
-
-def _bounds(points):
-    """Per-coordinate minimum and maximum of (k, 3) points (column by
-    column: numpy's axis-0 reduction of a C-ordered (k, 3) array is several
-    times slower)."""
-    lo = np.array([points[:, j].min() for j in range(points.shape[1])])
-    hi = np.array([points[:, j].max() for j in range(points.shape[1])])
-    return lo, hi
-
-
-def frame_of(vertices, faces, *, refuse=True):
-    """The :class:`Frame` of checked arrays: centre, scale and far outliers.
-
-    An outlier is a vertex more than OUTLIER_GAP times farther from the
-    vertices' median than every nearer vertex, among the farther half of
-    them; its distance is reported in extents (bounding-box diagonals) of
-    the rest, which sets the centre and scale.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64, finite
-    faces : (m, 3) int64
-    refuse : bool
-        Raise for an outlier too far away (else only report it).
-
-    Returns
-    -------
-    Frame
-
-    Raises
-    ------
-    InputError
-        With ``refuse``, an outlier farther than OUTLIER_MAX_RATIO extents
-        of the rest.
-    """
-    used = np.zeros(len(vertices), dtype=bool)
-    used[faces.reshape(-1)] = True
-    index = np.flatnonzero(used)
-    referenced = vertices if len(index) == len(vertices) else vertices[index]
-    largest = max(float(referenced.max()), -float(referenced.min())) if len(index) else 0.0
-    exponent = int(np.frexp(largest)[1]) if largest > 0 else 0
-    q = _times_power_of_two(referenced, -exponent)
-    rest = np.ones(len(index), dtype=bool)
-    outliers = ()
-    if len(index) >= tolerances.OUTLIER_MIN_VERTICES:
-        far = _far_vertices(q)
-        if far is not None:
-            rest[far] = False
-            lo, hi = _bounds(q[rest])
-            extent = float(np.linalg.norm(hi - lo))
-            mid = 0.5 * lo + 0.5 * hi
-            ratio = np.linalg.norm(q[far] - mid, axis=1) / max(extent, 1e-300)
-            outliers = tuple((int(index[i]), float(r)) for i, r in zip(far, ratio))
-            worst = int(np.argmax(ratio))
-            if refuse and ratio[worst] > tolerances.OUTLIER_MAX_RATIO:
-                raise InputError(
-                    f"vertex {outliers[worst][0]} lies {ratio[worst]:.3g} times the extent of "
-                    f"the rest of the mesh away from it (more than "
-                    f"{tolerances.OUTLIER_MAX_RATIO:g}: no texture map resolves both)"
-                )
-    every = _bounds(q)
-    lo, hi = every if rest.all() else _bounds(q[rest])
-    extent = float(np.linalg.norm(hi - lo))
-    scale_exponent = int(np.frexp(extent)[1]) if extent > 0 else 0
-    # Rounded to a multiple of 2^CENTRE_STEP extents: a mesh near the
-    # origin is then only scaled, by a power of two, which is exact (the
-    # stages see the same numbers at any scale of 2^k, and the map is that
-    # of the input to the bit), while one far from it is brought near.
-    step = scale_exponent + _CENTRE_STEP
-    centre = np.ldexp(np.round(np.ldexp(0.5 * lo + 0.5 * hi, -step)), step)
-    # An outlier that is only reported (refuse=False) stays below 2^500
-    # working units, so that squares of its coordinates are finite.
-    reach = float(max(np.abs(every[0] - centre).max(), np.abs(every[1] - centre).max()))
-    if reach > 0:
-        scale_exponent = max(scale_exponent, int(np.frexp(reach)[1]) - 500)
-    return Frame(exponent=exponent, centre=centre, scale_exponent=scale_exponent,
-                 outliers=outliers)
-
-
-def _far_vertices(q):
-    """Positions in ``q`` (k, 3) of the outliers :func:`frame_of` describes, or None.
-
-    Linear time unless some vertex is OUTLIER_GAP median distances away:
-    only those candidates are sorted.  The median and the median distance
-    are those of a strided subset of a few thousand vertices: outliers are
-    few, so they are as robust, and far cheaper than a median of every
-    vertex.
-    """
-    sub = q[::max(1, len(q) // 4096)]
-    centre = np.median(sub, axis=0)
-    half = float(np.median(np.linalg.norm(sub - centre, axis=1)))
-    if half <= 0:
-        return None
-    offset = q - centre
-    # Squared distances: the gaps compare the same, without the roots.
-    d = np.einsum("ij,ij->i", offset, offset)
-    gap = tolerances.OUTLIER_GAP ** 2
-    candidate = np.flatnonzero(d > gap * half * half)
-    if len(candidate) == 0:
-        return None
-    inner = np.ones(len(d), dtype=bool)
-    inner[candidate] = False
-    previous = float(d[inner].max())
-    order = candidate[np.argsort(d[candidate], kind="stable")]
-    for k, i in enumerate(order):
-        if d[i] > gap * previous:
-            return np.sort(order[k:])
-        previous = float(d[i])
-    return None
-
-
-def outlier_notes(frame):
-    """Repair notes naming each outlier of ``frame`` (kept, not removed)."""
-    return tuple(
-        f"vertex {i} lies {ratio:.3g} times the extent of the rest of the mesh away from it"
-        " (kept: the map may be distorted)"
-        for i, ratio in frame.outliers
-    )
 
 
 def clean(mesh: Mesh) -> Mesh:
@@ -469,8 +302,8 @@ def _clean(mesh: Mesh):
 def check_open_surface(mesh: Mesh) -> Mesh:
     """Refuse what hlle-uv cannot flatten; repair face orientation.
 
-    See :func:`checked_surface`, which also returns the edges, face areas
-    and face normals it found.
+    See :func:`checked_surface`, which also returns the mesh at its working
+    positions.
     """
     return checked_surface(mesh)[0]
 
@@ -508,20 +341,23 @@ def surface_genus(faces, n_vertices, edges):
     return max(0, (2 - n_loops - euler) // 2), int(n_loops)
 
 
-def checked_surface(mesh: Mesh):
+def checked_surface(mesh: Mesh, executor=None):
     """Refuse what hlle-uv cannot flatten; repair face orientation.
 
-    Every test runs on working positions (:class:`Frame`), so coordinates
+    Every test runs on working positions (:class:`hlle_uv.geometry.frame.Frame`), so coordinates
     of any finite magnitude are checked alike.
 
     Checks run cheap-first: array sanity, distinct vertices, cleaning,
     connected components, non-manifold edges, non-manifold (bowtie)
-    vertices, boundary, orientability.
+    vertices, boundary, orientability, genus.
 
     Parameters
     ----------
     mesh : Mesh
         Possibly raw arrays from the API (``hlle_uv.unwrap(vertices, faces)``).
+    executor : hlle_uv.execution.Executor, optional
+        Runs pairs of independent tests at once on big meshes (default:
+        :func:`hlle_uv.execution.default_executor`).
 
     Returns
     -------
@@ -530,17 +366,9 @@ def checked_surface(mesh: Mesh):
         (the input's own positions), faces (m, 3) int64, ``repairs``
         extended with what was changed and with any outlier vertex.
     work : Mesh
-        The same mesh at its working positions (:meth:`Frame.apply`).
-    edges : tuple or None
-        :func:`hlle_uv.geometry.topology.edge_counts` of the returned faces, or None
-        when faces were re-oriented (its half-edge index would be stale).
-    areas : (m,) float64 or None
-        :func:`hlle_uv.geometry.topology.face_areas` of the returned faces, or None
-        when faces were re-oriented (a reversed triangle's cross product
-        rounds differently).
-    normals : (m, 3) float64 or None
-        :func:`hlle_uv.geometry.topology.face_normals` of the returned faces, or
-        None when faces were re-oriented.
+        The same mesh at its working positions (:meth:`hlle_uv.geometry.frame.Frame.apply`), its
+        ``edges``, ``face_areas`` and ``face_normals`` those the check
+        found, unless it re-oriented faces.
 
     Raises
     ------
@@ -551,33 +379,44 @@ def checked_surface(mesh: Mesh):
         surface); non-orientable surface; genus above 0 (a surface with
         handles).
     """
+    executor = execution.default_executor() if executor is None else executor
     vertices, faces = validate_arrays(mesh.vertices, mesh.faces)
     if _fewer_than_three_referenced(vertices, faces):
         raise InputError("the mesh has fewer than 3 distinct vertices")
     frame = frame_of(vertices, faces)
-    original = vertices
-    mesh, area, normals, kept = _clean(replace(
+    work, area, normals, kept = _clean(replace(
         mesh, vertices=frame.apply(vertices), faces=faces,
         repairs=tuple(mesh.repairs) + outlier_notes(frame)))
-    vertices, faces = mesh.vertices, mesh.faces
-    if len(faces) == 0:
+    if len(work.faces) == 0:
         raise InputError("the mesh has no faces left after removing zero-area faces")
-    n = len(vertices)
-
-    # Pairs of independent checks run on both cores, so that the bowtie
+    # The cleaning computed each kept face's normal and area as the mesh's
+    # own properties compute them.
+    work = work.knowing(face_normals=normals, face_areas=area)
+    # Pairs of independent checks run on both threads, so that the bowtie
     # and orientation tests overlap; the errors still come in the order
     # above.
-    parallel = len(faces) >= tolerances.PARALLEL_CHECK_MIN_FACES
-    components = on_second_core(parallel, topology.connected_components, faces, n)
-    edges = topology.edge_counts(faces)
+    parallel = work.n_faces >= execution.PARALLEL_CHECK_MIN_FACES
+    _refuse_pieces(work, executor, parallel)
+    flip = _orientation_flips(work, executor, parallel)
+    _refuse_handles(work)
+    work = _reoriented(work, flip)
+    source = replace(work, vertices=vertices if kept is None else
+                     np.ascontiguousarray(vertices[kept]))
+    return source, work
+
+
+def _refuse_pieces(work, executor, parallel):
+    """Refuse several connected components or non-manifold edges of ``work``
+    (a Mesh), finding its ``edges`` meanwhile."""
+    components = executor.maybe(parallel, topology.connected_components, work.faces,
+                                work.n_vertices)
+    counts = work.edges[1]
     n_comp, _ = components.result()
     if n_comp > 1:
         raise InputError(
             f"the mesh has {n_comp:,} connected components; "
             "hlle-uv needs one connected surface"
         )
-
-    counts = edges[1]
     n_nonmanifold = int((counts > 2).sum())
     if n_nonmanifold:
         raise InputError(
@@ -585,9 +424,23 @@ def checked_surface(mesh: Mesh):
             "(shared by more than two faces)"
         )
 
-    bowties = on_second_core(parallel, topology.nonmanifold_vertices, faces, n, edges=edges)
+
+def _orientation_flips(work, executor, parallel):
+    """The faces of ``work`` (a Mesh) to reverse for a consistent orientation.
+
+    Refuses non-manifold vertices, a surface without boundary and a
+    non-orientable one, in that order.
+
+    Returns
+    -------
+    (m,) bool
+    """
+    faces, edges = work.faces, work.edges
+    bowties = executor.maybe(parallel, topology.nonmanifold_vertices, faces, work.n_vertices,
+                             edges=edges)
     try:
-        flip, failure = topology.orientation_flips(faces, weights=area, edges=edges), None
+        flip, failure = topology.orientation_flips(faces, weights=work.face_areas,
+                                                   edges=edges), None
     except Exception as exc:  # raised only if no earlier check refuses the mesh
         flip, failure = None, exc
     bowties = bowties.result()
@@ -596,10 +449,8 @@ def checked_surface(mesh: Mesh):
             f"{count_words(len(bowties), 'non-manifold vertex', 'non-manifold vertices')}"
             " (where separate fans of faces touch at a single point)"
         )
-
-    if not np.any(counts == 1):
+    if not np.any(edges[1] == 1):
         raise InputError("no boundary: hlle-uv flattens open surfaces")
-
     if failure is not None:
         raise failure
     if flip is None:
@@ -607,24 +458,32 @@ def checked_surface(mesh: Mesh):
             "the surface is not orientable (like a Moebius strip); "
             "hlle-uv needs an orientable surface"
         )
-    genus, n_loops = surface_genus(faces, n, edges)
+    return flip
+
+
+def _refuse_handles(work):
+    """Refuse a surface ``work`` (a Mesh) of genus above 0."""
+    genus, n_loops = surface_genus(work.faces, work.n_vertices, work.edges)
     if genus:
         raise InputError(
             f"the surface has genus {genus} ({count_words(genus, 'handle')}) and "
             f"{count_words(n_loops, 'boundary loop')}: only a surface of genus 0 "
             "(a disk with holes) flattens without cuts"
         )
+
+
+def _reoriented(work, flip):
+    """``work`` (a Mesh) with the faces ``flip`` (m,) bool reversed, noted in
+    its repairs: a new Mesh, whose derived arrays are computed afresh (a
+    reversed triangle's cross product rounds differently)."""
     n_flip = int(flip.sum())
-    if n_flip:
-        faces = faces.copy()
-        faces[flip] = faces[flip][:, ::-1]
-        mesh = replace(
-            mesh,
-            faces=faces,
-            repairs=mesh.repairs
-            + (f"re-oriented {count_words(n_flip, 'face')} for consistent orientation",),
-        )
-        edges = area = normals = None
-    source = replace(mesh, vertices=original if kept is None else
-                     np.ascontiguousarray(original[kept]))
-    return source, mesh, edges, area, normals
+    if not n_flip:
+        return work
+    faces = work.faces.copy()
+    faces[flip] = faces[flip][:, ::-1]
+    return replace(
+        work,
+        faces=faces,
+        repairs=work.repairs
+        + (f"re-oriented {count_words(n_flip, 'face')} for consistent orientation",),
+    )

@@ -16,7 +16,7 @@ import scipy.sparse as sp
 from hlle_uv import tolerances
 from hlle_uv import _native as native
 from hlle_uv.errors import SolverError
-from hlle_uv.execution import second_core
+from hlle_uv.execution import default_executor
 
 
 def affine_guess(vertices, normals, fixed, cell, adjacency):
@@ -109,10 +109,12 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
     Returns
     -------
     callable
-        ``extend(fixed_uv, parallel=True)`` with ``fixed_uv`` (s, 2),
-        returning (n, 2); ``parallel=False`` keeps both iterative solves on
-        the calling thread (the second core is busy elsewhere; the result
-        is the same).
+        ``extend(fixed_uv, executor=None)`` with ``fixed_uv`` (s, 2),
+        returning (n, 2); the iterative solve of the second coordinate is
+        submitted to ``executor`` (default:
+        :func:`hlle_uv.execution.default_executor`), while the calling
+        thread solves the first (a serial executor keeps both here, e.g.
+        while the second thread is busy elsewhere; the result is the same).
     """
     n = h.shape[0]
     free = np.ones(n, dtype=bool)
@@ -138,7 +140,7 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
             # ~free lists the fixed vertices in index order.
             return coupling @ fixed_uv[order]
 
-        def solve(rhs, fixed_uv, parallel):
+        def solve(rhs, fixed_uv, executor):
             return np.column_stack([ldl.solve(np.ascontiguousarray(rhs[:, k]))
                                     for k in range(rhs.shape[1])])
     elif free.any():
@@ -171,24 +173,25 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
                                   f"{tolerances.EXTENSION_CG_MAX_ITER} iterations")
             return x
 
-        def solve(rhs, fixed_uv, parallel):
+        def solve(rhs, fixed_uv, executor):
             start = guess(fixed_uv)[free] if guess is not None else np.zeros_like(rhs)
-            if not parallel:
+            if executor.is_serial:
                 return np.column_stack([solve_one(rhs[:, k].copy(), start[:, k].copy())
                                         for k in range(rhs.shape[1])])
             # The coordinates are independent solves, each one compiled
-            # call without the GIL: the second runs on the other core.
-            others = [second_core().submit(solve_one, rhs[:, k].copy(), start[:, k].copy())
+            # call without the GIL: the second runs on the other thread.
+            others = [executor.submit(solve_one, rhs[:, k].copy(), start[:, k].copy())
                       for k in range(1, rhs.shape[1])]
             first = solve_one(rhs[:, 0].copy(), start[:, 0].copy())
             return np.column_stack([first] + [other.result() for other in others])
 
-    def extend(fixed_uv, parallel=True):
+    def extend(fixed_uv, executor=None):
+        executor = default_executor() if executor is None else executor
         fixed_uv = np.asarray(fixed_uv, dtype=np.float64)
         uv = np.zeros((n, 2))
         uv[fixed] = fixed_uv
         if solve is not None:
-            uv[free] = solve(-couple(fixed_uv), fixed_uv, parallel)
+            uv[free] = solve(-couple(fixed_uv), fixed_uv, executor)
         if not np.all(np.isfinite(uv)):
             raise SolverError("UV interpolation produced non-finite values")
         return uv

@@ -15,7 +15,7 @@ import numpy as np
 from hlle_uv import tolerances
 from hlle_uv import _native as native
 from hlle_uv.pictures.raster import coverage_counts
-from hlle_uv.execution import on_second_core
+from hlle_uv import execution
 
 #: Candidate pairs of boundary edges tested per chunk; bounds memory.
 _PAIRS_PER_CHUNK = 1 << 22
@@ -103,7 +103,7 @@ def _singular_values(vertices, faces, tuv, out):
 
 
 def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
-                       boundary_loops=None, aspect=1.0):
+                       boundary_loops=None, aspect=1.0, executor=None):
     """Distortion, flip, degeneracy and coverage metrics of a UV map.
 
     Parameters
@@ -127,6 +127,10 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         where a texel is square: on a non-square image, UVs whose texels
         cover squares of the surface are distortion-free.  The coverage
         fields count the texels of the image covered, whatever its shape.
+    executor : hlle_uv.execution.Executor, optional
+        Computes the coverage raster and the branch vertices beside the
+        rest on big meshes (default:
+        :func:`hlle_uv.execution.default_executor`).
 
     Returns
     -------
@@ -144,14 +148,15 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
     if not np.all(np.isfinite(tuv)):
         raise ValueError("uv contains non-finite values")
     # The coverage raster and the branch vertices are independent of the
-    # rest: on the second core, while the main thread computes the rest.
-    parallel = len(faces) >= tolerances.PARALLEL_CHECK_MIN_FACES
-    coverage = on_second_core(parallel, coverage_counts, tuv, coverage_resolution)
+    # rest: on the second thread, while the calling one computes the rest.
+    executor = execution.default_executor() if executor is None else executor
+    parallel = len(faces) >= execution.PARALLEL_CHECK_MIN_FACES
+    coverage = executor.maybe(parallel, coverage_counts, tuv, coverage_resolution)
     if boundary_loops is not None:
         uvv = np.asarray(uv, dtype=np.float64)
         if uvv.ndim != 2:
             raise ValueError("boundary_loops needs per-vertex uv of shape (n, 2)")
-        branches = on_second_core(parallel, branch_vertices, uvv, faces, boundary_loops)
+        branches = executor.maybe(parallel, branch_vertices, uvv, faces, boundary_loops)
     texel_uv = tuv if aspect == 1.0 else tuv * np.array([1.0, 1.0 / float(aspect)])
     s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, texel_uv)
 
