@@ -90,13 +90,16 @@ py.install_sources(
 py.install_sources(
   'hlle_uv/geometry/__init__.py',
   'hlle_uv/geometry/checks.py',
+  'hlle_uv/geometry/crossings.py',
   'hlle_uv/geometry/topology.py',
   subdir: 'hlle_uv/geometry',
 )
 py.install_sources(
   'hlle_uv/hlle/__init__.py',
+  'hlle_uv/hlle/estimators.py',
   'hlle_uv/hlle/extension.py',
   'hlle_uv/hlle/hessian.py',
+  'hlle_uv/hlle/neighbourhoods.py',
   'hlle_uv/hlle/normalize.py',
   'hlle_uv/hlle/sampling.py',
   subdir: 'hlle_uv/hlle',
@@ -111,6 +114,8 @@ py.install_sources(
   'hlle_uv/pictures/__init__.py',
   'hlle_uv/pictures/raster.py',
   'hlle_uv/pictures/render.py',
+  'hlle_uv/pictures/screen.py',
+  'hlle_uv/pictures/strokes.py',
   'hlle_uv/pictures/uvplot.py',
   subdir: 'hlle_uv/pictures',
 )

@@ -37,7 +37,7 @@ from scipy.sparse import csgraph
 
 from hlle_uv import __version__, tolerances
 from hlle_uv.geometry import checks
-from hlle_uv.hlle import hessian
+from hlle_uv.hlle import estimators, hessian, neighbourhoods
 from hlle_uv.hlle import extension as interpolate
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.hlle import normalize
@@ -213,14 +213,14 @@ def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,
                 min_size=tolerances.MIN_NEIGHBOURHOOD, fill=None):
     """Hessian energy with neighbourhoods grown where a fit is unstable."""
     # The test's tangent coordinates serve the energy, unless it unbends.
-    tangents = None if unbend else hessian.TangentCache(len(points))
+    tangents = None if unbend else neighbourhoods.TangentCache(len(points))
 
     def poor(hoods, rows):
-        return hessian.poor_fits(points, hoods, rows, tolerances.MIN_FIT_CONDITIONING,
-                                 normals=normals, tangents=tangents)
+        return estimators.poor_fits(points, hoods, rows, tolerances.MIN_FIT_CONDITIONING,
+                                    normals=normals, tangents=tangents)
 
-    hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
-                                        min_size=min_size, points=points, fill=fill)
+    hoods = neighbourhoods.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
+                                               min_size=min_size, points=points, fill=fill)
     return hessian.hessian_energy(points, hoods, normals=normals, degree=degree, unbend=unbend,
                                   tangents=tangents), hoods
 

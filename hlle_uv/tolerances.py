@@ -44,7 +44,7 @@ HLLE_MIN_INTERIOR_VERTICES = 12
 
 #: A low-valence interior vertex of the full-resolution extension grows its
 #: 1-ring by the nearest points of its 2-ring up to this many points (a
-#: whole 2-ring is about 20; see hlle_uv.hlle.hessian.ring_neighbourhoods).
+#: whole 2-ring is about 20; see hlle_uv.hlle.neighbourhoods.ring_neighbourhoods).
 LOW_VALENCE_FILL = 9
 
 #: The Hessian extension to the full mesh factorizes its system up to this

@@ -6,10 +6,9 @@ from scipy.spatial import ConvexHull
 
 import hlle_uv
 from hlle_uv import synthetic
-from hlle_uv.metrics import distortion as metrics
 from hlle_uv.hlle import normalize
 from hlle_uv.refine import stage as refine
-from hlle_uv.geometry import topology
+from hlle_uv.geometry import crossings, topology
 
 
 def _sphere_with_holes(n=1500, opening=25.0, holes=((60, 0), (90, 120), (100, 240), (130, 60)),
@@ -44,7 +43,7 @@ def _sphere_with_holes(n=1500, opening=25.0, holes=((60, 0), (90, 120), (100, 24
 def _assert_injective(uv, faces, loops):
     assert np.all(np.isfinite(uv))
     assert np.all(normalize.signed_areas(uv, faces) > 0)
-    assert metrics.boundary_self_intersections(uv, loops) == 0
+    assert crossings.boundary_self_intersections(uv, loops) == 0
 
 
 def test_folding_sphere_maps_through_tutte():

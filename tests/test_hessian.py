@@ -5,7 +5,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
-from hlle_uv.hlle import hessian
+from hlle_uv.hlle import estimators, hessian, neighbourhoods
 from hlle_uv.geometry import topology
 
 
@@ -24,7 +24,7 @@ def _planar_patch(n=400, seed=0):
 def test_null_space_contains_constant_and_linear(use_normals, degree):
     vertices, faces, xy = _planar_patch()
     adjacency = topology.vertex_adjacency(faces, len(vertices))
-    hoods = hessian.ring_neighbourhoods(adjacency, min_size=12 if degree == 3 else 7)
+    hoods = neighbourhoods.ring_neighbourhoods(adjacency, min_size=12 if degree == 3 else 7)
     normals = topology.vertex_normals(vertices, faces) if use_normals else None
     h = hessian.hessian_energy(vertices, hoods, normals=normals, degree=degree)
     scale = abs(h).max()
@@ -38,7 +38,7 @@ def test_null_space_contains_constant_and_linear(use_normals, degree):
 def test_three_smallest_eigenvectors_span_constant_and_coordinates():
     vertices, faces, xy = _planar_patch(n=900, seed=1)
     adjacency = topology.vertex_adjacency(faces, len(vertices))
-    h = hessian.hessian_energy(vertices, hessian.ring_neighbourhoods(adjacency))
+    h = hessian.hessian_energy(vertices, neighbourhoods.ring_neighbourhoods(adjacency))
     coords, evals = hessian.flat_coordinates(h)
     assert np.all(np.abs(evals) < 1e-9 * abs(h).max())
     # The flat coordinates are a linear image of the embedding (and back).
@@ -52,7 +52,7 @@ def test_energy_is_symmetric_psd_and_scale_free():
     vertices, faces, _ = _planar_patch(n=300, seed=2)
     vertices = vertices + 0.05 * np.sin(3 * vertices)  # curved
     adjacency = topology.vertex_adjacency(faces, len(vertices))
-    hoods = hessian.ring_neighbourhoods(adjacency)
+    hoods = neighbourhoods.ring_neighbourhoods(adjacency)
     h = hessian.hessian_energy(vertices, hoods)
     assert abs(h - h.T).max() < 1e-12
     assert np.linalg.eigvalsh(h.toarray()).min() > -1e-10
@@ -66,7 +66,7 @@ def test_neighbourhoods_contain_centre_and_grow_at_boundary():
     boundary = np.unique(topology.boundary_edges(faces))
     mask = np.zeros(len(vertices), dtype=bool)
     mask[boundary] = True
-    hoods = hessian.ring_neighbourhoods(adjacency, min_size=7, boundary=mask)
+    hoods = neighbourhoods.ring_neighbourhoods(adjacency, min_size=7, boundary=mask)
     for i in range(len(vertices)):
         row = hoods.indices[hoods.indptr[i]:hoods.indptr[i + 1]]
         assert i in row
@@ -83,9 +83,9 @@ def test_low_valence_vertices_take_their_nearest_second_ring():
     adjacency = topology.vertex_adjacency(faces, n)
     mask = np.zeros(n, dtype=bool)
     mask[np.unique(topology.boundary_edges(faces))] = True
-    full = hessian.ring_neighbourhoods(adjacency, min_size=7, boundary=mask)
-    filled = hessian.ring_neighbourhoods(adjacency, min_size=7, boundary=mask,
-                                         points=vertices, fill=9)
+    full = neighbourhoods.ring_neighbourhoods(adjacency, min_size=7, boundary=mask)
+    filled = neighbourhoods.ring_neighbourhoods(adjacency, min_size=7, boundary=mask,
+                                                points=vertices, fill=9)
     one_ring = (sp.csr_matrix(adjacency, dtype=bool) + sp.identity(n, dtype=bool)).tocsr()
     ring_sizes = np.diff(one_ring.indptr)
     low = (ring_sizes < 7) & ~mask
@@ -118,18 +118,18 @@ def test_energy_is_symmetric_to_the_bit_and_independent_of_chunking(monkeypatch,
     vertices = vertices + 0.05 * np.sin(3 * vertices[:, [1, 2, 0]])  # curved, irregular
     adjacency = topology.vertex_adjacency(faces, len(vertices))
     normals = topology.vertex_normals(vertices, faces)
-    hoods = hessian.ring_neighbourhoods(adjacency, min_size=12 if degree == 3 else 7)
+    hoods = neighbourhoods.ring_neighbourhoods(adjacency, min_size=12 if degree == 3 else 7)
     h = hessian.hessian_energy(vertices, hoods, normals=normals, degree=degree)
     assert (h != h.T).nnz == 0
-    monkeypatch.setattr(hessian, "_CHUNK", 5)
+    monkeypatch.setattr(neighbourhoods, "_CHUNK", 5)
     small = hessian.hessian_energy(vertices, hoods, normals=normals, degree=degree)
     for name in ("indptr", "indices", "data"):
         assert np.array_equal(getattr(h, name), getattr(small, name))
     monkeypatch.undo()
     rows = np.arange(len(vertices))
-    full = hessian.fit_conditioning(vertices, hoods, rows, normals=normals)
-    monkeypatch.setattr(hessian, "_CHUNK", 5)
-    assert np.array_equal(full, hessian.fit_conditioning(vertices, hoods, rows, normals=normals))
+    full = estimators.fit_conditioning(vertices, hoods, rows, normals=normals)
+    monkeypatch.setattr(neighbourhoods, "_CHUNK", 5)
+    assert np.array_equal(full, estimators.fit_conditioning(vertices, hoods, rows, normals=normals))
 
 
 def test_poor_fits_agrees_with_the_conditioning_at_any_threshold(monkeypatch):
@@ -138,23 +138,23 @@ def test_poor_fits_agrees_with_the_conditioning_at_any_threshold(monkeypatch):
 
     vertices, faces, _ = synthetic.bent_strip_with_holes(n=1500)
     normals = topology.vertex_normals(vertices, faces)
-    hoods = hessian.ring_neighbourhoods(topology.vertex_adjacency(faces, len(vertices)))
+    hoods = neighbourhoods.ring_neighbourhoods(topology.vertex_adjacency(faces, len(vertices)))
     rows = np.arange(len(vertices))
-    ratio = hessian.fit_conditioning(vertices, hoods, rows, normals=normals)
+    ratio = estimators.fit_conditioning(vertices, hoods, rows, normals=normals)
     exact_rows = []
-    original = hessian._ratio
+    original = estimators._ratio
 
     def counted(gram):
         exact_rows.append(len(gram))
         return original(gram)
 
-    monkeypatch.setattr(hessian, "_ratio", counted)
+    monkeypatch.setattr(estimators, "_ratio", counted)
     # The tolerance itself, then thresholds in the thick of the ratios,
     # some equal to a neighbourhood's own ratio (not below it: not poor).
     for threshold in [tolerances.MIN_FIT_CONDITIONING, *np.quantile(ratio, [0.01, 0.3, 0.5, 0.9]),
                       *np.sort(ratio)[[5, len(ratio) // 2]]]:
         exact_rows.clear()
-        poor = hessian.poor_fits(vertices, hoods, rows, threshold, normals=normals)
+        poor = estimators.poor_fits(vertices, hoods, rows, threshold, normals=normals)
         assert np.array_equal(poor, ratio < threshold)
         if threshold == tolerances.MIN_FIT_CONDITIONING:
             assert sum(exact_rows) < 0.2 * len(rows)  # the certificate clears most
@@ -173,26 +173,27 @@ def test_tangent_cache_gives_the_same_energy_and_recomputes_changed_neighbourhoo
     boundary = np.zeros(len(vertices), dtype=bool)
     boundary[topology.boundary_edges(faces)[:, 0]] = True
     computed = []
-    original = hessian._tangent_coordinates
+    original = neighbourhoods.tangent_coordinates
 
     def counted(points, centres, idx, normals, unbend=False):
         computed.append(len(centres))
         return original(points, centres, idx, normals, unbend)
 
-    monkeypatch.setattr(hessian, "_tangent_coordinates", counted)
+    monkeypatch.setattr(neighbourhoods, "tangent_coordinates", counted)
 
     def energy(tangents):
         def poor(hoods, rows):
-            return hessian.poor_fits(vertices, hoods, rows, tolerances.MIN_FIT_CONDITIONING,
-                                     normals=normals, tangents=tangents)
-        hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
-                                            points=vertices, fill=tolerances.LOW_VALENCE_FILL)
+            return estimators.poor_fits(vertices, hoods, rows, tolerances.MIN_FIT_CONDITIONING,
+                                        normals=normals, tangents=tangents)
+        hoods = neighbourhoods.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
+                                                   points=vertices,
+                                                   fill=tolerances.LOW_VALENCE_FILL)
         computed.clear()
         return hessian.hessian_energy(vertices, hoods, normals=normals, tangents=tangents), hoods
 
     plain, hoods = energy(None)
     assert sum(computed) == len(vertices)
-    cached, same_hoods = energy(hessian.TangentCache(len(vertices)))
+    cached, same_hoods = energy(neighbourhoods.TangentCache(len(vertices)))
     assert np.array_equal(hoods.indices, same_hoods.indices)
     for name in ("indptr", "indices", "data"):
         assert np.array_equal(getattr(plain, name), getattr(cached, name))
@@ -200,7 +201,7 @@ def test_tangent_cache_gives_the_same_energy_and_recomputes_changed_neighbourhoo
     assert 0 < np.count_nonzero(boundary) <= sum(computed) < len(vertices) // 2
 
     # Same size, other members: computed afresh, not taken from the cache.
-    cache = hessian.TangentCache(len(vertices))
+    cache = neighbourhoods.TangentCache(len(vertices))
     centres = np.flatnonzero(hoods.sizes == 7)[:50]
     idx = hoods.members(centres, 7)
     cache.reserve(idx.size)
@@ -219,7 +220,7 @@ def test_offsets_in_frame_are_the_einsum(shape):
     rng = np.random.default_rng(3)
     rel = rng.normal(size=shape + (3,))
     frame = rng.normal(size=(shape[0], 2, 3))
-    ours = hessian._in_frame(rel, frame)
+    ours = neighbourhoods._in_frame(rel, frame)
     assert ours.shape == shape + (2,)
     # The einsum's own rounding (bit for bit where this was measured).
     np.testing.assert_allclose(ours, np.einsum("gkd,gcd->gkc", rel, frame), rtol=1e-14, atol=1e-15)
@@ -239,7 +240,7 @@ def test_row_scatter_copies_rows_with_empty_ones_and_any_order():
         dst_lengths[dst_rows] = lengths[src_rows]
         dst_indptr = np.concatenate([[0], np.cumsum(dst_lengths)]).astype(np.int64)
         dst = np.full(dst_indptr[-1], -1)
-        hessian._scatter_rows(dst, dst_indptr, dst_rows, src_indptr, src_indices, src_rows)
+        neighbourhoods._scatter_rows(dst, dst_indptr, dst_rows, src_indptr, src_indices, src_rows)
         for d, s in zip(dst_rows, src_rows):
             assert np.array_equal(dst[dst_indptr[d]:dst_indptr[d + 1]],
                                   src_indices[src_indptr[s]:src_indptr[s + 1]])
@@ -249,7 +250,7 @@ def test_row_scatter_copies_rows_with_empty_ones_and_any_order():
 def _numpy_frame_coordinates(points, centres, idx, normals):
     # A numpy reference of the compiled loop.
     rel = points[idx] - points[centres][:, None, :]
-    t = hessian._in_frame(rel, hessian.tangent_frames(normals[centres]))
+    t = neighbourhoods._in_frame(rel, neighbourhoods.tangent_frames(normals[centres]))
     scale = np.sqrt(np.mean(np.sum(t * t, axis=2), axis=1))
     scale[scale == 0] = 1.0
     return t / scale[:, None, None]
@@ -269,7 +270,7 @@ def test_compiled_tangent_coordinates_are_numpys_to_the_bit(k):
     idx = rng.integers(0, n, (g, k))
     idx[:, 0] = centres
     idx[0] = centres[0]
-    ours = hessian._tangent_coordinates(points, centres, idx, normals)
+    ours = neighbourhoods.tangent_coordinates(points, centres, idx, normals)
     assert np.array_equal(ours, _numpy_frame_coordinates(points, centres, idx, normals))
     assert not ours[0].any()
 
@@ -297,7 +298,7 @@ def test_compiled_gram_schmidt_is_the_numpy_one_to_the_bit(k):
     rng = np.random.default_rng(k)
     t = rng.normal(size=(500, k, 2))
     out = np.empty((500, 3, k))
-    hessian._quadratic_directions(t, out)
+    estimators._quadratic_directions(t, out)
     assert np.array_equal(out, _numpy_quadratic_directions(t))
     # Orthonormal rows, orthogonal to the affine functions 1, u, v.
     gram = np.einsum("gik,gjk->gij", out, out)

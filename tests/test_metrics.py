@@ -1,4 +1,4 @@
-"""Tests of hlle_uv.metrics.distortion and hlle_uv.pictures.raster."""
+"""Tests of hlle_uv.metrics.distortion, hlle_uv.geometry.crossings and hlle_uv.pictures.raster."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import pytest
 
 from hlle_uv import synthetic
 from hlle_uv.metrics import distortion as metrics
-from hlle_uv.geometry import topology
+from hlle_uv.geometry import crossings, topology
+from hlle_uv.geometry.crossings import boundary_self_intersections
 from hlle_uv.metrics.distortion import (
-    boundary_self_intersections,
     distortion_metrics,
     triangle_singular_values,
 )
@@ -397,12 +397,12 @@ def test_many_boundary_edges():
 def test_boundary_crossings_names_the_crossing_edges():
     # A bow-tie: edges 0-1 and 2-3 cross, the other pairs share vertices.
     uv = np.array([[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
-    pairs, edges = metrics.boundary_crossings(uv, [np.arange(4)])
+    pairs, edges = crossings.boundary_crossings(uv, [np.arange(4)])
     assert edges.tolist() == [[0, 1], [1, 2], [2, 3], [3, 0]]
     assert pairs.tolist() == [[0, 2]]
-    assert metrics.boundary_self_intersections(uv, [np.arange(4)]) == 1
+    assert crossings.boundary_self_intersections(uv, [np.arange(4)]) == 1
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
-    assert metrics.boundary_crossings(square, [np.arange(4)])[0].shape == (0, 2)
+    assert crossings.boundary_crossings(square, [np.arange(4)])[0].shape == (0, 2)
 
 
 def _fan(k=8, wrap=1):

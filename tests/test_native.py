@@ -15,9 +15,9 @@ from hlle_uv import _native as native
 ROOT = Path(__file__).resolve().parents[1]
 
 
-#: The Python module that declares each C file's loops.
+#: The Python modules that declare each C file's loops.
 DECLARED_IN = {
-    "checks": "geometry/checks.py", "hessian": "hlle/hessian.py",
+    "checks": "geometry/checks.py", "hessian": ("hlle/neighbourhoods.py", "hlle/estimators.py"),
     "interpolate": "hlle/extension.py", "io": "formats/meshio.py",
     "kernels": "_native/kernels.py", "metrics": "metrics/distortion.py",
     "normalize": "hlle/normalize.py", "raster": "pictures/raster.py",
@@ -78,7 +78,9 @@ def test_every_table_entry_is_declared_by_its_python_module():
     no table entry is left over)."""
     declared = {}
     for module in native.MODULES:
-        text = (ROOT / "hlle_uv" / DECLARED_IN[module]).read_text(encoding="utf-8")
+        files = DECLARED_IN[module]
+        files = (files,) if isinstance(files, str) else files
+        text = "".join((ROOT / "hlle_uv" / f).read_text(encoding="utf-8") for f in files)
         declared[module] = set(re.findall(r'"(\w+)"', text))
     for module in native.MODULES:
         missing = set(native.load(module).addresses) - declared[module]

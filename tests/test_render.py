@@ -6,6 +6,7 @@ from PIL import Image
 from scipy import ndimage
 
 from hlle_uv.pictures import render
+from hlle_uv.pictures.screen import rasterize
 from hlle_uv.errors import UsageError
 from hlle_uv.formats.texture import checker_texture
 
@@ -90,18 +91,18 @@ def test_rasterize_tessellation_has_no_cracks_and_no_gaps():
     v, f = _grid(k=40)
     v[:, :2] += rng.uniform(-0.008, 0.008, size=(len(v), 2)) * (v[:, :2] > 0) * (v[:, :2] < 1)
     screen = v[:, :2][f] * 100.0  # 100 x 100 pixels exactly covered
-    face = render.rasterize(screen, np.zeros((len(f), 3)), 100, 100)
+    face = rasterize(screen, np.zeros((len(f), 3)), 100, 100)
     assert np.all(face >= 0)
-    face = render.rasterize(screen, None, 100, 100)
+    face = rasterize(screen, None, 100, 100)
     assert np.all(face >= 0)
 
 
 def test_rasterize_depth_picks_nearest():
     tri = np.array([[[0, 0], [10, 0], [0, 10]]], dtype=float)
     screen = np.concatenate([tri, tri])
-    face = render.rasterize(screen, np.array([[2.0, 2, 2], [1.0, 1, 1]]), 10, 10)
+    face = rasterize(screen, np.array([[2.0, 2, 2], [1.0, 1, 1]]), 10, 10)
     assert face[1, 1] == 1
-    face = render.rasterize(screen, np.array([[1.0, 1, 1], [2.0, 2, 2]]), 10, 10)
+    face = rasterize(screen, np.array([[1.0, 1, 1], [2.0, 2, 2]]), 10, 10)
     assert face[1, 1] == 0
     assert face[9, 9] == -1
 

@@ -392,7 +392,7 @@ def _calls_with_numpy_values():
     return [
         lambda: hlle_uv.unwrap(*triangle, refine=np.str_("fast")),
         lambda: hlle_uv.unwrap(*triangle, samples=np.str_("12x")),
-        lambda: render._parse_view(np.str_("sideways")),
+        lambda: render.parse_view(np.str_("sideways")),
         lambda: texture.checker_options(squares=np.float64(2.5), size=64),
         lambda: plot.face_distortion(*triangle, np.zeros((3, 2)), np.str_("bogus")),
     ]

@@ -118,70 +118,11 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
     free = np.ones(n, dtype=bool)
     free[fixed] = False
     h = sp.csr_matrix(h)
-    order = np.argsort(fixed)
     solve = couple = None  # nothing to solve when every vertex is fixed
     if free.any() and free.sum() <= tolerances.DIRECT_EXTENSION_LIMIT:
-        rows = h[free]
-        coupling = rows[:, ~free]
-        h_ff = rows[:, free]
-        del rows  # a copy of nearly all of h: not kept while the solves run
-        # H_ff is symmetric positive definite once the sample pins the
-        # affine null space: an LDLᵀ factorization (QDLDL, approximate
-        # minimum degree) of its upper triangle, which uses the symmetry
-        # that an LU (SuperLU's, even with a symmetric ordering) ignores.
-        try:
-            ldl = qdldl.Solver(sp.triu(h_ff, format="csc"), upper=True)
-        except ValueError as exc:
-            raise SolverError(f"UV interpolation failed: {exc}") from exc
-
-        def couple(fixed_uv):
-            # ~free lists the fixed vertices in index order.
-            return coupling @ fixed_uv[order]
-
-        def solve(rhs, fixed_uv, parallel):
-            return np.column_stack([ldl.solve(np.ascontiguousarray(rhs[:, k]))
-                                    for k in range(rhs.shape[1])])
+        couple, solve = _direct_solver(h, free, fixed)
     elif free.any():
-        # The iterative solve works on H itself, with the fixed entries of
-        # every vector held at zero, instead of on slices of it: slicing out
-        # H_ff would copy nearly all of H, on the critical path (see
-        # _masked_conjugate_gradient).  The products add the same
-        # terms in the same order as the slices', plus exact zeros.
-        inside = np.flatnonzero(free)
-        diagonal = h.diagonal()[inside]
-        if np.any(diagonal <= 0):
-            raise SolverError("UV interpolation failed: a free vertex has no Hessian energy")
-        # The loop's index types, converted once for every solve.
-        matrix = (native.indices(h.indptr), h.indices.astype(np.int32, copy=False),
-                  native.reals(h.data))
-        rows = native.indices(inside)
-
-        def couple(fixed_uv):
-            held = np.zeros((n, fixed_uv.shape[1]))
-            held[fixed] = fixed_uv
-            return (h @ held)[inside]
-
-        def solve_one(b, x0):
-            x, converged = _masked_conjugate_gradient(
-                *matrix, rows, np.ascontiguousarray(b), np.ascontiguousarray(x0), diagonal,
-                tolerances.EXTENSION_CG_TOL if rtol is None else rtol,
-                tolerances.EXTENSION_CG_MAX_ITER, np.zeros(n))
-            if not converged:
-                raise SolverError("UV interpolation did not converge in "
-                                  f"{tolerances.EXTENSION_CG_MAX_ITER} iterations")
-            return x
-
-        def solve(rhs, fixed_uv, parallel):
-            start = guess(fixed_uv)[free] if guess is not None else np.zeros_like(rhs)
-            if not parallel:
-                return np.column_stack([solve_one(rhs[:, k].copy(), start[:, k].copy())
-                                        for k in range(rhs.shape[1])])
-            # The coordinates are independent solves, each one compiled
-            # call without the GIL: the second runs on the other core.
-            others = [second_core().submit(solve_one, rhs[:, k].copy(), start[:, k].copy())
-                      for k in range(1, rhs.shape[1])]
-            first = solve_one(rhs[:, 0].copy(), start[:, 0].copy())
-            return np.column_stack([first] + [other.result() for other in others])
+        couple, solve = _iterative_solver(h, free, fixed, guess, rtol)
 
     def extend(fixed_uv, parallel=True):
         fixed_uv = np.asarray(fixed_uv, dtype=np.float64)
@@ -194,6 +135,111 @@ def hessian_extender(h, fixed, *, guess=None, rtol=None):
         return uv
 
     return extend
+
+
+def _direct_solver(h, free, fixed):
+    """``couple`` and ``solve`` of :func:`hessian_extender` by one factorization of ``H_ff``.
+
+    Parameters
+    ----------
+    h : (n, n) scipy.sparse.csr_matrix
+    free : (n,) bool
+        The vertices to solve for.
+    fixed : (s,) int
+        The others, in the order of ``fixed_uv``.
+
+    Returns
+    -------
+    couple : callable
+        ``couple(fixed_uv)``: ``H_fs`` times the fixed UVs, (f, 2).
+    solve : callable
+        ``solve(rhs, fixed_uv, parallel)``: ``H_ff⁻¹ rhs``, (f, 2).
+    """
+    order = np.argsort(fixed)
+    rows = h[free]
+    coupling = rows[:, ~free]
+    h_ff = rows[:, free]
+    del rows  # a copy of nearly all of h: not kept while the solves run
+    # H_ff is symmetric positive definite once the sample pins the
+    # affine null space: an LDLᵀ factorization (QDLDL, approximate
+    # minimum degree) of its upper triangle, which uses the symmetry
+    # that an LU (SuperLU's, even with a symmetric ordering) ignores.
+    try:
+        ldl = qdldl.Solver(sp.triu(h_ff, format="csc"), upper=True)
+    except ValueError as exc:
+        raise SolverError(f"UV interpolation failed: {exc}") from exc
+
+    def couple(fixed_uv):
+        # ~free lists the fixed vertices in index order.
+        return coupling @ fixed_uv[order]
+
+    def solve(rhs, fixed_uv, parallel):
+        return np.column_stack([ldl.solve(np.ascontiguousarray(rhs[:, k]))
+                                for k in range(rhs.shape[1])])
+
+    return couple, solve
+
+
+def _iterative_solver(h, free, fixed, guess, rtol):
+    """``couple`` and ``solve`` of :func:`hessian_extender` by conjugate gradients.
+
+    The iterative solve works on H itself, with the fixed entries of every
+    vector held at zero, instead of on slices of it: slicing out H_ff would
+    copy nearly all of H, on the critical path (see
+    :func:`_masked_conjugate_gradient`).  The products add the same terms
+    in the same order as the slices', plus exact zeros.
+
+    Parameters
+    ----------
+    h : (n, n) scipy.sparse.csr_matrix
+    free : (n,) bool
+    fixed : (s,) int
+    guess, rtol
+        As for :func:`hessian_extender`.
+
+    Returns
+    -------
+    couple, solve : callable
+        As :func:`_direct_solver`'s.
+    """
+    n = h.shape[0]
+    inside = np.flatnonzero(free)
+    diagonal = h.diagonal()[inside]
+    if np.any(diagonal <= 0):
+        raise SolverError("UV interpolation failed: a free vertex has no Hessian energy")
+    # The loop's index types, converted once for every solve.
+    matrix = (native.indices(h.indptr), h.indices.astype(np.int32, copy=False),
+              native.reals(h.data))
+    rows = native.indices(inside)
+
+    def couple(fixed_uv):
+        held = np.zeros((n, fixed_uv.shape[1]))
+        held[fixed] = fixed_uv
+        return (h @ held)[inside]
+
+    def solve_one(b, x0):
+        x, converged = _masked_conjugate_gradient(
+            *matrix, rows, np.ascontiguousarray(b), np.ascontiguousarray(x0), diagonal,
+            tolerances.EXTENSION_CG_TOL if rtol is None else rtol,
+            tolerances.EXTENSION_CG_MAX_ITER, np.zeros(n))
+        if not converged:
+            raise SolverError("UV interpolation did not converge in "
+                              f"{tolerances.EXTENSION_CG_MAX_ITER} iterations")
+        return x
+
+    def solve(rhs, fixed_uv, parallel):
+        start = guess(fixed_uv)[free] if guess is not None else np.zeros_like(rhs)
+        if not parallel:
+            return np.column_stack([solve_one(rhs[:, k].copy(), start[:, k].copy())
+                                    for k in range(rhs.shape[1])])
+        # The coordinates are independent solves, each one compiled
+        # call without the GIL: the second runs on the other core.
+        others = [second_core().submit(solve_one, rhs[:, k].copy(), start[:, k].copy())
+                  for k in range(1, rhs.shape[1])]
+        first = solve_one(rhs[:, 0].copy(), start[:, 0].copy())
+        return np.column_stack([first] + [other.result() for other in others])
+
+    return couple, solve
 
 
 _masked_conjugate_gradient_loop = native.declare(

@@ -14,15 +14,31 @@ import numpy as np
 
 from hlle_uv import tolerances
 from hlle_uv import _native as native
+from hlle_uv.geometry.crossings import boundary_self_intersections
 from hlle_uv.pictures.raster import coverage_counts
 from hlle_uv.execution import on_second_core
 
-#: Candidate pairs of boundary edges tested per chunk; bounds memory.
-_PAIRS_PER_CHUNK = 1 << 22
 
+def corner_uv(faces, uv):
+    """UVs per corner, from per-vertex or per-corner UVs.
 
-def _corner_uv(faces, uv):
-    """UVs per corner, shape (m, 3, 2), from per-vertex or per-corner UVs."""
+    Every measure of a map (and every picture of one) takes either form:
+    per-vertex UVs, or per-corner UVs of a map with seams.
+
+    Parameters
+    ----------
+    faces : (m, 3) int
+    uv : (n, 2) float or (m, 3, 2) float
+
+    Returns
+    -------
+    (m, 3, 2) float64
+
+    Raises
+    ------
+    ValueError
+        ``uv`` has neither shape, or per-corner UVs of another face count.
+    """
     uv = np.asarray(uv, dtype=np.float64)
     if uv.ndim == 2 and uv.shape[1] == 2:
         return uv[faces]
@@ -62,7 +78,7 @@ def triangle_singular_values(vertices, faces, uv):
         Signed UV areas (positive = counter-clockwise).
     """
     faces = np.asarray(faces, dtype=np.int64)
-    tuv = _corner_uv(faces, uv)
+    tuv = corner_uv(faces, uv)
     out = np.empty((5, len(faces)))
     faces = native.vertex_indices(faces, len(vertices))
     _singular_values(vertices, faces, tuv, out)
@@ -140,7 +156,7 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    tuv = _corner_uv(faces, uv)
+    tuv = corner_uv(faces, uv)
     if not np.all(np.isfinite(tuv)):
         raise ValueError("uv contains non-finite values")
     # The coverage raster and the branch vertices are independent of the
@@ -154,8 +170,30 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         branches = on_second_core(parallel, branch_vertices, uvv, faces, boundary_loops)
     texel_uv = tuv if aspect == 1.0 else tuv * np.array([1.0, 1.0 / float(aspect)])
     s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, texel_uv)
+    out = _distortion_fields(s1, s2, area3d, area_uv)
+    out.update(_coverage_fields(coverage.result()))
+    out.update(n_vertices=int(len(vertices)), n_faces=int(len(faces)), texture_aspect=float(aspect))
+    if boundary_loops is not None:
+        out["boundary_intersections"] = boundary_self_intersections(uvv, boundary_loops)
+        out["branch_vertices"] = branches.result()
+    return out
 
-    n_faces = len(faces)
+
+def _distortion_fields(s1, s2, area3d, area_uv):
+    """The distortion, flip and degeneracy fields of :func:`distortion_metrics`.
+
+    Parameters
+    ----------
+    s1, s2, area3d, area_uv : (m,) float64
+        As :func:`triangle_singular_values` returns them.
+
+    Returns
+    -------
+    dict
+        ``stretch_l2``, ``stretch_linf``, ``conformal``, ``area``,
+        ``flipped``, ``degenerate``, in that order.
+    """
+    n_faces = len(s1)
     abs_uv = np.abs(area_uv)
     mean_uv = abs_uv.mean() if n_faces else 0.0
     degenerate = abs_uv <= tolerances.DEGENERATE_UV_RELATIVE * mean_uv
@@ -186,29 +224,32 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
         area = float(np.sum(w * np.abs(np.log(a * b))) / wsum)
 
     flipped = int(np.count_nonzero(good & (area_uv < 0)))
-
-    counts = coverage.result()
-    covered = int(np.count_nonzero(counts))
-    uv_fill = covered / counts.size
-    overlap = int(np.count_nonzero(counts > 1)) / covered if covered else 0.0
-
-    out = {
+    return {
         "stretch_l2": stretch_l2,
         "stretch_linf": stretch_linf,
         "conformal": conformal,
         "area": area,
         "flipped": flipped,
         "degenerate": int(np.count_nonzero(degenerate)),
-        "uv_fill": float(uv_fill),
-        "overlap": float(overlap),
-        "n_vertices": int(len(vertices)),
-        "n_faces": int(n_faces),
-        "texture_aspect": float(aspect),
     }
-    if boundary_loops is not None:
-        out["boundary_intersections"] = boundary_self_intersections(uvv, boundary_loops)
-        out["branch_vertices"] = branches.result()
-    return out
+
+
+def _coverage_fields(counts):
+    """``uv_fill`` and ``overlap`` of :func:`distortion_metrics` from the coverage raster.
+
+    Parameters
+    ----------
+    counts : (res, res) int
+        :func:`hlle_uv.pictures.raster.coverage_counts` of the map.
+
+    Returns
+    -------
+    dict
+    """
+    covered = int(np.count_nonzero(counts))
+    uv_fill = covered / counts.size
+    overlap = int(np.count_nonzero(counts > 1)) / covered if covered else 0.0
+    return {"uv_fill": float(uv_fill), "overlap": float(overlap)}
 
 
 def branch_vertices(uv, faces, boundary_loops):
@@ -260,161 +301,3 @@ def _angle_sums(uv, faces, total):
     """
     faces = native.indices(faces)
     _angle_sums_loop(native.reals(uv), faces, len(faces), total)
-
-
-def _orient(ax, ay, bx, by, cx, cy):
-    """Twice the signed area of (a, b, c), elementwise."""
-    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-
-
-def _segments_intersect(p, q, r, s):
-    """Closed segments pq and rs share a point, elementwise.
-
-    Parameters
-    ----------
-    p, q, r, s : (k, 2) float
-
-    Returns
-    -------
-    (k,) bool
-    """
-    o1 = _orient(p[:, 0], p[:, 1], q[:, 0], q[:, 1], r[:, 0], r[:, 1])
-    o2 = _orient(p[:, 0], p[:, 1], q[:, 0], q[:, 1], s[:, 0], s[:, 1])
-    o3 = _orient(r[:, 0], r[:, 1], s[:, 0], s[:, 1], p[:, 0], p[:, 1])
-    o4 = _orient(r[:, 0], r[:, 1], s[:, 0], s[:, 1], q[:, 0], q[:, 1])
-    # When all four orientations vanish the segments are collinear and the
-    # test below says True: correct only because the caller already required
-    # overlapping bounding boxes, which for collinear segments is exactly
-    # "they share a point".
-    return (np.sign(o1) * np.sign(o2) <= 0) & (np.sign(o3) * np.sign(o4) <= 0)
-
-
-def boundary_self_intersections(uv, boundary_loops):
-    """Number of pairs of boundary edges that intersect in UV.
-
-    Boundary edges join consecutive vertices of each loop, closing the loop.
-    Pairs of edges sharing a vertex index are not tested (they always touch).
-    Touching counts as intersecting (closed segments).
-
-    Parameters
-    ----------
-    uv : (n, 2) float
-        Per-vertex UVs.
-    boundary_loops : list of (k,) int arrays
-        Vertex indices of each loop in order.
-
-    Returns
-    -------
-    int
-    """
-    return len(boundary_crossings(uv, boundary_loops)[0])
-
-
-def boundary_crossings(uv, boundary_loops):
-    """The pairs of boundary edges that intersect in UV.
-
-    A uniform grid of cells about one typical edge long is the broad phase;
-    each candidate pair is tested once, in the cell holding the lower-left
-    corner of the overlap of the two bounding boxes.
-
-    Parameters
-    ----------
-    uv : (n, 2) float
-    boundary_loops : list of (k,) int arrays
-
-    Returns
-    -------
-    pairs : (c, 2) int64
-        Rows of ``edges`` that cross, lower row first.
-    edges : (e, 2) int64
-        The boundary edges as vertex pairs, loop after loop, each loop's
-        edge ``k`` joining its vertices ``k`` and ``k + 1``.
-    """
-    uv = np.asarray(uv, dtype=np.float64)
-    loops = [np.asarray(lp, dtype=np.int64).reshape(-1) for lp in boundary_loops]
-    loops = [lp for lp in loops if len(lp) >= 2]
-    none = np.zeros((0, 2), dtype=np.int64)
-    if not loops:
-        return none, none
-    ea = np.concatenate(loops)
-    eb = np.concatenate([np.roll(lp, -1) for lp in loops])
-    # A two-vertex "loop" would give the same edge twice.
-    two = np.concatenate([np.full(len(lp), len(lp) == 2) for lp in loops])
-    first = np.concatenate([np.arange(len(lp)) == 0 for lp in loops])
-    keep = ~two | first
-    ea, eb = ea[keep], eb[keep]
-    edges = np.stack([ea, eb], axis=1)
-    n_edges = len(ea)
-    if n_edges < 2:
-        return none, edges
-
-    pa, pb = uv[ea], uv[eb]
-    lo = np.minimum(pa, pb)
-    hi = np.maximum(pa, pb)
-    extent = hi - lo
-    span = np.maximum(hi.max(axis=0) - lo.min(axis=0), 1e-300)
-    # Cell about one median edge long, but no more than ~4 cells per edge on
-    # average per axis, and a grid of at most 4096^2 cells.
-    cell = max(float(np.median(extent.max(axis=1))),
-               float(span.max()) / 4096.0,
-               float(span.max()) / (4.0 * np.sqrt(n_edges)))
-    if cell <= 0:
-        cell = 1.0
-    origin = lo.min(axis=0)
-    # Long edges cover many cells; coarsen until the expansion stays linear
-    # in the number of edges (a few doublings at most).
-    while True:
-        c_lo = np.floor((lo - origin) / cell).astype(np.int64)
-        c_hi = np.floor((hi - origin) / cell).astype(np.int64)
-        n_cells = np.prod(c_hi - c_lo + 1, axis=1).sum()
-        if n_cells <= max(16 * n_edges, 1 << 20):
-            break
-        cell *= 2.0
-    ncx = int(c_hi[:, 0].max()) + 1
-
-    # Expand every edge into the cells its bounding box covers.
-    nx = c_hi[:, 0] - c_lo[:, 0] + 1
-    ny = c_hi[:, 1] - c_lo[:, 1] + 1
-    ncell = nx * ny
-    eid = np.repeat(np.arange(n_edges), ncell)
-    local = np.arange(len(eid)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
-    cx = c_lo[eid, 0] + local % nx[eid]
-    cy = c_lo[eid, 1] + local // nx[eid]
-    key = cy * ncx + cx
-    order = np.argsort(key, kind="stable")
-    key, eid = key[order], eid[order]
-
-    # Within a cell of k entries, entry at position p pairs with p+1..end.
-    _, start, size = np.unique(key, return_index=True, return_counts=True)
-    group_end = np.repeat(start + size, size)
-    after = group_end - np.arange(len(key)) - 1
-    cum = np.cumsum(after)
-    found = []
-    pos = 0
-    while pos < len(key):
-        # Chunk of entries whose pairs fit the budget (at least one entry).
-        base = cum[pos - 1] if pos else 0
-        stop = int(np.searchsorted(cum, base + _PAIRS_PER_CHUNK, side="right"))
-        stop = max(stop, pos + 1)
-        n_after = after[pos:stop]
-        ii = np.repeat(np.arange(pos, stop), n_after)
-        jj = ii + 1 + (np.arange(len(ii)) - np.repeat(np.cumsum(n_after) - n_after, n_after))
-        pos = stop
-        if len(ii) == 0:
-            continue
-        cell_key = key[ii]
-        i, j = eid[ii], eid[jj]
-        # Bounding boxes overlap, tested in the cell of their overlap's
-        # lower-left corner only (so each pair counts once).
-        olo = np.maximum(lo[i], lo[j])
-        ohi = np.minimum(hi[i], hi[j])
-        ok = np.all(olo <= ohi, axis=1)
-        oc = np.floor((olo - origin) / cell).astype(np.int64)
-        ok &= (oc[:, 1] * ncx + oc[:, 0]) == cell_key
-        ok &= (ea[i] != ea[j]) & (ea[i] != eb[j]) & (eb[i] != ea[j]) & (eb[i] != eb[j])
-        i, j = i[ok], j[ok]
-        if len(i):
-            hit = _segments_intersect(pa[i], pb[i], pa[j], pb[j])
-            found.append(np.stack([np.minimum(i[hit], j[hit]), np.maximum(i[hit], j[hit])], axis=1))
-    pairs = np.concatenate(found).astype(np.int64) if found else none
-    return pairs, edges

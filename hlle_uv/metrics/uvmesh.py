@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components
 
 from hlle_uv import __version__
 from hlle_uv.metrics import distortion as metrics
-from hlle_uv.geometry import topology
+from hlle_uv.geometry import crossings, topology
 
 
 def weld(vertices, faces):
@@ -202,6 +202,6 @@ def uv_mesh_metrics(vertices, faces, corner_uv, *, name="mesh", coverage_resolut
     if uv is not None and topology.boundary_is_manifold(wf):
         loops = topology.boundary_loops(wf)
         out["boundary_loops"] = len(loops)
-        out["boundary_intersections"] = metrics.boundary_self_intersections(uv, loops)
+        out["boundary_intersections"] = crossings.boundary_self_intersections(uv, loops)
         out["branch_vertices"] = metrics.branch_vertices(uv, wf, loops)
     return out

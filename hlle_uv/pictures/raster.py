@@ -15,7 +15,10 @@ with the usual half-open fill rule (a centre on a left or bottom edge is in,
 on a right or top edge is out).  Edge intercepts are computed from the edge's
 endpoints in a canonical order, so two triangles sharing an edge give
 bit-identical intercepts: a tessellation covers each texel exactly once and
-a shared edge never shows up as a spurious overlap.
+a shared edge never shows up as a spurious overlap.  (The pictures'
+rasterizer, :func:`hlle_uv.pictures.screen.rasterize`, keeps one triangle
+per pixel, so it takes edges as closed instead: there a centre covered
+twice is harmless, and one covered by neither triangle would be a crack.)
 
 The rasterizer works per (triangle, texel row) pair, not per texel: a row of
 a triangle is one span ``[c0, c1)``, added to a difference array and

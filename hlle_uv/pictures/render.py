@@ -1,4 +1,4 @@
-"""Software rendering: a vectorized triangle rasterizer and textured previews.
+"""Software rendering: textured, shaded previews of the surface.
 
 hlle-uv draws its pictures with numpy and Pillow only.  Real rendering
 libraries were considered and rejected for the runtime: the ones on PyPI
@@ -6,18 +6,10 @@ that rasterize with OpenGL (moderngl, pyrender, vispy, Open3D) need a GL
 driver -- EGL or OSMesa system libraries, or a display -- which a plain
 ``pip install`` on a headless CI machine without a GPU does not have; the
 CPU path tracers (Mitsuba 3) are large, slow to warm up for a preview and
-would add a heavy dependency for one picture.  The rasterizer below is
-about 200 lines, needs nothing beyond numpy, and renders a million
+would add a heavy dependency for one picture.  The rasterizer
+(:mod:`hlle_uv.pictures.screen`, which also states the screen convention)
+is about 200 lines, needs nothing beyond numpy, and renders a million
 triangles at 1024 x 1024 on the CPU (timings: docs/benchmarks.md).
-
-Screen convention
------------------
-Pixel ``(row r, column c)`` covers ``[c, c+1) x [r, r+1)`` in screen
-coordinates, x to the right and y **down**; its centre is
-``(c + 0.5, r + 0.5)``.  A triangle covers a pixel when the centre lies
-inside it or on its edges (shared edges are covered by both triangles and
-the depth test or the draw order decides), so a tessellation leaves no
-cracks however small its triangles are.
 """
 
 from __future__ import annotations
@@ -30,12 +22,10 @@ from PIL import Image
 
 from hlle_uv.formats.atomic import write_bytes
 from hlle_uv.errors import UsageError, shown
+from hlle_uv.metrics.distortion import corner_uv
+from hlle_uv.pictures.screen import barycentric, rasterize
 
 log = logging.getLogger("hlle_uv")
-
-#: Candidate (triangle, pixel) pairs per block; bounds the peak memory at
-#: roughly 100 bytes per candidate.
-_CANDIDATES_PER_CHUNK = 1 << 21
 
 #: Named views: (azimuth, elevation) in degrees in the view frame (see
 #: :func:`view_frame`).  Azimuth turns right around "up", elevation tilts
@@ -56,161 +46,6 @@ BACKGROUND = (246, 246, 244)
 # Vertical field of view of the preview camera: mild perspective, so depth
 # reads without distorting the texture much.
 _FOV_DEGREES = 30.0
-
-
-# --------------------------------------------------------------- rasterizer
-
-
-def rasterize(screen, depth, width, height):
-    """Visible triangle per pixel, with a z-buffer.
-
-    Parameters
-    ----------
-    screen : (m, 3, 2) float
-        Corner positions in pixels (x right, y down; see the module
-        docstring).
-    depth : (m, 3) float or None
-        Per-corner depth, interpolated linearly in screen space; the
-        smallest wins.  ``None`` draws in order instead: where triangles
-        overlap, the one with the larger index is kept (painter's order).
-    width, height : int
-
-    Returns
-    -------
-    face : (height, width) int64
-        Index of the triangle seen at each pixel, ``-1`` where none is.
-    """
-    screen = np.asarray(screen, dtype=np.float64)
-    m = len(screen)
-    face = np.full(width * height, -1, dtype=np.int64)
-    if m == 0:
-        return face.reshape(height, width)
-    x, y = screen[:, :, 0], screen[:, :, 1]
-    # Edge functions w_k(p) = a_k px + b_k py + c_k, normalised by twice the
-    # signed area so that w_k is the barycentric weight of corner k: the
-    # weights of a pixel are then a few multiply-adds, whatever the
-    # triangle's orientation.
-    a0, b0, c0, a1, b1, c1 = _edge_coefficients(screen)
-    ok = np.all(np.isfinite(screen), axis=(1, 2)) & ((a0 != 0) | (b0 != 0) | (a1 != 0) | (b1 != 0))
-
-    # Pixel columns whose centre c + 0.5 lies in [xmin, xmax].
-    col0 = np.ceil(x.min(axis=1) - 0.5)
-    col1 = np.floor(x.max(axis=1) - 0.5)
-    row0 = np.ceil(y.min(axis=1) - 0.5)
-    row1 = np.floor(y.max(axis=1) - 0.5)
-    ok &= (col1 >= 0) & (col0 <= width - 1) & (row1 >= 0) & (row0 <= height - 1)
-    col0 = np.clip(col0, 0, width - 1)
-    col1 = np.clip(col1, 0, width - 1)
-    row0 = np.clip(row0, 0, height - 1)
-    row1 = np.clip(row1, 0, height - 1)
-    nx = np.where(ok, col1 - col0 + 1, 0).astype(np.int64)
-    ny = np.where(ok, row1 - row0 + 1, 0).astype(np.int64)
-    nx[nx < 0] = 0
-    ny[ny < 0] = 0
-    count = nx * ny
-
-    if depth is not None:
-        depth = np.asarray(depth, dtype=np.float64)
-        d0, d1, d2 = depth[:, 0], depth[:, 1], depth[:, 2]
-        # Depth is a plane in screen space too: d = w0 d0 + w1 d1 + w2 d2.
-        da = a0 * (d0 - d2) + a1 * (d1 - d2)
-        db = b0 * (d0 - d2) + b1 * (d1 - d2)
-        dc = c0 * (d0 - d2) + c1 * (d1 - d2) + d2
-        zbuf = np.full(width * height, np.inf)
-
-    # Blocks of whole triangles with a bounded number of candidate pixels
-    # (one huge triangle may form a block of its own).
-    ends = np.cumsum(count)
-    lo = 0
-    while lo < m:
-        base = ends[lo - 1] if lo else 0
-        hi = int(np.searchsorted(ends, base + _CANDIDATES_PER_CHUNK, side="right"))
-        hi = max(hi, lo + 1)
-        ids = np.arange(lo, hi)
-        lo = hi
-        k = count[ids]
-        ids = ids[k > 0]
-        k = k[k > 0]
-        if len(ids) == 0:
-            continue
-        tri = np.repeat(ids, k)
-        local = np.arange(len(tri)) - np.repeat(np.cumsum(k) - k, k)
-        cx = col0[tri] + local % nx[tri]
-        cy = row0[tri] + local // nx[tri]
-        px = cx + 0.5
-        py = cy + 0.5
-        w0 = a0[tri] * px + b0[tri] * py + c0[tri]
-        w1 = a1[tri] * px + b1[tri] * py + c1[tri]
-        # A little slack keeps centres exactly on a shared edge inside both.
-        eps = -1e-9
-        inside = (w0 >= eps) & (w1 >= eps) & (1.0 - w0 - w1 >= eps)
-        tri = tri[inside]
-        pix = (cy[inside] * width + cx[inside]).astype(np.int64)
-        if depth is None:
-            # Fancy assignment keeps the last write: larger indices win.
-            face[pix] = tri
-            continue
-        z = da[tri] * px[inside] + db[tri] * py[inside] + dc[tri]
-        np.minimum.at(zbuf, pix, z)
-        # zbuf only decreases, so a candidate that ties the current minimum
-        # is correct now and is overwritten if a later block comes closer.
-        win = z <= zbuf[pix]
-        face[pix[win]] = tri[win]
-    return face.reshape(height, width)
-
-
-def _edge_coefficients(screen):
-    """Per-triangle barycentric planes: w_k(x, y) = a_k x + b_k y + c_k.
-
-    Parameters
-    ----------
-    screen : (m, 3, 2) float
-
-    Returns
-    -------
-    (6, m) float64
-        ``a0, b0, c0, a1, b1, c1`` (``w2 = 1 - w0 - w1``); zero for
-        degenerate triangles.
-    """
-    x, y = screen[:, :, 0], screen[:, :, 1]
-    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
-    y0, y1, y2 = y[:, 0], y[:, 1], y[:, 2]
-    area2 = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-    ok = np.isfinite(area2) & (np.abs(area2) > 1e-12)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = np.where(ok, 1.0 / area2, 0.0)
-    return np.stack([(y1 - y2) * inv, (x2 - x1) * inv, (x1 * y2 - x2 * y1) * inv,
-                     (y2 - y0) * inv, (x0 - x2) * inv, (x2 * y0 - x0 * y2) * inv])
-
-
-def barycentric(screen, face, rows, cols):
-    """Screen-space barycentric weights of pixel centres in their triangle.
-
-    Parameters
-    ----------
-    screen : (m, 3, 2) float
-        As for :func:`rasterize`.
-    face : (k,) int
-        Triangle of each pixel.
-    rows, cols : (k,) int
-        The pixels.
-
-    Returns
-    -------
-    (k, 3) float64
-        Weights summing to one (clipped to ``[0, 1]``: a centre on a shared
-        edge may lie a rounding error outside).
-    """
-    coef = _edge_coefficients(np.asarray(screen, dtype=np.float64))[:, face]
-    px = cols + 0.5
-    py = rows + 0.5
-    w = np.empty((len(face), 3))
-    w[:, 0] = coef[0] * px + coef[1] * py + coef[2]
-    w[:, 1] = coef[3] * px + coef[4] * py + coef[5]
-    np.clip(w[:, :2], 0.0, 1.0, out=w[:, :2])
-    w[:, 2] = np.maximum(1.0 - w[:, 0] - w[:, 1], 0.0)
-    w /= w.sum(axis=1, keepdims=True)
-    return w
 
 
 # ------------------------------------------------------------------ texture
@@ -352,7 +187,14 @@ def view_frame(vertices, faces, *, frame="auto"):
     return np.stack([right, up, front])
 
 
-def _parse_view(view):
+def parse_view(view):
+    """``(azimuth, elevation)`` in degrees of a view name, ``"AZ,EL"`` or pair.
+
+    Raises
+    ------
+    UsageError
+        A string that is neither a name of :data:`VIEWS` nor two numbers.
+    """
     if isinstance(view, str):
         if view in VIEWS:
             return VIEWS[view]
@@ -387,7 +229,7 @@ def camera(vertices, faces, *, view="three-quarter", frame="auto"):
     focal : float
         Focal length in units of the half image height.
     """
-    az, el = np.deg2rad(_parse_view(view))
+    az, el = np.deg2rad(parse_view(view))
     right, up, front = view_frame(vertices, faces, frame=frame)
     # Direction from the target to the eye.
     back = np.cos(el) * (np.cos(az) * front + np.sin(az) * right) + np.sin(el) * up
@@ -418,12 +260,6 @@ def camera(vertices, faces, *, view="three-quarter", frame="auto"):
 
 
 # ------------------------------------------------------------------ preview
-
-
-def _corner_uv(faces, uv):
-    from hlle_uv.metrics.distortion import _corner_uv as corner
-
-    return corner(faces, uv)
 
 
 def moderate_scale(vertices):
@@ -481,21 +317,14 @@ def preview(vertices, faces, uv, texture=None, *, view="three-quarter", size=102
     size = int(size)
     if size < 16:
         raise UsageError(f"preview size must be at least 16, not {size}")
-    tuv = _corner_uv(faces, uv)
+    tuv = corner_uv(faces, uv)
     ss = (2 if size <= 600 else 1) if supersample == "auto" else int(supersample)
     res = size * max(ss, 1)
     # The surface fills at most the picture; texels twice as fine as its
     # pixels leave bilinear sampling nothing to miss.
     image_tex = texture_array(texture, max_side=2 * res)
 
-    rotation, eye, focal = camera(vertices, faces, view=view, frame=frame)
-    cam = (vertices - eye) @ rotation.T
-    z = np.maximum(cam[:, 2], 1e-9)
-    f = focal * res / 2.0
-    sx = res / 2.0 + f * cam[:, 0] / z
-    sy = res / 2.0 - f * cam[:, 1] / z
-    screen = np.stack([sx, sy], axis=1)[faces]
-    inv_z = 1.0 / z
+    rotation, eye, screen, inv_z = _projection(vertices, faces, view, frame, res)
     # 1/z is affine in screen space; the nearest surface has the largest.
     face_at = rasterize(screen, -inv_z[faces], res, res)
 
@@ -503,21 +332,8 @@ def preview(vertices, faces, uv, texture=None, *, view="three-quarter", size=102
     out[:] = np.asarray(background, dtype=np.float32)
     rows, cols = np.nonzero(face_at >= 0)
     if len(rows):
-        p = vertices[faces]
-        fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-        vn = np.zeros_like(vertices)
-        for corner in range(3):
-            np.add.at(vn, faces[:, corner], fn)
-        vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
-        light = np.array([-0.45, 0.55, -1.0])  # camera space, from upper left
-        light /= np.linalg.norm(light)
-        # Covered pixels a block at a time: each carries some 200 bytes of
-        # weights, normals and colours, gigabytes for a large picture.
-        for first in range(0, len(rows), _PIXELS_PER_BLOCK):
-            r = rows[first:first + _PIXELS_PER_BLOCK]
-            c = cols[first:first + _PIXELS_PER_BLOCK]
-            out[r, c] = _shaded_pixels(r, c, face_at[r, c], screen, inv_z, faces, tuv,
-                                       image_tex, p, fn, vn, eye, rotation, light)
+        _shade(out, rows, cols, face_at, screen, inv_z, vertices, faces, tuv, image_tex, eye,
+               rotation)
     np.rint(out, out=out)
     np.clip(out, 0, 255, out=out)
     pixels = out.astype(np.uint8)
@@ -526,6 +342,72 @@ def preview(vertices, faces, uv, texture=None, *, view="three-quarter", size=102
     if ss > 1:
         img = img.reduce(ss)
     return img
+
+
+def _projection(vertices, faces, view, frame, res):
+    """The perspective camera of :func:`preview` and the mesh on its screen.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (m, 3) int64
+    view, frame
+        As for :func:`camera`.
+    res : int
+        Side of the screen in pixels.
+
+    Returns
+    -------
+    rotation : (3, 3) float64
+    eye : (3,) float64
+        As :func:`camera` returns them.
+    screen : (m, 3, 2) float64
+        Corner positions in pixels (:mod:`hlle_uv.pictures.screen`).
+    inv_z : (n,) float64
+        One over each vertex's depth in front of the camera.
+    """
+    rotation, eye, focal = camera(vertices, faces, view=view, frame=frame)
+    cam = (vertices - eye) @ rotation.T
+    z = np.maximum(cam[:, 2], 1e-9)
+    f = focal * res / 2.0
+    sx = res / 2.0 + f * cam[:, 0] / z
+    sy = res / 2.0 - f * cam[:, 1] / z
+    screen = np.stack([sx, sy], axis=1)[faces]
+    inv_z = 1.0 / z
+    return rotation, eye, screen, inv_z
+
+
+def _shade(out, rows, cols, face_at, screen, inv_z, vertices, faces, tuv, image_tex, eye,
+           rotation):
+    """Write the colours of the covered pixels ``rows, cols`` of :func:`preview` into ``out``.
+
+    Parameters
+    ----------
+    out : (res, res, 3) float32
+        Written in place at the covered pixels.
+    rows, cols : (k,) int
+    face_at : (res, res) int64
+        :func:`hlle_uv.pictures.screen.rasterize` of the mesh.
+    screen, inv_z, rotation, eye
+        As :func:`_projection` returns them.
+    vertices, faces, tuv, image_tex
+        The mesh, its corner UVs and the texture (:func:`texture_array`).
+    """
+    p = vertices[faces]
+    fn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    vn = np.zeros_like(vertices)
+    for corner in range(3):
+        np.add.at(vn, faces[:, corner], fn)
+    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+    light = np.array([-0.45, 0.55, -1.0])  # camera space, from upper left
+    light /= np.linalg.norm(light)
+    # Covered pixels a block at a time: each carries some 200 bytes of
+    # weights, normals and colours, gigabytes for a large picture.
+    for first in range(0, len(rows), _PIXELS_PER_BLOCK):
+        r = rows[first:first + _PIXELS_PER_BLOCK]
+        c = cols[first:first + _PIXELS_PER_BLOCK]
+        out[r, c] = _shaded_pixels(r, c, face_at[r, c], screen, inv_z, faces, tuv,
+                                   image_tex, p, fn, vn, eye, rotation, light)
 
 
 #: Covered pixels shaded per block by :func:`preview`.

@@ -10,7 +10,7 @@ It stays readable from a few hundred to a million triangles: the wireframe
 is drawn only while edges are long enough on screen to be told apart
 (otherwise the picture is the colour field alone), and flipped triangles
 too small to see get a red dot as well.  Everything is vectorized numpy +
-Pillow (see :mod:`hlle_uv.pictures.render` for the rasterizer).
+Pillow (see :mod:`hlle_uv.pictures.screen` for the rasterizer).
 """
 
 from __future__ import annotations
@@ -18,16 +18,15 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from hlle_uv.pictures import render
+from hlle_uv.pictures import render, strokes
+from hlle_uv.pictures.screen import rasterize
 from hlle_uv.errors import UsageError, shown
-from hlle_uv.metrics.distortion import _corner_uv, triangle_singular_values
+from hlle_uv.metrics.distortion import corner_uv, triangle_singular_values
 
 #: Distortion measures ``color=`` accepts.
 COLOR_MEASURES = ("stretch", "conformal", "area")
 
 FLIP_RGB = np.array([225.0, 25.0, 25.0], dtype=np.float32)
-EDGE_RGB = np.array([35.0, 35.0, 40.0], dtype=np.float32)
-BOUNDARY_RGB = np.array([0.0, 0.0, 0.0], dtype=np.float32)
 _EMPTY_RGB = (232, 232, 228)  # the part of the canvas outside the unit square
 
 # Colour maps as control points, linearly interpolated.  Sequential
@@ -42,9 +41,6 @@ _DIVERGING = np.array([
 # Plots up to 600 px with up to this many triangles are drawn at twice the
 # resolution and downsampled, which anti-aliases the wireframe.
 _SUPERSAMPLE_LIMIT = 200_000
-# The wireframe is drawn while the median edge is at least this many
-# output pixels long; shorter edges would just grey the picture out.
-_MIN_EDGE_PIXELS = 6.0
 # Above this share of flipped triangles, flips are blended, not opaque.
 _MANY_FLIPS = 0.02
 
@@ -181,121 +177,6 @@ def _font(size):
         return ImageFont.load_default()
 
 
-def _single_edges(a, b):
-    """Mask of edges ``(a[i], b[i])`` that occur once, in either direction.
-
-    Parameters
-    ----------
-    a, b : (e,) int64
-        Endpoint ids, all below 2**31.
-
-    Returns
-    -------
-    (e,) bool
-    """
-    lo = np.minimum(a, b)
-    hi = np.maximum(a, b)
-    # One int64 per undirected edge: a 1-D sort is several times faster
-    # than np.unique over rows.
-    key = lo * (int(hi.max(initial=0)) + 1) + hi
-    order = np.argsort(key, kind="stable")
-    k = key[order]
-    same_prev = np.zeros(len(k), dtype=bool)
-    same_prev[1:] = k[1:] == k[:-1]
-    same_next = np.zeros(len(k), dtype=bool)
-    same_next[:-1] = same_prev[1:]
-    single = np.empty(len(k), dtype=bool)
-    single[order] = ~(same_prev | same_next)
-    return single
-
-
-def _uv_boundary(faces, tuv):
-    """Edges to draw thick: the mesh boundary and, for cut maps, the seams.
-
-    An edge is a seam or boundary edge when no other face has the same
-    edge with the same two UVs.
-
-    Parameters
-    ----------
-    faces : (m, 3) int
-    tuv : (m, 3, 2) float
-
-    Returns
-    -------
-    (b, 2, 2) float64
-        UV endpoints.
-    """
-    m = len(faces)
-    if m == 0:
-        return np.zeros((0, 2, 2))
-    # Corner ids: vertex index plus exact UV, so corners of one vertex with
-    # different UVs (the two sides of a seam) are different corners.
-    flat_uv = np.ascontiguousarray(tuv.reshape(-1, 2))
-    bits = flat_uv.view(np.int64)
-    vid = faces.reshape(-1)
-    order = np.lexsort((bits[:, 1], bits[:, 0], vid))
-    new = np.ones(len(order), dtype=bool)
-    new[1:] = ((vid[order][1:] != vid[order][:-1])
-               | np.any(bits[order][1:] != bits[order][:-1], axis=1))
-    cid = np.empty(len(order), dtype=np.int64)
-    cid[order] = np.cumsum(new) - 1
-    cid = cid.reshape(m, 3)
-    a = np.concatenate([cid[:, 0], cid[:, 1], cid[:, 2]])
-    b = np.concatenate([cid[:, 1], cid[:, 2], cid[:, 0]])
-    ends = np.stack([np.concatenate([tuv[:, 0], tuv[:, 1], tuv[:, 2]]),
-                     np.concatenate([tuv[:, 1], tuv[:, 2], tuv[:, 0]])], axis=1)
-    return ends[_single_edges(a, b)]
-
-
-def _boundary_from_vertex_uv(faces, uv):
-    a = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2]])
-    b = np.concatenate([faces[:, 1], faces[:, 2], faces[:, 0]])
-    single = _single_edges(a, b)
-    return np.stack([uv[a[single]], uv[b[single]]], axis=1)
-
-
-def _line_pixels(segments, width, height):
-    """Pixels along segments, one sample per pixel of length (DDA).
-
-    Parameters
-    ----------
-    segments : (e, 2, 2) float
-        Endpoints in pixel coordinates (x right, y down).
-
-    Returns
-    -------
-    (k,) int64
-        Flat pixel indices ``row * width + col`` inside the image.
-    """
-    if len(segments) == 0:
-        return np.zeros(0, dtype=np.int64)
-    d = segments[:, 1] - segments[:, 0]
-    n = np.ceil(np.abs(d).max(axis=1)).astype(np.int64) + 1
-    seg = np.repeat(np.arange(len(segments)), n)
-    t = (np.arange(len(seg)) - np.repeat(np.cumsum(n) - n, n)) / np.maximum(n[seg] - 1, 1)
-    p = segments[seg, 0] + t[:, None] * d[seg]
-    col = np.floor(p[:, 0]).astype(np.int64)
-    row = np.floor(p[:, 1]).astype(np.int64)
-    ok = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-    return row[ok] * width + col[ok]
-
-
-def _dilate(pixels, radius, width, height):
-    """Flat pixel indices grown by a disk of ``radius`` pixels."""
-    if radius <= 0 or len(pixels) == 0:
-        return pixels
-    r = int(np.ceil(radius))
-    dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
-    disk = (dx * dx + dy * dy) <= radius * radius + 0.25
-    dx, dy = dx[disk], dy[disk]
-    row = pixels // width
-    col = pixels % width
-    rr = (row[:, None] + dy[None, :]).reshape(-1)
-    cc = (col[:, None] + dx[None, :]).reshape(-1)
-    ok = (rr >= 0) & (rr < height) & (cc >= 0) & (cc < width)
-    return np.unique(rr[ok] * width + cc[ok])
-
-
 def plot_title(name, metrics):
     """The title line: mesh name and key metrics.
 
@@ -370,17 +251,73 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
     size = int(size)
     if size < 64:
         raise UsageError(f"plot size must be at least 64, not {size}")
-    tuv = _corner_uv(faces, uv)
+    tuv = corner_uv(faces, uv)
     if not np.all(np.isfinite(tuv)):
         raise UsageError("uv contains NaN or infinite values")
     m = len(faces)
+    ss, res, lo, scale = _plot_domain(tuv, size)
+    screen = _to_pixels(tuv, lo, scale, res)
+    # One pass of singular values serves the colours and the title.
+    need_sv = color is not None or (title is None and metrics is None)
+    singular = triangle_singular_values(vertices, faces, tuv) if need_sv else None
+    flipped = _flipped(tuv, singular)
+    fid, covered = _painted_faces(screen, flipped, res)
+
+    canvas, tex, tex_img, box = _texture_canvas(texture, res, lo, scale)
+    rows, cols = np.nonzero(covered)
+    fpix = fid[rows, cols]
+    colorbar = None
+    if color is not None:
+        colorbar = _fill_measure(canvas, rows, cols, fpix, vertices, faces, tuv, color, singular)
+    elif len(rows):
+        _fill_texture(canvas, rows, cols, covered, tex, tex_img, box, lo, scale, res)
+    many_flips = _paint_flips(canvas, rows, cols, fpix, flipped)
+    flat = canvas.reshape(-1, 3)
+    strokes.draw_wireframe(flat, screen, ss, res, wireframe)
+    # Boundary loops (and seams) thicker, on top of everything.
+    bseg = strokes.boundary_segments(faces, uv, tuv)
+    strokes.draw_boundary(flat, _to_pixels(bseg, lo, scale, res), m, ss, res)
+    _draw_flip_dots(flat, screen, flipped, many_flips, ss, res)
+    np.rint(canvas, out=canvas)
+    np.clip(canvas, 0, 255, out=canvas)
+    img = Image.fromarray(canvas.astype(np.uint8), mode="RGB")
+    del canvas, flat
+    if ss > 1:
+        img = img.reduce(ss)
+    if title is None:
+        title = plot_title(name, metrics if metrics is not None
+                           else summary_metrics(singular, len(vertices)))
+    return _decorate(img, title, colorbar)
+
+
+def _plot_domain(tuv, size):
+    """Supersampling, resolution and the square of UV space a plot shows.
+
+    The unit square, grown to the map's bounding box when the map leaves
+    it (other tools' maps need not be normalised), square, with a margin.
+
+    Parameters
+    ----------
+    tuv : (m, 3, 2) float64
+    size : int
+        Side of the plot area in output pixels.
+
+    Returns
+    -------
+    ss : int
+        Pixels drawn per output pixel.
+    res : int
+        Pixels per side of the drawing, ``size * ss``.
+    lo : (2,) float64
+        UV at the lower-left corner of the drawing.
+    scale : float
+        Pixels per UV unit.
+    """
+    m = len(tuv)
     # Per-pixel work dominates small meshes: supersampling 1024 px would
     # cost four times as much for little gain, so only small plots get it.
     ss = 2 if (m <= _SUPERSAMPLE_LIMIT and size <= 600) else 1
     res = size * ss
-
-    # Plot domain: the unit square, grown to the map's bounding box when the
-    # map leaves it (other tools' maps need not be normalised), square.
     lo = np.minimum(tuv.reshape(-1, 2).min(axis=0) if m else 0.0, 0.0)
     hi = np.maximum(tuv.reshape(-1, 2).max(axis=0) if m else 1.0, 1.0)
     span = float((hi - lo).max())
@@ -388,15 +325,16 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
     centre = 0.5 * (lo + hi)
     lo = centre - 0.5 * span - pad
     scale = res / (span + 2 * pad)
+    return ss, res, lo, scale
 
-    def to_pixels(p):
-        return np.stack([(p[..., 0] - lo[0]) * scale, res - (p[..., 1] - lo[1]) * scale], axis=-1)
 
-    screen = to_pixels(tuv)
+def _to_pixels(p, lo, scale, res):
+    """UV points ``p`` (..., 2) in pixels of the drawing (x right, y down), (..., 2)."""
+    return np.stack([(p[..., 0] - lo[0]) * scale, res - (p[..., 1] - lo[1]) * scale], axis=-1)
 
-    # One pass of singular values serves the colours and the title.
-    need_sv = color is not None or (title is None and metrics is None)
-    singular = triangle_singular_values(vertices, faces, tuv) if need_sv else None
+
+def _flipped(tuv, singular):
+    """Which triangles are flipped in UV, (m,) bool, from the singular values when given."""
     if singular is not None:
         area_uv = singular[4]
     else:
@@ -404,24 +342,49 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
         d2 = tuv[:, 2] - tuv[:, 0]
         area_uv = 0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
     # Same sign convention as the metrics: clockwise in UV is flipped.
-    flipped = area_uv < 0
+    return area_uv < 0
+
+
+def _painted_faces(screen, flipped, res):
+    """The triangle drawn at each pixel, ``-1`` where none is, and where one is.
+
+    Returns
+    -------
+    fid : (res, res) int64
+    covered : (res, res) bool
+    """
     # Painter's order: flipped triangles last, so they stay visible where
     # they fold under their neighbours.
     order = np.argsort(flipped, kind="stable")
     # Mapped back in place: at --size 8192 each pixel-sized int64 temporary
     # is 0.5 GB.
-    fid = render.rasterize(screen[order], None, res, res)
+    fid = rasterize(screen[order], None, res, res)
     covered = fid >= 0
     fid[covered] = order[fid[covered]]
+    return fid, covered
 
+
+def _texture_canvas(texture, res, lo, scale):
+    """The empty drawing: the texture in the unit square, faded.
+
+    Returns
+    -------
+    canvas : (res, res, 3) float32
+    tex : (h, w, 3) float32
+        :func:`hlle_uv.pictures.render.texture_array` of ``texture``.
+    tex_img : (r1 - r0, c1 - c0, 3) uint8
+        The texture resized to the unit square's pixels.
+    box : (r0, r1, c0, c1)
+        The unit square's pixel rows and columns.
+    """
     # The texture is shown at the plot's resolution (below it, for maps
     # inside the unit square): a larger copy only costs memory.
     tex = render.texture_array(texture, max_side=res)
     canvas = np.empty((res, res, 3), dtype=np.float32)
     canvas[:] = np.asarray(_EMPTY_RGB, dtype=np.float32)
     # Unit square: the texture, faded so that the covered part stands out.
-    q0 = to_pixels(np.array([0.0, 1.0]))
-    q1 = to_pixels(np.array([1.0, 0.0]))
+    q0 = _to_pixels(np.array([0.0, 1.0]), lo, scale, res)
+    q1 = _to_pixels(np.array([1.0, 0.0]), lo, scale, res)
     c0, r0 = np.floor(q0 + 0.5).astype(int)
     c1, r1 = np.floor(q1 + 0.5).astype(int)
     # Kept as bytes (a float copy is 0.8 GB at --size 8192); the products
@@ -431,27 +394,45 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
     square = canvas[r0:r1, c0:c1]
     np.multiply(tex_img, np.float32(0.35), out=square)
     square += 0.65 * 255.0
+    return canvas, tex, tex_img, (r0, r1, c0, c1)
 
-    rows, cols = np.nonzero(covered)
-    fpix = fid[rows, cols]
-    colorbar = None
-    if color is not None:
-        values, vlo, vhi, label = face_distortion(vertices, faces, tuv, color, singular=singular)
-        t = (values - vlo) / (vhi - vlo)
-        face_rgb = colormap(t, diverging=(color == "area"))
-        face_rgb[~np.isfinite(values)] = 128.0
-        canvas[rows, cols] = face_rgb[fpix]
-        colorbar = (vlo, vhi, label, color == "area")
-    elif len(rows):
-        # A pixel's UV is its position, so covered pixels inside the unit
-        # square take the resized texture as is (no per-pixel lookup); the
-        # few outside it (maps leaving the square) sample with wrapping.
-        np.copyto(square, tex_img, where=covered[r0:r1, c0:c1, None])
-        inside = (rows >= r0) & (rows < r1) & (cols >= c0) & (cols < c1)
-        out_r, out_c = rows[~inside], cols[~inside]
-        if len(out_r):
-            uvp = np.stack([(out_c + 0.5) / scale + lo[0], (res - out_r - 0.5) / scale + lo[1]], axis=1)
-            canvas[out_r, out_c] = render.sample_bilinear(tex, uvp)
+
+def _fill_measure(canvas, rows, cols, fpix, vertices, faces, tuv, color, singular):
+    """Fill the covered pixels ``rows, cols`` (showing ``fpix``) by the measure ``color``.
+
+    Returns
+    -------
+    tuple
+        The colour bar of :func:`_decorate`: low, high, label, diverging.
+    """
+    values, vlo, vhi, label = face_distortion(vertices, faces, tuv, color, singular=singular)
+    t = (values - vlo) / (vhi - vlo)
+    face_rgb = colormap(t, diverging=(color == "area"))
+    face_rgb[~np.isfinite(values)] = 128.0
+    canvas[rows, cols] = face_rgb[fpix]
+    return (vlo, vhi, label, color == "area")
+
+
+def _fill_texture(canvas, rows, cols, covered, tex, tex_img, box, lo, scale, res):
+    """Show the texture at full strength on the covered pixels ``rows, cols``.
+
+    ``tex``, ``tex_img`` and ``box`` are what :func:`_texture_canvas` returns.
+    """
+    r0, r1, c0, c1 = box
+    # A pixel's UV is its position, so covered pixels inside the unit
+    # square take the resized texture as is (no per-pixel lookup); the
+    # few outside it (maps leaving the square) sample with wrapping.
+    np.copyto(canvas[r0:r1, c0:c1], tex_img, where=covered[r0:r1, c0:c1, None])
+    inside = (rows >= r0) & (rows < r1) & (cols >= c0) & (cols < c1)
+    out_r, out_c = rows[~inside], cols[~inside]
+    if len(out_r):
+        uvp = np.stack([(out_c + 0.5) / scale + lo[0], (res - out_r - 0.5) / scale + lo[1]], axis=1)
+        canvas[out_r, out_c] = render.sample_bilinear(tex, uvp)
+
+
+def _paint_flips(canvas, rows, cols, fpix, flipped):
+    """Paint the covered pixels of flipped triangles red; whether there are many flips."""
+    m = len(flipped)
     flip_pix = flipped[fpix]
     # A map folded over itself flips a large share of its triangles; opaque
     # red would then hide the layout, so the red is blended in instead.
@@ -459,29 +440,11 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
     alpha = 0.55 if many_flips else 1.0
     fr, fc = rows[flip_pix], cols[flip_pix]
     canvas[fr, fc] = (1 - alpha) * canvas[fr, fc] + alpha * FLIP_RGB
+    return many_flips
 
-    # Wireframe: each edge once per face (shared edges twice, harmless).
-    # The median of a strided subset is plenty to decide on a wireframe.
-    step = max(m // 20_000, 1)
-    sub = screen[::step]
-    median_edge = float(np.median(np.linalg.norm(sub[:, [1, 2, 0]] - sub, axis=2))) / ss if m else 0.0
-    draw_wire = (median_edge >= _MIN_EDGE_PIXELS) if wireframe == "auto" else bool(wireframe)
-    flat = canvas.reshape(-1, 3)
-    if draw_wire:
-        segs = np.stack([screen, screen[:, [1, 2, 0]]], axis=2).reshape(-1, 2, 2)
-        pix = np.unique(_line_pixels(segs, res, res))
-        # Lighter lines for denser meshes keep the fill readable.
-        alpha = float(np.clip(0.25 + 0.05 * median_edge, 0.3, 0.75))
-        flat[pix] = (1 - alpha) * flat[pix] + alpha * EDGE_RGB
-    # Boundary loops (and seams) thicker, on top of everything.
-    if np.asarray(uv).ndim == 3:
-        bseg = _uv_boundary(faces, tuv)
-    else:
-        bseg = _boundary_from_vertex_uv(faces, np.asarray(uv, dtype=np.float64))
-    bpix = _line_pixels(to_pixels(bseg), res, res)
-    thick = 1.0 * ss if m <= 20_000 else 0.6 * ss
-    flat[_dilate(np.unique(bpix), thick, res, res)] = BOUNDARY_RGB
 
+def _draw_flip_dots(flat, screen, flipped, many_flips, ss, res):
+    """A red dot on every flipped triangle too small to see (unless there are many)."""
     # Flips too small to see as triangles get a dot, over the boundary:
     # flips are what the picture must not hide.
     flip_ids = np.nonzero(flipped)[0]
@@ -493,19 +456,7 @@ def uv_plot(vertices, faces, uv, *, texture=None, color=None, title=None, name="
         centres = np.floor(screen[tiny].mean(axis=1)).astype(np.int64)
         inside = (centres[:, 0] >= 0) & (centres[:, 0] < res) & (centres[:, 1] >= 0) & (centres[:, 1] < res)
         dots = centres[inside, 1] * res + centres[inside, 0]
-        flat[_dilate(dots, 3.0 * ss, res, res)] = FLIP_RGB
-    np.rint(canvas, out=canvas)
-    np.clip(canvas, 0, 255, out=canvas)
-    img = Image.fromarray(canvas.astype(np.uint8), mode="RGB")
-    del canvas, flat
-    if ss > 1:
-        img = img.reduce(ss)
-
-    if title is None:
-        if metrics is None:
-            metrics = summary_metrics(singular, len(vertices))
-        title = plot_title(name, metrics)
-    return _decorate(img, title, colorbar)
+        flat[strokes.dilate(dots, 3.0 * ss, res, res)] = FLIP_RGB
 
 
 def _decorate(img, title, colorbar):
@@ -605,7 +556,7 @@ def picture_files(vertices, faces, uv, *, uv_plot_path=None, preview_path=None, 
             f"unknown colour measure {shown(color)} (expected {', '.join(COLOR_MEASURES)})")
     if preview_path is not None:
         # Checked before the (slower) plot, so a bad view fails fast.
-        render._parse_view(view)
+        render.parse_view(view)
     if uv_plot_path is not None:
         img = uv_plot(vertices, faces, uv, texture=texture, color=color, name=name,
                       metrics=metrics, size=size)

@@ -47,7 +47,7 @@ from hlle_uv import _native as native
 from hlle_uv.hlle import normalize
 from hlle_uv.refine.stage import _determinants, outer_loop
 from hlle_uv.errors import SolverError
-from hlle_uv.metrics.distortion import boundary_self_intersections
+from hlle_uv.geometry.crossings import boundary_self_intersections
 
 log = logging.getLogger("hlle_uv")
 

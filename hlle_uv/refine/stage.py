@@ -46,7 +46,7 @@ from hlle_uv import _native as native
 from hlle_uv.geometry import topology
 from hlle_uv.execution import second_core
 from hlle_uv.errors import SolverError
-from hlle_uv.metrics.distortion import boundary_crossings, boundary_self_intersections
+from hlle_uv.geometry.crossings import boundary_crossings, boundary_self_intersections
 
 log = logging.getLogger("hlle_uv")
 
