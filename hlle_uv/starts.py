@@ -17,6 +17,7 @@ from hlle_uv import tolerances
 from hlle_uv.geometry import topology
 from hlle_uv.hlle import normalize
 from hlle_uv.hlle import sampling
+from hlle_uv.geometry import crossings
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.refine import bijective as scaffold
 from hlle_uv.options import RefineMode
@@ -86,7 +87,7 @@ def coarse_start(mesh, sample, uv, extender, progress, executor):
     if not report.flip_free:
         record["reason"] = "coarse refinement is not flip-free"
         return uv, record
-    if metrics.boundary_self_intersections(coarse_uv, coarse_loops):
+    if crossings.boundary_self_intersections(coarse_uv, coarse_loops):
         record["reason"] = "coarse map overlaps itself"
         return uv, record
     # Refinement rescales its start to the surface's area, so the coarse
@@ -100,8 +101,8 @@ def coarse_start(mesh, sample, uv, extender, progress, executor):
     # Near the boundary the extension extrapolates; where that makes the
     # boundary cross itself and the direct start did not, untangling the
     # crossing would cost more than the warm start saves.
-    if (metrics.boundary_self_intersections(prolonged, loops)
-            > metrics.boundary_self_intersections(uv, loops)):
+    if (crossings.boundary_self_intersections(prolonged, loops)
+            > crossings.boundary_self_intersections(uv, loops)):
         record["reason"] = "prolonged map has more boundary crossings"
         return uv, record
     record["used"] = True
@@ -143,4 +144,4 @@ def faults(mesh, uv, report):
     """Flipped triangles plus boundary crossings of a refined map (0: valid)."""
     flipped = 0 if report.flip_free else int(np.sum(normalize.signed_areas(uv, mesh.faces) <= 0)
                                              or 1)
-    return flipped + metrics.boundary_self_intersections(uv, mesh.boundary_loops)
+    return flipped + crossings.boundary_self_intersections(uv, mesh.boundary_loops)

@@ -19,7 +19,7 @@ from scipy.sparse import csgraph
 from hlle_uv import tolerances
 from hlle_uv.geometry import topology
 from hlle_uv.hlle import extension as interpolate
-from hlle_uv.hlle import hessian
+from hlle_uv.hlle import estimators, hessian, neighbourhoods
 from hlle_uv.hlle import normalize
 
 
@@ -27,13 +27,13 @@ def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,
                 min_size=tolerances.MIN_NEIGHBOURHOOD, fill=None):
     """Hessian energy with neighbourhoods grown where a fit is unstable."""
     # The test's tangent coordinates serve the energy, unless it unbends.
-    tangents = None if unbend else hessian.TangentCache(len(points))
+    tangents = None if unbend else neighbourhoods.TangentCache(len(points))
 
     def poor(hoods, rows):
-        return hessian.poor_fits(points, hoods, rows, tolerances.MIN_FIT_CONDITIONING,
+        return estimators.poor_fits(points, hoods, rows, tolerances.MIN_FIT_CONDITIONING,
                                  normals=normals, tangents=tangents)
 
-    hoods = hessian.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
+    hoods = neighbourhoods.ring_neighbourhoods(adjacency, needs_growth=poor, boundary=boundary,
                                         min_size=min_size, points=points, fill=fill)
     return hessian.hessian_energy(points, hoods, normals=normals, degree=degree, unbend=unbend,
                                   tangents=tangents), hoods

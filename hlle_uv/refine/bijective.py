@@ -48,7 +48,7 @@ from hlle_uv.hlle import normalize
 from hlle_uv.refine.reference import determinants
 from hlle_uv.refine.tutte import outer_loop
 from hlle_uv.errors import SolverError
-from hlle_uv.metrics.distortion import boundary_self_intersections
+from hlle_uv.geometry.crossings import boundary_self_intersections
 
 log = logging.getLogger("hlle_uv")
 

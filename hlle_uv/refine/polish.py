@@ -15,7 +15,7 @@ import qdldl
 import scipy.sparse as sp
 
 from hlle_uv.geometry import topology
-from hlle_uv.metrics.distortion import boundary_self_intersections
+from hlle_uv.geometry.crossings import boundary_self_intersections
 from hlle_uv.refine.reference import flip_free, stretch_energy
 
 log = logging.getLogger("hlle_uv")

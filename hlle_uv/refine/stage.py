@@ -34,7 +34,7 @@ import numpy as np
 
 from hlle_uv import tolerances
 from hlle_uv.geometry import topology
-from hlle_uv.metrics.distortion import boundary_self_intersections
+from hlle_uv.geometry.crossings import boundary_self_intersections
 from hlle_uv.optim import lbfgs
 from hlle_uv.options import RefineMode
 from hlle_uv.refine.budget import current_budget

@@ -7,6 +7,7 @@ import hlle_uv
 from hlle_uv import synthetic, tolerances
 from hlle_uv.formats import meshio as io
 from hlle_uv._native import kernels
+from hlle_uv.geometry import crossings
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.optim import lbfgs
 from hlle_uv.refine import polish, preconditioner, reference, tutte, untangle
@@ -633,7 +634,7 @@ def _kinked_strip():
 def test_kinks_are_found_and_straightened(monkeypatch):
     vertices, faces, x, chain = _kinked_strip()
     loops = topology.boundary_loops(faces)
-    assert metrics.boundary_self_intersections(x, loops) == 1
+    assert crossings.boundary_self_intersections(x, loops) == 1
     runs = untangle._kinks(x, loops)
     assert len(runs) == 1 and list(runs[0]) == list(chain)
     uv, report = refine.refine(vertices, faces, x, mode="isometric")
@@ -647,12 +648,12 @@ def test_kinks_are_found_and_straightened(monkeypatch):
         patch.setattr(refine.tolerances, "KINK_ROUNDS", 0)
         patch.setattr(tutte, "tutte_fill", lambda x, faces, pinned: x)
         kinked, report = refine.refine(vertices, faces, x, mode="untangle")
-    assert report.flip_free and metrics.boundary_self_intersections(kinked, loops) == 1
+    assert report.flip_free and crossings.boundary_self_intersections(kinked, loops) == 1
     # A start that is flip-free but kinked (a prolonged warm start can be)
     # has its kink removed too, though nothing needs untangling.
     uv, report = refine.refine(vertices, faces, kinked, mode="isometric")
     assert report.untangle_rounds == 0 and report.flip_free
-    assert metrics.boundary_self_intersections(uv, loops) == 0
+    assert crossings.boundary_self_intersections(uv, loops) == 0
 
 
 def _interior_fold():
@@ -714,18 +715,18 @@ def test_twisted_holes_are_found_but_not_the_outer_loop():
     half = loops[outer][: len(loops[outer]) // 2]
     centre = y[loops[outer]].mean(axis=0)
     y[half] = centre - (y[half] - centre)
-    assert metrics.boundary_self_intersections(y, loops) > 0
+    assert crossings.boundary_self_intersections(y, loops) > 0
     assert outer not in untangle._twisted_holes(vertices, y, loops)
 
 
 def test_sealed_untangle_untwists_a_hole():
     vertices, faces, truth, x, loops, hole, outer = _twisted_hole()
     ref = reference.reference_shapes(vertices, faces)
-    assert metrics.boundary_self_intersections(x, loops) > 0
+    assert crossings.boundary_self_intersections(x, loops) > 0
     y, iterations = untangle._untangle_sealed(vertices, faces, x, loops, [hole], max_iter=1000)
     assert y.shape == x.shape and iterations > 0
     assert reference.flip_free(y, faces, ref)
-    assert metrics.boundary_self_intersections(y, loops) == 0
+    assert crossings.boundary_self_intersections(y, loops) == 0
 
 
 def test_inverted_holes_are_found_and_turned_back():
@@ -742,7 +743,7 @@ def test_inverted_holes_are_found_and_turned_back():
     assert untangle._inverted_holes(vertices, x, loops) == [hole]
     y, iterations = untangle.restore_inverted_holes(vertices, faces, x, ref, loops, max_iter=1000)
     assert iterations > 0 and untangle._inverted_holes(vertices, y, loops) == []
-    assert reference.flip_free(y, faces, ref) and metrics.boundary_self_intersections(y, loops) == 0
+    assert reference.flip_free(y, faces, ref) and crossings.boundary_self_intersections(y, loops) == 0
     # Nothing to restore: the same map back, no work.
     same, none = untangle.restore_inverted_holes(vertices, faces, truth, ref, loops, max_iter=1000)
     assert same is truth and none == 0
