@@ -83,8 +83,18 @@ py.install_sources(
 py.install_sources(
   'hlle_uv/formats/__init__.py',
   'hlle_uv/formats/atomic.py',
-  'hlle_uv/formats/meshio.py',
+  'hlle_uv/formats/gltf.py',
+  'hlle_uv/formats/gltf_uv.py',
+  'hlle_uv/formats/obj.py',
+  'hlle_uv/formats/off.py',
+  'hlle_uv/formats/output.py',
+  'hlle_uv/formats/ply.py',
+  'hlle_uv/formats/polygons.py',
+  'hlle_uv/formats/reading.py',
+  'hlle_uv/formats/registry.py',
+  'hlle_uv/formats/stl.py',
   'hlle_uv/formats/texture.py',
+  'hlle_uv/formats/uvmesh.py',
   subdir: 'hlle_uv/formats',
 )
 py.install_sources(

@@ -30,7 +30,7 @@ SHARED = [REPO.parent / "shared" / "meshes" / "open" / name
 
 def write(out, meshes):
     import hlle_uv
-    from hlle_uv.formats.meshio import load_mesh
+    from hlle_uv.formats import load_mesh
 
     maps = {}
     default = sorted((REPO / "sample_meshes").glob("*.obj")) + [p for p in SHARED if p.is_file()]

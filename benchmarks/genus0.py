@@ -86,7 +86,7 @@ import report  # noqa: E402
 from timing import time_v, write_ply  # noqa: E402
 
 from hlle_uv.geometry import checks
-from hlle_uv.formats import meshio as io
+from hlle_uv import formats as io
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.geometry import topology  # noqa: E402
 from hlle_uv.errors import InputError  # noqa: E402

@@ -35,7 +35,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from hlle_uv import synthetic, unwrap
-from hlle_uv.formats import meshio as io
+from hlle_uv import formats as io
 from hlle_uv.geometry import topology  # noqa: E402
 from hlle_uv.metrics.distortion import distortion_metrics  # noqa: E402
 from hlle_uv.pictures.uvplot import _font, uv_plot  # noqa: E402

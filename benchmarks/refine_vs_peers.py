@@ -42,7 +42,7 @@ import peers  # noqa: E402
 import report  # noqa: E402
 
 from hlle_uv import unwrap
-from hlle_uv.formats import meshio as io
+from hlle_uv import formats as io
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.formats import texture
 from hlle_uv.geometry import topology  # noqa: E402

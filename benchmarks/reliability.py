@@ -55,7 +55,7 @@ def _grid(nx, ny):
 
 
 def _strip_mesh():
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats as io
 
     mesh = io.load_mesh(STRIP)
     return mesh.vertices, mesh.faces
@@ -367,7 +367,7 @@ def run_case(name, script):
 
 def _georef_check(d, script):
     """Written positions against the input, and the file's metrics against the run's."""
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats as io
 
     source = io.load_mesh(d / "geo.obj", clean=False).vertices
     written = io.read_uv_mesh(d / "geo.glb").vertices

@@ -373,7 +373,7 @@ def make_family_mesh(family, size, path, beetle=None):
     elif family == "cylinder":
         vertices, faces, _ = synthetic.cylinder_patch_with_holes(n=size, holes=3, seed=0)
     elif family == "beetle":
-        from hlle_uv.formats import meshio as io
+        from hlle_uv import formats as io
 
         mesh = io.load_mesh(beetle)
         vertices, faces = mesh.vertices, mesh.faces
@@ -399,7 +399,7 @@ def measure_peer(mesh_path, uv_path):
     The map is mirrored first when its UV triangles turn clockwise overall
     (a peer's orientation is arbitrary) and moved into the unit square.
     """
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats as io
     from hlle_uv.metrics import distortion as metrics
     from hlle_uv.geometry import topology
 

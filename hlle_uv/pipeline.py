@@ -632,7 +632,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         measure distortion in texel space (``texture_aspect``).
     store : callable, optional
         ``store(vertices, uv)`` returns the numbers an output file will hold
-        (e.g. :func:`hlle_uv.formats.meshio.store_output` of the output path): an
+        (e.g. :func:`hlle_uv.formats.store_output` of the output path): an
         object with ``vertices`` and ``uv`` as a reader gets them back.
         The metrics are then measured on those, so they describe the file
         as written; the object is the result's ``stored``.

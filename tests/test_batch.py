@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, EXIT_USAGE
-from hlle_uv.formats.meshio import load_uv_mesh
+from hlle_uv.formats import load_uv_mesh
 
 from conftest import REPO
 

@@ -247,7 +247,7 @@ def test_validate_arrays_huge_unsigned_indices():
 
 
 def _load(path):
-    from hlle_uv.formats.meshio import load_mesh
+    from hlle_uv.formats import load_mesh
 
     return load_mesh(path)
 

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE
-from hlle_uv.formats.meshio import load_uv_mesh
+from hlle_uv.formats import load_uv_mesh
 
 from conftest import REPO, shared_mesh_files
 

@@ -79,7 +79,7 @@ def test_a_collision_is_exit_2_and_touches_nothing(folder, case):
 
 
 def test_the_default_output_may_not_be_the_input(folder):
-    from hlle_uv.formats.meshio import write_textured
+    from hlle_uv.formats import write_textured
     from hlle_uv.formats.texture import checker_texture
     import numpy as np
 
@@ -164,7 +164,7 @@ def test_check_plan_directly(tmp_path):
 def test_planned_mesh_files_are_the_written_ones(tmp_path):
     import numpy as np
 
-    from hlle_uv.formats.meshio import write_textured
+    from hlle_uv.formats import write_textured
     from hlle_uv.formats.texture import checker_texture
 
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)

@@ -24,7 +24,7 @@ import pytest
 from click.testing import CliRunner
 
 from hlle_uv.cli import main
-from hlle_uv.formats.meshio import load_uv_mesh
+from hlle_uv.formats import load_uv_mesh
 
 FORMATS = ("obj", "ply", "ply-binary", "stl", "stl-binary", "off", "glb")
 CASES_PER_FORMAT = 150  # 1,050 cases

@@ -17,7 +17,8 @@ import hlle_uv
 from hlle_uv.app import compare
 from hlle_uv.geometry import topology
 from hlle_uv.metrics import uvmesh as uvstats
-from hlle_uv.formats import meshio as hio
+import hlle_uv.formats as hio
+from hlle_uv.formats import output as hout
 from hlle_uv.formats.texture import Texture, checker_texture
 
 from conftest import REPO
@@ -109,7 +110,7 @@ def test_position_grid_is_exact_in_float32_and_float64():
     rng = np.random.default_rng(2)
     for scale, shift in ((1.0, 0.0), (1.0, 5e6), (1e-3, 1e6), (300.0, -7e5), (1e-9, 3.0)):
         v = rng.normal(size=(500, 3)) * scale + shift
-        origin, offsets = hio._position_grid(v)
+        origin, offsets = hout._position_grid(v)
         np.testing.assert_array_equal(offsets.astype(np.float32).astype(np.float64), offsets)
         back = offsets + origin
         np.testing.assert_array_equal(back - origin, offsets)
@@ -202,7 +203,7 @@ def test_normals_of_degenerate_and_cancelling_vertices_are_unit():
     """A vertex whose only face has no area still gets a unit normal."""
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 2, 2], [2, 2, 2], [2, 2, 2]], float)
     f = np.array([[0, 1, 2], [3, 4, 5]])
-    normals = hio._normals(v, f)
+    normals = hout._normals(v, f)
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
     np.testing.assert_allclose(normals[:3], [[0, 0, 1]] * 3)
 

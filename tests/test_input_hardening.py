@@ -17,7 +17,9 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-import hlle_uv.formats.meshio as hio
+import hlle_uv.formats as hio
+from hlle_uv.formats import obj as hobj
+from hlle_uv.formats import reading as hreading
 from hlle_uv.cli import main
 from hlle_uv.errors import InputError
 
@@ -146,7 +148,7 @@ def test_file_size_limit(tmp_path, monkeypatch):
     v, f, _ = sheet()
     path = tmp_path / "m.obj"
     path.write_bytes(obj_bytes(v, f.tolist()))
-    monkeypatch.setattr(hio, "MAX_FILE_BYTES", path.stat().st_size - 1)
+    monkeypatch.setattr(hreading, "MAX_FILE_BYTES", path.stat().st_size - 1)
     one_line_error(path, r"^file too large: [\d,]+ bytes \(hlle-uv reads mesh files of up to")
 
 
@@ -210,7 +212,7 @@ def test_one_long_number_among_many_short_ones_does_not_widen_every_token(tmp_pa
     data = data.replace(b"\nv ", b"\nv " + b"0." + b"0" * 298 + b"1 ", 1)
     path = tmp_path / "m.obj"
     path.write_bytes(data)
-    peak = _peak_of(lambda: hio._parse_obj(path.read_bytes()))
+    peak = _peak_of(lambda: hobj.parse_obj(path.read_bytes()))
     assert peak < 12 * len(data), (peak, len(data))
 
 
@@ -599,7 +601,7 @@ def test_glb_json_in_another_encoding_is_one_clear_line(tmp_path):
 
 
 def test_parser_messages_carry_no_numpy_reprs():
-    assert hio._clean_message("bad value np.str_('1,5') and np.float64(2.0)") == "bad value '1,5' and 2.0"
+    assert hreading.clean_message("bad value np.str_('1,5') and np.float64(2.0)") == "bad value '1,5' and 2.0"
 
 
 @pytest.mark.parametrize("data", [
@@ -615,14 +617,14 @@ def test_no_file_is_read_beyond_the_size_stat_reports(tmp_path):
     v, f, _ = sheet(3)
     path = _write(tmp_path / "m.obj", obj_bytes(v, f.tolist()))
     size = path.stat().st_size
-    original = hio.MAX_FILE_BYTES
+    original = hreading.MAX_FILE_BYTES
     try:
-        hio.MAX_FILE_BYTES = size
+        hreading.MAX_FILE_BYTES = size
         assert hio.load_mesh(path).n_faces == len(f)
-        hio.MAX_FILE_BYTES = size - 1
+        hreading.MAX_FILE_BYTES = size - 1
         one_line_error(path, "file too large")
     finally:
-        hio.MAX_FILE_BYTES = original
+        hreading.MAX_FILE_BYTES = original
 
 
 def test_trimesh_logs_nothing_even_at_debug_level(tmp_path, caplog):

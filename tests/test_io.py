@@ -1,4 +1,4 @@
-"""Mesh loading, textured writing and UV reading (hlle_uv.formats.meshio)."""
+"""Mesh loading, textured writing and UV reading (hlle_uv.formats)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,11 @@ import numpy as np
 import pytest
 
 from hlle_uv.formats import atomic
-from hlle_uv.formats import meshio as hio
+import hlle_uv.formats as hio
+from hlle_uv.formats import obj as hobj
+from hlle_uv.formats import off as hoff
+from hlle_uv.formats import output as hout
+from hlle_uv.formats import ply as hply
 from hlle_uv.errors import InputError, UsageError
 from hlle_uv.formats.texture import Texture, checker_texture
 
@@ -132,14 +136,14 @@ def test_plain_obj_fast_path_matches_the_general_parser():
     v, f = grid()
     text = "# a comment\n" + "".join(f"v {x!r} {y!r} {z!r}\n" for x, y, z in v.tolist())
     text += "".join("f " + " ".join(str(i + 1) for i in t) + "\n" for t in f.tolist())
-    fast = hio._parse_obj_plain(text.encode())
-    general = hio._parse_obj(text.encode())
+    fast = hobj._parse_obj_plain(text.encode())
+    general = hobj.parse_obj(text.encode())
     np.testing.assert_array_equal(fast[0], general[0])
     np.testing.assert_array_equal(fast[1], general[1])
     # Anything beyond plain v / f lines goes to the general parser.
     for other in (text.replace("f 1 ", "f -25 "), "o sheet\n" + text, text.replace("\nf ", "\nf 1/1 ", 1),
                   text + "v 0 0 0\n", text.replace("f 1 2", "f 1 99")):
-        assert hio._parse_obj_plain(other.encode()) is None
+        assert hobj._parse_obj_plain(other.encode()) is None
 
 
 # Plain-looking OBJ text the byte-level reading must treat exactly like
@@ -187,10 +191,10 @@ PLAIN_OBJ_VARIANTS = [
 
 
 def _plain_by_words(data):
-    """The reference reading of :func:`hio._parse_obj_plain`, word by word."""
+    """The reference reading of :func:`hobj._parse_obj_plain`, word by word."""
     if b"/" in data or b"\\" in data:
         return None
-    return hio._parse_obj_plain_words(re.sub(rb"(?m)^[ \t]*#[^\n]*", b"", data))
+    return hobj._parse_obj_plain_words(re.sub(rb"(?m)^[ \t]*#[^\n]*", b"", data))
 
 
 def _same_result(a, b):
@@ -202,7 +206,7 @@ def _same_result(a, b):
 
 @pytest.mark.parametrize("data", PLAIN_OBJ_VARIANTS)
 def test_plain_obj_bytes_match_the_word_reading(data):
-    assert _same_result(hio._parse_obj_plain(data), _plain_by_words(data))
+    assert _same_result(hobj._parse_obj_plain(data), _plain_by_words(data))
 
 
 def test_plain_obj_mutations_match_the_word_reading():
@@ -225,7 +229,7 @@ def test_plain_obj_mutations_match_the_word_reading():
             else:
                 data[i:i + int(rng.integers(1, 4))] = b""
         data = bytes(data)
-        fast = hio._parse_obj_plain(data)
+        fast = hobj._parse_obj_plain(data)
         assert _same_result(fast, _plain_by_words(data)), data
         accepted += fast is not None
     assert accepted > 100
@@ -242,8 +246,8 @@ def test_plain_obj_scan_reads_numbers_as_float_does(fmt):
         lines = [b"v " + b" ".join((fmt % x).encode() for x in row) for row in v]
         lines += [b"f 1 2 3", b"f 40 +39 038"]
         data = b"\n".join(lines)
-        vertices, faces, status = hio._scan_obj_plain(np.frombuffer(data, dtype=np.uint8))
-        assert status == hio._SCAN_READ
+        vertices, faces, status = hobj._scan_obj_plain(np.frombuffer(data, dtype=np.uint8))
+        assert status == hobj._SCAN_READ
         words = data.split()
         expected = np.array([float(w) for i, w in enumerate(words[:160]) if i % 4]).reshape(-1, 3)
         assert vertices.tobytes() == expected.tobytes()
@@ -251,18 +255,18 @@ def test_plain_obj_scan_reads_numbers_as_float_does(fmt):
 
 
 def test_plain_obj_scan_leaves_to_the_word_reading_only_what_it_cannot_read():
-    scan = lambda data: hio._scan_obj_plain(np.frombuffer(data, dtype=np.uint8))[2]
+    scan = lambda data: hobj._scan_obj_plain(np.frombuffer(data, dtype=np.uint8))[2]
     head = b"v 0 0 0\nv 1 0 0\nv 0 1 0\n"
-    assert scan(head + b"f 1 2 3\n") == hio._SCAN_READ
+    assert scan(head + b"f 1 2 3\n") == hobj._SCAN_READ
     # An exporter's comment lines, as the common file has them.
-    assert scan(b"# made by a scanner\n" + head + b"  # faces\nf 1 2 3\n#") == hio._SCAN_READ
+    assert scan(b"# made by a scanner\n" + head + b"  # faces\nf 1 2 3\n#") == hobj._SCAN_READ
     for unsure in (b"f 1 2 3.0", b"f 1 2 1e0", b"f 1 2 99999999999999999999", b"v nan 0 0\nf 1 2 3",
                    b"v 1_0 0 0\nf 1 2 3", b"v 1e 0 0\nf 1 2 3", b"v -- 0 0\nf 1 2 3"):
-        assert scan(head + unsure) == hio._SCAN_UNSURE, unsure
+        assert scan(head + unsure) == hobj._SCAN_UNSURE, unsure
     for other in (b"f 1 2 4", b"f 0 1 2", b"f -1 -2 -3", b"vt 0 0\nf 1 2 3", b"f 1 2 3\nv 0 0 1",
                   b"f 1 2 3 \x1c", b"f 1 2 3 \xc3\xa9", b"f 1 2", b"o x\nf 1 2 3",
                   b"f 1 2 3 # inline"):
-        assert scan(head + other) == hio._SCAN_NOT_PLAIN, other
+        assert scan(head + other) == hobj._SCAN_NOT_PLAIN, other
 
 
 def test_off_fast_path_matches_trimesh(tmp_path, monkeypatch):
@@ -273,7 +277,7 @@ def test_off_fast_path_matches_trimesh(tmp_path, monkeypatch):
     (tmp_path / "t.off").write_text(f"OFF\n{len(v)} {len(f)} 0\n" + body + tris)
     fast = hio.load_mesh(tmp_path / "t.off")
     with monkeypatch.context() as patch:
-        patch.setattr(hio, "_parse_off_triangles", lambda words: None)
+        patch.setattr(hoff, "_parse_off_triangles", lambda words: None)
         slow = hio.load_mesh(tmp_path / "t.off")
     np.testing.assert_array_equal(fast.vertices, slow.vertices)
     np.testing.assert_array_equal(fast.faces, slow.faces)
@@ -282,7 +286,7 @@ def test_off_fast_path_matches_trimesh(tmp_path, monkeypatch):
     rest = [t for k, t in enumerate(f.tolist()) if k not in (0, 16)]
     quads = "4 0 1 6 5\n" + "".join("3 " + " ".join(map(str, t)) + "\n" for t in rest)
     (tmp_path / "q.off").write_text(f"OFF\n{len(v)} {len(f) - 1} 0\n" + body + quads)
-    assert hio._parse_off_triangles(hio._check_off_header((tmp_path / "q.off").read_bytes())) is None
+    assert hoff._parse_off_triangles(hoff._check_off_header((tmp_path / "q.off").read_bytes())) is None
     assert len(hio.load_mesh(tmp_path / "q.off").faces) == len(f)
 
 
@@ -499,7 +503,7 @@ def test_glb_bounds_keep_the_sign_of_zero(small_texture):
     for points in cases:
         faces = np.zeros((1, 3), dtype=np.int64)
         stored = hio.store_output("m.glb", points, np.zeros((len(points), 2)))
-        data = bytes(hio._glb_bytes(stored, faces, small_texture))
+        data = bytes(hout._glb_bytes(stored, faces, small_texture))
         length = struct.unpack_from("<I", data, 12)[0]
         accessor = json.loads(data[20:20 + length])["accessors"][1]
         points = stored.offsets.astype("<f4")
@@ -732,7 +736,7 @@ def test_written_files_reload_in_trimesh_with_the_same_uvs(tmp_path, suffix):
 
     import hlle_uv
     from hlle_uv import synthetic
-    from hlle_uv.formats.meshio import write_textured
+    from hlle_uv.formats import write_textured
     from hlle_uv.formats.texture import checker_texture
 
     vertices, faces, _ = synthetic.cone_patch_with_holes(n=800)
@@ -798,7 +802,7 @@ def test_binary_ply_reads_as_trimesh_does(tmp_path, layout):
         kwargs = dict(vertex_props=("float nx", "float x", "float y", "float z"))
     path = tmp_path / "m.ply"
     path.write_bytes(_binary_ply(v, f, **kwargs))
-    fast = hio._parse_ply_binary_triangles(path.read_bytes())
+    fast = hply._parse_ply_binary_triangles(path.read_bytes())
     assert (fast is None) == (layout == "quads (trimesh)")
     mesh = hio.load_mesh(path, clean=False)
     reference = trimesh.load(str(path), process=False)

@@ -14,7 +14,7 @@ from click.testing import CliRunner
 
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK
-from hlle_uv.formats.meshio import load_mesh
+from hlle_uv.formats import load_mesh
 from hlle_uv.metrics.uvmesh import seams_and_charts, uv_mesh_metrics, weld
 
 from conftest import REPO

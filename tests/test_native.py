@@ -15,10 +15,11 @@ from hlle_uv import _native as native
 ROOT = Path(__file__).resolve().parents[1]
 
 
-#: The Python module that declares each C file's loops.
+#: The Python module (or modules) that declare each C file's loops.
 DECLARED_IN = {
     "checks": "geometry/checks.py", "hessian": "hlle/hessian.py",
-    "interpolate": "hlle/extension.py", "io": "formats/meshio.py",
+    "interpolate": "hlle/extension.py",
+    "io": ("formats/reading.py", "formats/obj.py", "formats/ply.py"),
     "kernels": "_native/kernels.py", "metrics": "metrics/distortion.py",
     "normalize": "hlle/normalize.py", "raster": "pictures/raster.py",
     "sampling": "hlle/sampling.py", "topology": "geometry/topology.py",
@@ -78,7 +79,9 @@ def test_every_table_entry_is_declared_by_its_python_module():
     no table entry is left over)."""
     declared = {}
     for module in native.MODULES:
-        text = (ROOT / "hlle_uv" / DECLARED_IN[module]).read_text(encoding="utf-8")
+        files = DECLARED_IN[module]
+        files = (files,) if isinstance(files, str) else files
+        text = "".join((ROOT / "hlle_uv" / f).read_text(encoding="utf-8") for f in files)
         declared[module] = set(re.findall(r'"(\w+)"', text))
     for module in native.MODULES:
         missing = set(native.load(module).addresses) - declared[module]
@@ -116,7 +119,7 @@ def test_the_version_is_the_metadata_s():
 
 def test_the_map_needs_no_jit_compiler():
     """The compiled loops are the package's own C: a run imports no JIT compiler."""
-    code = ("import sys, hlle_uv, hlle_uv.cli, hlle_uv.pipeline, hlle_uv.formats.meshio, hlle_uv.refine;"
+    code = ("import sys, hlle_uv, hlle_uv.cli, hlle_uv.pipeline, hlle_uv.formats, hlle_uv.refine;"
             "print('numba' in sys.modules, 'llvmlite' in sys.modules)")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert run.stdout.split() == ["False", "False"]

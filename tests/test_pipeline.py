@@ -5,7 +5,7 @@ import pytest
 
 import hlle_uv
 from hlle_uv import synthetic
-from hlle_uv.formats import meshio as io
+from hlle_uv import formats as io
 from hlle_uv.hlle import normalize
 from hlle_uv.geometry import topology
 from hlle_uv.errors import InputError, UsageError

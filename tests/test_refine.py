@@ -5,7 +5,7 @@ import pytest
 
 import hlle_uv
 from hlle_uv import synthetic, tolerances
-from hlle_uv.formats import meshio as io
+from hlle_uv import formats as io
 from hlle_uv._native import kernels
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.refine import stage as refine

@@ -13,7 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import scale  # noqa: E402
 
 from hlle_uv import synthetic
-from hlle_uv.formats import meshio as io
+from hlle_uv import formats as io
 from hlle_uv.geometry import topology  # noqa: E402
 
 

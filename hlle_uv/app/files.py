@@ -87,7 +87,7 @@ def read_input_file(path, what="file", *, max_bytes=MAX_INPUT_BYTES) -> bytes:
 
 
 def textured_mesh_files(path, texture_suffix) -> list[Path]:
-    """The files :func:`hlle_uv.formats.meshio.write_textured` writes for ``path``.
+    """The files :func:`hlle_uv.formats.write_textured` writes for ``path``.
 
     Parameters
     ----------

@@ -309,7 +309,7 @@ def _run(input_path, output, *, texture_path, checker, texture_size, samples,
     """
     # Imported here so that --help and --version stay instant.
     from hlle_uv.app import files
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats as io
     from hlle_uv.formats import texture
 
     out = _output_path(input_path, output)
@@ -427,7 +427,7 @@ def _run_batch(inputs, out_dir, *, output, metrics_path, out_format, jobs, summa
                dask_address, options, gates, level, verbose):
     """The batch mode of the main command; returns the exit code."""
     from hlle_uv.app import batch
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats as io
 
     def fail(exc):
         click.echo(f"hlle-uv: error: {exc}", err=True)
@@ -570,7 +570,7 @@ def metrics_command(meshes, output, coverage_resolution, max_flipped, max_crossi
     """
     from hlle_uv.app import batch
     from hlle_uv.app import files
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats as io
     from hlle_uv.metrics import uvmesh as uvstats
 
     _configure_logging(0, quiet)
@@ -702,7 +702,7 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
     Exit codes: 0 success, 1 bad input or unwritable file, 2 bad usage,
     4 internal failure.
     """
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats as io
     from hlle_uv.metrics import uvmesh as uvstats
     from hlle_uv.formats import texture as textures
     from hlle_uv.pictures.uvplot import save_pictures

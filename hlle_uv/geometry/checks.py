@@ -1,7 +1,7 @@
 """Validation and light repair of a mesh before any numerical work.
 
 :func:`clean` removes what is safe to remove (unreferenced vertices,
-duplicate faces, zero-area faces) and is shared by :func:`hlle_uv.formats.meshio.load_mesh`
+duplicate faces, zero-area faces) and is shared by :func:`hlle_uv.formats.load_mesh`
 and the API path.  :func:`check_open_surface` refuses what hlle-uv cannot
 flatten (closed, non-manifold, several pieces, non-orientable) and repairs an
 inconsistent face orientation.
