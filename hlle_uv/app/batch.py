@@ -211,9 +211,9 @@ def prepare(inputs, out_dir, *, fmt, options, gates, log_level, summary_path=Non
         Anything wrong with the files, before any of them runs.
     """
     from hlle_uv.app import files
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats
 
-    found = expand_inputs(inputs, suffixes=io.MESH_SUFFIXES)
+    found = expand_inputs(inputs, suffixes=formats.MESH_SUFFIXES)
     tasks = plan(found, out_dir, fmt=fmt, options=options, gates=gates, log_level=log_level)
     check_files(tasks, texture_path=options.get("texture_path"), summary_path=summary_path)
     try:

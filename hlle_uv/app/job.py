@@ -66,7 +66,7 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     dict
         The metrics, with ``input``, ``output`` and ``texture`` added.
     """
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats
     from hlle_uv.formats import texture
 
     progress = progress if progress is not None else StageProgress(enabled=False)
@@ -79,7 +79,7 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     # Read before the checker and the pipeline's imports, so that a file
     # that cannot be read costs nothing more.  Cleaned once, by unwrap's
     # check, which words the same repair notes.
-    mesh = io.load_mesh(input_path, clean=False)
+    mesh = formats.load_mesh(input_path, clean=False)
     if image is None:
         image = texture.checker_texture(squares=checker, size=texture_size)
     from hlle_uv import pipeline
@@ -89,7 +89,7 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     result = pipeline.unwrap(
         mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin, seed=seed,
         name=Path(input_path).name, repairs=mesh.repairs, progress=progress,
-        aspect=image.aspect, store=lambda vertices, uv: io.store_output(out, vertices, uv))
+        aspect=image.aspect, store=lambda vertices, uv: formats.store_output(out, vertices, uv))
     # Reported only once the mesh is accepted, so a refusal stays one line.
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
@@ -148,9 +148,9 @@ def _check_files(input_path, out, *, texture_path, image, pictures, metrics_path
 
 def _mesh_and_pictures(input_path, out, result, image, pictures):
     """The bytes of the output mesh, its sidecars and the pictures, by path."""
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats
 
-    outputs = io.stored_files(out, result.stored, result.mesh.faces, image)
+    outputs = formats.stored_files(out, result.stored, result.mesh.faces, image)
     if pictures.get("uv_plot_path") or pictures.get("preview_path"):
         from hlle_uv.pictures.uvplot import picture_files
 

@@ -59,13 +59,13 @@ def metrics_command(meshes, output, coverage_resolution, max_flipped, max_crossi
 
 def _measure(path, *, coverage_resolution, gates):
     """One mesh's record; its stderr line when it is not ``ok``."""
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats
     from hlle_uv.metrics import uvmesh as uvstats
 
     record = new_record(path)
     start = time.perf_counter()
     try:
-        read = io.read_uv_mesh(path)
+        read = formats.read_uv_mesh(path)
         m = uvstats.uv_mesh_metrics(read.vertices, read.faces, read.corner_uv,
                                     name=Path(path).name,
                                     coverage_resolution=coverage_resolution,

@@ -36,7 +36,7 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
     Exit codes: 0 success, 1 bad input or unwritable file, 2 bad usage,
     4 internal failure.
     """
-    from hlle_uv.formats import meshio as io
+    from hlle_uv import formats
     from hlle_uv.formats import texture as textures
     from hlle_uv.metrics import uvmesh as uvstats
     from hlle_uv.pictures.uvplot import save_pictures
@@ -53,7 +53,7 @@ def plot_command(mesh, uv_plot_path, uv_plot_color, preview_path, view, texture,
         if texture is not None:
             with about(texture):
                 image = textures.load_texture(texture)
-        read = io.read_uv_mesh(mesh)
+        read = formats.read_uv_mesh(mesh)
         if texture is None:
             # The file's own image (a GLB's, an OBJ's map_Kd), else a checker.
             image = read.texture or textures.checker_texture(squares=checker, size=1024)

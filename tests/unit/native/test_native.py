@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[3]
 #: The Python modules that declare each C file's loops.
 DECLARED_IN = {
     "checks": "geometry/checks.py", "hessian": ("hlle/neighbourhoods.py", "hlle/estimators.py"),
-    "interpolate": "hlle/extension.py", "io": "formats/meshio.py",
+    "interpolate": "hlle/extension.py",
+    "io": ("formats/reading.py", "formats/obj.py", "formats/ply.py"),
     "kernels": "_native/kernels.py", "metrics": "metrics/distortion.py",
     "normalize": "hlle/normalize.py", "raster": "pictures/raster.py",
     "sampling": "hlle/sampling.py", "topology": "geometry/topology.py",
@@ -118,7 +119,7 @@ def test_the_version_is_the_metadata_s():
 
 def test_the_map_needs_no_jit_compiler():
     """The compiled loops are the package's own C: a run imports no JIT compiler."""
-    code = ("import sys, hlle_uv, hlle_uv.cli, hlle_uv.pipeline, hlle_uv.formats.meshio, hlle_uv.refine;"
+    code = ("import sys, hlle_uv, hlle_uv.cli, hlle_uv.pipeline, hlle_uv.formats, hlle_uv.refine;"
             "print('numba' in sys.modules, 'llvmlite' in sys.modules)")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert run.stdout.split() == ["False", "False"]
