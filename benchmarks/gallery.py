@@ -34,6 +34,7 @@ from hlle_uv import unwrap
 from hlle_uv import formats as io
 from hlle_uv.hlle import normalize
 from hlle_uv.geometry import topology  # noqa: E402
+from hlle_uv.geometry import measures
 from hlle_uv.metrics.distortion import distortion_metrics  # noqa: E402
 from hlle_uv.pictures.uvplot import _font, uv_plot  # noqa: E402
 from hlle_uv.pictures.render import preview  # noqa: E402
@@ -49,7 +50,7 @@ SLIM_ITERATIONS = 20
 
 def _to_unit_square(uv, faces, vertices):
     """Orientation and placement of hlle-uv's own layout, for a fair look."""
-    uv = normalize.orient_counter_clockwise(uv, faces, topology.face_areas(vertices, faces))
+    uv = normalize.orient_counter_clockwise(uv, faces, measures.face_areas(vertices, faces))
     uv, _ = normalize.fit_unit_square(uv, margin=0.02)
     return uv
 

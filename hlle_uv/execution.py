@@ -119,12 +119,6 @@ def default_executor() -> Executor:
     return _DEFAULT
 
 
-# Used by hlle_uv.refine until its split takes an Executor from the pipeline.
-def second_core():
-    """:func:`default_executor`, under the name its callers still use."""
-    return _DEFAULT
-
-
 class Stages:
     """Stage timer that also reports progress.
 

@@ -34,7 +34,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hlle_uv import __version__, tolerances
+from hlle_uv import tolerances
+from hlle_uv._version import version as __version__
 from hlle_uv.geometry import checks
 from hlle_uv import starts
 from hlle_uv.hlle import flatten
@@ -262,7 +263,7 @@ def _unfolded_map(job):
     coords = stages.run("unfold", flatten.unfolded, mesh.vertices, mesh.faces, mesh.edges)
     uv = stages.run("normalize", flatten.metric_layout, mesh, coords)
     uv, report = stages.run("refine", refinement.refine, mesh.vertices, mesh.faces, uv,
-                            mode=job.refine, progress=job.detail("refine"))
+                            mode=job.refine, progress=job.detail("refine"), executor=job.executor)
     return uv, report, sample, np.full(3, np.nan), None
 
 
@@ -319,11 +320,12 @@ def _hlle_map(job):
         # runs HLLE, extends its coordinates and normalizes them, rather
         # than on this thread after HLLE while the second thread idles.
         prepared = executor.submit(timed, stages.seconds, "prepare", refinement.prepare,
-                                   mesh.vertices, mesh.faces, loops=mesh.boundary_loops)
+                                   mesh.vertices, mesh.faces, loops=mesh.boundary_loops,
+                                   executor=executor)
     coords, evals, h = stages.run("hlle", flatten.flatten_sample, mesh, sample, job.seed)
     if job.refining and setup is None:
         prepared = stages.run("prepare", refinement.prepare, mesh.vertices, mesh.faces,
-                              loops=mesh.boundary_loops)
+                              loops=mesh.boundary_loops, executor=executor)
     extender = None
     if setup is not None:
         def extend():
@@ -385,7 +387,8 @@ def _refined(job, given):
         log.info("refinement from the coarse warm start is not flip-free; retrying from HLLE")
         coarse.update(used=False, reason="refinement from it was not flip-free")
         uv, report = stages.run("refine_direct", refinement.refine, mesh.vertices, mesh.faces,
-                                given.direct, mode=job.refine, progress=job.detail("refine"))
+                                given.direct, mode=job.refine, progress=job.detail("refine"),
+                                executor=job.executor)
     return uv, report, given.sample, given.evals, coarse
 
 
@@ -407,7 +410,7 @@ def _guaranteed(job, uv, report):
              "refining from Tutte's embedding", faults)
     try:
         other, other_report = job.stages.run("tutte", starts.tutte_map, mesh, job.refine,
-                                             job.detail("tutte"))
+                                             job.detail("tutte"), job.executor)
     except SolverError as error:
         log.warning("the guaranteed path failed (%s); keeping the HLLE map", error)
         return uv, report, "hlle"

@@ -79,8 +79,8 @@ def coarse_start(mesh, sample, uv, extender, progress, executor):
         mesh.vertices[sample.vertices], faces, coarse_loops)
     start = uv[sample.vertices]
     start = np.vstack([start] + [start[coarse_loops[k]].mean(axis=0)[None] for k in sealed])
-    coarse_uv, report = refinement.refine(sealed_vertices, sealed_faces, start,
-                                          mode=RefineMode.COARSE, progress=progress)
+    coarse_uv, report = refinement.refine(sealed_vertices, sealed_faces, start, mode=RefineMode.COARSE,
+                                          progress=progress, executor=executor)
     coarse_uv = coarse_uv[:sample.n_samples]
     record.update(iterations=report.iterations, flip_free=report.flip_free,
                   sealed_holes=len(sealed))
@@ -109,7 +109,7 @@ def coarse_start(mesh, sample, uv, extender, progress, executor):
     return prolonged, record
 
 
-def tutte_map(mesh, refine, progress):
+def tutte_map(mesh, refine, progress, executor):
     """Tutte's embedding, refined without ever leaving the injective maps.
 
     The embedding is injective by construction (:func:`hlle_uv.refine.tutte.tutte_embedding`);
@@ -126,7 +126,7 @@ def tutte_map(mesh, refine, progress):
         # above this size the stretch stage's L-BFGS, whose crossing guard
         # and flip-free line search keep every iterate injective too, at a
         # cost bounded by the vertex count (multigrid preconditioner).
-        prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops)
+        prepared = refinement.prepare(mesh.vertices, mesh.faces, loops=loops, executor=executor)
         return refinement.refine(mesh.vertices, mesh.faces, start, mode=refine,
                                  progress=progress, prepared=prepared, injective=True)
     ref = reference.reference_shapes(mesh.vertices, mesh.faces)

@@ -8,6 +8,7 @@ from functools import cached_property
 import numpy as np
 
 from hlle_uv.geometry import topology
+from hlle_uv.geometry import measures
 
 
 @dataclass(frozen=True)
@@ -56,17 +57,17 @@ class Mesh:
     @cached_property
     def face_normals(self):
         """(m, 3) float64: unnormalized face normals, of length twice the area."""
-        return topology.face_normals(self.vertices, self.faces)
+        return measures.face_normals(self.vertices, self.faces)
 
     @cached_property
     def face_areas(self):
         """(m,) float64: the area of each face (half its normal's length)."""
-        return topology.face_areas(self.vertices, self.faces, normals=self.face_normals)
+        return measures.face_areas(self.vertices, self.faces, normals=self.face_normals)
 
     @cached_property
     def vertex_normals(self):
         """(n, 3) float64: area-weighted unit vertex normals."""
-        return topology.vertex_normals(self.vertices, self.faces, normals=self.face_normals)
+        return measures.vertex_normals(self.vertices, self.faces, normals=self.face_normals)
 
     @cached_property
     def boundary_vertices(self):

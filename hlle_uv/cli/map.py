@@ -14,7 +14,7 @@ import sys
 
 import click
 
-from hlle_uv import __version__
+from hlle_uv._version import version as __version__
 from hlle_uv.app import batch
 from hlle_uv.app.gates import gate_exit_code, gate_failures
 from hlle_uv.app.job import map_file

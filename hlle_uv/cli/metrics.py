@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from hlle_uv import __version__
+from hlle_uv._version import version as __version__
 from hlle_uv.app.gates import gate_failures
 from hlle_uv.app.jsonio import write_json
 from hlle_uv.app.outcomes import error_fields, gate_fields, new_record, summary, worst_exit_code

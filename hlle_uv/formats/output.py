@@ -153,8 +153,9 @@ def _normals(offsets, faces):
     """Area-weighted unit vertex normals; (0, 0, 1) where a vertex's faces
     have no area or cancel (every vector is a unit vector, as glTF requires)."""
     from hlle_uv.geometry import topology
+    from hlle_uv.geometry import measures
 
-    return topology.vertex_normals(offsets, faces)
+    return measures.vertex_normals(offsets, faces)
 
 
 def _glb_views(sizes):

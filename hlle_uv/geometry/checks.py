@@ -18,6 +18,7 @@ import numpy as np
 
 from hlle_uv import _native as native
 from hlle_uv.geometry import topology
+from hlle_uv.geometry import measures
 from hlle_uv.geometry.frame import bounds, frame_of, outlier_notes
 from hlle_uv.errors import InputError, count_words
 from hlle_uv.surface import Mesh
@@ -186,14 +187,14 @@ def degenerate_faces(vertices, faces, area=None):
     vertices : (n, 3) float64
     faces : (m, 3) int64
     area : (m,) float64, optional
-        :func:`hlle_uv.geometry.topology.face_areas`, if the caller has them.
+        :func:`hlle_uv.geometry.measures.face_areas`, if the caller has them.
 
     Returns
     -------
     (m,) bool
     """
     if area is None:
-        area = topology.face_areas(vertices, faces)
+        area = measures.face_areas(vertices, faces)
     # No edge is longer than the bounding box's diagonal, so only faces
     # below the threshold for that length need their own edges (gathering
     # every face's would be one of the check's costliest passes).
@@ -251,18 +252,18 @@ def _clean(mesh: Mesh):
     mesh : Mesh
         As :func:`clean`.
     area : (m',) float64
-        :func:`hlle_uv.geometry.topology.face_areas` of the kept faces (removing
+        :func:`hlle_uv.geometry.measures.face_areas` of the kept faces (removing
         vertices does not move the others, so it need not be recomputed).
     normals : (m', 3) float64
-        :func:`hlle_uv.geometry.topology.face_normals` of the kept faces.
+        :func:`hlle_uv.geometry.measures.face_normals` of the kept faces.
     kept : (n',) int64 or None
         Which vertices were kept (None: all of them).
     """
     vertices, faces = mesh.vertices, mesh.faces
     notes = list(mesh.repairs)
 
-    normals = topology.face_normals(vertices, faces)
-    area = topology.face_areas(vertices, faces, normals=normals)
+    normals = measures.face_normals(vertices, faces)
+    area = measures.face_areas(vertices, faces, normals=normals)
     # Repeated indices give exactly zero area, so this also removes them.
     zero = degenerate_faces(vertices, faces, area)
     if zero.any():

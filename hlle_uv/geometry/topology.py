@@ -302,11 +302,11 @@ def edge_length_graph(vertices, faces, *, edges=None):
     indptr = np.empty(n + 1, dtype=index)
     indices = np.empty(2 * len(edges), dtype=index)
     data = np.empty(2 * len(edges))
-    _symmetric_rows(edges, length, indptr, indices, data)
+    symmetric_rows(edges, length, indptr, indices, data)
     return sp.csr_matrix((data, indices, indptr), shape=(n, n))
 
 
-_symmetric_rows_loops = {
+symmetric_rows_loops = {
     np.dtype(np.int64): native.declare(
         _library, "symmetric_rows", None, native.INDICES, native.REALS, native.INT, native.INT,
         native.INDICES_OUT, native.INDICES_OUT, native.REALS_OUT),
@@ -316,7 +316,7 @@ _symmetric_rows_loops = {
 }
 
 
-def _symmetric_rows(pairs, weight, indptr, indices, data):
+def symmetric_rows(pairs, weight, indptr, indices, data):
     """CSR rows of the symmetric matrix with ``weight[k]`` at ``pairs[k]`` and
     its mirror, for (low, high) pairs sorted by (low, high): each row's
     entries come out sorted, those below the diagonal (from earlier pairs)
@@ -331,7 +331,7 @@ def _symmetric_rows(pairs, weight, indptr, indices, data):
     data : (2e,) float64, written
     """
     pairs = native.indices(pairs)
-    _symmetric_rows_loops[indptr.dtype](pairs, native.reals(weight), len(pairs),
+    symmetric_rows_loops[indptr.dtype](pairs, native.reals(weight), len(pairs),
                                         len(indptr) - 1, indptr, indices, data)
 
 
@@ -396,100 +396,6 @@ def orientation_consistent(faces):
     forward = (half[:, 0] < half[:, 1]).astype(np.int64)
     fwd_per_edge = np.bincount(inverse, weights=forward, minlength=len(counts))
     return bool(np.all(fwd_per_edge[counts == 2] == 1))
-
-
-def corner_coordinates(points, faces):
-    """``[x, y, z]`` of each corner of every face: three lists of (m,) arrays.
-
-    Elementwise work on these contiguous columns runs faster than the same
-    on the strided columns of (m, 3) rows.
-    """
-    columns = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
-    return [[column[faces[:, k]] for column in columns] for k in range(3)]
-
-
-def edge_vectors(points, faces):
-    """Edges ``b - a`` and ``c - a`` of every face, one (m,) array per coordinate.
-
-    The same numbers as from :func:`corner_coordinates`, with six (m,)
-    arrays alive at the end instead of nine plus six: a lower peak of
-    memory on a big mesh.
-
-    Parameters
-    ----------
-    points : (n, d) float
-        3D vertices or 2D UVs.
-    faces : (m, 3) int
-
-    Returns
-    -------
-    first, second : list of d (m,) float64
-        ``[x, y, z]`` (or ``[u, v]``) of ``b - a`` and of ``c - a``.
-    """
-    columns = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
-    first, second = [], []
-    for column in columns:
-        a = column[faces[:, 0]]
-        first.append(column[faces[:, 1]] - a)
-        second.append(np.subtract(column[faces[:, 2]], a, out=a))
-    return first, second
-
-
-def face_normals(vertices, faces):
-    """Unnormalized face normals (length = twice the area).
-
-    Returns
-    -------
-    (m, 3) float64
-    """
-    normal = np.empty((len(faces), 3))
-    _face_normals(vertices, native.vertex_indices(faces, len(vertices)), normal)
-    return normal
-
-
-def face_areas(vertices, faces, *, normals=None):
-    """Area of each triangle, shape (m,); ``normals``: :func:`face_normals`,
-    if the caller has them."""
-    normals = face_normals(vertices, faces) if normals is None else normals
-    area = np.empty(len(normals))
-    _half_lengths(normals, area)
-    return area
-
-
-_face_normals_loop = native.declare(
-    _library, "face_normals", None, native.REALS, native.INDICES, native.INT, native.REALS_OUT)
-_half_lengths_loop = native.declare(
-    _library, "half_lengths", None, native.REALS, native.INT, native.REALS_OUT)
-_accumulate_normals_loop = native.declare(
-    _library, "accumulate_normals", None, native.REALS, native.INDICES, native.INT, native.INT,
-    native.REALS_OUT)
-
-
-def _face_normals(vertices, faces, out):
-    """np.cross of the edges b - a and c - a of each face, term for term
-    (the same numbers), in one pass without numpy's temporaries.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float
-    faces : (m, 3) int
-        Checked to index ``vertices`` (:func:`hlle_uv._native.vertex_indices`).
-    out : (m, 3) float64, written
-    """
-    faces = native.indices(faces)
-    _face_normals_loop(native.reals(vertices), faces, len(faces), out)
-
-
-def _half_lengths(vectors, out):
-    """0.5 * np.linalg.norm(vectors, axis=1), summed as it sums.
-
-    Parameters
-    ----------
-    vectors : (m, 3) float
-    out : (m,) float64, written
-    """
-    vectors = native.reals(vectors)
-    _half_lengths_loop(vectors, len(vectors), out)
 
 
 def _interior_pairs(counts, inverse):
@@ -622,37 +528,3 @@ def orientation_flips(faces, *, weights=None, edges=None):
     total = np.bincount(patch, weights=weights, minlength=n_patch)
     invert = flipped_weight > total - flipped_weight
     return flip ^ invert[patch]
-
-
-def vertex_normals(vertices, faces, *, normals=None):
-    """Area-weighted unit vertex normals, shape (n, 3).
-
-    Vertices whose incident normals cancel get an arbitrary unit vector
-    rather than NaN.  ``normals``: :func:`face_normals` of the faces, if
-    the caller has them.
-    """
-    fn = face_normals(vertices, faces) if normals is None else normals
-    out = np.zeros((len(vertices), 3))
-    _accumulate_normals(fn, native.vertex_indices(faces, len(vertices)), out)
-    return out
-
-
-def _accumulate_normals(face_normals, faces, out):
-    """Unit sums of the normals of each vertex's faces, into ``out``; (0, 0, 1)
-    where they sum to zero.
-
-    Corner by corner in column order (every face's first corner, then its
-    second, its third), the order np.add.at sums in; lengths summed as
-    np.linalg.norm sums them: the numbers of those numpy formulas, in one
-    compiled pass.
-
-    Parameters
-    ----------
-    face_normals : (m, 3) float
-    faces : (m, 3) int
-        Checked to index ``out``'s rows (:func:`hlle_uv._native.vertex_indices`).
-    out : (n, 3) float64
-        Zeros; written.
-    """
-    faces = native.indices(faces)
-    _accumulate_normals_loop(native.reals(face_normals), faces, len(faces), len(out), out)

@@ -15,6 +15,7 @@ from scipy.sparse import csgraph
 
 from hlle_uv import _native as native
 from hlle_uv.geometry import topology
+from hlle_uv.geometry import measures
 
 _library = native.load("sampling")
 
@@ -217,7 +218,7 @@ def geodesic_sample(vertices, faces, *, n_samples, graph=None, areas=None, max_r
     graph : (n, n) sparse, optional
         Edge-length graph (:func:`hlle_uv.geometry.topology.edge_length_graph`).
     areas : (m,) float, optional
-        :func:`hlle_uv.geometry.topology.face_areas`, if the caller has them.
+        :func:`hlle_uv.geometry.measures.face_areas`, if the caller has them.
 
     Returns
     -------
@@ -234,7 +235,7 @@ def geodesic_sample(vertices, faces, *, n_samples, graph=None, areas=None, max_r
     lo = vertices.min(axis=0)
     pts = vertices - lo
     if areas is None:
-        areas = topology.face_areas(vertices, faces)
+        areas = measures.face_areas(vertices, faces)
     area = float(areas.sum())
     spacing, _ = _voxel_spacing(pts, np.sqrt(area / n_samples), n_samples)
     samples = np.sort(_voxel_representatives(pts, everything, spacing))
@@ -281,7 +282,7 @@ def _cell_adjacency(faces, cell, n_cells):
     index = topology.index_dtype(max(n_cells, 2 * len(pairs)) + 1)
     indptr = np.empty(n_cells + 1, dtype=index)
     indices = np.empty(2 * len(pairs), dtype=index)
-    topology._symmetric_rows(pairs, np.ones(len(pairs)), indptr, indices,
+    topology.symmetric_rows(pairs, np.ones(len(pairs)), indptr, indices,
                              np.empty(2 * len(pairs)))
     return sp.csr_matrix((np.ones(len(indices), dtype=bool), indices, indptr),
                          shape=(n_cells, n_cells))
@@ -293,14 +294,14 @@ def cell_normals(vertices, faces, sample):
     A cell's normal averages over many faces, so it is a steadier tangent
     plane for the coarse neighbourhood than the sample vertex's own normal.
     """
-    fn = topology.face_normals(vertices, faces)
+    fn = measures.face_normals(vertices, faces)
     # Each face votes for the cell of its first corner: cells are many
     # faces wide, so the choice of corner does not matter.
     normals = np.zeros((sample.n_samples, 3))
     np.add.at(normals, sample.cell[faces[:, 0]], fn)
     length = np.linalg.norm(normals, axis=1)
     bad = length == 0
-    normals[bad] = topology.vertex_normals(vertices, faces)[sample.vertices[bad]]
+    normals[bad] = measures.vertex_normals(vertices, faces)[sample.vertices[bad]]
     length[bad] = 1.0
     return normals / length[:, None]
 

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from hlle_uv import __version__
+from hlle_uv._version import version as __version__
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.geometry import crossings, topology
 

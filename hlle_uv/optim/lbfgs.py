@@ -20,7 +20,7 @@ import numpy as np
 
 from hlle_uv import tolerances
 from hlle_uv.errors import SolverError
-from hlle_uv.execution import second_core
+from hlle_uv.execution import default_executor
 
 log = logging.getLogger("hlle_uv")
 
@@ -92,7 +92,7 @@ class LbfgsOptions:
     speculate: bool = False
 
 
-def minimize(fun, x, precondition, options, *, budget=None):
+def minimize(fun, x, precondition, options, *, budget=None, executor=None):
     """Minimize ``fun`` from ``x`` by preconditioned L-BFGS with backtracking.
 
     Parameters
@@ -111,6 +111,10 @@ def minimize(fun, x, precondition, options, *, budget=None):
         A shared vertex-update allowance with ``exhausted`` and
         ``spend(updates)`` (``hlle_uv.refine.budget.WorkBudget``): every
         iteration spends ``n``, and none starts once it is exhausted.
+    executor : hlle_uv.execution.Executor, optional
+        Where a line search's first trial and a reweighting's energy are
+        evaluated while this thread works on (default: the process's
+        two-thread executor).
 
     Returns
     -------
@@ -123,14 +127,16 @@ def minimize(fun, x, precondition, options, *, budget=None):
     SolverError
         ``fun`` is not finite at the start.
     """
-    return _Run(fun, x, precondition, options, budget).minimize(x)
+    executor = default_executor() if executor is None else executor
+    return _Run(fun, x, precondition, options, budget, executor).minimize(x)
 
 
 class _Run:
     """The state of one :func:`minimize` call."""
 
-    def __init__(self, fun, x, precondition, options, budget):
+    def __init__(self, fun, x, precondition, options, budget, executor):
         self.fun, self.precondition, self.options, self.budget = fun, precondition, options, budget
+        self.executor = executor
         self.speculate = (options.speculate and options.safe_step is not None
                           and len(x) >= tolerances.SPECULATIVE_TRIAL_MIN_VERTICES)
         # Whether the flip-free cap shortened the last line search's first
@@ -190,7 +196,7 @@ class _Run:
         if reweighted:
             # The first iteration's reweighting needs only x: it runs while
             # the second core evaluates the start.
-            start = second_core().submit(self.fun, x)
+            start = self.executor.submit(self.fun, x)
             try:
                 reweight(x)
             finally:
@@ -271,7 +277,7 @@ class _Run:
             x_t = x + t * d
             return (x_t,) + tuple(fun(x_t))
 
-        return second_core().submit(first_trial)
+        return self.executor.submit(first_trial)
 
     def _stop(self, trail, f, x, it):
         """Whether the loop stops after the step to ``x`` (energy ``f``)."""

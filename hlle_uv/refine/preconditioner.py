@@ -17,7 +17,7 @@ import scipy.sparse as sp
 from hlle_uv import tolerances
 from hlle_uv._native import kernels
 from hlle_uv.errors import SolverError
-from hlle_uv.execution import second_core
+from hlle_uv.execution import default_executor
 from hlle_uv.geometry import topology
 
 
@@ -51,8 +51,10 @@ class Preconditioner:
     two sparse triple products per level.
     """
 
-    def __init__(self, vertices, faces, ref, pinned=None):
+    def __init__(self, vertices, faces, ref, pinned=None, *, executor=None):
         self.n = n = len(vertices)
+        # Where the u and v systems' second factorization and solve run.
+        self.executor = default_executor() if executor is None else executor
         self.faces = faces
         self._vertices = vertices
         # Obtuse and needle triangles give negative or huge weights; clamp
@@ -145,8 +147,8 @@ class Preconditioner:
         else:
             # The two factorizations are independent, and QDLDL, scipy's
             # sparse products and the compiled cycle release the interpreter
-            # lock: the v one is built on a second core (each is deterministic).
-            other = second_core().submit(factorize, 1)
+            # lock: the v one is built on the second thread (each is deterministic).
+            other = self.executor.submit(factorize, 1)
             factorize(0)
             other.result()
         self._per_coordinate = True
@@ -269,7 +271,7 @@ class Preconditioner:
             out[:, k] = solver.solve(np.ascontiguousarray(g[:, k]))
 
         if g.shape[1] == 2 and self.n >= tolerances.PARALLEL_SOLVE_MIN:
-            other = second_core().submit(solve, 1)
+            other = self.executor.submit(solve, 1)
             solve(0)
             other.result()
         else:

@@ -109,7 +109,7 @@ class Prepared:
     loops: list
 
 
-def prepare(vertices, faces, *, loops=None):
+def prepare(vertices, faces, *, loops=None, executor=None):
     """The reference shapes, preconditioner pattern and boundary loops of a mesh.
 
     They depend on the mesh only, not on the start layout, so the pipeline
@@ -121,6 +121,9 @@ def prepare(vertices, faces, *, loops=None):
     faces : (m, 3) int
     loops : list of (k,) int64, optional
         ``topology.boundary_loops(faces)``, if the caller has them already.
+    executor : hlle_uv.execution.Executor, optional
+        Where the refinement hands work over (default: the process's
+        two-thread executor); the preconditioner keeps it.
 
     Returns
     -------
@@ -129,14 +132,14 @@ def prepare(vertices, faces, *, loops=None):
     ref = reference_shapes(vertices, faces)
     if loops is None:
         loops = topology.boundary_loops(faces)
-    precondition = Preconditioner(vertices, faces, ref)
+    precondition = Preconditioner(vertices, faces, ref, executor=executor)
     precondition.plan_multigrid()
     return Prepared(ref, precondition, loops)
 
 
 
 def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_MAX_ITER,
-           progress=None, prepared=None, injective=False):
+           progress=None, prepared=None, injective=False, executor=None):
     """Refine a layout into a flip-free (and, by default, low-stretch) map.
 
     Parameters
@@ -164,6 +167,9 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
         directly.  A Tutte map's deep triangles can be smaller than
         ``FLIP_FREE_MIN_DET``, and untangling them would run without the
         crossing guard.
+    executor : hlle_uv.execution.Executor, optional
+        Where work is handed over when ``prepared`` is built here; a given
+        ``prepared`` brings its own.
 
     Returns
     -------
@@ -180,14 +186,14 @@ def refine(vertices, faces, uv, *, mode="isometric", max_iter=tolerances.REFINE_
     if mode == RefineMode.NONE:
         return uv, RefineReport(mode.value, 0, 0, flip_free(uv, faces, None))
     if prepared is None:
-        prepared = prepare(vertices, faces)
+        prepared = prepare(vertices, faces, executor=executor)
     ref, precondition, loops = prepared.ref, prepared.precondition, prepared.loops
     x = _surface_scaled(uv, ref)
     x, rounds, iterations, is_flip_free = _flip_free_start(
         vertices, faces, x, prepared, mode=mode, max_iter=max_iter, progress=progress,
         injective=injective)
     if is_flip_free and mode != RefineMode.COARSE:
-        x, its = restore_inverted_holes(vertices, faces, x, ref, loops, max_iter=max_iter)
+        x, its = restore_inverted_holes(vertices, faces, x, ref, loops, max_iter=max_iter, executor=precondition.executor)
         iterations += its
     polished = False
     if mode == RefineMode.COARSE and is_flip_free:
@@ -233,10 +239,10 @@ def _flip_free_start(vertices, faces, x, prepared, *, mode, max_iter, progress, 
     elif boundary_self_intersections(x, loops):
         # A flip-free start can still overlap itself: a prolonged warm start
         # whose coarse map was simple.
-        straight, its = remove_kinks(vertices, faces, x, ref, loops, max_iter=max_iter)
+        straight, its = remove_kinks(vertices, faces, x, ref, loops, max_iter=max_iter, executor=prepared.precondition.executor)
         iterations += its
         if mode == RefineMode.ISOMETRIC and straight is not x:
-            straight, its = relax_moved(vertices, faces, x, straight, loops)
+            straight, its = relax_moved(vertices, faces, x, straight, loops, executor=prepared.precondition.executor)
             iterations += its
         x = straight
     # (an unchanged start needs no second test)
@@ -251,20 +257,20 @@ def _untangled(vertices, faces, x, prepared, *, mode, max_iter, progress):
     # result is kept only when it is flip-free and, after kink removal,
     # without boundary crossings: held vertices cannot move out of the
     # way of other crossings, which a global untangle usually resolves.
-    local, rounds, iterations = untangle_locally(vertices, faces, x, ref, max_iter=max_iter)
+    local, rounds, iterations = untangle_locally(vertices, faces, x, ref, max_iter=max_iter, executor=precondition.executor)
     if flip_free(local, faces, ref):
-        local, its = remove_kinks(vertices, faces, local, ref, loops, max_iter=max_iter)
+        local, its = remove_kinks(vertices, faces, local, ref, loops, max_iter=max_iter, executor=precondition.executor)
         iterations += its
     if flip_free(local, faces, ref) and boundary_self_intersections(local, loops) == 0:
         if mode == RefineMode.ISOMETRIC:
-            local, its = relax_moved(vertices, faces, x, local, loops)
+            local, its = relax_moved(vertices, faces, x, local, loops, executor=precondition.executor)
             iterations += its
         return local, rounds, iterations
     x, more_rounds, its = untangle(x, ref, precondition, max_iter=max_iter, progress=progress)
     rounds += more_rounds
     iterations += its
     if flip_free(x, faces, ref):
-        x, its = remove_kinks(vertices, faces, x, ref, loops, max_iter=max_iter)
+        x, its = remove_kinks(vertices, faces, x, ref, loops, max_iter=max_iter, executor=precondition.executor)
         iterations += its
     return x, rounds, iterations
 
@@ -278,7 +284,8 @@ def _symmetric_stage(x, ref, precondition, loops, *, max_iter, injective):
         reweight=lambda z: precondition.reweight_stencils(symmetric_stencils(z, ref)),
         guard=crossing_guard(x, loops) if injective else None)
     x, _, its = lbfgs.minimize(lambda z: symmetric_dirichlet_energy(z, ref), x, precondition,
-                               options, budget=current_budget())
+                               options, budget=current_budget(),
+                               executor=precondition.executor)
     return x, its
 
 
@@ -304,6 +311,6 @@ def _stretch_stage(x, ref, precondition, loops, *, max_iter, progress):
         bound_gap=tolerances.STRETCH_ISOMETRY_GAP,
         near_tol=tolerances.NEAR_ISOMETRY_WINDOW_DECREASE, speculate=True)
     x, energy, its = lbfgs.minimize(lambda z: stretch_energy(z, ref), x, precondition, options,
-                                    budget=current_budget())
+                                    budget=current_budget(), executor=precondition.executor)
     log.debug("stretch stage: %d iterations, stretch_l2 %.4f", its, np.sqrt(energy))
     return x, energy, its

@@ -114,7 +114,7 @@ def crossing_guard(x, loops, *, used=None):
     return guard
 
 
-def relax_moved(vertices, faces, before, after, loops):
+def relax_moved(vertices, faces, before, after, loops, *, executor=None):
     """:func:`_relax_locally` on the vertices a local step moved, plus a few rings.
 
     Returns ``(x, iterations)``; ``after`` as it is when the step moved more
@@ -127,10 +127,10 @@ def relax_moved(vertices, faces, before, after, loops):
     if not moved.any() or moved.mean() > 0.5:
         return after, 0
     return _relax_locally(vertices, faces, after, moved, loops,
-                          max_iter=tolerances.LOCAL_UNTANGLE_MAX_ITER)
+                          max_iter=tolerances.LOCAL_UNTANGLE_MAX_ITER, executor=executor)
 
 
-def _relax_locally(vertices, faces, x, region, loops, *, max_iter):
+def _relax_locally(vertices, faces, x, region, loops, *, max_iter, executor=None):
     """Reduce stretch in a vertex region only, its rim held, crossings guarded.
 
     A local untangle stops as soon as its triangles are positive, so it
@@ -147,7 +147,7 @@ def _relax_locally(vertices, faces, x, region, loops, *, max_iter):
     if pinned.all():
         return x, 0
     sub_ref = reference_shapes(vertices[used], sub_faces)
-    pre = Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned)
+    pre = Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned, executor=executor)
     free = (~pinned).astype(float)[:, None]
 
     def fun(z):
@@ -159,14 +159,15 @@ def _relax_locally(vertices, faces, x, region, loops, *, max_iter):
         reweight=lambda z: pre.reweight_stencils(stretch_stencils(z, sub_ref)),
         guard=crossing_guard(x, loops, used=used), lower_bound=1.0,
         tol=tolerances.LOCAL_RELAX_WINDOW_DECREASE)
-    sub_x, _, its = lbfgs.minimize(fun, x[used], pre, options, budget=current_budget())
+    sub_x, _, its = lbfgs.minimize(fun, x[used], pre, options, budget=current_budget(),
+                                   executor=pre.executor)
     out = x.copy()
     out[used] = sub_x
     log.debug("local stretch relaxation: %d free vertices, %d iterations", int((~pinned).sum()), its)
     return out, its
 
 
-def untangle_locally(vertices, faces, x, ref, *, max_iter, held=None):
+def untangle_locally(vertices, faces, x, ref, *, max_iter, held=None, executor=None):
     """Untangle only around the inverted triangles, the rest held in place.
 
     Folds in a fine scan are usually local (a nostril, an eyelid); solving
@@ -203,7 +204,7 @@ def untangle_locally(vertices, faces, x, ref, *, max_iter, held=None):
             pinned |= held[used]
         sub_ref = reference_shapes(vertices[used], sub_faces)
         start = _better_start(x[used], tutte.tutte_fill(x[used], sub_faces, pinned), sub_ref)
-        pre = Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned)
+        pre = Preconditioner(vertices[used], sub_faces, sub_ref, pinned=pinned, executor=executor)
         # A region too small for its folds cannot become positive with its
         # rim held: bounded rounds give up on it quickly, for a wider one.
         sub_x, r, its = untangle(start, sub_ref, pre, pinned=pinned,
@@ -273,7 +274,7 @@ def _kinks(x, loops):
     return runs
 
 
-def remove_kinks(vertices, faces, x, ref, loops, *, max_iter):
+def remove_kinks(vertices, faces, x, ref, loops, *, max_iter, executor=None):
     """Straighten boundary kinks (see :func:`_kinks`) and untangle around them.
 
     Each kink's vertices are put on the segment between its two ends,
@@ -306,7 +307,7 @@ def remove_kinks(vertices, faces, x, ref, loops, *, max_iter):
         flat = np.all(on_segment[faces], axis=1)
         held[faces[flat].ravel()] = False
         if not flip_free(y, faces, ref):
-            y, _, its = untangle_locally(vertices, faces, y, ref, max_iter=max_iter, held=held)
+            y, _, its = untangle_locally(vertices, faces, y, ref, max_iter=max_iter, held=held, executor=executor)
             iterations += its
         after = boundary_self_intersections(y, loops)
         log.debug("kink removal: %d kinks, %d -> %d boundary crossings", len(runs), crossings, after)
@@ -316,7 +317,7 @@ def remove_kinks(vertices, faces, x, ref, loops, *, max_iter):
             holes = _twisted_holes(vertices, x, loops)
             if not holes:
                 break
-            y, its = _untangle_sealed(vertices, faces, x, loops, holes, max_iter=max_iter)
+            y, its = _untangle_sealed(vertices, faces, x, loops, holes, max_iter=max_iter, executor=executor)
             iterations += its
             after = boundary_self_intersections(y, loops)
             log.debug("sealed untangle: %d holes, %d -> %d boundary crossings", len(holes),
@@ -364,7 +365,7 @@ def _inverted_holes(vertices, x, loops):
     return inverted
 
 
-def restore_inverted_holes(vertices, faces, x, ref, loops, *, max_iter):
+def restore_inverted_holes(vertices, faces, x, ref, loops, *, max_iter, executor=None):
     """Turn inside-out holes (see :func:`_inverted_holes`) back, where that succeeds.
 
     Each is sealed with a fan, whose triangles are inverted while the hole
@@ -380,7 +381,7 @@ def restore_inverted_holes(vertices, faces, x, ref, loops, *, max_iter):
     holes = _inverted_holes(vertices, x, loops)
     if not holes:
         return x, 0
-    y, its = _untangle_sealed(vertices, faces, x, loops, holes, max_iter=max_iter)
+    y, its = _untangle_sealed(vertices, faces, x, loops, holes, max_iter=max_iter, executor=executor)
     fixed = (flip_free(y, faces, ref) and boundary_self_intersections(y, loops) == 0
              and not _inverted_holes(vertices, y, loops))
     log.debug("inverted holes %s: %s after %d iterations", holes,
@@ -388,7 +389,7 @@ def restore_inverted_holes(vertices, faces, x, ref, loops, *, max_iter):
     return (y if fixed else x), its
 
 
-def _untangle_sealed(vertices, faces, x, loops, holes, *, max_iter):
+def _untangle_sealed(vertices, faces, x, loops, holes, *, max_iter, executor=None):
     """Untangle locally with the given holes sealed by fans (see topology.seal_holes).
 
     Each fan's centre starts at its loop's UV centroid; a twisted loop then
@@ -404,7 +405,7 @@ def _untangle_sealed(vertices, faces, x, loops, holes, *, max_iter):
     starts = [x[loops[k]].mean(axis=0) for k in holes]
     sealed_ref = reference_shapes(sealed_vertices, sealed_faces)
     y, _, its = untangle_locally(sealed_vertices, sealed_faces, np.vstack([x, starts]), sealed_ref,
-                                  max_iter=max_iter)
+                                  max_iter=max_iter, executor=executor)
     return y[:n], its
 
 
@@ -464,7 +465,8 @@ def untangle(x, ref, precondition, *, max_iter, progress=None, guard=None, pinne
             max_iter=max_iter, done=positive, tol=tolerances.UNTANGLE_WINDOW_DECREASE,
             guard=guard, tick=tick,
             reweight=lambda z, eps=eps: precondition.reweight(_untangle_stiffness(z, ref, eps)))
-        x, energy, its = lbfgs.minimize(fun, x, precondition, options, budget=current_budget())
+        x, energy, its = lbfgs.minimize(fun, x, precondition, options, budget=current_budget(),
+                                        executor=precondition.executor)
         total_its += its
         detmin = min_determinant(x, ref)
         log.debug("untangle round %d: eps %.3g, min det %.3g, %d iterations",

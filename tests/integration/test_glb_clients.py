@@ -16,6 +16,7 @@ import pytest
 import hlle_uv
 from hlle_uv.app import compare
 from hlle_uv.geometry import topology
+from hlle_uv.geometry import measures
 from hlle_uv.metrics import uvmesh as uvstats
 import hlle_uv.formats as hio
 from hlle_uv.formats import output as hout
@@ -65,7 +66,7 @@ def parse_glb(data):
 
 
 def areas(vertices, faces):
-    return topology.face_areas(np.asarray(vertices, np.float64), faces)
+    return measures.face_areas(np.asarray(vertices, np.float64), faces)
 
 
 # ------------------------------------------------------------------ precision

@@ -15,6 +15,7 @@ import scale  # noqa: E402
 from hlle_uv import synthetic
 from hlle_uv import formats as io
 from hlle_uv.geometry import topology  # noqa: E402
+from hlle_uv.geometry import measures
 
 
 def test_midpoint_subdivide_keeps_topology_and_shape():
@@ -33,9 +34,9 @@ def test_midpoint_subdivide_keeps_topology_and_shape():
     # The flat domain subdivided: same area, same orientation everywhere.
     flat = np.column_stack([uv, np.zeros(len(uv))])
     fv, ff = scale.midpoint_subdivide(flat, f)
-    area = topology.face_areas(flat, f).sum()
-    assert topology.face_areas(fv, ff).sum() == pytest.approx(area, rel=1e-12)
-    assert np.all(topology.face_normals(fv, ff)[:, 2] > 0)
+    area = measures.face_areas(flat, f).sum()
+    assert measures.face_areas(fv, ff).sum() == pytest.approx(area, rel=1e-12)
+    assert np.all(measures.face_normals(fv, ff)[:, 2] > 0)
 
 
 def test_float32_ply_reads_back(tmp_path):

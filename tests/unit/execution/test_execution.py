@@ -48,9 +48,8 @@ def test_one_second_thread_takes_the_work_in_turn():
     assert len(names) == 1
 
 
-def test_the_default_executor_is_shared_and_is_what_second_core_gives():
+def test_the_default_executor_is_shared():
     assert default_executor() is default_executor()
-    assert execution.second_core() is default_executor()
     assert not default_executor().is_serial
 
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hlle_uv.geometry import topology
+from hlle_uv.geometry import measures
 from hlle_uv.geometry.checks import check_open_surface, clean, validate_arrays
 from hlle_uv.errors import InputError
 from hlle_uv.surface import Mesh
@@ -185,7 +186,7 @@ def test_inconsistent_orientation_is_repaired():
         f"re-oriented {int(flipped.sum())} faces for consistent orientation",
     )
     # The majority orientation (the original one) is kept.
-    normals = topology.face_normals(out.vertices, out.faces)
+    normals = measures.face_normals(out.vertices, out.faces)
     assert np.all(normals[:, 2] > 0)
     np.testing.assert_array_equal(np.sort(out.faces, 1), np.sort(f, 1))
 

@@ -7,6 +7,7 @@ from scipy.spatial import Delaunay
 
 from hlle_uv.hlle import estimators, hessian, neighbourhoods
 from hlle_uv.geometry import topology
+from hlle_uv.geometry import measures
 
 
 def _planar_patch(n=400, seed=0):
@@ -25,7 +26,7 @@ def test_null_space_contains_constant_and_linear(use_normals, degree):
     vertices, faces, xy = _planar_patch()
     adjacency = topology.vertex_adjacency(faces, len(vertices))
     hoods = neighbourhoods.ring_neighbourhoods(adjacency, min_size=12 if degree == 3 else 7)
-    normals = topology.vertex_normals(vertices, faces) if use_normals else None
+    normals = measures.vertex_normals(vertices, faces) if use_normals else None
     h = hessian.hessian_energy(vertices, hoods, normals=normals, degree=degree)
     scale = abs(h).max()
     for f in (np.ones(len(xy)), xy[:, 0], xy[:, 1], 2 * xy[:, 0] - 3 * xy[:, 1] + 5):
@@ -117,7 +118,7 @@ def test_energy_is_symmetric_to_the_bit_and_independent_of_chunking(monkeypatch,
     vertices, faces, _ = _planar_patch(n=600, seed=3)
     vertices = vertices + 0.05 * np.sin(3 * vertices[:, [1, 2, 0]])  # curved, irregular
     adjacency = topology.vertex_adjacency(faces, len(vertices))
-    normals = topology.vertex_normals(vertices, faces)
+    normals = measures.vertex_normals(vertices, faces)
     hoods = neighbourhoods.ring_neighbourhoods(adjacency, min_size=12 if degree == 3 else 7)
     h = hessian.hessian_energy(vertices, hoods, normals=normals, degree=degree)
     assert (h != h.T).nnz == 0
@@ -137,7 +138,7 @@ def test_poor_fits_agrees_with_the_conditioning_at_any_threshold(monkeypatch):
     from hlle_uv import synthetic, tolerances
 
     vertices, faces, _ = synthetic.bent_strip_with_holes(n=1500)
-    normals = topology.vertex_normals(vertices, faces)
+    normals = measures.vertex_normals(vertices, faces)
     hoods = neighbourhoods.ring_neighbourhoods(topology.vertex_adjacency(faces, len(vertices)))
     rows = np.arange(len(vertices))
     ratio = estimators.fit_conditioning(vertices, hoods, rows, normals=normals)
@@ -168,7 +169,7 @@ def test_tangent_cache_gives_the_same_energy_and_recomputes_changed_neighbourhoo
     from hlle_uv import synthetic, tolerances
 
     vertices, faces, _ = synthetic.bent_strip_with_holes(n=3000)
-    normals = topology.vertex_normals(vertices, faces)
+    normals = measures.vertex_normals(vertices, faces)
     adjacency = topology.vertex_adjacency(faces, len(vertices))
     boundary = np.zeros(len(vertices), dtype=bool)
     boundary[topology.boundary_edges(faces)[:, 0]] = True
@@ -315,14 +316,14 @@ def test_vertex_normals_add_the_face_normals_corner_by_corner():
     faces = rng.integers(0, 399, (1500, 3))  # vertex 399 is in no face
     faces = np.r_[faces, [[10, 11, 12], [10, 12, 11]]]  # opposite twins...
     faces = faces[~np.isin(faces, [10, 11, 12]).any(axis=1) | (np.arange(len(faces)) >= 1500)]
-    fn = topology.face_normals(vertices, faces)
+    fn = measures.face_normals(vertices, faces)
     total = np.zeros((len(vertices), 3))
     for k in range(3):
         np.add.at(total, faces[:, k], fn)
     length = np.linalg.norm(total, axis=1)
     expected = total / np.where(length == 0, 1.0, length)[:, None]
     expected[length == 0] = (0.0, 0.0, 1.0)
-    ours = topology.vertex_normals(vertices, faces)
+    ours = measures.vertex_normals(vertices, faces)
     assert np.array_equal(ours, expected)
     # ...whose normals cancel at 10, 11 and 12.
     assert np.array_equal(ours[[10, 11, 12, 399]], np.tile([0.0, 0.0, 1.0], (4, 1)))

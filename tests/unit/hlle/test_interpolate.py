@@ -6,11 +6,12 @@ from hlle_uv import synthetic
 from hlle_uv.hlle import extension as interpolate
 from hlle_uv.hlle import sampling
 from hlle_uv.geometry import topology
+from hlle_uv.geometry import measures
 
 
 def _guess(vertices, faces, values, n_samples=300):
     sample = sampling.geodesic_sample(vertices, faces, n_samples=n_samples)
-    normals = topology.vertex_normals(vertices, faces)
+    normals = measures.vertex_normals(vertices, faces)
     guess = interpolate.affine_guess(vertices, normals, sample.vertices, sample.cell,
                                      sample.adjacency)
     return guess(values[sample.vertices]), values[sample.vertices][sample.cell]

@@ -9,6 +9,7 @@ import pytest
 from hlle_uv import synthetic
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.geometry import crossings, topology
+from hlle_uv.geometry import measures
 from hlle_uv.geometry.crossings import boundary_self_intersections
 from hlle_uv.metrics.distortion import (
     distortion_metrics,
@@ -473,7 +474,7 @@ def test_corner_angle_sums_are_the_whole_array_formula():
     rng = np.random.default_rng(2)
     vertices, faces, _ = synthetic.strip(n=800)
     for uv in (vertices[:, :2], rng.normal(size=(len(vertices), 2))):
-        corners = topology.corner_coordinates(uv, faces)
+        corners = measures.corner_coordinates(uv, faces)
         angles = np.empty((3, len(faces)))
         for k in range(3):
             (u, v), (ui, vi), (uj, vj) = corners[k], corners[(k + 1) % 3], corners[(k + 2) % 3]

@@ -22,7 +22,7 @@ DECLARED_IN = {
     "io": ("formats/reading.py", "formats/obj.py", "formats/ply.py"),
     "kernels": "_native/kernels.py", "metrics": "metrics/distortion.py",
     "normalize": "hlle/normalize.py", "raster": "pictures/raster.py",
-    "sampling": "hlle/sampling.py", "topology": "geometry/topology.py",
+    "sampling": "hlle/sampling.py", "topology": ("geometry/topology.py", "geometry/measures.py"),
 }
 
 
@@ -149,12 +149,13 @@ def test_compiled_loops_given_faces_refuse_out_of_range_indices(bad):
     from hlle_uv.metrics import distortion as metrics
     from hlle_uv.refine import reference
     from hlle_uv.geometry import topology
+    from hlle_uv.geometry import measures
 
     vertices = np.eye(3)
     faces = np.array([[0, 1, 2], [0, 1, bad]])
-    for call in (lambda: topology.face_normals(vertices, faces),
-                 lambda: topology.vertex_normals(vertices, faces),
-                 lambda: topology.face_areas(vertices, faces),
+    for call in (lambda: measures.face_normals(vertices, faces),
+                 lambda: measures.vertex_normals(vertices, faces),
+                 lambda: measures.face_areas(vertices, faces),
                  lambda: metrics.triangle_singular_values(vertices, faces, np.zeros((3, 2))),
                  lambda: reference.reference_shapes(vertices, faces)):
         with pytest.raises(IndexError):

@@ -8,6 +8,7 @@ from hlle_uv import synthetic
 from hlle_uv import formats as io
 from hlle_uv.hlle import normalize
 from hlle_uv.geometry import topology
+from hlle_uv.geometry import measures
 from hlle_uv.errors import InputError, UsageError
 
 GROUND_TRUTH = [
@@ -233,7 +234,7 @@ def test_coarse_triangulation_is_the_surface_with_its_holes():
     edges, _, _ = topology.edge_counts(coarse)
     assert sample.n_samples - len(edges) + len(coarse) == 1 - 7
     # Oriented like the mesh: the coarse normals agree with the fine ones.
-    fine = topology.vertex_normals(vertices, faces)[sample.vertices]
+    fine = measures.vertex_normals(vertices, faces)[sample.vertices]
     p = vertices[sample.vertices][coarse]
     normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
     assert np.all(np.einsum("ij,ij->i", normal, fine[coarse[:, 0]]) > 0)
@@ -285,7 +286,7 @@ def test_voxel_spacing_is_the_counted_one():
     from hlle_uv.hlle import sampling
 
     vertices, faces, _ = synthetic.bent_strip_with_holes(n=6000)
-    area = topology.face_areas(vertices, faces).sum()
+    area = measures.face_areas(vertices, faces).sum()
     pts = vertices - vertices.min(axis=0)
     for wanted in (300, 1000, 2500):
         spacing, count = sampling._voxel_spacing(pts, np.sqrt(area / wanted), wanted)

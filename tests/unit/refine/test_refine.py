@@ -7,6 +7,7 @@ import hlle_uv
 from hlle_uv import synthetic, tolerances
 from hlle_uv import formats as io
 from hlle_uv._native import kernels
+from hlle_uv.execution import Executor
 from hlle_uv.geometry import crossings
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.optim import lbfgs
@@ -537,18 +538,17 @@ def test_speculative_first_trials_change_no_bit(monkeypatch):
     monkeypatch.setattr(tolerances, "SPECULATIVE_TRIAL_MIN_VERTICES", 10**12)
     serial, serial_report = refine.refine(vertices, faces, start)
     submitted = []
-    executor = lbfgs.second_core()
+    two_threads = Executor.two_threads()
 
-    class Counting:
+    class Counting(Executor):
+        # Counts every hand-over: the trials, and the factorizations and solves.
         def submit(self, fn, *args):
             submitted.append(fn)
-            return executor.submit(fn, *args)
+            return two_threads.submit(fn, *args)
 
-    # (both modules that submit work: the trials, and the factorizations and solves)
-    monkeypatch.setattr(lbfgs, "second_core", Counting)
-    monkeypatch.setattr(preconditioner, "second_core", Counting)
     monkeypatch.setattr(tolerances, "SPECULATIVE_TRIAL_MIN_VERTICES", 1)
-    speculative, report = refine.refine(vertices, faces, start)
+    speculative, report = refine.refine(vertices, faces, start,
+                                        executor=Counting(second_thread=True))
     # The start's energy and first trials, but not one per iteration: after
     # a line search the bound shortened, the next one evaluates serially.
     assert 2 <= len(submitted) < serial_report.iterations

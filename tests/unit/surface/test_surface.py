@@ -7,6 +7,7 @@ import pytest
 
 from hlle_uv import synthetic
 from hlle_uv.geometry import checks, topology
+from hlle_uv.geometry import measures
 from hlle_uv.surface import Mesh
 
 
@@ -29,9 +30,9 @@ def test_derived_arrays_are_the_topology_functions_and_computed_once():
     boundary = np.zeros(len(vertices), dtype=bool)
     boundary[topology.boundary_edges(faces)[:, 0]] = True
     assert _same(mesh.edges, topology.edge_counts(faces))
-    assert _same(mesh.face_normals, topology.face_normals(vertices, faces))
-    assert _same(mesh.face_areas, topology.face_areas(vertices, faces))
-    assert _same(mesh.vertex_normals, topology.vertex_normals(vertices, faces))
+    assert _same(mesh.face_normals, measures.face_normals(vertices, faces))
+    assert _same(mesh.face_areas, measures.face_areas(vertices, faces))
+    assert _same(mesh.vertex_normals, measures.vertex_normals(vertices, faces))
     assert _same(mesh.boundary_vertices, boundary)
     assert _same(mesh.boundary_loops, topology.boundary_loops(faces))
     assert mesh.edges is mesh.edges and mesh.face_areas is mesh.face_areas
@@ -71,5 +72,5 @@ def test_reoriented_faces_get_their_derived_arrays_afresh():
     _, work = checks.checked_surface(Mesh(vertices, bad))
     assert any(r.startswith("re-oriented ") for r in work.repairs)
     assert not {"edges", "face_normals", "face_areas"} & set(work.__dict__)
-    assert _same(work.face_areas, topology.face_areas(work.vertices, work.faces))
+    assert _same(work.face_areas, measures.face_areas(work.vertices, work.faces))
     assert _same(work.edges, topology.edge_counts(work.faces))

@@ -7,6 +7,7 @@ import pytest
 
 from hlle_uv import synthetic
 from hlle_uv.geometry import topology
+from hlle_uv.geometry import measures
 from hlle_uv.metrics.distortion import distortion_metrics
 
 # name -> (generator, number of holes)
@@ -106,7 +107,7 @@ def outward(name, points):
 def test_normals_point_outward(name):
     gen, _ = DEVELOPABLE[name]
     v, f, _ = gen(n=1500, seed=2)
-    normals = topology.face_normals(v, f)
+    normals = measures.face_normals(v, f)
     assert np.all(np.einsum("ij,ij->i", normals, outward(name, v[f].mean(axis=1))) > 0)
 
 
@@ -220,7 +221,7 @@ def test_wave_sheet(holes):
     assert uv is None
     check_topology(v, f, holes)
     assert 0.9 * 20000 < len(v) < 1.1 * 20000
-    normals = topology.face_normals(v, f)
+    normals = measures.face_normals(v, f)
     assert np.all(normals[:, 2] > 0)
     np.testing.assert_allclose(v[:, 2], 0.5 * np.sin(v[:, 0]) * np.cos(v[:, 1]))
 
@@ -233,7 +234,7 @@ def test_delaunay_wave_sheet(holes):
     assert uv is None
     check_topology(v, f, holes)
     assert 0.9 * 5000 < len(v) < 1.1 * 5000
-    assert np.all(topology.face_normals(v, f)[:, 2] > 0)
+    assert np.all(measures.face_normals(v, f)[:, 2] > 0)
     np.testing.assert_allclose(v[:, 2], 0.15 * np.sin(3 * v[:, 0]) * np.cos(2 * v[:, 1]))
     assert v[:, :2].min() == 0.0 and v[:, :2].max() == 1.0
     # Mixed diagonals: about as many edges near 45 degrees as near 135.
