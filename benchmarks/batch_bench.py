@@ -31,7 +31,7 @@ def run(files, out, extra):
     cmd = [sys.executable, "-c", "from hlle_uv.cli import main; main()", *map(str, files),
            "--out-dir", str(out), "-q", *extra]
     start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - start
     lines = [json.loads(line) for line in proc.stdout.splitlines()]
     return proc.returncode, lines, wall, proc.stderr
@@ -86,11 +86,11 @@ def main():
     text = [
         "# Batch benchmark",
         "",
-        f"`python benchmarks/batch_bench.py{' --dask' if args.dask else ''}"
+        (f"`python benchmarks/batch_bench.py{' --dask' if args.dask else ''}"
         f" --repeat {args.repeat}{' -- ' + ' '.join(args.extra) if args.extra else ''}`: every mesh of "
         f"`{args.meshes.name}/` ({len(meshes)} files) plus one broken OBJ; "
         f"{os.cpu_count()} CPUs, {platform.processor() or platform.machine()}, "
-        f"Python {platform.python_version()}.",
+        f"Python {platform.python_version()}."),
         "",
         "| run | exit code | JSON lines | wall s | vs -j 1 | outputs identical to -j 1 |",
         "|---|---|---|---|---|---|",
@@ -98,21 +98,21 @@ def main():
     for name, code, n, wall, ratio, identical, _ in rows:
         text.append(f"| `{name}` | {code} | {n} | {wall:.1f} | {ratio:.2f} | {'yes' if identical else 'NO'} |")
     ratios = [b / a for a, b in zip(walls["-j 1"], walls["-j 2"])]
-    text += ["", "Alternating runs (wall s; other jobs may share the machine, the load "
-             "average before each run is recorded):", "",
+    text += ["", ("Alternating runs (wall s; other jobs may share the machine, the load "
+             "average before each run is recorded):"), "",
              "| -j 1 | -j 2 | ratio |", "|---|---|---|"]
     text += [f"| {a:.1f} | {b:.1f} | {r:.2f} |" for a, b, r in zip(walls["-j 1"], walls["-j 2"], ratios)]
-    text += ["", f"Best ratio {min(ratios):.2f}, median {sorted(ratios)[len(ratios) // 2]:.2f}; "
-             f"load averages before the runs: {', '.join(f'{x:.1f}' for x in loads)}."]
+    text += ["", (f"Best ratio {min(ratios):.2f}, median {sorted(ratios)[len(ratios) // 2]:.2f}; "
+             f"load averages before the runs: {', '.join(f'{x:.1f}' for x in loads)}.")]
     # What -j 2 can reach on two idle cores: largest-first greedy placement
     # of the measured -j 1 per-file times (a model, not a measurement).
     loads2 = [0.0, 0.0]
     for sec in sorted(per_file.values(), reverse=True):
         loads2[loads2.index(min(loads2))] += sec
-    text += ["", f"Model for two idle cores: largest-first placement of the `-j 1` per-file "
+    text += ["", (f"Model for two idle cores: largest-first placement of the `-j 1` per-file "
              f"times gives a -j 2 makespan of {max(loads2):.1f} s of {sum(per_file.values()):.1f} s "
              f"worker time, i.e. a ratio of about {max(loads2) / sum(per_file.values()):.2f} plus "
-             "worker start-up (about 1 s); the largest file bounds it."]
+             "worker start-up (about 1 s); the largest file bounds it.")]
     text += ["", f"Failed files (expected: the broken one): {'; '.join(rows[0][6])}", "",
              "Seconds per file at `-j 1` (in the worker):", "",
              "| file | s |", "|---|---|"]

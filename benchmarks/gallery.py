@@ -30,15 +30,17 @@ from PIL import Image, ImageDraw
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from hlle_uv import unwrap
 from hlle_uv import formats as io
+from hlle_uv import unwrap
+from hlle_uv.formats.texture import checker_texture
+from hlle_uv.geometry import (
+    measures,
+    topology,
+)
 from hlle_uv.hlle import normalize
-from hlle_uv.geometry import topology  # noqa: E402
-from hlle_uv.geometry import measures
-from hlle_uv.metrics.distortion import distortion_metrics  # noqa: E402
-from hlle_uv.pictures.uvplot import _font, uv_plot  # noqa: E402
-from hlle_uv.pictures.render import preview  # noqa: E402
-from hlle_uv.formats.texture import checker_texture  # noqa: E402
+from hlle_uv.metrics.distortion import distortion_metrics
+from hlle_uv.pictures.render import preview
+from hlle_uv.pictures.uvplot import _font, uv_plot
 
 MESHES = REPO.parent / "shared" / "meshes" / "open"
 OUT = REPO / "docs" / "images" / "gallery"
@@ -180,7 +182,7 @@ def gallery_one(path, texture):
     sheet = _sheet(panels)
     out = OUT / f"{path.stem}.png"
     save_small_png(sheet, out)
-    info = {"mesh": path.name, "vertices": int(len(v)), "faces": int(len(f)),
+    info = {"mesh": path.name, "vertices": len(v), "faces": len(f),
             "loops": len(topology.boundary_loops(f)), "image": out.relative_to(REPO / "docs").as_posix(),
             "maps": rows}
     return info
@@ -246,8 +248,8 @@ def write_doc(infos):
     lines.append("")
     for info in infos:
         lines += [f"## {info['mesh']}", "",
-                  f"{info['vertices']:,} vertices, {info['faces']:,} triangles, "
-                  f"{info['loops']} boundary loop{'s' if info['loops'] != 1 else ''}.", ""]
+                  (f"{info['vertices']:,} vertices, {info['faces']:,} triangles, "
+                  f"{info['loops']} boundary loop{'s' if info['loops'] != 1 else ''}."), ""]
         notes = [f"{r['method']}: {r['note']}" for r in info["maps"] if r.get("note")]
         if notes:
             lines += ["; ".join(notes) + ".", ""]

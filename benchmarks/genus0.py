@@ -60,7 +60,7 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
+import argparse
 import datetime
 import importlib.metadata
 import json
@@ -80,16 +80,18 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
-import blender_peer  # noqa: E402
-import peers  # noqa: E402
-import report  # noqa: E402
-from timing import time_v, write_ply  # noqa: E402
+import blender_peer
+import peers
+import report
+from timing import time_v, write_ply
 
-from hlle_uv.geometry import checks
 from hlle_uv import formats as io
+from hlle_uv.errors import InputError
+from hlle_uv.geometry import (
+    checks,
+    topology,
+)
 from hlle_uv.metrics import distortion as metrics
-from hlle_uv.geometry import topology  # noqa: E402
-from hlle_uv.errors import InputError  # noqa: E402
 
 SHARED = Path(os.environ.get("HLLE_UV_SHARED_MESHES") or REPO.parent / "shared" / "meshes")
 KINDS = ("open", "hard")
@@ -165,9 +167,9 @@ def checkout_state(command):
     here = Path(command).resolve().parent
     for folder in (here, *here.parents):
         if (folder / ".git").exists():
-            def git(*a):
+            def git(*a, folder=folder):
                 return subprocess.run(["git", "-C", str(folder), *a], capture_output=True,
-                                      text=True).stdout.strip()
+                                      text=True, check=False).stdout.strip()
             return (git("rev-parse", "--short", "HEAD") or None,
                     bool(git("status", "--porcelain", "--untracked-files=no")))
     return None, None
@@ -206,11 +208,11 @@ def run_once(command, mesh_path, out_dir, timeout):
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     try:
-        stdout, stderr = proc.communicate(timeout=timeout)
+        _stdout, stderr = proc.communicate(timeout=timeout)
         timed_out = False
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)  # our own session: time and hlle-uv
-        stdout, stderr = proc.communicate()
+        _stdout, stderr = proc.communicate()
         timed_out = True
     elapsed = time.perf_counter() - start
     own, wall, rss = time_v(stderr)
@@ -408,8 +410,8 @@ def peers_markdown(doc):
         "in Blender's float32 UVs) triangles has infinite stretch and area distortion. stretch_l2 is Sander's L2 stretch after area normalization "
         "(1 = isometric), area distortion the area-weighted mean |log σ1σ2|.",
         "",
-        "| mesh | V | Blender MS s | MS stretch_l2 | MS flipped | MS crossings | MS overlap | "
-        "AB s | AB stretch_l2 | AB flipped | LSCM s | LSCM area distortion | LSCM stretch_l2 |",
+        ("| mesh | V | Blender MS s | MS stretch_l2 | MS flipped | MS crossings | MS overlap | "
+        "AB s | AB stretch_l2 | AB flipped | LSCM s | LSCM area distortion | LSCM stretch_l2 |"),
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in doc["rows"]:
@@ -449,17 +451,17 @@ def full_markdown(doc):
         "into the unit square (a map mirrored as a whole mirrored back first)"
         + (f"; medians of {doc['repeat']} runs" if doc["repeat"] > 1 else "") + ".",
         "",
-        "\"at\": the commit of the command's checkout when it ran (* uncommitted changes in "
-        "tracked files; an editable install runs that checkout's files as they are).",
+        ("\"at\": the commit of the command's checkout when it ran (* uncommitted changes in "
+        "tracked files; an editable install runs that checkout's files as they are)."),
         "",
-        "Acceptance: (a) exit 0, flipped = degenerate = crossings = 0 and overlap = 0; "
+        ("Acceptance: (a) exit 0, flipped = degenerate = crossings = 0 and overlap = 0; "
         "(b) stretch_l2 ≤ Blender MS's and area distortion ≤ LSCM's (within 1e-9); "
         "(c) from 10k vertices "
-        "≤ 0.5× Blender MS's solve time and ≤ 60 s per 100k vertices, below 10k ≤ 5 s.",
+        "≤ 0.5× Blender MS's solve time and ≤ 60 s per 100k vertices, below 10k ≤ 5 s."),
         "",
-        "| mesh | copy | V | at | exit | path | s | flipped | crossings | overlap | stretch_l2 | "
+        ("| mesh | copy | V | at | exit | path | s | flipped | crossings | overlap | stretch_l2 | "
         "area distortion | Blender MS s | MS stretch_l2 | MS flipped | AB stretch_l2 | "
-        "LSCM area distortion | (a) | (b) | (c) |",
+        "LSCM area distortion | (a) | (b) | (c) |"),
         "|---|---|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---|",
     ]
     for row in doc["rows"]:
@@ -482,10 +484,10 @@ def full_markdown(doc):
             f"{_peer_cell(ls, 'area', _g)} | {_pf(acc.get('a'))} | {_pf(acc.get('b'))} | "
             f"{_pf(acc.get('c'))}{'†' if acc.get('ms_failed') and row['vertices'] >= 10_000 else ''} |")
     if any(r.get("acceptance", {}).get("ms_failed") for r in doc["rows"]):
-        lines += ["", "Blender MS \"failed\": Blender reported \"Unwrap failed to solve 1 of 1 "
+        lines += ["", ("Blender MS \"failed\": Blender reported \"Unwrap failed to solve 1 of 1 "
                   "island(s)\" and left every UV at (0, 0) (its time is that of giving up); † (c) "
                   "is then judged by the 60 s per 100k vertices bound alone, and (b) holds against "
-                  "its infinite stretch."]
+                  "its infinite stretch.")]
     refused = [r for r in doc["rows"] if "refused" in r]
     if refused:
         lines += ["", "Meshes of genus above 0, expected to be refused (exit 1, nothing written):",
@@ -562,7 +564,7 @@ def _command_facts(command):
     facts = {"command": str(command), "version": None, "commit": None, "dirty": None}
     try:
         facts["version"] = subprocess.run([str(command), "--version"], capture_output=True,
-                                          text=True, timeout=60).stdout.strip() or None
+                                          text=True, timeout=60, check=False).stdout.strip() or None
     except (OSError, subprocess.TimeoutExpired):
         pass
     # The checkout the command is installed from: the folder holding its venv.

@@ -14,14 +14,14 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import time
+from pathlib import Path
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-import hlle_uv  # noqa: E402
+import hlle_uv
 from hlle_uv import synthetic
-from hlle_uv.hlle import normalize  # noqa: E402
+from hlle_uv.hlle import normalize
 
 SURFACES = [
     ("swiss roll, 1 hole", synthetic.swiss_roll_with_hole),

@@ -45,7 +45,7 @@ def _one(script, mesh, folder, index):
     out = Path(folder) / f"run{index:04d}.glb"
     start = time.perf_counter()
     proc = subprocess.run([script, str(mesh), "-o", str(out), "-q"], capture_output=True,
-                          text=True)
+                          text=True, check=False)
     wall = time.perf_counter() - start
     readable = False
     if proc.returncode == 0:

@@ -34,13 +34,13 @@ from scipy.sparse.linalg import spsolve
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from hlle_uv import synthetic, unwrap
 from hlle_uv import formats as io
-from hlle_uv.geometry import topology  # noqa: E402
-from hlle_uv.metrics.distortion import distortion_metrics  # noqa: E402
-from hlle_uv.pictures.uvplot import _font, uv_plot  # noqa: E402
-from hlle_uv.pictures.render import preview  # noqa: E402
-from hlle_uv.formats.texture import checker_texture  # noqa: E402
+from hlle_uv import synthetic, unwrap
+from hlle_uv.formats.texture import checker_texture
+from hlle_uv.geometry import topology
+from hlle_uv.metrics.distortion import distortion_metrics
+from hlle_uv.pictures.render import preview
+from hlle_uv.pictures.uvplot import _font, uv_plot
 
 OUT = REPO / "docs" / "images" / "paper"
 OPEN = REPO.parent / "shared" / "meshes" / "open"
@@ -191,7 +191,7 @@ def fig1(numbers):
                                  seconds=round(seconds, 2))
     out["hessian_vs_ltsa_affine_residual"] = affine_residual(
         runs["scikit-learn 'hessian' (k=12)"], ltsa)
-    out["n_points"] = int(len(v))
+    out["n_points"] = len(v)
     out["sklearn_seconds"] = round(t1 - t0, 2)
     numbers["fig1"] = out
 
@@ -344,8 +344,8 @@ def partition_vs_ours(path):
     t_ours = time.perf_counter() - t
     m_ours = result.metrics
     facts = {
-        "mesh": path.name, "vertices": int(n), "faces": int(len(f)),
-        "cut_edges": int(len(cut)), "cut_vertices_duplicated": int(dup.sum()),
+        "mesh": path.name, "vertices": int(n), "faces": len(f),
+        "cut_edges": len(cut), "cut_vertices_duplicated": int(dup.sum()),
         "partition": {k: m_part[k] for k in ("stretch_l2", "stretch_linf", "conformal", "area", "flipped")}
         | {"seconds": round(t_part, 2), "seam_gap_mean": float(gap.mean()), "seam_gap_max": float(gap.max()),
            "seams": 1},
@@ -416,7 +416,7 @@ def fig3(numbers):
     seconds = time.perf_counter() - t
     m = result.metrics
     numbers["fig3"] = {
-        "vertices": int(len(v)), "faces": int(len(f)), "holes": m["boundary_loops"] - 1,
+        "vertices": len(v), "faces": len(f), "holes": m["boundary_loops"] - 1,
         "seconds": round(seconds, 2),
         "shape_error_vs_truth": similarity_residual(result.uv, truth),
         **{k: m[k] for k in ("stretch_l2", "stretch_linf", "conformal", "area", "flipped",

@@ -18,10 +18,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hlle_uv import synthetic  # noqa: E402
-from hlle_uv.pictures.uvplot import uv_plot  # noqa: E402
-from hlle_uv.pictures.render import preview  # noqa: E402
-from hlle_uv.formats.texture import checker_texture  # noqa: E402
+from hlle_uv import synthetic
+from hlle_uv.formats.texture import checker_texture
+from hlle_uv.pictures.render import preview
+from hlle_uv.pictures.uvplot import uv_plot
 
 
 def best(fn, repeat):
@@ -47,9 +47,10 @@ def main(repeat=3):
     for n in (300, 5_000, 50_000, 250_000, 500_000):
         v, f, _ = synthetic.wave_sheet_with_holes(n=n, holes=3)
         uv = (v[:, :2] - v[:, :2].min(0)) / np.ptp(v[:, :2]) * 0.96 + 0.02
-        a = best(lambda: uv_plot(v, f, uv, texture=texture, name="wave"), repeat)
-        b = best(lambda: uv_plot(v, f, uv, texture=texture, color="stretch", name="wave"), repeat)
-        c = best(lambda: preview(v, f, uv, texture), repeat)
+        a = best(lambda v=v, f=f, uv=uv: uv_plot(v, f, uv, texture=texture, name="wave"), repeat)
+        b = best(lambda v=v, f=f, uv=uv: uv_plot(v, f, uv, texture=texture, color="stretch",
+                                                 name="wave"), repeat)
+        c = best(lambda v=v, f=f, uv=uv: preview(v, f, uv, texture), repeat)
         print(f"| {len(f):,} | {a} | {b} | {c} |", flush=True)
 
 

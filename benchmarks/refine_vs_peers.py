@@ -24,7 +24,7 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import argparse  # noqa: E402
+import argparse
 import json
 import statistics
 import sys
@@ -38,14 +38,14 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 sys.path.insert(0, str(HERE))
 
-import peers  # noqa: E402
-import report  # noqa: E402
+import peers
+import report
 
-from hlle_uv import unwrap
 from hlle_uv import formats as io
-from hlle_uv.metrics import distortion as metrics
+from hlle_uv import unwrap
 from hlle_uv.formats import texture
-from hlle_uv.geometry import topology  # noqa: E402
+from hlle_uv.geometry import topology
+from hlle_uv.metrics import distortion as metrics
 
 MESHES = REPO.parent / "shared" / "meshes" / "open"
 NON_DEVELOPABLE_EXEMPT = {"maze.obj", "woody.obj"}  # flat: SLIM and we are both ~1

@@ -334,10 +334,10 @@ def run_case(name, script):
         d = Path(folder)
         args, expected, allowed_new = CASES[name](d)
         before = _snapshot(d)
-        stdout = open("/dev/full", "w") if name == "stdout_full" else subprocess.PIPE
+        stdout = open("/dev/full", "w") if name == "stdout_full" else subprocess.PIPE  # noqa: SIM115 (closed after the run)
         start = time.perf_counter()
         proc = subprocess.run(["/usr/bin/time", "-v", script, *args], cwd=d, stdout=stdout,
-                              stderr=subprocess.PIPE, text=True, timeout=600)
+                              stderr=subprocess.PIPE, text=True, timeout=600, check=False)
         wall = time.perf_counter() - start
         if stdout is not subprocess.PIPE:
             stdout.close()
@@ -374,9 +374,9 @@ def _georef_check(d, script):
     diagonal = float(np.linalg.norm(np.ptp(source, axis=0)))
     error = float(np.abs(written - source).max()) / diagonal
     proc = subprocess.run([script, "metrics", "geo.glb", "-o", "file.json"], cwd=d,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, check=False)
     compared = subprocess.run([script, "compare", "run.json", "file.json"], cwd=d,
-                              capture_output=True, text=True)
+                              capture_output=True, text=True, check=False)
     run = json.loads((d / "run.json").read_text())
     mine = json.loads((d / "file.json").read_text())
     fields = ("stretch_l2", "stretch_linf", "area_distortion", "angle_distortion", "flipped")

@@ -26,6 +26,7 @@ def git_commit():
 
     try:
         return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, cwd=Path(__file__).parent).stdout.strip() or "unknown"
+                              text=True, cwd=Path(__file__).parent,
+                              check=False).stdout.strip() or "unknown"
     except OSError:
         return "unknown"

@@ -6,18 +6,17 @@ layer over it.
 
 # Written by the build from meson.build's project version, the one place
 # the version is set (the package metadata has it from there too).
-from hlle_uv._version import version as __version__  # noqa: E402
-
-from hlle_uv.errors import HlleUvError, InputError, SolverError, UsageError  # noqa: E402
+from hlle_uv._version import version as __version__
+from hlle_uv.errors import HlleUvError, InputError, SolverError, UsageError
 
 __all__ = [
-    "__version__",
-    "unwrap",
-    "UnwrapResult",
     "HlleUvError",
     "InputError",
-    "UsageError",
     "SolverError",
+    "UnwrapResult",
+    "UsageError",
+    "__version__",
+    "unwrap",
 ]
 
 

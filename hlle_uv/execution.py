@@ -105,7 +105,7 @@ def _done(fn, *args, **kwargs):
     done = Future()
     try:
         done.set_result(fn(*args, **kwargs))
-    except Exception as exc:  # delivered by result(), as from the thread
+    except Exception as exc:  # noqa: BLE001 (delivered by result(), as from the thread)
         done.set_exception(exc)
     return done
 

@@ -34,21 +34,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hlle_uv import tolerances
+from hlle_uv import starts, tolerances
 from hlle_uv._version import version as __version__
-from hlle_uv.geometry import checks
-from hlle_uv import starts
-from hlle_uv.hlle import flatten
+from hlle_uv.errors import SolverError, UsageError, shown
+from hlle_uv.execution import Executor, Stages, default_executor, numerical, timed
+from hlle_uv.geometry import checks, topology
+from hlle_uv.hlle import flatten, normalize, sampling
 from hlle_uv.metrics import distortion as metrics
-from hlle_uv.hlle import normalize
-from hlle_uv.hlle import sampling
-from hlle_uv.geometry import topology
 from hlle_uv.options import RefineMode
 from hlle_uv.refine import budget as refine_budget
 from hlle_uv.refine import stage as refinement
-from hlle_uv.errors import InputError, SolverError, UsageError, shown
 from hlle_uv.surface import Mesh
-from hlle_uv.execution import Executor, Stages, default_executor, numerical, timed
 
 log = logging.getLogger("hlle_uv")
 
@@ -470,26 +466,26 @@ def _measure(job, source, uv, store, aspect):
 def _run_facts(job, outcome, scale, start, *, samples, margin, aspect):
     """The metrics' fields that describe the run rather than the map (docs/metrics.md)."""
     report = outcome.report
-    return dict(
-        name=job.mesh.name,
-        version=__version__,
-        n_samples=int(outcome.sample.n_samples),
-        boundary_loops=len(job.mesh.boundary_loops),
-        seams=0,
-        charts=1,
-        uv_scale=float(scale),
-        eigenvalues=[float(e) for e in outcome.evals],
-        repairs=list(job.mesh.repairs),
-        refine={"mode": report.mode, "flip_free": report.flip_free,
+    return {
+        "name": job.mesh.name,
+        "version": __version__,
+        "n_samples": int(outcome.sample.n_samples),
+        "boundary_loops": len(job.mesh.boundary_loops),
+        "seams": 0,
+        "charts": 1,
+        "uv_scale": float(scale),
+        "eigenvalues": [float(e) for e in outcome.evals],
+        "repairs": list(job.mesh.repairs),
+        "refine": {"mode": report.mode, "flip_free": report.flip_free,
                 "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
                 "conformal_polish": report.conformal_polish, "coarse": outcome.coarse,
                 "path": outcome.path},
-        options={"samples": samples, "refine": RefineMode(job.refine).value, "margin": margin,
+        "options": {"samples": samples, "refine": RefineMode(job.refine).value, "margin": margin,
                  "seed": int(job.seed), "aspect": aspect},
         # (in stage order: a stage of the second thread ends out of turn)
-        seconds=dict(sorted(job.stages.seconds.items(), key=lambda item: STAGES.index(item[0])),
+        "seconds": dict(sorted(job.stages.seconds.items(), key=lambda item: STAGES.index(item[0])),
                      total=round(time.perf_counter() - start, 4)),
-    )
+    }
 
 
 def _check_options(margin, aspect, refine):

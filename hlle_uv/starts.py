@@ -14,13 +14,10 @@ import logging
 import numpy as np
 
 from hlle_uv import tolerances
-from hlle_uv.geometry import topology
-from hlle_uv.hlle import normalize
-from hlle_uv.hlle import sampling
-from hlle_uv.geometry import crossings
-from hlle_uv.metrics import distortion as metrics
-from hlle_uv.refine import bijective as scaffold
+from hlle_uv.geometry import crossings, topology
+from hlle_uv.hlle import normalize, sampling
 from hlle_uv.options import RefineMode
+from hlle_uv.refine import bijective as scaffold
 from hlle_uv.refine import reference, tutte
 from hlle_uv.refine import stage as refinement
 
@@ -68,7 +65,7 @@ def coarse_start(mesh, sample, uv, extender, progress, executor):
         return uv, {"vertices": int(sample.n_samples), "used": False,
                     "reason": "direct start is flip-free"}
     faces = sampling.dual_triangles(mesh.faces, sample)
-    record = {"vertices": int(sample.n_samples), "faces": int(len(faces)), "used": False}
+    record = {"vertices": int(sample.n_samples), "faces": len(faces), "used": False}
     if not sampling.is_clean_surface(faces, sample.n_samples, len(loops)):
         record["reason"] = "coarse triangulation is not a clean surface"
         return uv, record

@@ -7,8 +7,7 @@ from functools import cached_property
 
 import numpy as np
 
-from hlle_uv.geometry import topology
-from hlle_uv.geometry import measures
+from hlle_uv.geometry import measures, topology
 
 
 @dataclass(frozen=True)
@@ -42,11 +41,11 @@ class Mesh:
 
     @property
     def n_vertices(self) -> int:
-        return int(len(self.vertices))
+        return len(self.vertices)
 
     @property
     def n_faces(self) -> int:
-        return int(len(self.faces))
+        return len(self.faces)
 
     @cached_property
     def edges(self):

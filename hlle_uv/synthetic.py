@@ -446,7 +446,7 @@ def wave_sheet_with_holes(*, n=3000, holes=2, seed=0, amplitude=0.5):
     cells = int(np.ceil(np.sqrt(holes))) if holes else 1
     # Grid a bit denser to make up for the vertices the holes remove.
     kept = 1.0 - holes * np.pi / (16.0 * cells * cells)
-    k = max(int(round(np.sqrt(n / kept))), 4)
+    k = max(round(np.sqrt(n / kept)), 4)
     g = np.linspace(0.0, side, k)
     gx, gy = np.meshgrid(g, g)
     xy = np.stack([gx.ravel(), gy.ravel()], axis=1)

@@ -186,8 +186,8 @@ KINK_ROUNDS = 3
 #: hlle_uv.refine.polish.conformal_polish.
 CONFORMAL_POLISH_BELOW = 1e-4
 #: ... and has at most this many vertices.  The polish is one sparse LDLᵀ
-#: of the 2n x 2n conformal system, whose fill grows faster than the mesh
-#: (about 100 s and most of a 3.9 GB peak at a million vertices), and its
+#: of the 2n x 2n conformal system, whose fill, time and memory grow
+#: faster than the mesh (docs/benchmarks.md has the figures), and its
 #: result is kept only when it lowers the stretch: above this size it
 #: would cost more than the rest of the run for a map that is already
 #: within 1e-4 of an isometry.
@@ -205,8 +205,7 @@ HULL_TURN_TOL = 1e-12
 #: whatever this budget, so the budget only decides how much a map that
 #: will not come out valid may cost before that path starts.  The open
 #: meshes spend at most 112 per vertex (spothead; camelhead 79, igea 17);
-#: a map that stays folded or crossing spends all of it (the airplane
-#: about 2 s, the dragon range scan about 8 s).
+#: a map that stays folded or crossing spends all of it.
 HLLE_REFINE_UPDATES_PER_VERTEX = 300
 
 #: The bijective refinement from Tutte's embedding (hlle_uv.refine.bijective):
@@ -218,7 +217,7 @@ BIJECTIVE_MAX_ITERATIONS = 200
 #: Above this many vertices the Tutte path refines by the stretch stage's
 #: L-BFGS (multigrid preconditioner, crossing guard) instead of the
 #: bijective Newton refinement, whose sparse factorization of the 2n x 2n
-#: system grows faster than the mesh (0.35 s per iteration at 31,000
-#: vertices, about 10x that per 10x vertices).  Both keep every iterate
-#: injective; the Newton refinement reaches lower stretch.
+#: system grows faster than the mesh (each iteration's factorization
+#: costs about ten times more per ten times the vertices).  Both keep
+#: every iterate injective; the Newton refinement reaches lower stretch.
 BIJECTIVE_MAX_VERTICES = 150_000

@@ -20,7 +20,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from hlle_uv import synthetic  # noqa: E402
+from hlle_uv import synthetic
 
 #: file name -> (generator name, keyword arguments)
 SAMPLES = {

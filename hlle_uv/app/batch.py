@@ -210,8 +210,8 @@ def prepare(inputs, out_dir, *, fmt, options, gates, log_level, summary_path=Non
     HlleUvError
         Anything wrong with the files, before any of them runs.
     """
-    from hlle_uv.app import files
     from hlle_uv import formats
+    from hlle_uv.app import files
 
     found = expand_inputs(inputs, suffixes=formats.MESH_SUFFIXES)
     tasks = plan(found, out_dir, fmt=fmt, options=options, gates=gates, log_level=log_level)
@@ -321,5 +321,14 @@ def largest_first(tasks):
     return sorted(range(len(tasks)), key=lambda i: (-tasks[i].size, i))
 
 
-__all__ = ["Task", "expand_inputs", "plan", "check_files", "prepare", "work", "failed",
-           "Ordered", "largest_first"]
+__all__ = [
+    "Ordered",
+    "Task",
+    "check_files",
+    "expand_inputs",
+    "failed",
+    "largest_first",
+    "plan",
+    "prepare",
+    "work",
+]

@@ -57,4 +57,4 @@ def gate_exit_code(failures):
     return EXIT_GATE if failures else EXIT_OK
 
 
-__all__ = ["gate_failures", "gate_exit_code"]
+__all__ = ["gate_exit_code", "gate_failures"]

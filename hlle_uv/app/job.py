@@ -160,4 +160,4 @@ def _mesh_and_pictures(input_path, out, result, image, pictures):
     return outputs
 
 
-__all__ = ["output_path", "map_file"]
+__all__ = ["map_file", "output_path"]

@@ -51,7 +51,7 @@ def write_json(target, data):
         except OSError as exc:
             # stdout is gone; Python's own flush at exit must not try again
             # (see hlle_uv.cli.run).
-            sys.stdout = open(os.devnull, "w")
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (stays open as sys.stdout)
             raise InputError(f"cannot write to standard output: {exc.strerror or exc}") from exc
         return
     from hlle_uv.formats.atomic import write_bytes
@@ -59,4 +59,4 @@ def write_json(target, data):
     write_bytes(target, text.encode("utf-8"))
 
 
-__all__ = ["jsonable", "json_text", "json_line", "write_json"]
+__all__ = ["json_line", "json_text", "jsonable", "write_json"]

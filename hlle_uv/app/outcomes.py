@@ -126,5 +126,15 @@ def summary(records, *, version):
             "n_files": len(records), "counts": counts, "files": list(records)}
 
 
-__all__ = ["EXIT_INTERRUPTED", "Failure", "describe", "about", "new_record", "error_fields",
-           "gate_fields", "failed_record", "worst_exit_code", "summary"]
+__all__ = [
+    "EXIT_INTERRUPTED",
+    "Failure",
+    "about",
+    "describe",
+    "error_fields",
+    "failed_record",
+    "gate_fields",
+    "new_record",
+    "summary",
+    "worst_exit_code",
+]

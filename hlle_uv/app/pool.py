@@ -385,5 +385,11 @@ def _stop(workers, tasks):
         remove_temporaries(running)
 
 
-__all__ = ["THREAD_VARIABLES", "TEST_KILL_VARIABLE", "MAX_START_FAILURES", "STOP_GRACE",
-           "run_pool", "remove_temporaries"]
+__all__ = [
+    "MAX_START_FAILURES",
+    "STOP_GRACE",
+    "TEST_KILL_VARIABLE",
+    "THREAD_VARIABLES",
+    "remove_temporaries",
+    "run_pool",
+]

@@ -100,4 +100,4 @@ class BatchProgress:
         self.draw()
 
 
-__all__ = ["StageProgress", "BatchProgress"]
+__all__ = ["BatchProgress", "StageProgress"]

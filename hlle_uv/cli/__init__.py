@@ -21,15 +21,15 @@ import sys
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-import click  # noqa: E402
+import click
 
-from hlle_uv.app.outcomes import EXIT_INTERRUPTED  # noqa: E402
-from hlle_uv.cli.compare import compare_command  # noqa: E402
-from hlle_uv.cli.map import map_command  # noqa: E402
-from hlle_uv.cli.metrics import metrics_command  # noqa: E402
-from hlle_uv.cli.options import CONTEXT_SETTINGS  # noqa: E402
-from hlle_uv.cli.plot import plot_command  # noqa: E402
-from hlle_uv.errors import EXIT_INPUT  # noqa: E402
+from hlle_uv.app.outcomes import EXIT_INTERRUPTED
+from hlle_uv.cli.compare import compare_command
+from hlle_uv.cli.map import map_command
+from hlle_uv.cli.metrics import metrics_command
+from hlle_uv.cli.options import CONTEXT_SETTINGS
+from hlle_uv.cli.plot import plot_command
+from hlle_uv.errors import EXIT_INPUT
 
 
 class _Cli(click.Group):
@@ -101,11 +101,11 @@ def run():
         sys.stdout.flush()
     except OSError as exc:
         # Nothing more can go to stdout; Python's own flush at exit must not try again.
-        sys.stdout = open(os.devnull, "w")
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (stays open as sys.stdout)
         click.echo(f"hlle-uv: error: cannot write to standard output: {exc.strerror or exc}",
                    err=True)
         code = max(code, EXIT_INPUT)
     sys.exit(code)
 
 
-__all__ = ["main", "run", "map_command"]
+__all__ = ["main", "map_command", "run"]

@@ -21,8 +21,15 @@ from hlle_uv.app.job import map_file
 from hlle_uv.app.jsonio import json_line, write_json
 from hlle_uv.app.outcomes import summary, worst_exit_code
 from hlle_uv.app.progress import BatchProgress
-from hlle_uv.cli.options import (CONTEXT_SETTINGS, gate_limits, gate_options, logging_options,
-                                 parse_samples, picture_options, texture_options)
+from hlle_uv.cli.options import (
+    CONTEXT_SETTINGS,
+    gate_limits,
+    gate_options,
+    logging_options,
+    parse_samples,
+    picture_options,
+    texture_options,
+)
 from hlle_uv.cli.runner import Guard, report, report_record, stage_progress
 from hlle_uv.errors import HlleUvError, UsageError
 from hlle_uv.options import RefineMode
@@ -83,10 +90,10 @@ def map_command(inputs, output, texture, checker, texture_size, samples, refine,
     limits = gate_limits(max_flipped, max_crossings, max_stretch, max_overlap)
     # The per-file options of map_file: a batch forwards exactly these to
     # every file, so a new per-file option only needs adding here.
-    options = dict(texture_path=texture, checker=checker, texture_size=texture_size,
-                   samples=samples, refine=refine, seed=seed, margin=margin)
-    pictures = dict(uv_plot_path=uv_plot_path, color=uv_plot_color, preview_path=preview_path,
-                    view=view)
+    options = {"texture_path": texture, "checker": checker, "texture_size": texture_size,
+                   "samples": samples, "refine": refine, "seed": seed, "margin": margin}
+    pictures = {"uv_plot_path": uv_plot_path, "color": uv_plot_color, "preview_path": preview_path,
+                    "view": view}
     if out_dir is not None or len(inputs) > 1 or os.path.isdir(inputs[0]):
         if uv_plot_path is not None or preview_path is not None:
             sys.exit(report(UsageError("--uv-plot and --preview take one input "

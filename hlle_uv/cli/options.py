@@ -77,8 +77,8 @@ def gate_options(*, valid_map_required):
 
 def gate_limits(max_flipped, max_crossings, max_stretch, max_overlap):
     """The values of :func:`gate_options`, as :func:`hlle_uv.app.gates.gate_failures` takes them."""
-    return dict(max_flipped=max_flipped, max_crossings=max_crossings, max_stretch=max_stretch,
-                max_overlap=max_overlap)
+    return {"max_flipped": max_flipped, "max_crossings": max_crossings, "max_stretch": max_stretch,
+                "max_overlap": max_overlap}
 
 
 def texture_options(*, texture_help):
@@ -132,5 +132,15 @@ def logging_options(*, verbose):
     return decorate
 
 
-__all__ = ["CONTEXT_SETTINGS", "PLOT_COLORS", "PLOT_VIEWS", "parse_samples", "png_path",
-           "gate_options", "gate_limits", "texture_options", "picture_options", "logging_options"]
+__all__ = [
+    "CONTEXT_SETTINGS",
+    "PLOT_COLORS",
+    "PLOT_VIEWS",
+    "gate_limits",
+    "gate_options",
+    "logging_options",
+    "parse_samples",
+    "picture_options",
+    "png_path",
+    "texture_options",
+]

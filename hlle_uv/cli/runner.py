@@ -146,4 +146,4 @@ class Guard:
         sys.exit(failure.exit_code)
 
 
-__all__ = ["configure_logging", "stage_progress", "report", "report_record", "Guard"]
+__all__ = ["Guard", "configure_logging", "report", "report_record", "stage_progress"]

@@ -154,7 +154,7 @@ def _trimesh_load(path: Path, suffix: str, data: bytes | None = None):
         raise InputError(f"{fmt} file too large to load") from exc
     except RecursionError as exc:
         raise InputError(f"cannot parse {fmt} file: nested too deeply") from exc
-    except Exception as exc:  # noqa: BLE001 -- parsers raise anything
+    except Exception as exc:
         reason = clean_message(one_line(exc))
         if reason == type(exc).__name__:  # a bare assert or an empty message says nothing
             reason = f"corrupt or unsupported data ({reason})"

@@ -52,7 +52,7 @@ def _statements(text: bytes, keyword: str) -> list[bytes]:
     """Bodies of every ``keyword`` line, in file order."""
     # A bare keyword (a file cut right after it) yields an empty body.
     key = keyword.encode()
-    return re.findall(rb"^[ \t]*" + key + rb"(?:[ \t]([^\n]*))?$", text, flags=re.M)
+    return re.findall(rb"^[ \t]*" + key + rb"(?:[ \t]([^\n]*))?$", text, flags=re.MULTILINE)
 
 
 def _resolve_obj_index(raw, line, before, total, what):
@@ -301,7 +301,7 @@ def parse_obj(data: bytes, *, want_uv: bool = False):
         need_order |= bool((raw_vt < 0).any())
     before_v = before_vt = None
     if need_order:
-        kinds = np.array(re.findall(rb"^[ \t]*(vt|v|f)(?:[ \t]|$)", text, flags=re.M))
+        kinds = np.array(re.findall(rb"^[ \t]*(vt|v|f)(?:[ \t]|$)", text, flags=re.MULTILINE))
         is_f = kinds == b"f"
         before_v = np.cumsum(kinds == b"v")[is_f]
         before_vt = np.cumsum(kinds == b"vt")[is_f]

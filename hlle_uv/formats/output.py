@@ -152,7 +152,6 @@ def _translation(origin):
 def _normals(offsets, faces):
     """Area-weighted unit vertex normals; (0, 0, 1) where a vertex's faces
     have no area or cancel (every vector is a unit vector, as glTF requires)."""
-    from hlle_uv.geometry import topology
     from hlle_uv.geometry import measures
 
     return measures.vertex_normals(offsets, faces)

@@ -60,7 +60,7 @@ def _check_ply_header(data: bytes) -> int:
                     # Only the count is certain: a short face list is
                     # refused by the reading, with its own message.  The
                     # item type is looked up only to refuse an unknown one.
-                    _PLY_SIZES[words[3]]  # noqa: B018
+                    _PLY_SIZES[words[3]]
                     el[2] += _PLY_SIZES[words[2]]
                     el[3] += 2
                 else:

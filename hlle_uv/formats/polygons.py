@@ -11,7 +11,6 @@ import numpy as np
 from hlle_uv.errors import InputError, count_words
 from hlle_uv.formats.reading import check_coordinates
 
-
 #: The most corners of a non-convex polygon that is triangulated (ear
 #: clipping and its self-intersection test take time quadratic in it:
 #: about a second at this size); convex polygons of any size are fanned.

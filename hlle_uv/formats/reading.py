@@ -110,12 +110,12 @@ def _sniff(head: bytes, suffix: str, size: int):
         raise InputError(f"binary data where an {suffix[1:].upper()} text file was expected")
     if suffix == ".ply" and not text.startswith(b"ply") and not text.isspace():
         raise InputError("not a PLY file (missing 'ply' magic)")
-    if suffix == ".stl" and not stl_binary_size_matches(head, size):
-        if text.lstrip()[:5].lower() != b"solid" and not text.isspace():
-            raise InputError(
-                "not an STL file (binary size does not match its triangle count, "
-                "and it is not ASCII STL)"
-            )
+    if (suffix == ".stl" and not stl_binary_size_matches(head, size)
+            and text.lstrip()[:5].lower() != b"solid" and not text.isspace()):
+        raise InputError(
+            "not an STL file (binary size does not match its triangle count, "
+            "and it is not ASCII STL)"
+        )
     if suffix == ".glb":
         if len(head) < 12 or head[:4] != b"glTF":
             raise InputError("not a GLB file (missing 'glTF' magic)")

@@ -14,7 +14,7 @@ from hlle_uv.formats.output import OUTPUT_SUFFIXES
 from hlle_uv.formats.reading import MESH_SUFFIXES, check_coordinates, read_input
 from hlle_uv.surface import Mesh
 
-__all__ = ["LOADERS", "AFTER_READING", "MESH_SUFFIXES", "OUTPUT_SUFFIXES", "load_mesh"]
+__all__ = ["AFTER_READING", "LOADERS", "MESH_SUFFIXES", "OUTPUT_SUFFIXES", "load_mesh"]
 
 #: Suffix -> loader(path, data) -> (vertices, faces, repairs), for every
 #: suffix of :data:`~hlle_uv.formats.reading.MESH_SUFFIXES`.
@@ -50,8 +50,8 @@ def load_mesh(path, *, clean=True) -> Mesh:
         ``.obj``, ``.ply``, ``.off``, ``.stl``, ``.glb`` or ``.gltf``.
     clean : bool
         Remove those faces and vertices here.  :func:`hlle_uv.unwrap` does
-        it anyway (with the same notes), so the command skips it: a million
-        vertices, 0.45 s.
+        it anyway (with the same notes), so the command skips it rather
+        than do the work twice.
 
     Returns
     -------

@@ -162,7 +162,7 @@ def texture_from_bytes(data) -> Texture:
                 data = _png(image.convert(mode))
     except InputError:
         raise
-    except Exception as exc:  # noqa: BLE001 -- Pillow raises many kinds
+    except Exception as exc:
         if isinstance(exc, Image.UnidentifiedImageError):
             reason = "unknown image format; PNG or JPEG expected"
         else:

@@ -17,12 +17,11 @@ from dataclasses import replace
 import numpy as np
 
 from hlle_uv import _native as native
-from hlle_uv.geometry import topology
-from hlle_uv.geometry import measures
-from hlle_uv.geometry.frame import bounds, frame_of, outlier_notes
-from hlle_uv.errors import InputError, count_words
-from hlle_uv.surface import Mesh
 from hlle_uv import execution
+from hlle_uv.errors import InputError, count_words
+from hlle_uv.geometry import measures, topology
+from hlle_uv.geometry.frame import bounds, frame_of, outlier_notes
+from hlle_uv.surface import Mesh
 from hlle_uv.tolerances import DEGENERATE_FACE_RELATIVE
 
 
@@ -442,7 +441,7 @@ def _orientation_flips(work, executor, parallel):
     try:
         flip, failure = topology.orientation_flips(faces, weights=work.face_areas,
                                                    edges=edges), None
-    except Exception as exc:  # raised only if no earlier check refuses the mesh
+    except Exception as exc:  # noqa: BLE001 (raised only if no earlier check refuses the mesh)
         flip, failure = None, exc
     bowties = bowties.result()
     if len(bowties):

@@ -15,7 +15,6 @@ import numpy as np
 from hlle_uv import tolerances
 from hlle_uv.errors import InputError
 
-
 #: See :func:`frame_of`: a mesh whose centre is within 2^(_CENTRE_STEP - 1)
 #: extents of the origin is not moved.
 _CENTRE_STEP = 20

@@ -13,8 +13,8 @@ import numpy as np
 import qdldl
 import scipy.sparse as sp
 
-from hlle_uv import tolerances
 from hlle_uv import _native as native
+from hlle_uv import tolerances
 from hlle_uv.errors import SolverError
 from hlle_uv.execution import default_executor
 

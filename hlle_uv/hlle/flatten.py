@@ -18,9 +18,8 @@ from scipy.sparse import csgraph
 
 from hlle_uv import tolerances
 from hlle_uv.geometry import topology
+from hlle_uv.hlle import estimators, hessian, neighbourhoods, normalize
 from hlle_uv.hlle import extension as interpolate
-from hlle_uv.hlle import estimators, hessian, neighbourhoods
-from hlle_uv.hlle import normalize
 
 
 def _hessian_of(points, adjacency, normals, boundary, *, degree=2, unbend=False,

@@ -21,8 +21,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from hlle_uv import tolerances
-from hlle_uv.geometry import topology
 from hlle_uv.errors import SolverError
+from hlle_uv.geometry import topology
 from hlle_uv.hlle.estimators import local_hessian_estimators
 from hlle_uv.hlle.neighbourhoods import batches
 
@@ -154,7 +154,7 @@ def flat_coordinates(h, *, seed=0):
     centred = evecs - evecs.mean(axis=0, keepdims=True)
     # Of the three smallest eigenvectors, the constant is gone after
     # centring; the dominant 2-D part of what is left is the embedding.
-    u, s, _ = np.linalg.svd(centred, full_matrices=False)
+    u, _s, _ = np.linalg.svd(centred, full_matrices=False)
     coords = u[:, :2]
     # Deterministic signs: the entry of largest magnitude is positive.
     pivot = np.argmax(np.abs(coords), axis=0)

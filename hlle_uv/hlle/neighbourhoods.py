@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from hlle_uv import tolerances
 from hlle_uv import _native as native
+from hlle_uv import tolerances
 from hlle_uv.geometry import topology
 
 #: Neighbourhoods per stacked batch (:func:`batches`): large enough that

@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from hlle_uv import _native as native
 from hlle_uv import tolerances
 from hlle_uv._native import kernels
-from hlle_uv import _native as native
 from hlle_uv.errors import SolverError
 
 

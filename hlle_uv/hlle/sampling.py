@@ -14,8 +14,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from hlle_uv import _native as native
-from hlle_uv.geometry import topology
-from hlle_uv.geometry import measures
+from hlle_uv.geometry import measures, topology
 
 _library = native.load("sampling")
 
@@ -44,7 +43,7 @@ class Sample:
 
     @property
     def n_samples(self) -> int:
-        return int(len(self.vertices))
+        return len(self.vertices)
 
 
 def _voxel_representatives(points, candidates, spacing):
@@ -131,8 +130,8 @@ def _voxel_count(points, spacing):
     cells = np.floor(points / spacing).astype(np.int64)
     keys = _voxel_keys(cells)
     if keys is not None:
-        return int(len(np.unique(keys)))
-    return int(len(np.unique(cells, axis=0)))
+        return len(np.unique(keys))
+    return len(np.unique(cells, axis=0))
 
 
 _cell_bounds = native.declare(

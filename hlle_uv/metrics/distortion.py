@@ -12,11 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from hlle_uv import tolerances
 from hlle_uv import _native as native
+from hlle_uv import execution, tolerances
 from hlle_uv.geometry.crossings import boundary_self_intersections
 from hlle_uv.pictures.raster import coverage_counts
-from hlle_uv import execution
 
 
 def corner_uv(faces, uv):
@@ -174,10 +173,10 @@ def distortion_metrics(vertices, faces, uv, *, coverage_resolution=1024,
             raise ValueError("boundary_loops needs per-vertex uv of shape (n, 2)")
         branches = executor.maybe(parallel, branch_vertices, uvv, faces, boundary_loops)
     texel_uv = tuv if aspect == 1.0 else tuv * np.array([1.0, 1.0 / float(aspect)])
-    s1, s2, det, area3d, area_uv = triangle_singular_values(vertices, faces, texel_uv)
+    s1, s2, _det, area3d, area_uv = triangle_singular_values(vertices, faces, texel_uv)
     out = _distortion_fields(s1, s2, area3d, area_uv)
     out.update(_coverage_fields(coverage.result()))
-    out.update(n_vertices=int(len(vertices)), n_faces=int(len(faces)), texture_aspect=float(aspect))
+    out.update(n_vertices=len(vertices), n_faces=len(faces), texture_aspect=float(aspect))
     if boundary_loops is not None:
         out["boundary_intersections"] = boundary_self_intersections(uvv, boundary_loops)
         out["branch_vertices"] = branches.result()

@@ -17,8 +17,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from hlle_uv._version import version as __version__
-from hlle_uv.metrics import distortion as metrics
 from hlle_uv.geometry import crossings, topology
+from hlle_uv.metrics import distortion as metrics
 
 
 def weld(vertices, faces):

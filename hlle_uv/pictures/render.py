@@ -20,8 +20,8 @@ import logging
 import numpy as np
 from PIL import Image
 
-from hlle_uv.formats.atomic import write_bytes
 from hlle_uv.errors import UsageError, shown
+from hlle_uv.formats.atomic import write_bytes
 from hlle_uv.metrics.distortion import corner_uv
 from hlle_uv.pictures.screen import barycentric, rasterize
 

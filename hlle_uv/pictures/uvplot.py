@@ -18,10 +18,10 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from hlle_uv.pictures import render, strokes
-from hlle_uv.pictures.screen import rasterize
 from hlle_uv.errors import UsageError, shown
 from hlle_uv.metrics.distortion import corner_uv, triangle_singular_values
+from hlle_uv.pictures import render, strokes
+from hlle_uv.pictures.screen import rasterize
 
 #: Distortion measures ``color=`` accepts.
 COLOR_MEASURES = ("stretch", "conformal", "area")
@@ -97,8 +97,8 @@ def summary_metrics(singular, n_vertices):
     good = valid3d & ~degenerate
     total_uv = abs_uv[valid3d].sum()
     scale = np.sqrt(area3d[valid3d].sum() / total_uv) if total_uv > 0 else 0.0
-    out = dict(stretch_l2=float("inf"), stretch_linf=float("inf"), conformal=float("inf"),
-               area=float("inf"))
+    out = {"stretch_l2": float("inf"), "stretch_linf": float("inf"), "conformal": float("inf"),
+               "area": float("inf")}
     if not degenerate.any() and good.any():
         w = area3d[good]
         a, b = s1[good] * scale, s2[good] * scale

@@ -39,16 +39,16 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 import qdldl
+import scipy.sparse as sp
 
-from hlle_uv._native import kernels
 from hlle_uv import _native as native
+from hlle_uv._native import kernels
+from hlle_uv.errors import SolverError
+from hlle_uv.geometry.crossings import boundary_self_intersections
 from hlle_uv.hlle import normalize
 from hlle_uv.refine.reference import determinants
 from hlle_uv.refine.tutte import outer_loop
-from hlle_uv.errors import SolverError
-from hlle_uv.geometry.crossings import boundary_self_intersections
 
 log = logging.getLogger("hlle_uv")
 
@@ -532,11 +532,11 @@ class _Descent:
             inverse = self.inverse
             energy = kernels.newton_terms(x, corners, inverse, ref.weights, 1, 0.0,
                                           gradient[:n], mesh_blocks)
-            measure = lambda z: _sd_energy(z, corners, inverse, ref.weights)  # noqa: E731
+            measure = lambda z: _sd_energy(z, corners, inverse, ref.weights)
         else:
             energy = kernels.newton_terms(x, corners, ref.inverse_edges, ref.weights, 0, 1.0,
                                           gradient[:n], mesh_blocks)
-            measure = lambda z: _mesh_energy(z, ref)[0]  # noqa: E731
+            measure = lambda z: _mesh_energy(z, ref)[0]
         s_weights = np.full(len(scaffold.faces), SCAFFOLD_WEIGHT * energy / len(scaffold.faces))
         s_blocks = np.empty((len(scaffold.faces), 36))
         s_energy = kernels.newton_terms(points, scaffold.faces, s_inverse, s_weights, 1, 0.0,

@@ -329,7 +329,7 @@ class _WCycle:
     def __init__(self, matrices, prolongators, restrictions):
         # int32 indices, as the loops take them: the finest level is built
         # so, and scipy's products and transposes keep them.
-        csr = lambda a: (np.ascontiguousarray(a.indptr, dtype=np.int32),  # noqa: E731
+        csr = lambda a: (np.ascontiguousarray(a.indptr, dtype=np.int32),
                          np.ascontiguousarray(a.indices, dtype=np.int32),
                          np.ascontiguousarray(a.data, dtype=np.float64))
         self._levels = [csr(a) for a in matrices[:-1]]

@@ -203,7 +203,7 @@ def run_one(cmd, cwd, env, timeout):
     t0 = time.monotonic()
     try:
         p = subprocess.run(argv, cwd=cwd, env=env, capture_output=True, text=True,
-                           timeout=timeout, stdin=subprocess.DEVNULL)
+                           timeout=timeout, stdin=subprocess.DEVNULL, check=False)
         code, out, err = p.returncode, p.stdout, p.stderr
     except subprocess.TimeoutExpired as e:
         code = "timeout"

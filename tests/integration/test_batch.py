@@ -12,12 +12,11 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from conftest import REPO
 
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_SOLVER, EXIT_USAGE
 from hlle_uv.formats import load_uv_mesh
-
-from conftest import REPO
 
 SAMPLES = sorted((REPO / "sample_meshes").glob("*.obj"))
 
@@ -143,7 +142,7 @@ def test_ctrl_c_stops_cleanly(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, text=True, env=env,
         # As from a terminal: a run started in the background of a script
         # inherits an ignored SIGINT, which Python (rightly) keeps ignoring.
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # noqa: PLW1509 (restores SIGINT)
     # Wait until the first file is done, then Ctrl-C the whole process group
     # as a terminal does.
     deadline = time.monotonic() + 60
@@ -391,7 +390,7 @@ def test_sigterm_to_the_parent_stops_the_workers(tmp_path):
     workers = _workers(proc.pid)
     assert workers
     proc.terminate()  # the parent only, not its process group
-    stdout, stderr = proc.communicate(timeout=60)
+    _stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in stderr and "Traceback" not in stderr
     assert not any(Path(f"/proc/{pid}").exists() for pid in workers)
     leftovers = sorted(p.name for p in out.iterdir())

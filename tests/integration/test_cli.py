@@ -7,12 +7,11 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from conftest import REPO, shared_mesh_files
 
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE
 from hlle_uv.formats import load_uv_mesh
-
-from conftest import REPO, shared_mesh_files
 
 SAMPLE = REPO / "sample_meshes" / "strip_7holes.obj"
 
@@ -70,8 +69,8 @@ def test_identical_runs_are_byte_identical(runner, tmp_path):
         (b"v 0 0 0\nv 1 0 0\nv 0 1 0\n", ".obj"),  # points only
         (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n", ".obj"),  # bad index
         (b"v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", ".obj"),
-        (b"ply\nformat ascii 1.0\nelement vertex 4000000000\nproperty float x\n"
-         b"property float y\nproperty float z\nend_header\n0 0 0\n", ".ply"),
+        ((b"ply\nformat ascii 1.0\nelement vertex 4000000000\nproperty float x\n"
+         b"property float y\nproperty float z\nend_header\n0 0 0\n"), ".ply"),
         (b"solid\n", ".xyz"),
     ],
     ids=["empty", "garbage", "points-only", "bad-index", "nan", "huge-ply", "unknown-ext"],
@@ -169,8 +168,6 @@ def test_progress_line_names_the_stage_with_a_rising_share(capsys, tmp_path):
 @pytest.mark.parametrize("case", ["ok", "bad input", "usage", "verbose"])
 def test_console_script_exit_code_and_streams(tmp_path, case):
     """The console script's exit code and streams, as scripts see them."""
-    import subprocess
-    import sys
 
     out = tmp_path / "out.glb"
     args = {"ok": [SAMPLE, "-o", out, "--metrics", "-"],
@@ -178,7 +175,8 @@ def test_console_script_exit_code_and_streams(tmp_path, case):
             "usage": [SAMPLE, "-o", tmp_path / "out.txt"],
             "verbose": [SAMPLE, "-o", out, "--metrics", "-", "-vv"]}[case]
     proc = subprocess.run([sys.executable, "-c", "from hlle_uv.cli import run; run()",
-                           *map(str, args)], capture_output=True, text=True, timeout=300)
+                           *map(str, args)], capture_output=True, text=True, timeout=300,
+                          check=False)
     if case == "bad input":
         assert proc.returncode == EXIT_INPUT and proc.stdout == ""
         assert proc.stderr.count("\n") == 1 and "missing.obj" in proc.stderr

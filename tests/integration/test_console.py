@@ -11,10 +11,9 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from conftest import REPO
 
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_meshes" / "strip_7holes.obj"
 
@@ -30,7 +29,7 @@ pytestmark = pytest.mark.skipif(SCRIPT is None, reason="the hlle-uv console scri
 
 def _hlle_uv(*args, cwd=None, timeout=300, **kwargs):
     return subprocess.run([SCRIPT, *map(str, args)], capture_output=True, text=True, cwd=cwd,
-                          timeout=timeout, **kwargs)
+                          timeout=timeout, check=False, **kwargs)
 
 
 def _spin():
@@ -94,7 +93,7 @@ def test_a_full_disk_on_stdout_is_one_line_and_exit_1(tmp_path):
     with open("/dev/full", "w") as full:
         proc = subprocess.run([SCRIPT, str(SAMPLE), "-o", str(tmp_path / "s.glb"), "--metrics",
                                "-", "-q"], stdout=full, stderr=subprocess.PIPE, text=True,
-                              timeout=300)
+                              timeout=300, check=False)
     assert proc.returncode == EXIT_INPUT
     assert proc.stderr.count("\n") == 1
     assert "cannot write to standard output: No space left on device" in proc.stderr

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import doc_commands  # noqa: E402
+import doc_commands
 
 REPO = doc_commands.REPO
 BIN = Path(sys.executable).parent
@@ -91,7 +91,7 @@ def test_readme_opens_with_the_setup_commands():
 @pytest.mark.parametrize("cmd", [c for c in COMMANDS if c.kind in ("sh", "script")],
                          ids=lambda c: c.where)
 def test_shell_commands_parse(cmd):
-    p = subprocess.run(["bash", "-n", "-c", cmd.text], capture_output=True, text=True)
+    p = subprocess.run(["bash", "-n", "-c", cmd.text], capture_output=True, text=True, check=False)
     assert p.returncode == 0, p.stderr
 
 
@@ -191,7 +191,7 @@ def test_exit_code_tables_agree():
         text = (REPO / doc).read_text(encoding="utf-8")
         table = text[text.index("## Exit codes"):]
         table = table[: table.find("\n## ", 1)]
-        listed = {int(m) for m in re.findall(r"^\| (\d+) \|", table, flags=re.M)}
+        listed = {int(m) for m in re.findall(r"^\| (\d+) \|", table, flags=re.MULTILINE)}
         assert codes <= listed, f"{doc}: exit codes {sorted(codes - listed)} missing"
         assert listed == EXIT_CODES, f"{doc}: {sorted(listed)}"
 

@@ -227,7 +227,7 @@ def _header_edit(fmt: str, data: bytes, rng) -> bytes:
 
 def _shuffle_indices(fmt: str, data: bytes, rng) -> bytes:
     """Change or permute face indices (out of range, negative, repeated)."""
-    v, f, _ = _sheet()
+    _v, _f, _ = _sheet()
     if fmt in ("ply-binary", "stl-binary", "glb"):
         # Overwrite a few aligned 4-byte or 2-byte words in the data with index-like values.
         out = bytearray(data)

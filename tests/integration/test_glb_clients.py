@@ -12,17 +12,15 @@ import subprocess
 
 import numpy as np
 import pytest
+from conftest import REPO
 
 import hlle_uv
-from hlle_uv.app import compare
-from hlle_uv.geometry import topology
-from hlle_uv.geometry import measures
-from hlle_uv.metrics import uvmesh as uvstats
 import hlle_uv.formats as hio
+from hlle_uv.app import compare
 from hlle_uv.formats import output as hout
 from hlle_uv.formats.texture import Texture, checker_texture
-
-from conftest import REPO
+from hlle_uv.geometry import measures
+from hlle_uv.metrics import uvmesh as uvstats
 
 NODE_MODULES = REPO / ".ci" / "node" / "node_modules"
 VALIDATOR_SCRIPT = REPO / ".ci" / "validate_gltf.mjs"
@@ -189,7 +187,7 @@ def test_glb_normals_are_smooth_unit_and_outward(tmp_path):
     v, f, uv = sheet()
     (path,) = hio.write_textured(tmp_path / "n.glb", v + OFFSETS[1], f, uv,
                                  checker_texture(squares=2, size=16))
-    _, attributes, faces = parse_glb(path.read_bytes())
+    _, attributes, _faces = parse_glb(path.read_bytes())
     normals = attributes["NORMAL"]
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-6)
     # Area-weighted averages of the faces around each vertex: the sheet's
@@ -228,7 +226,7 @@ def _node_package(name):
 
 def _validate(path):
     run = subprocess.run(["node", str(VALIDATOR_SCRIPT), str(path)],
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=120, check=False)
     return json.loads(run.stdout)
 
 
@@ -248,7 +246,7 @@ def test_khronos_validator_reports_nothing(tmp_path, offset):
 
 def _three(path):
     run = subprocess.run(["node", str(THREE_SCRIPT), str(NODE_MODULES / "three"), str(path)],
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=120, check=False)
     assert run.returncode == 0, run.stderr
     return json.loads(run.stdout)
 
@@ -279,8 +277,9 @@ def test_three_gltf_loader_reads_positions_normals_and_uvs(tmp_path):
 
 @pytest.mark.parametrize("suffix", [".glb", ".obj"])
 def test_read_uv_mesh_returns_the_embedded_texture(tmp_path, suffix):
-    from PIL import Image
     import io
+
+    from PIL import Image
 
     buffer = io.BytesIO()
     Image.new("RGB", (48, 32), (200, 100, 50)).save(buffer, format="JPEG")
@@ -308,7 +307,7 @@ def test_read_uv_mesh_without_texture(tmp_path):
 # ------------------------------------------------------------------ metrics
 
 
-def _stored_run(tmp_path, suffix, *, offset=np.zeros(3), aspect=1.0):
+def _stored_run(tmp_path, suffix, *, offset=np.zeros(3), aspect=1.0):  # noqa: B008 (read only)
     mesh = hio.load_mesh(STRIP)
     out = tmp_path / f"strip{suffix}"
     result = hlle_uv.unwrap(mesh.vertices + offset, mesh.faces, name=STRIP.name, aspect=aspect,

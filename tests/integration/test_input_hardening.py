@@ -18,10 +18,10 @@ import pytest
 from click.testing import CliRunner
 
 import hlle_uv.formats as hio
-from hlle_uv.formats import obj as hobj
-from hlle_uv.formats import reading as hreading
 from hlle_uv.cli import main
 from hlle_uv.errors import InputError
+from hlle_uv.formats import obj as hobj
+from hlle_uv.formats import reading as hreading
 
 
 def sheet(n=6):
@@ -288,9 +288,9 @@ def test_l_hexagon_is_triangulated_inside(tmp_path, fmt, rotate):
     elif fmt == "ply":
         path, data = tmp_path / "l.ply", ply_ascii_bytes(L_HEXAGON, [polygon])
     else:
-        head = ("ply\nformat binary_big_endian 1.0\nelement vertex 6\nproperty double x\n"
-                "property double y\nproperty double z\nelement face 1\n"
-                "property list uchar uint vertex_indices\nend_header\n").encode()
+        head = (b"ply\nformat binary_big_endian 1.0\nelement vertex 6\nproperty double x\n"
+                b"property double y\nproperty double z\nelement face 1\n"
+                b"property list uchar uint vertex_indices\nend_header\n")
         path = tmp_path / "l.ply"
         data = head + L_HEXAGON.astype(">f8").tobytes() + struct.pack(">B6I", 6, *polygon)
     path.write_bytes(data)

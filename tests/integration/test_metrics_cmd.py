@@ -11,13 +11,12 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import REPO
 
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK
 from hlle_uv.formats import load_mesh
 from hlle_uv.metrics.uvmesh import seams_and_charts, uv_mesh_metrics, weld
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_meshes" / "cone_3holes.obj"
 

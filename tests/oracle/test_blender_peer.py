@@ -14,7 +14,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
-import blender_peer  # noqa: E402
+import blender_peer
 
 # A square of two triangles: 4 vertices, 6 loops.
 FACES = np.array([[0, 1, 2], [0, 2, 3]])

@@ -10,12 +10,14 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
 
-import scale  # noqa: E402
+import scale
 
-from hlle_uv import synthetic
 from hlle_uv import formats as io
-from hlle_uv.geometry import topology  # noqa: E402
-from hlle_uv.geometry import measures
+from hlle_uv import synthetic
+from hlle_uv.geometry import (
+    measures,
+    topology,
+)
 
 
 def test_midpoint_subdivide_keeps_topology_and_shape():

@@ -6,8 +6,8 @@ import re
 import pytest
 from click.testing import CliRunner
 
-from hlle_uv.cli import main
 from hlle_uv.app.compare import compare_metric, load_entries, parse_tolerance
+from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_GATE, EXIT_INPUT, EXIT_OK, EXIT_USAGE, InputError, UsageError
 
 METRICS = {"stretch_l2": 1.05, "stretch_linf": 1.8, "conformal": 1.02, "area": 0.03,

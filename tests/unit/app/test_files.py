@@ -8,12 +8,11 @@ import stat
 
 import pytest
 from click.testing import CliRunner
+from conftest import REPO
 
 from hlle_uv.app import files
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE, InputError, UsageError
-
-from conftest import REPO
 
 SAMPLE = REPO / "sample_meshes" / "strip_7holes.obj"
 
@@ -79,9 +78,10 @@ def test_a_collision_is_exit_2_and_touches_nothing(folder, case):
 
 
 def test_the_default_output_may_not_be_the_input(folder):
+    import numpy as np
+
     from hlle_uv.formats import write_textured
     from hlle_uv.formats.texture import checker_texture
-    import numpy as np
 
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
     f = np.array([[0, 1, 2], [1, 3, 2]])
@@ -102,7 +102,7 @@ def test_metrics_and_plot_commands_plan_too(folder):
 
 
 def test_an_unwritable_folder_is_found_before_the_work(folder, monkeypatch):
-    import hlle_uv.pipeline as pipeline
+    from hlle_uv import pipeline
 
     def no_work(*args, **kwargs):
         raise AssertionError("unwrap ran although an output cannot be written")

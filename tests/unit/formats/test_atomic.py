@@ -9,8 +9,8 @@ import textwrap
 
 import pytest
 
-from hlle_uv.formats import atomic
 from hlle_uv.errors import InputError
+from hlle_uv.formats import atomic
 
 # A child that starts writing a 4 MB file and is SIGKILLed half way.
 _KILLED_WRITER = textwrap.dedent("""
@@ -29,7 +29,7 @@ _KILLED_WRITER = textwrap.dedent("""
 
 def _killed_write(path, how):
     proc = subprocess.run([sys.executable, "-c", _KILLED_WRITER, str(path), how],
-                          capture_output=True, timeout=60)
+                          capture_output=True, timeout=60, check=False)
     assert proc.returncode == -9, proc.stderr
 
 
@@ -90,7 +90,8 @@ def test_a_character_device_is_written_in_place():
 
 def test_dev_stdout_reaches_the_pipe():
     code = "from hlle_uv.formats import atomic; atomic.write_bytes('/dev/stdout', b'through the pipe')"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60,
+                          check=False)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == b"through the pipe"
 

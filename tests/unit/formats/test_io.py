@@ -12,17 +12,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import REPO, shared_mesh_files
 
-from hlle_uv.formats import atomic
 import hlle_uv.formats as hio
+from hlle_uv.errors import InputError, UsageError
+from hlle_uv.formats import atomic
 from hlle_uv.formats import obj as hobj
 from hlle_uv.formats import off as hoff
 from hlle_uv.formats import output as hout
 from hlle_uv.formats import ply as hply
-from hlle_uv.errors import InputError, UsageError
 from hlle_uv.formats.texture import Texture, checker_texture
-
-from conftest import REPO, shared_mesh_files
 
 VALIDATOR_SCRIPT = REPO / ".ci" / "validate_gltf.mjs"
 VALIDATOR_PACKAGE = REPO / ".ci" / "node" / "node_modules" / "gltf-validator"
@@ -121,7 +120,7 @@ def test_obj_with_vt_is_not_split_at_seams(tmp_path):
 def test_ply_and_off(tmp_path):
     v, f = grid()
     (tmp_path / "m.ply").write_bytes(ply_ascii(v, f))
-    off = "OFF\n# c\n{} {} 0\n".format(len(v), len(f))
+    off = f"OFF\n# c\n{len(v)} {len(f)} 0\n"
     off += "".join(f"{x} {y} {z}\n" for x, y, z in v.tolist())
     off += "".join("3 " + " ".join(map(str, t)) + "\n" for t in f.tolist())
     (tmp_path / "m.off").write_text(off)
@@ -348,8 +347,8 @@ BAD_INPUTS = {
     "points-only-obj": ("p.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\n", "^no faces: the file holds only points$"),
     "points-only-ply": (
         "p.ply",
-        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-        b"property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n",
+        (b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        b"property float z\nend_header\n0 0 0\n1 0 0\n0 1 0\n"),
         "^no faces",
     ),
     "truncated-obj-face": ("t.obj", _obj_text().encode()[:-4], "fewer than 3 vertices"),
@@ -597,8 +596,9 @@ def _validator_available():
 @pytest.mark.skipif(not _validator_available(), reason="node or gltf-validator not installed")
 @pytest.mark.parametrize("image", ["png", "jpeg"])
 def test_khronos_validator_reports_no_errors(tmp_path, image):
-    from PIL import Image
     import io
+
+    from PIL import Image
 
     v, f = grid()
     uv = grid_uv(v)
@@ -611,7 +611,7 @@ def test_khronos_validator_reports_no_errors(tmp_path, image):
     (path,) = hio.write_textured(tmp_path / "m.glb", v, f, uv, texture)
     run = subprocess.run(
         ["node", str(VALIDATOR_SCRIPT), str(path)],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True, text=True, timeout=60, check=False,
     )
     report = json.loads(run.stdout)
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
@@ -789,9 +789,9 @@ def test_binary_ply_reads_as_trimesh_does(tmp_path, layout):
     kwargs = {}
     if layout == "double big-endian":
         v = rng.normal(size=(30, 3))
-        kwargs = dict(order=">", vertex_props=("double x", "double y", "double z"))
+        kwargs = {"order": ">", "vertex_props": ("double x", "double y", "double z")}
     elif layout == "extra properties uint":
-        kwargs = dict(extra=rng.normal(size=(30, 2)), index="uint")
+        kwargs = {"extra": rng.normal(size=(30, 2)), "index": "uint"}
     elif layout == "quads (trimesh)":
         # Convex quads (grid cells): fanned from their first corner, as trimesh does.
         v, _ = grid(6)
@@ -799,7 +799,7 @@ def test_binary_ply_reads_as_trimesh_does(tmp_path, layout):
         a = (np.arange(5)[:, None] * 6 + np.arange(5)).ravel()
         f = np.c_[a, a + 1, a + 7, a + 6]
     elif layout == "normals first":
-        kwargs = dict(vertex_props=("float nx", "float x", "float y", "float z"))
+        kwargs = {"vertex_props": ("float nx", "float x", "float y", "float z")}
     path = tmp_path / "m.ply"
     path.write_bytes(_binary_ply(v, f, **kwargs))
     fast = hply._parse_ply_binary_triangles(path.read_bytes())

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from hlle_uv.geometry import topology
-from hlle_uv.geometry import measures
-from hlle_uv.geometry.checks import check_open_surface, clean, validate_arrays
-from hlle_uv.errors import InputError
-from hlle_uv.surface import Mesh
-
 from conftest import shared_mesh_files
+
+from hlle_uv.errors import InputError
+from hlle_uv.geometry import measures, topology
+from hlle_uv.geometry.checks import check_open_surface, clean, validate_arrays
+from hlle_uv.surface import Mesh
 
 
 def grid(n=6):
@@ -192,7 +190,7 @@ def test_inconsistent_orientation_is_repaired():
 
 
 def test_orientation_majority_is_area_weighted():
-    v, f = grid(3)
+    _v, f = grid(3)
     assert not topology.orientation_flips(f).any()
     # Reverse 5 of 8 faces, but give the 3 untouched faces most of the area.
     bad = f.copy()
@@ -320,7 +318,7 @@ def test_edge_counts_matches_unique():
 def test_connected_components_labels_match_full_adjacency():
     from scipy.sparse import csgraph
 
-    v, f = grid(4)
+    _v, f = grid(4)
     faces = np.concatenate([f + 16, f])  # component of vertex 0 found second
     n = 40  # 8 unreferenced vertices, one component each
     ref = csgraph.connected_components(topology.vertex_adjacency(faces, n), directed=False)

@@ -1,13 +1,14 @@
 """Topology first: a surface with handles has no flat map without cuts, so
 it is refused with one line that names its genus and boundary loops."""
 
+import itertools
+
 import numpy as np
 import pytest
 import trimesh
 
-from hlle_uv.geometry import checks
-from hlle_uv.geometry import topology
 from hlle_uv.errors import InputError
+from hlle_uv.geometry import checks, topology
 from hlle_uv.surface import Mesh
 
 
@@ -57,7 +58,7 @@ def _with_handles(n_handles):
         # so one end is reversed for the handle to keep the surface orientable.
         high = [loops[n_handles + k][0]] + loops[n_handles + k][:0:-1]
         rings = [low, lifted(low), lifted(high), high]
-        for r0, r1 in zip(rings[:-1], rings[1:]):
+        for r0, r1 in itertools.pairwise(rings):
             for i in range(8):
                 j = (i + 1) % 8
                 faces += [[r0[i], r0[j], r1[j]], [r0[i], r1[j], r1[i]]]

@@ -5,9 +5,8 @@ import pytest
 import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
+from hlle_uv.geometry import measures, topology
 from hlle_uv.hlle import estimators, hessian, neighbourhoods
-from hlle_uv.geometry import topology
-from hlle_uv.geometry import measures
 
 
 def _planar_patch(n=400, seed=0):

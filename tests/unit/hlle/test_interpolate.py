@@ -3,10 +3,9 @@
 import numpy as np
 
 from hlle_uv import synthetic
+from hlle_uv.geometry import measures
 from hlle_uv.hlle import extension as interpolate
 from hlle_uv.hlle import sampling
-from hlle_uv.geometry import topology
-from hlle_uv.geometry import measures
 
 
 def _guess(vertices, faces, values, n_samples=300):
@@ -22,7 +21,7 @@ def _median_edge(vertices, faces):
 
 
 def test_affine_values_on_a_plane_are_reproduced_exactly():
-    vertices, faces, truth = synthetic.strip(aspect=2.0)
+    _vertices, faces, truth = synthetic.strip(aspect=2.0)
     rotation = np.array([[np.cos(0.7), -np.sin(0.7)], [np.sin(0.7), np.cos(0.7)]])
     # Any affine map of the plane's coordinates, tilted plane included.
     tilt = np.c_[truth, 0.3 * truth[:, 0] - 0.2 * truth[:, 1]]

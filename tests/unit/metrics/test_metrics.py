@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
 from hlle_uv import synthetic
-from hlle_uv.metrics import distortion as metrics
-from hlle_uv.geometry import crossings, topology
-from hlle_uv.geometry import measures
+from hlle_uv.geometry import crossings, measures, topology
 from hlle_uv.geometry.crossings import boundary_self_intersections
+from hlle_uv.metrics import distortion as metrics
 from hlle_uv.metrics.distortion import (
     distortion_metrics,
     triangle_singular_values,

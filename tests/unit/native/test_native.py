@@ -41,7 +41,7 @@ def test_one_extension_module_holds_every_c_file():
     for stem in sources:
         assert f"'hlle_uv/_native/{stem}.c'" in build, stem
     module_c = (ROOT / "hlle_uv" / "_native" / "module.c").read_text(encoding="utf-8")
-    files = re.search(r"#define FILES\(X\)(.*?)\n\n", module_c, re.S).group(1)
+    files = re.search(r"#define FILES\(X\)(.*?)\n\n", module_c, re.DOTALL).group(1)
     assert re.findall(r"X\((\w+)\)", files) == list(native.MODULES)
 
 
@@ -146,10 +146,9 @@ def test_wrong_arrays_are_refused_before_the_loop_runs():
 def test_compiled_loops_given_faces_refuse_out_of_range_indices(bad):
     """The loops do not check bounds: the functions that take a caller's faces
     raise numpy's IndexError instead of reading or writing past the arrays."""
+    from hlle_uv.geometry import measures
     from hlle_uv.metrics import distortion as metrics
     from hlle_uv.refine import reference
-    from hlle_uv.geometry import topology
-    from hlle_uv.geometry import measures
 
     vertices = np.eye(3)
     faces = np.array([[0, 1, 2], [0, 1, bad]])

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from hlle_uv.pictures import uvplot as plot
 from hlle_uv.errors import UsageError
 from hlle_uv.metrics.distortion import distortion_metrics
+from hlle_uv.pictures import uvplot as plot
 
 
 def _grid(k=8):
@@ -99,7 +99,7 @@ def test_color_field_and_colour_bar():
     img = plot.uv_plot(v, f, uv, color="area", title="", size=size)
     arr = np.asarray(img, dtype=int)
     assert arr.shape[0] > arr.shape[1]  # colour bar below
-    values, lo, hi, label = plot.face_distortion(v, f, uv, "area")
+    _values, lo, hi, label = plot.face_distortion(v, f, uv, "area")
     assert lo == -hi and "area" in label
     # Triangles near u = 0.1 shrink in UV (purple), near 0.9 grow (green).
     r, c = _pixel((0.12, 0.47), size)
@@ -134,15 +134,14 @@ def test_large_meshes_draw_the_colour_field_not_the_wireframe():
 # ------------------------------------------------------------------ the CLI
 
 
-from click.testing import CliRunner  # noqa: E402
-from PIL import Image  # noqa: E402
+from click.testing import CliRunner
+from conftest import REPO
+from PIL import Image
 
-from hlle_uv.pictures import render  # noqa: E402
-from hlle_uv.cli import main  # noqa: E402
-from hlle_uv.cli.options import PLOT_COLORS, PLOT_VIEWS  # noqa: E402
-from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE  # noqa: E402
-
-from conftest import REPO  # noqa: E402
+from hlle_uv.cli import main
+from hlle_uv.cli.options import PLOT_COLORS, PLOT_VIEWS
+from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE
+from hlle_uv.pictures import render
 
 SAMPLE = REPO / "sample_meshes" / "strip_7holes.obj"
 

@@ -5,10 +5,10 @@ import pytest
 from PIL import Image
 from scipy import ndimage
 
-from hlle_uv.pictures import render
-from hlle_uv.pictures.screen import rasterize
 from hlle_uv.errors import UsageError
 from hlle_uv.formats.texture import checker_texture
+from hlle_uv.pictures import render
+from hlle_uv.pictures.screen import rasterize
 
 
 def _grid(k=10, z=0.0, size=1.0):

@@ -4,12 +4,11 @@ import numpy as np
 import pytest
 
 import hlle_uv
-from hlle_uv import synthetic
 from hlle_uv import formats as io
-from hlle_uv.hlle import normalize
-from hlle_uv.geometry import topology
-from hlle_uv.geometry import measures
+from hlle_uv import synthetic
 from hlle_uv.errors import InputError, UsageError
+from hlle_uv.geometry import measures, topology
+from hlle_uv.hlle import normalize
 
 GROUND_TRUTH = [
     synthetic.swiss_roll_with_hole,
@@ -51,7 +50,6 @@ def test_developable_ground_truth_recovered(developable, samples, refine):
 def test_iterative_extension_matches_the_factorized_one(developable, monkeypatch):
     """Above DIRECT_EXTENSION_LIMIT the extension is solved by CG: same minimizer."""
     from hlle_uv import tolerances
-    from hlle_uv.hlle import extension as interpolate
     from hlle_uv.hlle import sampling
 
     vertices, faces, truth = developable

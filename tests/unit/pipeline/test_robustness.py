@@ -9,9 +9,9 @@ import pytest
 from click.testing import CliRunner
 
 import hlle_uv
-from hlle_uv.geometry import checks
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, InputError
+from hlle_uv.geometry import checks
 from hlle_uv.surface import Mesh
 
 
@@ -27,10 +27,8 @@ def grid(rows, cols, h=1.0):
 
 def write_obj(path, vertices, faces):
     with open(path, "w") as fh:
-        for p in vertices:
-            fh.write("v %r %r %r\n" % tuple(float(x) for x in p))
-        for t in faces:
-            fh.write("f %d %d %d\n" % tuple(int(i) + 1 for i in t))
+        fh.writelines("v {!r} {!r} {!r}\n".format(*(float(x) for x in p)) for p in vertices)
+        fh.writelines("f {:d} {:d} {:d}\n".format(*(int(i) + 1 for i in t)) for t in faces)
     return path
 
 
@@ -257,8 +255,8 @@ def test_pictures_decode_textures_within_budget_whatever_pillows_limit(monkeypat
     # GLB was written; the same with a limit below a 256-pixel checker.
     from PIL import Image
 
-    from hlle_uv.pictures import uvplot as plot
     from hlle_uv.formats import texture
+    from hlle_uv.pictures import uvplot as plot
 
     monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 10_000)
     vertices, faces = grid(4, 5)
@@ -276,8 +274,8 @@ def test_pictures_decode_textures_within_budget_whatever_pillows_limit(monkeypat
 def test_pictures_sample_a_large_texture_at_their_own_resolution():
     from PIL import Image
 
-    from hlle_uv.pictures import render
     from hlle_uv.formats import texture
+    from hlle_uv.pictures import render
 
     big = Image.new("RGB", (3000, 1500), (10, 200, 30))
     buffer = __import__("io").BytesIO()
@@ -290,8 +288,8 @@ def test_pictures_sample_a_large_texture_at_their_own_resolution():
 
 
 def test_the_checker_is_refused_above_the_budget():
-    from hlle_uv.formats import texture
     from hlle_uv.errors import UsageError
+    from hlle_uv.formats import texture
 
     with pytest.raises(UsageError, match="at most 16384"):
         texture.checker_options(squares=8, size=16385)
@@ -316,8 +314,8 @@ def _linalg_failure(*args, **kwargs):
 
 @pytest.mark.parametrize("failure", [_arpack_failure, _assertion_failure, _linalg_failure])
 def test_numerical_failures_are_chained_one_line_solver_errors(monkeypatch, tmp_path, failure):
-    from hlle_uv.hlle import hessian
     from hlle_uv.errors import EXIT_SOLVER, SolverError
+    from hlle_uv.hlle import hessian
 
     monkeypatch.setattr(hessian, "flat_coordinates", failure)
     vertices, faces = grid(6, 7)
@@ -350,8 +348,8 @@ def test_floating_point_warnings_do_not_reach_stderr(monkeypatch, capfd):
 
 
 def test_a_non_finite_map_is_a_solver_error(monkeypatch):
-    from hlle_uv.refine import stage as refine
     from hlle_uv.errors import SolverError
+    from hlle_uv.refine import stage as refine
 
     real = refine.refine
 
@@ -370,8 +368,8 @@ def test_a_non_finite_map_is_a_solver_error(monkeypatch):
 def test_nan_in_the_hessian_is_refused_before_lapack(capfd):
     import scipy.sparse as sp
 
-    from hlle_uv.hlle import hessian
     from hlle_uv.errors import SolverError
+    from hlle_uv.hlle import hessian
 
     h = sp.csr_matrix(np.array([[1.0, np.nan, 0, 0], [np.nan, 1, 0, 0], [0, 0, 1, 0],
                                 [0, 0, 0, 1]]))
@@ -384,9 +382,9 @@ def test_nan_in_the_hessian_is_refused_before_lapack(capfd):
 
 
 def _calls_with_numpy_values():
-    from hlle_uv.pictures import uvplot as plot
-    from hlle_uv.pictures import render
     from hlle_uv.formats import texture
+    from hlle_uv.pictures import render
+    from hlle_uv.pictures import uvplot as plot
 
     triangle = (np.eye(3), np.array([[0, 1, 2]]))
     return [
@@ -412,8 +410,8 @@ def test_a_large_jpeg_is_decoded_at_the_picture_resolution():
 
     from PIL import Image
 
-    from hlle_uv.pictures import render
     from hlle_uv.formats import texture
+    from hlle_uv.pictures import render
 
     buffer = _io.BytesIO()
     Image.new("RGB", (4000, 3000), (200, 100, 50)).save(buffer, format="JPEG", quality=90)

@@ -6,11 +6,11 @@ from scipy.spatial import ConvexHull
 
 import hlle_uv
 from hlle_uv import synthetic
+from hlle_uv.geometry import crossings, topology
 from hlle_uv.hlle import normalize
 from hlle_uv.refine import reference, tutte
-from hlle_uv.refine.budget import work_budget
 from hlle_uv.refine import stage as refine
-from hlle_uv.geometry import crossings, topology
+from hlle_uv.refine.budget import work_budget
 
 
 def _sphere_with_holes(n=1500, opening=25.0, holes=((60, 0), (90, 120), (100, 240), (130, 60)),
@@ -200,7 +200,7 @@ def test_newton_terms_gradient_and_projection(kind, mu):
         g, h = np.zeros((3, 2)), np.zeros((1, 36))
         return kernels.newton_terms(z, faces, inverse, weight, kind, mu, g, h), g, h
 
-    value, gradient, blocks = energy(uv)
+    _value, gradient, blocks = energy(uv)
     step = 1e-6
     numeric = np.zeros((3, 2))
     for i in range(3):
@@ -231,7 +231,7 @@ def test_newton_terms_gradient_and_projection(kind, mu):
     hess = np.zeros((4, 4))
     for p in range(4):
         for q in range(4):
-            def shifted(dp, dq):
+            def shifted(dp, dq, p=p, q=q):
                 z = jac.copy()
                 z[p] += dp
                 z[q] += dq

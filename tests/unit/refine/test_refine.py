@@ -4,16 +4,15 @@ import numpy as np
 import pytest
 
 import hlle_uv
-from hlle_uv import synthetic, tolerances
 from hlle_uv import formats as io
+from hlle_uv import synthetic, tolerances
 from hlle_uv._native import kernels
 from hlle_uv.execution import Executor
-from hlle_uv.geometry import crossings
+from hlle_uv.geometry import crossings, topology
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.optim import lbfgs
 from hlle_uv.refine import polish, preconditioner, reference, tutte, untangle
 from hlle_uv.refine import stage as refine
-from hlle_uv.geometry import topology
 
 
 def _jacobian(uv, ref):
@@ -48,7 +47,7 @@ def strip():
 
 def _finite_difference(fun, x, rng, h=1e-6):
     d = rng.normal(size=x.shape)
-    f, g = fun(x)
+    _f, g = fun(x)
     numeric = (fun(x + h * d)[0] - fun(x - h * d)[0]) / (2 * h)
     return numeric, float(np.sum(g * d))
 
@@ -104,7 +103,7 @@ def test_max_safe_step_is_the_first_collapse_and_skips_zero_area_triangles(strip
     whole = reference.max_safe_step(truth, direction, ref)
     # Against the signed areas' quadratics solved with numpy's roots.
     (a, b, c), (p, q, r) = (truth[faces[:, k]] for k in range(3)), (direction[faces[:, k]] for k in range(3))
-    cross = lambda x, y: x[:, 0] * y[:, 1] - x[:, 1] * y[:, 0]  # noqa: E731
+    cross = lambda x, y: x[:, 0] * y[:, 1] - x[:, 1] * y[:, 0]
     quadratic = np.stack([cross(q - p, r - p), cross(b - a, r - p) + cross(q - p, c - a),
                           cross(b - a, c - a)], axis=1)
     roots = np.concatenate([np.roots(row) for row in quadratic])
@@ -227,7 +226,7 @@ def _hessian_of_isotropic(jac, f_a, f_d, f_ad, f_dd):
     det_hessian = np.zeros((4, 4))
     det_hessian[0, 3] = det_hessian[3, 0] = 1.0
     det_hessian[1, 2] = det_hessian[2, 1] = -1.0
-    outer = lambda p, q: p[:, :, None] * q[:, None, :]  # noqa: E731
+    outer = lambda p, q: p[:, :, None] * q[:, None, :]
     return ((2 * f_a)[:, None, None] * np.eye(4) + f_d[:, None, None] * det_hessian
             + f_ad[:, None, None] * (outer(grad_a, grad_d) + outer(grad_d, grad_a))
             + f_dd[:, None, None] * outer(grad_d, grad_d))
@@ -472,7 +471,7 @@ def test_w_cycle_on_two_threads_at_once_gives_each_its_own_numbers():
     for _ in range(5):
         together = [None, None]
 
-        def solve(k):
+        def solve(k, together=together):
             for _ in range(20):
                 together[k] = cycle.solve(rhs[k])
 
@@ -668,7 +667,7 @@ def _interior_fold():
 
 
 def test_tutte_fill_undoes_an_interior_fold():
-    vertices, faces, truth, x, patch = _interior_fold()
+    vertices, faces, _truth, x, patch = _interior_fold()
     ref = reference.reference_shapes(vertices, faces)
     assert np.count_nonzero(_det(*_jacobian(x, ref)) <= 0) > 10
     adjacency = topology.vertex_adjacency(faces, len(x)).astype(bool)
@@ -707,7 +706,7 @@ def _twisted_hole(seed=0):
 
 
 def test_twisted_holes_are_found_but_not_the_outer_loop():
-    vertices, faces, truth, x, loops, hole, outer = _twisted_hole()
+    vertices, _faces, truth, x, loops, hole, outer = _twisted_hole()
     assert untangle._twisted_holes(vertices, truth, loops) == []
     assert untangle._twisted_holes(vertices, x, loops) == [hole]
     # The outer loop crossing itself is not a hole to seal.
@@ -720,7 +719,7 @@ def test_twisted_holes_are_found_but_not_the_outer_loop():
 
 
 def test_sealed_untangle_untwists_a_hole():
-    vertices, faces, truth, x, loops, hole, outer = _twisted_hole()
+    vertices, faces, _truth, x, loops, hole, _outer = _twisted_hole()
     ref = reference.reference_shapes(vertices, faces)
     assert crossings.boundary_self_intersections(x, loops) > 0
     y, iterations = untangle._untangle_sealed(vertices, faces, x, loops, [hole], max_iter=1000)
@@ -776,10 +775,10 @@ def test_crossing_guard_holds_the_vertices_at_fault():
         # Vertex 3 may not move at all (it would cross something).
         return np.array([3]) if np.any(z[3] != x0[3]) else None
 
-    x, f, its = lbfgs.minimize(fun, x0, Identity(), lbfgs.LbfgsOptions(max_iter=50, guard=guard))
+    x, _f, _its = lbfgs.minimize(fun, x0, Identity(), lbfgs.LbfgsOptions(max_iter=50, guard=guard))
     assert np.allclose(x[:3], target[:3], atol=1e-4) and np.array_equal(x[3], x0[3])
     # Without naming the vertex the guard can only shorten steps: no progress.
-    x, f, its = lbfgs.minimize(fun, x0, Identity(), lbfgs.LbfgsOptions(
+    x, _f, _its = lbfgs.minimize(fun, x0, Identity(), lbfgs.LbfgsOptions(
         max_iter=50, guard=lambda z: np.zeros(0, dtype=int) if np.any(z[3] != x0[3]) else None))
     assert np.array_equal(x, x0)
 
@@ -804,7 +803,7 @@ def test_conformal_polish_makes_a_developable_map_exact():
 
 def test_conformal_polish_is_not_kept_where_it_stretches_more():
     vertices, faces, _ = synthetic.wave_sheet_with_holes(n=1500)
-    uv, report = refine.refine(vertices, faces, hlle_uv.unwrap(vertices, faces, refine="none").uv)
+    uv, _report = refine.refine(vertices, faces, hlle_uv.unwrap(vertices, faces, refine="none").uv)
     ref = reference.reference_shapes(vertices, faces)
     energy, _ = reference.stretch_energy(uv, ref)
     pre = preconditioner.Preconditioner(vertices, faces, ref)

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from hlle_uv import synthetic
-from hlle_uv.geometry import checks, topology
-from hlle_uv.geometry import measures
+from hlle_uv.geometry import checks, measures, topology
 from hlle_uv.surface import Mesh
 
 

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from hlle_uv import synthetic
-from hlle_uv.geometry import topology
-from hlle_uv.geometry import measures
+from hlle_uv.geometry import measures, topology
 from hlle_uv.metrics.distortion import distortion_metrics
 
 # name -> (generator, number of holes)
@@ -57,7 +56,7 @@ def min_angle_deg(p, f):
 
 
 def test_topology_and_quality(surface):
-    name, holes, v, f, uv = surface
+    _name, holes, v, f, uv = surface
     check_topology(v, f, holes)
     assert uv.shape == (len(v), 2) and uv.dtype == np.float64
     assert 0.8 * 3000 < len(v) < 1.2 * 3000
@@ -66,7 +65,7 @@ def test_topology_and_quality(surface):
 
 
 def test_uv_true_is_ccw_and_metrics_isometric(surface):
-    name, holes, v, f, uv = surface
+    _name, _holes, v, f, uv = surface
     d1 = uv[f[:, 1]] - uv[f[:, 0]]
     d2 = uv[f[:, 2]] - uv[f[:, 0]]
     assert np.all(d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0] > 0)
@@ -80,7 +79,7 @@ def test_uv_true_is_ccw_and_metrics_isometric(surface):
 
 
 def test_edge_lengths_match_up_to_chord_error(surface):
-    name, holes, v, f, uv = surface
+    _name, _holes, v, f, uv = surface
     edges, _, _ = topology.edge_counts(f)
     l3 = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
     l2 = np.linalg.norm(uv[edges[:, 0]] - uv[edges[:, 1]], axis=1)
@@ -126,7 +125,7 @@ def curvature_radius_min(name):
 
 
 def test_curvature_resolved(surface):
-    name, holes, v, f, uv = surface
+    name, _holes, v, f, _uv = surface
     edges, _, _ = topology.edge_counts(f)
     median_edge = np.median(np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1))
     assert curvature_radius_min(name) / median_edge >= 10
@@ -147,13 +146,13 @@ def embedding(name):
 
 
 def test_vertices_lie_on_the_analytic_surface(surface):
-    name, holes, v, f, uv = surface
+    name, _holes, v, _f, uv = surface
     np.testing.assert_allclose(embedding(name)(uv), v, rtol=0, atol=1e-12)
 
 
 def test_analytic_map_is_an_isometry(surface):
     """Central-difference Jacobian of the map satisfies J^T J = I densely."""
-    name, holes, v, f, uv = surface
+    name, _holes, _v, f, uv = surface
     rng = np.random.default_rng(0)
     # Dense sample inside the domain: random points of random triangles.
     tri = rng.integers(len(f), size=5000)
@@ -171,7 +170,7 @@ def test_analytic_map_is_an_isometry(surface):
 
 
 def test_swiss_roll_arc_length_exact():
-    v, f, uv = synthetic.swiss_roll_with_hole(n=2000, seed=3)
+    v, _f, uv = synthetic.swiss_roll_with_hole(n=2000, seed=3)
     scale = synthetic._roll_scale()
     t = np.hypot(v[:, 0], v[:, 2]) / scale
     s = synthetic._spiral_arclength(t) - synthetic._spiral_arclength(synthetic._ROLL_T0)
@@ -180,7 +179,7 @@ def test_swiss_roll_arc_length_exact():
 
 
 def test_cone_distances_from_apex_exact():
-    v, f, uv = synthetic.cone_patch_with_holes(n=2000, seed=3)
+    v, _f, uv = synthetic.cone_patch_with_holes(n=2000, seed=3)
     np.testing.assert_allclose(np.linalg.norm(v, axis=1), np.linalg.norm(uv, axis=1), rtol=1e-14)
     # Angles between apex rays: on the cone vs in the flat sector (they are
     # equal for rays whose angle is below pi in the flat domain... the
@@ -208,7 +207,7 @@ def test_seed_and_jitter():
 @pytest.mark.parametrize("gen,holes", list(DEVELOPABLE.values()))
 def test_small_and_large_n(gen, holes):
     for n in (400, 12000):
-        v, f, uv = gen(n=n, seed=5, jitter=0.3)
+        v, f, _uv = gen(n=n, seed=5, jitter=0.3)
         check_topology(v, f, holes)
         assert 0.7 * n < len(v) < 1.3 * n
 
