@@ -31,7 +31,7 @@ def compare_command(baseline, current, rtol, atol, tolerance_specs, ignore, show
     name.  A metric regresses when it got worse by more than
     max(atol, rtol * |baseline|); improvements never regress.  Prints a
     table of what changed.  Exit codes: 0 within tolerance, 3 regression,
-    1 unreadable input, 2 bad usage (see docs/ci.md).
+    1 unreadable input, 2 bad usage, 4 internal error (see docs/ci.md).
     """
     from hlle_uv.app import compare
 
