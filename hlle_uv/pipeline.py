@@ -181,7 +181,7 @@ class _Job:
 
     @property
     def refining(self):
-        return self.refine != "none"
+        return self.refine != RefineMode.NONE
 
     def detail(self, stage):
         """The callback of stage ``stage``'s detail texts (None without ``progress``)."""
