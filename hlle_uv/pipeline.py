@@ -480,7 +480,7 @@ def _run_facts(job, outcome, scale, start, *, samples, margin, aspect):
                 "untangle_rounds": report.untangle_rounds, "iterations": report.iterations,
                 "conformal_polish": report.conformal_polish, "coarse": outcome.coarse,
                 "path": outcome.path},
-        "options": {"samples": samples, "refine": RefineMode(job.refine).value, "margin": margin,
+        "options": {"samples": samples, "refine": job.refine.value, "margin": margin,
                  "seed": int(job.seed), "aspect": aspect},
         # (in stage order: a stage of the second thread ends out of turn)
         "seconds": dict(sorted(job.stages.seconds.items(), key=lambda item: STAGES.index(item[0])),
@@ -489,12 +489,13 @@ def _run_facts(job, outcome, scale, start, *, samples, margin, aspect):
 
 
 def _check_options(margin, aspect, refine):
-    """Refuse option values out of range (UsageError)."""
+    """The refine mode as a :class:`RefineMode`; option values out of range
+    are a UsageError."""
     if not (0.0 <= float(margin) < 0.5):
         raise UsageError(f"margin must be in [0, 0.5), not {margin}")
     if not (np.isfinite(float(aspect)) and float(aspect) > 0):
         raise UsageError(f"aspect must be a positive number, not {aspect}")
-    RefineMode.parse(refine)
+    return RefineMode.parse(refine)
 
 
 def unwrap(vertices, faces, *, samples="auto", refine="isometric",
@@ -559,7 +560,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     SolverError
         A numerical stage failed.
     """
-    _check_options(margin, aspect, refine)
+    refine = _check_options(margin, aspect, refine)
     start = time.perf_counter()
     stages = Stages(progress)
     executor = default_executor() if executor is None else executor

@@ -133,7 +133,7 @@ def tutte_map(mesh, refine, progress, executor):
     log.debug("bijective refinement: %d iterations, stretch_l2 %.4f, %.2f s",
               bijective.iterations, bijective.stretch_l2, bijective.seconds)
     flip_free = bool(np.all(normalize.signed_areas(uv, mesh.faces) > 0))
-    return uv, refinement.RefineReport(RefineMode(refine).value, 0, bijective.iterations,
+    return uv, refinement.RefineReport(refine.value, 0, bijective.iterations,
                                        flip_free, False)
 
 
