@@ -1,4 +1,4 @@
-"""Acceptance benchmark of the "guaranteed flip-free map" issue: every genus-0 reference mesh.
+"""Benchmark of the guaranteed flip-free path: every genus-0 reference mesh.
 
 How to run it (from the repository, with the venv's ``bench`` extra,
 which brings ``bpy`` on Python 3.11)::

@@ -1,4 +1,4 @@
-"""libigl peers for benchmarks: LSCM and SLIM, as the issue tracker measured them.
+"""libigl peers for benchmarks: LSCM and SLIM, measured the same way for every benchmark.
 
 Benchmark-only (the ``bench`` extra); never imported by the package.
 

@@ -1,6 +1,6 @@
 """Time the pictures: UV plot and preview from 500 to 1M triangles.
 
-The targets (issue 6) are <= 3 s for a UV plot and <= 5 s for a preview at
+The targets are <= 3 s for a UV plot and <= 5 s for a preview at
 one million triangles; the numbers measured here go into docs/cli.md /
 docs/gallery.md by hand, never into test assertions.  Each size is timed
 as the best of ``--repeat`` runs (default 3) on an idle machine::

@@ -1,4 +1,4 @@
-"""Issue-3 benchmark: hlle-uv against libigl LSCM and SLIM on the reference scans.
+"""Benchmark: hlle-uv against libigl LSCM and SLIM on the reference scans.
 
 For every open mesh in ../shared/meshes/open it runs, in one process and
 alternating: hlle-uv end to end (load, map, write GLB), libigl LSCM, and

@@ -1,4 +1,4 @@
-"""Issue-4 benchmark: how hlle-uv's end-to-end time grows with mesh size.
+"""Benchmark: how hlle-uv's end-to-end time grows with mesh size.
 
 For each size it generates an open wave sheet with two holes
 (:func:`hlle_uv.synthetic.wave_sheet_with_holes`), writes it as OBJ, and
@@ -16,7 +16,7 @@ JSON, writes ``benchmarks/results/scale.json``, a section "Scale" of
 
 A run that exceeds ``--timeout`` seconds is killed and reported as such.
 
-Families (issue 23, "speed that holds on any mesh"): with ``--families``
+Families (speed that must hold on any kind of mesh): with ``--families``
 the script instead runs, at every size, up to four families of meshes
 (without it, the structured mode above is unchanged):
 
@@ -128,7 +128,7 @@ def main():
     parser.add_argument("--render", action="store_true",
                         help="only rewrite the docs section and plot from results/scale.json "
                              "(with --families: the .md from the families' .json)")
-    families = parser.add_argument_group("families (issue 23)")
+    families = parser.add_argument_group("families")
     families.add_argument("--families", nargs="*", choices=FAMILIES, metavar="FAMILY",
                           help=f"run these families instead (none named: all of {', '.join(FAMILIES)})")
     families.add_argument("--beetle", type=Path, default=BEETLE,
@@ -280,7 +280,7 @@ def write_markdown(rows, args):
     report.write_section("\n".join(lines))
 
 
-# --------------------------------------------------------------------------- families (issue 23)
+# --------------------------------------------------------------------------- families
 
 FAMILIES = ("structured", "mixed", "cylinder", "beetle")
 BEETLE = REPO.parent / "shared" / "meshes" / "open" / "beetle_20k_11holes.off"

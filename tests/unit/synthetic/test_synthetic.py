@@ -225,7 +225,7 @@ def test_wave_sheet(holes):
     np.testing.assert_allclose(v[:, 2], 0.5 * np.sin(v[:, 0]) * np.cos(v[:, 1]))
 
 
-# ------------------------------------------- scale families (issue 23)
+# ------------------------------------------- scale families
 
 @pytest.mark.parametrize("holes", [0, 3])
 def test_delaunay_wave_sheet(holes):
