@@ -133,6 +133,11 @@ py.install_sources(
   subdir: 'hlle_uv/hlle',
 )
 py.install_sources(
+  'hlle_uv/linalg/__init__.py',
+  'hlle_uv/linalg/cholesky.py',
+  subdir: 'hlle_uv/linalg',
+)
+py.install_sources(
   'hlle_uv/metrics/__init__.py',
   'hlle_uv/metrics/distortion.py',
   'hlle_uv/metrics/uvmesh.py',

@@ -10,13 +10,13 @@ condition other than the sample itself.
 from __future__ import annotations
 
 import numpy as np
-import qdldl
 import scipy.sparse as sp
 
 from hlle_uv import _native as native
 from hlle_uv import tolerances
 from hlle_uv.errors import SolverError
 from hlle_uv.execution import default_executor
+from hlle_uv.linalg import SymmetricFactor
 
 
 def affine_guess(vertices, normals, fixed, cell, adjacency):
@@ -168,7 +168,7 @@ def _direct_solver(h, free, fixed):
     # minimum degree) of its upper triangle, which uses the symmetry
     # that an LU (SuperLU's, even with a symmetric ordering) ignores.
     try:
-        ldl = qdldl.Solver(sp.triu(h_ff, format="csc"), upper=True)
+        ldl = SymmetricFactor(sp.triu(h_ff, format="csc"), concurrent=True)
     except ValueError as exc:
         raise SolverError(f"UV interpolation failed: {exc}") from exc
 
@@ -177,8 +177,7 @@ def _direct_solver(h, free, fixed):
         return coupling @ fixed_uv[order]
 
     def solve(rhs, fixed_uv, executor):
-        return np.column_stack([ldl.solve(np.ascontiguousarray(rhs[:, k]))
-                                for k in range(rhs.shape[1])])
+        return ldl.solve(rhs)
 
     return couple, solve
 

@@ -16,7 +16,6 @@ local estimators those of :mod:`hlle_uv.hlle.estimators`.
 from __future__ import annotations
 
 import numpy as np
-import qdldl
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -25,6 +24,7 @@ from hlle_uv.errors import SolverError
 from hlle_uv.geometry import topology
 from hlle_uv.hlle.estimators import local_hessian_estimators
 from hlle_uv.hlle.neighbourhoods import batches
+from hlle_uv.linalg import SymmetricFactor
 
 
 def hessian_energy(points, hoods, *, normals=None, degree=2, unbend=False, tangents=None):
@@ -132,13 +132,12 @@ def flat_coordinates(h, *, seed=0):
             evals, evecs = evals[:3], evecs[:, :3]
         else:
             # eigsh's own shift-invert factorization is an LU with COLAMD
-            # ordering; H - σI is symmetric positive definite (σ < 0), and an
-            # LDLᵀ factorization with approximate minimum degree (QDLDL)
-            # takes a fraction of that (4,000 samples of beetle_20k: some
-            # two thirds of SuperLU's time with a symmetric ordering, a
-            # fifth of eigsh's own).
+            # ordering; H - σI is symmetric positive definite (σ < 0), so a
+            # Cholesky factorization of its upper triangle (CHOLMOD's
+            # supernodal one, see hlle_uv.linalg) does the same job in a
+            # fraction of the time.
             shifted = sp.triu(h - shift * sp.identity(n, format="csc"), format="csc")
-            ldl = qdldl.Solver(shifted, upper=True)
+            ldl = SymmetricFactor(shifted)
 
             def solve(b):
                 return ldl.solve(np.ascontiguousarray(b, dtype=np.float64).ravel())

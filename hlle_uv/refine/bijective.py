@@ -39,7 +39,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import qdldl
 import scipy.sparse as sp
 
 from hlle_uv import _native as native
@@ -47,6 +46,7 @@ from hlle_uv._native import kernels
 from hlle_uv.errors import SolverError
 from hlle_uv.geometry.crossings import boundary_self_intersections
 from hlle_uv.hlle import normalize
+from hlle_uv.linalg import SymmetricFactor
 from hlle_uv.refine.reference import determinants
 from hlle_uv.refine.tutte import outer_loop
 
@@ -201,16 +201,16 @@ class _Pattern:
 
 
 class _Factor:
-    """LDLᵀ of one pattern: the symbolic analysis once, numeric updates after."""
+    """The Newton matrices of one pattern: the symbolic analysis once, numeric updates after."""
 
     def __init__(self):
         self._solver = None
 
     def update(self, matrix):
         if self._solver is None:
-            self._solver = qdldl.Solver(matrix, upper=True)
+            self._solver = SymmetricFactor(matrix)
         else:
-            self._solver.update(matrix, upper=True)
+            self._solver.update(matrix)
 
     def solve(self, rhs):
         return self._solver.solve(rhs)

@@ -11,11 +11,11 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-import qdldl
 import scipy.sparse as sp
 
 from hlle_uv.geometry import topology
 from hlle_uv.geometry.crossings import boundary_self_intersections
+from hlle_uv.linalg import SymmetricFactor
 from hlle_uv.refine.reference import flip_free, stretch_energy
 
 log = logging.getLogger("hlle_uv")
@@ -74,7 +74,7 @@ def conformal_polish(x, ref, precondition, loops, energy):
     values = np.concatenate([x[:, 0], x[:, 1]])
     rhs = -(system[free][:, fixed] @ values[fixed])
     try:
-        solver = qdldl.Solver(sp.triu(system[free][:, free]).tocsc(), upper=True)
+        solver = SymmetricFactor(sp.triu(system[free][:, free]).tocsc())
         values[free] = solver.solve(rhs)
     except ValueError:
         return x, False

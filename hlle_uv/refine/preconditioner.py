@@ -10,7 +10,6 @@ stencils (:func:`stretch_stencils`, :func:`symmetric_stencils`).
 from __future__ import annotations
 
 import numpy as np
-import qdldl
 import scipy.linalg
 import scipy.sparse as sp
 
@@ -19,6 +18,7 @@ from hlle_uv._native import kernels
 from hlle_uv.errors import SolverError
 from hlle_uv.execution import default_executor
 from hlle_uv.geometry import topology
+from hlle_uv.linalg import SymmetricFactor
 
 
 class Preconditioner:
@@ -238,9 +238,9 @@ class Preconditioner:
         upper = sp.csc_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
         try:
             if self._solvers[k] is None:
-                self._solvers[k] = qdldl.Solver(upper, upper=True)
+                self._solvers[k] = SymmetricFactor(upper, concurrent=True)
             else:
-                self._solvers[k].update(upper, upper=True)
+                self._solvers[k].update(upper)
         except ValueError as exc:
             raise SolverError(f"refinement preconditioner factorization failed: {exc}") from exc
 

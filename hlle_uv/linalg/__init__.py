@@ -1,0 +1,5 @@
+"""Sparse linear algebra shared by the solvers: :class:`cholesky.SymmetricFactor`."""
+
+from hlle_uv.linalg.cholesky import SymmetricFactor
+
+__all__ = ["SymmetricFactor"]
