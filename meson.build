@@ -164,6 +164,7 @@ py.install_sources(
   'hlle_uv/refine/polish.py',
   'hlle_uv/refine/preconditioner.py',
   'hlle_uv/refine/reference.py',
+  'hlle_uv/refine/rounding.py',
   'hlle_uv/refine/stage.py',
   'hlle_uv/refine/tutte.py',
   'hlle_uv/refine/untangle.py',

@@ -16,7 +16,9 @@
              on the second thread once it has set the extension up, while
              this one runs stages 3 to 6; at full resolution, after stage 3)
 8. place     best box, unit square with a margin
-9. metrics   distortion of the final map
+9. store     the numbers the output file will hold (a GLB's float32), with
+             the few vertices its rounding would fold moved to ones it holds
+10. metrics  distortion of the map as the file holds it
 
 Each stage takes and returns small explicit data (the checked
 :class:`~hlle_uv.surface.Mesh`, whose derived arrays every stage shares,
@@ -43,6 +45,7 @@ from hlle_uv.hlle import flatten, normalize, sampling
 from hlle_uv.metrics import distortion as metrics
 from hlle_uv.options import RefineMode
 from hlle_uv.refine import budget as refine_budget
+from hlle_uv.refine import rounding
 from hlle_uv.refine import stage as refinement
 from hlle_uv.surface import Mesh
 
@@ -52,7 +55,8 @@ log = logging.getLogger("hlle_uv")
 #: check, place and metrics are skipped on some inputs), for progress
 #: displays and the ``seconds`` of the metrics.
 STAGES = ("check", "sample", "unfold", "hlle", "prepare", "extend", "normalize", "coarse_level",
-          "coarse", "refine", "refine_direct", "tutte", "place", "metrics")
+          "coarse", "refine", "refine_direct", "tutte", "place", "store",
+          "metrics")
 
 #: Meshes up to this many vertices are flattened at full resolution by
 #: default; larger ones through a sample of DEFAULT_SAMPLES vertices.
@@ -448,22 +452,21 @@ def _valid_map(job):
     return uv, _Outcome(report, path, sample, evals, coarse)
 
 
-def _measure(job, source, uv, store, aspect):
-    """What ``store`` made of ``source`` and the placed map ``uv`` (or None), and its metrics.
+def _measure(job, source, uv, stored, aspect):
+    """The metrics of ``source`` and the placed map ``uv``, or of what ``stored`` holds.
 
     Of the input's own positions (or the numbers written of them), as
     `hlle-uv metrics` measures the output, scaled by a power of two: the
     same numbers to the bit (the metrics are scale-free), and no overflow
     from coordinates near 1e308.
     """
-    stored = None if store is None else store(source.vertices, uv)
     points, coords = (source.vertices, uv) if stored is None else (stored.vertices, stored.uv)
-    return stored, metrics.distortion_metrics(
+    return metrics.distortion_metrics(
         _scale_free(points), job.mesh.faces, coords, boundary_loops=job.mesh.boundary_loops,
         aspect=aspect, executor=job.executor)
 
 
-def _run_facts(job, outcome, scale, start, *, samples, margin, aspect):
+def _run_facts(job, outcome, scale, start, *, samples, margin, aspect, moved):
     """The metrics' fields that describe the run rather than the map (docs/metrics.md)."""
     report = outcome.report
     return {
@@ -474,6 +477,7 @@ def _run_facts(job, outcome, scale, start, *, samples, margin, aspect):
         "seams": 0,
         "charts": 1,
         "uv_scale": float(scale),
+        "rounding_moved": int(moved),
         "eigenvalues": [float(e) for e in outcome.evals],
         "repairs": list(job.mesh.repairs),
         "refine": {"mode": report.mode, "flip_free": report.flip_free,
@@ -520,9 +524,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     margin : float
         Free border of the unit square on each side, in ``[0, 0.5)``.
     seed : int
-        Seeds the eigensolver's start vector; results are deterministic
-        for a given seed and BLAS thread count (the command line uses one
-        BLAS thread; see README).
+        Seeds the eigensolver's start vector: the same seed and BLAS thread
+        count give the same result (the command line uses one BLAS thread).
     name : str
         Used in messages and metrics.
     repairs : sequence of str
@@ -537,11 +540,11 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         (``v`` scaled ``aspect`` times as much as ``u``), and the metrics
         measure distortion in texel space (``texture_aspect``).
     store : callable, optional
-        ``store(vertices, uv)`` returns the numbers an output file will hold
-        (e.g. :func:`hlle_uv.formats.store_output` of the output path): an
-        object with ``vertices`` and ``uv`` as a reader gets them back.
-        The metrics are then measured on those, so they describe the file
-        as written; the object is the result's ``stored``.
+        ``store(vertices, uv)``: the numbers an output file will hold (e.g.
+        :func:`hlle_uv.formats.store_output` of the output path), an object
+        with ``vertices``, ``uv`` and ``read_back``.  A valid map whose
+        rounding there would fold is mended first (:mod:`hlle_uv.refine.rounding`),
+        and the metrics describe the file as written (the result's ``stored``).
     executor : hlle_uv.execution.Executor, optional
         Where the stages hand work to a second thread (default:
         :func:`hlle_uv.execution.default_executor`); ``Executor.serial()``
@@ -573,8 +576,9 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     _derive(mesh)
     uv, outcome = _valid_map(job)
     uv, scale = stages.run("place", _place, uv, margin=margin, aspect=float(aspect))
-    stored, measured = stages.run("metrics", _measure, job, source, uv, store, float(aspect))
+    uv, stored, moved = stages.run("store", rounding.store_valid, mesh, source.vertices, uv, store)
+    measured = stages.run("metrics", _measure, job, source, uv, stored, float(aspect))
     measured.update(_run_facts(job, outcome, scale, start, samples=samples, margin=float(margin),
-                               aspect=float(aspect)))
+                               aspect=float(aspect), moved=moved))
     return UnwrapResult(mesh=source, uv=uv, metrics=measured, samples=outcome.sample.vertices,
                         eigenvalues=outcome.evals, stored=stored)

@@ -56,6 +56,30 @@ class StoredOutput:
     offsets: np.ndarray
     texcoords: np.ndarray
 
+    def read_back(self, uv):
+        """What this file format gives back for texture coordinates ``uv`` (k, 2).
+
+        The rounding :func:`store_output` applies, point by point: for GLB
+        each coordinate rounded once to float32 (v through ``1 - v``), for
+        OBJ the numbers themselves.  Points already read back map to
+        themselves.
+        """
+        return read_back_uv(self.suffix, uv)
+
+
+def read_back_uv(suffix, uv):
+    """Texture coordinates ``uv`` (k, 2) float64 as a ``suffix`` file reads them back."""
+    uv = np.asarray(uv, dtype=np.float64)
+    if suffix == ".obj":
+        return uv.copy()
+    back = np.empty_like(uv)
+    back[..., 0] = uv[..., 0].astype(np.float32)
+    # glTF puts the texture origin top-left: v points down.  1 - v in
+    # float64, rounded once to float32; the reader's 1 - v undoes it (for
+    # a float32 w in [0, 1], 1 - w is exact in float64).
+    back[..., 1] = 1.0 - (1.0 - uv[..., 1]).astype(np.float32)
+    return back
+
 
 def _suffix_of(path):
     suffix = Path(path).suffix.lower()
@@ -132,13 +156,9 @@ def store_output(path, vertices, uv) -> StoredOutput:
     if suffix == ".obj":
         return StoredOutput(suffix, vertices, uv, np.zeros(3), vertices, uv)
     origin, offsets = _position_grid(vertices)
-    texcoords = np.empty_like(uv)
-    texcoords[:, 0] = uv[:, 0].astype(np.float32)
-    # glTF puts the texture origin top-left: v points down.  1 - v in
-    # float64, rounded once to float32; the reader's 1 - v undoes it.
-    texcoords[:, 1] = (1.0 - uv[:, 1]).astype(np.float32)
-    back = texcoords.copy()
-    back[:, 1] = 1.0 - texcoords[:, 1]
+    back = read_back_uv(suffix, uv)
+    texcoords = back.copy()
+    texcoords[:, 1] = 1.0 - back[:, 1]
     return StoredOutput(suffix, transformed(offsets, _translation(origin)), back, origin,
                         offsets, texcoords)
 
