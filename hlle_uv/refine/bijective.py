@@ -314,6 +314,27 @@ def _regularized(ref):
                      area=ref.area)
 
 
+#: Triangle weights of the progressive phase are at least this multiple
+#: of the mean weight.
+PROGRESSIVE_WEIGHT_FLOOR = 1.0
+
+
+def _progressive_weights(weights):
+    """The progressive phase's triangle weights: 3D area, floored at the mean.
+
+    Weighted by 3D area alone, a triangle a thousand times smaller than
+    its neighbours (CAD meshes span nine orders of magnitude) is nearly
+    free in the model each Newton step minimizes, so steps driven by the
+    large triangles crush it, and the flip barrier then cuts every step
+    short, for every vertex.  The intermediate targets only need every
+    triangle to move toward its shape; a floor gives each a say, and the
+    final phase minimizes the area-weighted energy itself.
+    """
+    floored = np.maximum(weights, PROGRESSIVE_WEIGHT_FLOOR * float(weights.mean()))
+    floored[weights <= 0] = 0.0
+    return np.ascontiguousarray(floored / floored.sum())
+
+
 def _singular(jac):
     """Singular values (k, 2), σ1 ≥ σ2 > 0, and rotations ``Vᵀ`` (k, 2, 2)
     with ``J = U Σ Vᵀ`` of positive-determinant 2x2 matrices, in closed
@@ -415,6 +436,7 @@ class _Descent:
 
     def __init__(self, vertices, faces, uv, loops, ref):
         self.ref = ref = _regularized(ref)
+        self.progressive_weights = _progressive_weights(ref.weights)
         self.n = n = len(uv)
         x = np.array(uv, dtype=np.float64)
         # The energy's minimum over scale sits where mean det = stretch: start
@@ -529,10 +551,10 @@ class _Descent:
         s_inverse, _ = _rest_frames(points, scaffold.faces)
         gradient = np.zeros((n + 4, 2))
         if self.progressive:
-            inverse = self.inverse
-            energy = kernels.newton_terms(x, corners, inverse, ref.weights, 1, 0.0,
+            inverse, weights = self.inverse, self.progressive_weights
+            energy = kernels.newton_terms(x, corners, inverse, weights, 1, 0.0,
                                           gradient[:n], mesh_blocks)
-            measure = lambda z: _sd_energy(z, corners, inverse, ref.weights)
+            measure = lambda z: _sd_energy(z, corners, inverse, weights)
         else:
             energy = kernels.newton_terms(x, corners, ref.inverse_edges, ref.weights, 0, 1.0,
                                           gradient[:n], mesh_blocks)
