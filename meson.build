@@ -161,6 +161,7 @@ py.install_sources(
   'hlle_uv/refine/__init__.py',
   'hlle_uv/refine/bijective.py',
   'hlle_uv/refine/budget.py',
+  'hlle_uv/refine/newton.py',
   'hlle_uv/refine/polish.py',
   'hlle_uv/refine/preconditioner.py',
   'hlle_uv/refine/reference.py',

@@ -39,14 +39,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from hlle_uv import _native as native
 from hlle_uv._native import kernels
 from hlle_uv.errors import SolverError
 from hlle_uv.geometry.crossings import boundary_self_intersections
 from hlle_uv.hlle import normalize
-from hlle_uv.linalg import SymmetricFactor
+from hlle_uv.refine.newton import NewtonSystem
 from hlle_uv.refine.reference import determinants
 from hlle_uv.refine.tutte import outer_loop
 
@@ -163,100 +162,6 @@ def _rest_frames(points, faces):
     det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
     inverse = np.stack([e2[:, 1] / det, -e2[:, 0] / det, -e1[:, 1] / det, e1[:, 0] / det])
     return np.ascontiguousarray(inverse), 0.5 * det
-
-
-class _Pattern:
-    """A fixed upper-triangular CSC pattern of per-triangle blocks, filled by one bincount.
-
-    ``local`` (m, k) are each triangle's unknowns in the matrix; the block
-    entries ``(i, j)`` with ``i, j < k`` come from columns ``take[i, j]`` of
-    the caller's (m, 36) blocks.
-    """
-
-    def __init__(self, local, size, take):
-        k = local.shape[1]
-        rows = np.repeat(local, k, axis=1).ravel()
-        cols = np.tile(local, (1, k)).ravel()
-        columns = np.tile(np.asarray(take, dtype=np.int64).ravel(), len(local))
-        columns += np.repeat(np.arange(len(local), dtype=np.int64) * 36, k * k)
-        upper = rows <= cols
-        self._take = columns[upper]
-        rows, cols = rows[upper], cols[upper]
-        diag = np.arange(size)
-        key = np.concatenate([cols, diag]).astype(np.int64) * size + np.concatenate([rows, diag])
-        unique, slot = np.unique(key, return_inverse=True)
-        self._slot = slot[:len(rows)]
-        self._slot_diag = slot[len(rows):]
-        self.nnz = len(unique)
-        col, row = np.divmod(unique, size)
-        self._indices = row.astype(np.int32)
-        self._indptr = np.searchsorted(col, np.arange(size + 1)).astype(np.int32)
-        self.size = size
-
-    def matrix(self, blocks, diagonal):
-        """Upper CSC matrix of the blocks plus ``diagonal`` (size,)."""
-        data = np.bincount(self._slot, weights=blocks.ravel()[self._take], minlength=self.nnz)
-        data += np.bincount(self._slot_diag, weights=diagonal, minlength=self.nnz)
-        return sp.csc_matrix((data, self._indices, self._indptr), shape=(self.size,) * 2)
-
-
-class _Factor:
-    """The Newton matrices of one pattern: the symbolic analysis once, numeric updates after."""
-
-    def __init__(self):
-        self._solver = None
-
-    def update(self, matrix):
-        if self._solver is None:
-            self._solver = SymmetricFactor(matrix)
-        else:
-            self._solver.update(matrix)
-
-    def solve(self, rhs):
-        return self._solver.solve(rhs)
-
-
-class _NewtonSystem:
-    """Projected Newton steps by sparse LDLᵀ of the Hessian.
-
-    Unknowns are interleaved, ``2 i + c`` for vertex ``i``'s coordinate
-    ``c``, the layout of an (n, 2) array.  The pattern is the mesh's plus
-    the current scaffold's: its symbolic analysis is redone only when the
-    scaffold is rebuilt, every other iteration refactorizes numerically.
-    The solve is exact: the Hessian of a barrier energy changes too much
-    from one iteration to the next for an older factorization to
-    precondition it well, and inexact steps slow a descent that the flip
-    barrier already limits.
-    """
-
-    def __init__(self, faces, n):
-        self.n = n
-        self._mesh_local = self._local(faces)
-        self._pattern = None
-        self._factor = None
-        self.factorizations = 0
-
-    @staticmethod
-    def _local(faces):
-        return (np.repeat(faces, 2, axis=1) * 2 + np.tile([0, 1], 3)).astype(np.int64)
-
-    def step(self, mesh_blocks, scaffold_blocks, scaffold_faces, rhs, shift, *, rebuilt):
-        """Solve ``(H + shift I) d = rhs`` for ``d`` (2n,)."""
-        n = self.n
-        if rebuilt or self._pattern is None:
-            # Scaffold corners on the box (fixed) point at a dummy row 2n,
-            # which is dropped.
-            local = self._local(np.minimum(scaffold_faces, n))
-            local[local >= 2 * n] = 2 * n
-            self._pattern = _Pattern(np.vstack([self._mesh_local, local]), 2 * n + 1,
-                                     np.arange(36).reshape(6, 6))
-            self._factor = _Factor()
-        blocks = np.vstack([mesh_blocks, scaffold_blocks])
-        diagonal = np.full(2 * n + 1, shift)
-        diagonal[2 * n] = 1.0
-        self._factor.update(self._pattern.matrix(blocks, diagonal))
-        self.factorizations += 1
-        return self._factor.solve(np.append(rhs, 0.0))[:2 * n]
 
 
 def _mesh_energy(uv, ref):
@@ -450,7 +355,7 @@ class _Descent:
             raise SolverError("the bijective refinement needs a start without boundary crossings")
         self.x, self.loops = x, loops
         self.outer = outer_loop(np.asarray(vertices, dtype=np.float64), loops)
-        self.system = _NewtonSystem(np.asarray(faces, dtype=np.int64), n)
+        self.system = NewtonSystem(np.asarray(faces, dtype=np.int64), n)
         self.corners = ref.corners
         self.mesh_blocks = np.empty((len(self.corners), 36))
         self.protect = np.ones(len(self.corners))
