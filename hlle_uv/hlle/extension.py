@@ -164,11 +164,11 @@ def _direct_solver(h, free, fixed):
     h_ff = rows[:, free]
     del rows  # a copy of nearly all of h: not kept while the solves run
     # H_ff is symmetric positive definite once the sample pins the
-    # affine null space: an LDLᵀ factorization (QDLDL, approximate
-    # minimum degree) of its upper triangle, which uses the symmetry
-    # that an LU (SuperLU's, even with a symmetric ordering) ignores.
+    # affine null space: a Cholesky factorization of its upper triangle
+    # (hlle_uv.linalg), which uses the symmetry that an LU (SuperLU's,
+    # even with a symmetric ordering) ignores.
     try:
-        ldl = SymmetricFactor(sp.triu(h_ff, format="csc"), concurrent=True)
+        ldl = SymmetricFactor(sp.triu(h_ff, format="csc"))
     except ValueError as exc:
         raise SolverError(f"UV interpolation failed: {exc}") from exc
 

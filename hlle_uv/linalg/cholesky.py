@@ -9,15 +9,17 @@ pattern and refactorizes it with new values, often dozens of times.
 The backend is chosen by one rule:
 
 - **CHOLMOD's supernodal Cholesky** (SuiteSparse, through ``cvxopt``'s
-  wheels, which bundle it with a single-threaded OpenBLAS) when the
-  factorization is the only work in flight.  Supernodes turn the numeric
-  factorization into dense BLAS blocks: on a mesh's 2n x 2n Newton matrix
-  (63k unknowns) it is over three times faster than an up-looking LDLᵀ,
-  and its ordering pass several times faster.
-- **qdldl's LDLᵀ** where other work runs on the second thread
-  (``concurrent=True``): qdldl releases the interpreter lock and cvxopt
-  does not, so two qdldl factorizations run side by side while two
-  CHOLMOD ones take turns.  qdldl is also the fallback when CHOLMOD finds
+  wheels, which bundle it with a single-threaded OpenBLAS) by default.
+  Supernodes turn the numeric factorization into dense BLAS blocks: on a
+  mesh's 2n x 2n Newton matrix (63k unknowns) it is over three times
+  faster than an up-looking LDLᵀ, and its ordering pass several times
+  faster; it also wins where the second thread works beside it (the
+  extension's factorization during HLLE), although cvxopt holds the
+  interpreter lock while it factorizes.
+- **qdldl's LDLᵀ** where two factorizations run side by side, one on each
+  thread (``concurrent=True``: the refinement preconditioner's u and v
+  matrices): qdldl releases the interpreter lock, so the two overlap
+  instead of taking turns.  qdldl is also the fallback when CHOLMOD finds
   a pivot that is not positive (a barrier Hessian that rounding left
   semi-definite) or ``cvxopt`` is not importable.  A pattern that falls
   back stays on qdldl, so a descent does not switch back and forth.
@@ -55,8 +57,9 @@ class SymmetricFactor:
         :meth:`update` calls must pass the same pattern: the same entries,
         in the same order, once converted to CSC.
     concurrent : bool
-        True when other threads work while this factorizes or solves:
-        qdldl's LDLᵀ from the start (it releases the interpreter lock).
+        True when another factorization runs beside this one on the other
+        thread: qdldl's LDLᵀ from the start (it releases the interpreter
+        lock).
 
     Attributes
     ----------
