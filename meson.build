@@ -116,6 +116,7 @@ py.install_sources(
   'hlle_uv/geometry/__init__.py',
   'hlle_uv/geometry/checks.py',
   'hlle_uv/geometry/crossings.py',
+  'hlle_uv/geometry/cuts.py',
   'hlle_uv/geometry/frame.py',
   'hlle_uv/geometry/measures.py',
   'hlle_uv/geometry/topology.py',
