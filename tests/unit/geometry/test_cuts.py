@@ -11,7 +11,7 @@ from hlle_uv.geometry import cuts, topology
 
 def _genus_and_loops(faces):
     n = int(faces.max()) + 1
-    edges, counts, _ = topology.edge_counts(faces)
+    edges, _, _ = topology.edge_counts(faces)
     loops = topology.boundary_loops(faces)
     euler = n - len(edges) + len(faces)
     return (2 - len(loops) - euler) // 2, len(loops)
@@ -23,7 +23,9 @@ def _torus(nu=24, nv=12, r_major=2.0, r_minor=0.7, holes=()):
     a, b = 2 * np.pi * u.ravel() / nu, 2 * np.pi * v.ravel() / nv
     vertices = np.column_stack([(r_major + r_minor * np.cos(b)) * np.cos(a),
                                 (r_major + r_minor * np.cos(b)) * np.sin(a), r_minor * np.sin(b)])
-    index = lambda i, j: (i % nu) * nv + (j % nv)  # noqa: E731
+    def index(i, j):
+        return (i % nu) * nv + (j % nv)
+
     faces = []
     for i in range(nu):
         for j in range(nv):
@@ -102,8 +104,7 @@ def test_the_room_scan_with_27_handles_becomes_genus_zero():
 
     mesh = load_mesh(MESHES / "hard" / "copyroom_planeopt.ply")
     vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype=np.int64)
-    genus, n_loops = _genus_and_loops(faces)
-    assert genus == 27
+    assert _genus_and_loops(faces)[0] == 27
     pairs = cuts.handle_loops(vertices, faces)
     _, cut_faces, source = _cut(vertices, faces, pairs)
     # One piece of genus 0 (seams that meet a hole's rim merge with it, so
