@@ -56,6 +56,7 @@ py.install_sources(
 # against hlle_uv/).
 py.install_sources(
   'hlle_uv/__init__.py',
+  'hlle_uv/atlas.py',
   'hlle_uv/errors.py',
   'hlle_uv/execution.py',
   'hlle_uv/options.py',

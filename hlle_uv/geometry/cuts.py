@@ -240,7 +240,9 @@ def cut_open(faces, n_vertices, cut_edges):
     Parameters
     ----------
     faces : (m, 3) int
-        Edge-manifold, consistently oriented.
+        Edges of three or more faces, and edges whose two faces disagree on
+        orientation, are split as if cut; a vertex where fans of triangles
+        meet only at a point (a bowtie) gets one copy per fan.
     n_vertices : int
     cut_edges : (k, 2) int
         Vertex pairs of interior edges to cut.
@@ -279,6 +281,11 @@ def cut_open(faces, n_vertices, cut_edges):
     first = np.searchsorted(inverse[order], np.arange(len(edges)))
     joined = np.flatnonzero((counts == 2) & ~cut)
     h1, h2 = order[first[joined]], order[first[joined] + 1]
+    # Only edges whose two faces agree on orientation join their wedges;
+    # an edge of three or more faces joins none (it is split apart).
+    half = topology.directed_edges(faces)
+    agree = half[h1, 0] == half[h2, 1]
+    h1, h2 = h1[agree], h2[agree]
     # Opposite orientation: start of one is the end of the other.
     a = np.concatenate([start_corner[h1], end_corner[h1]])
     b = np.concatenate([end_corner[h2], start_corner[h2]])

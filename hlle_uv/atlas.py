@@ -1,0 +1,211 @@
+"""Surfaces the one-chart path refuses: cut into charts, each flattened, packed in one square.
+
+:func:`topology_cuts` says whether a mesh needs seams at all: a closed
+surface, one with handles, or several components cannot be flattened as
+one cut-free chart.  :func:`unwrap_atlas` then
+
+1. splits the mesh into its connected components;
+2. cuts each one to genus 0 with at least one boundary loop
+   (:mod:`hlle_uv.geometry.cuts`: tree-cotree loops for the handles, a
+   shortest path between far vertices to open a closed sphere);
+3. flattens each cut component with the one-chart pipeline
+   (:func:`hlle_uv.pipeline.unwrap`: HLLE, then the guaranteed flip-free
+   path), in surface units (the chart's ``uv_scale`` undone);
+4. packs the charts' boxes in rows (tallest first) with a gap of
+   ``margin`` of the square between them, and scales the packing
+   uniformly into the square, so every chart has the same texel density.
+
+The result has one UV per vertex of the cut mesh: seam vertices are split
+(their positions repeated), which a GLB stores as they are.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from hlle_uv.errors import InputError
+from hlle_uv.geometry import checks, cuts, topology
+from hlle_uv.surface import Mesh
+
+log = logging.getLogger("hlle_uv")
+
+
+@dataclass(frozen=True)
+class Chart:
+    """One piece of the cut mesh.
+
+    Attributes
+    ----------
+    faces : (f,) int64
+        Indices into the cleaned input's faces.
+    vertices : (k,) int64
+        The cleaned input's vertex of each chart vertex (seam vertices repeat).
+    chart_faces : (f, 3) int64
+        The chart's triangles on its own vertices.
+    reason : str
+        Why it was cut (``"genus 2"``, ``"closed"``) or ``""``.
+    seam_edges : int
+    """
+
+    faces: np.ndarray
+    vertices: np.ndarray
+    chart_faces: np.ndarray
+    reason: str
+    seam_edges: int
+
+
+def topology_cuts(vertices, faces):
+    """Why a mesh needs seams: ``""`` for one open genus-0 piece, else a short reason."""
+    faces = np.asarray(faces, dtype=np.int64)
+    n = len(vertices)
+    count, _ = topology.connected_components(faces, n)
+    if count > 1:
+        return f"{count} components"
+    edges = topology.edge_counts(faces)
+    genus, loops = checks.surface_genus(faces, n, edges)
+    if genus > 0:
+        return f"genus {genus}"
+    if loops == 0:
+        return "closed"
+    return ""
+
+
+def _manifold(mesh):
+    """``mesh`` with non-manifold edges and bowtie vertices split apart (a repair note each)."""
+    faces = mesh.faces
+    edges, counts, _ = topology.edge_counts(faces)
+    many = int(np.count_nonzero(counts > 2))
+    # (The vertex test assumes manifold edges; splitting those splits
+    # the vertices on them too.)
+    bowties = [] if many else topology.nonmanifold_vertices(faces, len(mesh.vertices),
+                                                            edges=(edges, counts, _))
+    if not many and not len(bowties):
+        return mesh
+    new_faces, source = cuts.cut_open(faces, len(mesh.vertices), np.zeros((0, 2), np.int64))
+    notes = []
+    if many:
+        notes.append(f"split {many} non-manifold edges")
+    if len(bowties):
+        notes.append(f"split {len(bowties)} non-manifold vertices")
+    return Mesh(mesh.vertices[source], new_faces, name=mesh.name,
+                repairs=tuple(mesh.repairs) + tuple(notes))
+
+
+def _component_charts(vertices, faces):
+    """:class:`Chart` of every component, each cut to genus 0 with a boundary."""
+    n = len(vertices)
+    count, label = topology.connected_components(faces, n)
+    face_label = label[faces[:, 0]]
+    charts = []
+    for k in np.unique(face_label):
+        ids = np.flatnonzero(face_label == k)
+        used, local = np.unique(faces[ids], return_inverse=True)
+        local = local.reshape(-1, 3)
+        positions = vertices[used]
+        edges = topology.edge_counts(local)
+        genus, n_loops = checks.surface_genus(local, len(used), edges)
+        if genus > 0:
+            pairs, reason = cuts.handle_loops(positions, local), f"genus {genus}"
+        elif n_loops == 0:
+            pairs, reason = cuts.opening_cut(positions, local), "closed"
+        else:
+            pairs, reason = np.zeros((0, 2), dtype=np.int64), ""
+        chart_faces, source = cuts.cut_open(local, len(used), pairs)
+        charts.append(Chart(faces=ids, vertices=used[source], chart_faces=chart_faces,
+                            reason=reason, seam_edges=len(pairs)))
+    return charts
+
+
+def _shelf_pack(sizes, gap):
+    """Lower-left corners (c, 2) of boxes ``sizes`` (c, 2) packed in rows, tallest first.
+
+    The row width is the larger of the widest box and the square root of
+    the boxes' total area (gaps included), so the packing is about square.
+    """
+    padded = sizes + gap
+    width = max(float(padded[:, 0].max()), float(np.sqrt(np.sum(padded[:, 0] * padded[:, 1]))))
+    order = np.argsort(-sizes[:, 1], kind="stable")
+    corners = np.zeros_like(sizes)
+    x = y = row = 0.0
+    for k in order:
+        if x > 0 and x + padded[k, 0] > width:
+            x, y, row = 0.0, y + row, 0.0
+        corners[k] = (x, y)
+        x += padded[k, 0]
+        row = max(row, padded[k, 1])
+    return corners
+
+
+def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0, store=None,
+                 **options):
+    """Cut, flatten chart by chart, and pack: one atlas in the unit square.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    margin : float
+        Free border of the square, and the gap between charts.
+    name, repairs, aspect, store
+        As :func:`hlle_uv.pipeline.unwrap` takes them; ``store`` receives the
+        cut mesh's vertices.
+    **options
+        ``samples``, ``refine``, ``seed``, ``progress``: passed to each
+        chart's :func:`hlle_uv.pipeline.unwrap`.
+
+    Returns
+    -------
+    hlle_uv.pipeline.UnwrapResult
+        ``mesh`` is the cut mesh (seam vertices split), ``uv`` one UV per
+        its vertex; the metrics add ``charts``, ``seams`` and ``cuts``.
+    """
+    from hlle_uv import pipeline
+    from hlle_uv.metrics import distortion, uvmesh
+
+    start = time.perf_counter()
+    given = checks.clean(Mesh(np.asarray(vertices, dtype=np.float64),
+                              np.asarray(faces, dtype=np.int64), name=name,
+                              repairs=tuple(repairs)))
+    given = _manifold(given)
+    charts = _component_charts(given.vertices, given.faces)
+    maps, sizes = [], []
+    for k, chart in enumerate(charts):
+        result = pipeline.unwrap(given.vertices[chart.vertices], chart.chart_faces, margin=0.0,
+                                 name=f"{name} chart {k + 1}", **options)
+        if len(result.mesh.faces) != len(chart.chart_faces):
+            raise InputError(f"chart {k + 1} lost triangles in its check")
+        uv = result.uv / float(result.metrics["uv_scale"])  # surface units
+        uv = uv - uv.min(axis=0)
+        maps.append((result.mesh.faces, uv))
+        sizes.append(uv.max(axis=0))
+    sizes = np.array(sizes)
+    gap = float(margin) * 2.0 * float(np.sqrt(np.sum(sizes[:, 0] * sizes[:, 1])))
+    corners = _shelf_pack(sizes, gap)
+    offsets = np.cumsum([0] + [len(c.vertices) for c in charts])
+    uv = np.vstack([m[1] + corners[k] for k, m in enumerate(maps)])
+    cut_faces = np.vstack([m[0] + offsets[k] for k, m in enumerate(maps)])
+    source = np.concatenate([c.vertices for c in charts])
+    extent = float(max(uv[:, 0].max(), uv[:, 1].max() * aspect))
+    inner = 1.0 - 2.0 * float(margin)
+    uv = float(margin) + uv * (inner / extent) * np.array([1.0, aspect])
+    mesh = Mesh(given.vertices[source], cut_faces, name=name, repairs=given.repairs)
+    stored = None if store is None else store(mesh.vertices, uv)
+    points, coords = (mesh.vertices, uv) if stored is None else (stored.vertices, stored.uv)
+    loops = topology.boundary_loops(cut_faces)
+    measured = distortion.distortion_metrics(points, cut_faces, coords, boundary_loops=loops,
+                                             aspect=aspect)
+    seams, n_charts, _ = uvmesh.seams_and_charts(
+        *uvmesh.weld(points, cut_faces)[1:], distortion.corner_uv(cut_faces, coords))
+    measured.update(
+        name=name, n_vertices=len(given.vertices), n_faces=len(given.faces), charts=n_charts,
+        seams=seams, cuts=[c.reason for c in charts if c.reason], boundary_loops=len(loops),
+        repairs=list(given.repairs), n_samples=0,
+        seconds={"total": round(time.perf_counter() - start, 4)})
+    log.info("cut %s into %d charts (%s), %d seam edges", name, len(charts),
+             ", ".join(sorted({c.reason for c in charts if c.reason})) or "components", seams)
+    return pipeline.UnwrapResult(mesh=mesh, uv=uv, metrics=measured, samples=np.zeros(0, int),
+                                 eigenvalues=np.full(3, np.nan), stored=stored)
