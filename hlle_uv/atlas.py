@@ -98,7 +98,7 @@ def _manifold(mesh):
 def _component_charts(vertices, faces):
     """:class:`Chart` of every component, each cut to genus 0 with a boundary."""
     n = len(vertices)
-    count, label = topology.connected_components(faces, n)
+    _, label = topology.connected_components(faces, n)
     face_label = label[faces[:, 0]]
     charts = []
     for k in np.unique(face_label):
