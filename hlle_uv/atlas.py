@@ -62,10 +62,15 @@ def topology_cuts(vertices, faces):
     """Why a mesh needs seams: ``""`` for one open genus-0 piece, else a short reason."""
     faces = np.asarray(faces, dtype=np.int64)
     n = len(vertices)
-    count, _ = topology.connected_components(faces, n)
+    _, label = topology.connected_components(faces, n)
+    count = len(np.unique(label[faces.ravel()]))  # unreferenced vertices are not parts
     if count > 1:
         return f"{count} components"
     edges = topology.edge_counts(faces)
+    if np.any(edges[1] > 2):
+        return "non-manifold edges"
+    if len(topology.nonmanifold_vertices(faces, n, edges=edges)):
+        return "non-manifold vertices"
     genus, loops = checks.surface_genus(faces, n, edges)
     if genus > 0:
         return f"genus {genus}"
@@ -205,7 +210,8 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
         seams=seams, cuts=[c.reason for c in charts if c.reason], boundary_loops=len(loops),
         repairs=list(given.repairs), n_samples=0,
         seconds={"total": round(time.perf_counter() - start, 4)})
-    log.info("cut %s into %d charts (%s), %d seam edges", name, len(charts),
-             ", ".join(sorted({c.reason for c in charts if c.reason})) or "components", seams)
+    reasons = topology_cuts(vertices, faces)
+    log.warning("%s: %s: cut into %d chart%s with %d seam edges (--seams never refuses it)",
+                name, reasons, n_charts, "" if n_charts == 1 else "s", seams)
     return pipeline.UnwrapResult(mesh=mesh, uv=uv, metrics=measured, samples=np.zeros(0, int),
                                  eigenvalues=np.full(3, np.nan), stored=stored)

@@ -37,7 +37,7 @@ def output_path(input_path, output):
 
 
 def map_file(input_path, output, *, texture_path, checker, texture_size, samples, seed, margin,
-             refine="isometric", metrics_path=None, progress=None, pictures=None):
+             refine="isometric", seams="never", metrics_path=None, progress=None, pictures=None):
     """Flatten one file and write its outputs (checked before the mesh is read).
 
     Parameters
@@ -51,6 +51,10 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     checker, texture_size : int
     samples, seed, margin, refine
         As :func:`hlle_uv.unwrap` takes them.
+    seams : {"never", "auto"}
+        ``"auto"``: a mesh the one-chart path refuses for its topology
+        (closed, handles, several parts, non-manifold) is cut into charts
+        (:func:`hlle_uv.atlas.unwrap_atlas`).
     metrics_path : str, optional
         Also write the metrics JSON there (``"-"``: stdout, last).
     progress : callable, optional
@@ -82,11 +86,9 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     mesh = formats.load_mesh(input_path, clean=False)
     if image is None:
         image = texture.checker_texture(squares=checker, size=texture_size)
-    from hlle_uv import pipeline
-
     # Texels square on the surface; the metrics are measured on the
     # numbers the output file stores.
-    result = pipeline.unwrap(
+    result = _flattener(mesh, seams)(
         mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin, seed=seed,
         name=Path(input_path).name, repairs=mesh.repairs, progress=progress,
         aspect=image.aspect, store=lambda vertices, uv: formats.store_output(out, vertices, uv))
@@ -114,6 +116,18 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
              ", ".join(str(p) for p in written), m["n_vertices"], m["n_samples"],
              m["stretch_l2"], m["flipped"], m["seconds"]["total"])
     return m
+
+
+def _flattener(mesh, seams):
+    """:func:`hlle_uv.pipeline.unwrap`, or the atlas where ``seams="auto"`` meets a mesh that needs cuts."""
+    if seams == "auto":
+        from hlle_uv import atlas
+
+        if atlas.topology_cuts(mesh.vertices, mesh.faces):
+            return atlas.unwrap_atlas
+    from hlle_uv import pipeline
+
+    return pipeline.unwrap
 
 
 def _given_texture(texture_path, checker, texture_size):

@@ -57,6 +57,9 @@ log = logging.getLogger("hlle_uv")
               help="Seed of the eigensolver's start vector.")
 @click.option("--margin", type=click.FloatRange(min=0.0, max=0.5, max_open=True),
               default=0.02, show_default=True, help="Free border of the unit square per side.")
+@click.option("--seams", type=click.Choice(["auto", "never"]), default="auto", show_default=True,
+              help="'auto': cut a closed, handled, multi-part or non-manifold mesh into "
+                   "charts packed in one atlas (a note on stderr); 'never': refuse it.")
 @gate_options(valid_map_required=True)
 @click.option("--out-dir", type=click.Path(file_okay=False), default=None,
               help="Batch: write OUT_DIR/<stem>.<format> per input (several inputs or a folder).")
@@ -74,7 +77,7 @@ log = logging.getLogger("hlle_uv")
 @logging_options(verbose=True)
 @click.version_option(__version__, "--version", prog_name="hlle-uv")
 def map_command(inputs, output, texture, checker, texture_size, samples, refine, metrics_path,
-                seed, margin, max_flipped, max_crossings, max_stretch, max_overlap, out_dir,
+                seed, margin, seams, max_flipped, max_crossings, max_stretch, max_overlap, out_dir,
                 out_format, jobs, summary_path, dask_address, uv_plot_path, uv_plot_color, preview_path,
                 view, verbose, level):
     """Flatten the open triangle mesh INPUT into one cut-free UV chart.
@@ -91,7 +94,8 @@ def map_command(inputs, output, texture, checker, texture_size, samples, refine,
     # The per-file options of map_file: a batch forwards exactly these to
     # every file, so a new per-file option only needs adding here.
     options = {"texture_path": texture, "checker": checker, "texture_size": texture_size,
-                   "samples": samples, "refine": refine, "seed": seed, "margin": margin}
+                   "samples": samples, "refine": refine, "seed": seed, "margin": margin,
+                   "seams": seams}
     pictures = {"uv_plot_path": uv_plot_path, "color": uv_plot_color, "preview_path": preview_path,
                     "view": view}
     if out_dir is not None or len(inputs) > 1 or os.path.isdir(inputs[0]):

@@ -126,9 +126,10 @@ def test_repairs_are_reported(runner, tmp_path):
 
 @pytest.mark.parametrize("path", shared_mesh_files("closed") + shared_mesh_files("messy"),
                          ids=lambda p: p.name)
-def test_reference_defective_meshes(runner, tmp_path, path):
+def test_reference_defective_meshes_are_refused_without_seams(runner, tmp_path, path):
     out = tmp_path / "out.glb"
-    result = runner.invoke(main, [str(path), "-o", str(out), "--metrics", "-", "-q"])
+    result = runner.invoke(main, [str(path), "-o", str(out), "--metrics", "-", "-q",
+                                  "--seams", "never"])
     if path.name == "inconsistent_orientation.obj":
         # Repaired, then a valid map; its flips are the next stage's work,
         # but orientation repair must not create mirror images.
@@ -138,6 +139,24 @@ def test_reference_defective_meshes(runner, tmp_path, path):
         assert result.exit_code == EXIT_INPUT
         assert len(result.stderr.strip().splitlines()) == 1
         assert not out.exists()
+
+
+@pytest.mark.parametrize("path", shared_mesh_files("closed") + shared_mesh_files("messy"),
+                         ids=lambda p: p.name)
+def test_reference_defective_meshes_are_cut_into_an_atlas(runner, tmp_path, path):
+    out = tmp_path / "out.glb"
+    result = runner.invoke(main, [str(path), "-o", str(out), "--metrics", str(tmp_path / "m.json"),
+                                  "-q"])
+    assert result.exit_code == EXIT_OK, result.stderr
+    run = json.loads((tmp_path / "m.json").read_text())
+    assert run["flipped"] == 0 and run["boundary_intersections"] == 0 and run["overlap"] == 0
+    measured = runner.invoke(main, ["metrics", str(out)])
+    assert measured.exit_code == EXIT_OK
+    read = json.loads(measured.stdout)
+    # The written file says what the run said: seams, charts, validity.
+    for key in ("charts", "seams", "flipped", "overlap"):
+        assert read[key] == run[key], key
+    assert abs(read["stretch_l2"] - run["stretch_l2"]) <= 1e-9 * run["stretch_l2"]
 
 
 def test_progress_line_names_the_stage_with_a_rising_share(capsys, tmp_path):
