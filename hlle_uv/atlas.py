@@ -125,6 +125,16 @@ def _component_charts(vertices, faces):
     return charts
 
 
+def _area(vertices, faces):
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+
+
+def _uv_area(uv, faces):
+    a, b, c = uv[faces[:, 0]], uv[faces[:, 1]], uv[faces[:, 2]]
+    return 0.5 * ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+
+
 def _shelf_pack(sizes, gap):
     """Lower-left corners (c, 2) of boxes ``sizes`` (c, 2) packed in rows, tallest first.
 
@@ -183,7 +193,12 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
                                  name=f"{name} chart {k + 1}", **options)
         if len(result.mesh.faces) != len(chart.chart_faces):
             raise InputError(f"chart {k + 1} lost triangles in its check")
-        uv = result.uv / float(result.metrics["uv_scale"])  # surface units
+        # Surface units: the chart's UV area made its 3D area, so that
+        # every chart gets the same texels per unit of surface on average.
+        chart_vertices = given.vertices[chart.vertices]
+        uv = result.uv * np.sqrt(_area(chart_vertices, result.mesh.faces)
+                                 / max(float(np.sum(np.abs(_uv_area(result.uv, result.mesh.faces)))),
+                                       1e-300))
         uv = uv - uv.min(axis=0)
         maps.append((result.mesh.faces, uv))
         sizes.append(uv.max(axis=0))

@@ -1,0 +1,76 @@
+"""The atlas: charts cut to genus 0, each flat and flip-free, packed without overlap."""
+
+import numpy as np
+import trimesh
+
+from hlle_uv import atlas
+from hlle_uv.geometry import topology
+from hlle_uv.hlle.normalize import signed_areas
+
+
+def _torus(nu=24, nv=12):
+    u, v = np.meshgrid(np.arange(nu), np.arange(nv), indexing="ij")
+    a, b = 2 * np.pi * u.ravel() / nu, 2 * np.pi * v.ravel() / nv
+    vertices = np.column_stack([(2 + 0.7 * np.cos(b)) * np.cos(a),
+                                (2 + 0.7 * np.cos(b)) * np.sin(a), 0.7 * np.sin(b)])
+    faces = []
+    for i in range(nu):
+        for j in range(nv):
+            p, q = i * nv + j, ((i + 1) % nu) * nv + j
+            r, s = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
+            faces += [[p, q, r], [p, r, s]]
+    return vertices, np.array(faces)
+
+
+def _sphere(shift=(0.0, 0.0, 0.0), radius=1.0):
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=radius)
+    return np.asarray(mesh.vertices) + shift, np.asarray(mesh.faces)
+
+
+def test_topology_decides():
+    vertices, faces = _torus()
+    assert atlas.topology_cuts(vertices, faces) == "genus 1"
+    assert atlas.topology_cuts(*_sphere()) == "closed"
+    a, b = _sphere(), _sphere(shift=(3, 0, 0))
+    two = np.vstack([a[0], b[0]]), np.vstack([a[1], b[1] + len(a[0])])
+    assert atlas.topology_cuts(*two) == "2 components"
+    open_faces = faces[2:]  # a torus with a hole is still genus 1
+    assert atlas.topology_cuts(vertices, open_faces) == "genus 1"
+
+
+def _check(result, n_input_vertices):
+    uv, faces = result.uv, result.mesh.faces
+    assert np.all(signed_areas(uv, faces) > 0)
+    assert uv.min() >= 0.0 and uv.max() <= 1.0
+    # Positions are the input's; seam vertices only repeat them.
+    assert len(result.mesh.vertices) >= n_input_vertices
+    assert result.metrics["boundary_intersections"] == 0
+    assert result.metrics["overlap"] == 0
+
+
+def test_a_torus_is_cut_once_and_mapped_flip_free():
+    vertices, faces = _torus()
+    result = atlas.unwrap_atlas(vertices, faces, margin=0.02)
+    _check(result, len(vertices))
+    assert result.metrics["charts"] == 1 and result.metrics["seams"] > 0
+    # The cut mesh is one disk: genus 0, one boundary loop.
+    cut = result.mesh.faces
+    edges, _, _ = topology.edge_counts(cut)
+    assert len(result.mesh.vertices) - len(edges) + len(cut) == 1
+    assert len(topology.boundary_loops(cut)) == 1
+
+
+def test_two_spheres_pack_into_one_square_at_one_texel_density():
+    a, b = _sphere(), _sphere(shift=(5, 0, 0), radius=2.0)
+    vertices = np.vstack([a[0], b[0]])
+    faces = np.vstack([a[1], b[1] + len(a[0])])
+    result = atlas.unwrap_atlas(vertices, faces, margin=0.02)
+    _check(result, len(vertices))
+    assert result.metrics["charts"] == 2
+    # Same texel density: UV area over 3D area is the same for both charts.
+    uv, f, v = result.uv, result.mesh.faces, result.mesh.vertices
+    uv_area = 0.5 * signed_areas(uv, f)
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    first = np.arange(len(f)) < len(a[1])
+    ratio = uv_area[first].sum() / area[first].sum(), uv_area[~first].sum() / area[~first].sum()
+    assert abs(ratio[0] / ratio[1] - 1) < 0.2
