@@ -29,6 +29,7 @@ import numpy as np
 
 from hlle_uv.errors import InputError
 from hlle_uv.geometry import checks, cuts, topology
+from hlle_uv.refine import rounding
 from hlle_uv.surface import Mesh
 
 log = logging.getLogger("hlle_uv")
@@ -213,7 +214,8 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
     inner = 1.0 - 2.0 * float(margin)
     uv = float(margin) + uv * (inner / extent) * np.array([1.0, aspect])
     mesh = Mesh(given.vertices[source], cut_faces, name=name, repairs=given.repairs)
-    stored = None if store is None else store(mesh.vertices, uv)
+    # The file's rounding must not fold the packed map either.
+    uv, stored, _ = rounding.store_valid(mesh, mesh.vertices, uv, store)
     points, coords = (mesh.vertices, uv) if stored is None else (stored.vertices, stored.uv)
     loops = topology.boundary_loops(cut_faces)
     measured = distortion.distortion_metrics(points, cut_faces, coords, boundary_loops=loops,
