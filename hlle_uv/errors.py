@@ -34,6 +34,11 @@ class InputError(HlleUvError):
     exit_code = EXIT_INPUT
 
 
+class TopologyError(InputError):
+    """A surface one cut-free chart cannot hold: closed, with handles, of
+    several parts or non-manifold (``--seams auto`` cuts it instead)."""
+
+
 class UsageError(HlleUvError):
     """An option value is invalid."""
 

@@ -16,7 +16,7 @@ from hlle_uv.app.files import MESH_SUFFIXES
 from hlle_uv.app.jsonio import json_text, write_json
 from hlle_uv.app.outcomes import about
 from hlle_uv.app.progress import StageProgress
-from hlle_uv.errors import UsageError
+from hlle_uv.errors import TopologyError, UsageError
 
 log = logging.getLogger("hlle_uv")
 
@@ -86,12 +86,8 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     mesh = formats.load_mesh(input_path, clean=False)
     if image is None:
         image = texture.checker_texture(squares=checker, size=texture_size)
-    # Texels square on the surface; the metrics are measured on the
-    # numbers the output file stores.
-    result = _flattener(mesh, seams)(
-        mesh.vertices, mesh.faces, samples=samples, refine=refine, margin=margin, seed=seed,
-        name=Path(input_path).name, repairs=mesh.repairs, progress=progress,
-        aspect=image.aspect, store=lambda vertices, uv: formats.store_output(out, vertices, uv))
+    result = _flatten(mesh, input_path, out, image, progress=progress, seams=seams,
+                      samples=samples, refine=refine, margin=margin, seed=seed)
     # Reported only once the mesh is accepted, so a refusal stays one line.
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
@@ -118,16 +114,25 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     return m
 
 
-def _flattener(mesh, seams):
-    """:func:`hlle_uv.pipeline.unwrap`, or the atlas where ``seams="auto"`` meets a mesh that needs cuts."""
-    if seams == "auto":
+def _flatten(mesh, input_path, out, image, *, progress, seams, **options):
+    """The map of ``mesh``: one chart, or (``seams="auto"``) an atlas where one cannot hold it."""
+    from hlle_uv import formats, pipeline
+
+    # Texels square on the surface; the metrics are measured on the
+    # numbers the output file stores.
+    arguments = {**options, "name": Path(input_path).name, "repairs": mesh.repairs,
+                 "progress": progress, "aspect": image.aspect,
+                 "store": lambda vertices, uv: formats.store_output(out, vertices, uv)}
+    try:
+        return pipeline.unwrap(mesh.vertices, mesh.faces, **arguments)
+    except TopologyError:
+        # The check stage decides: what one chart cannot hold is cut into
+        # an atlas, unless --seams never keeps the refusal.
+        if seams != "auto":
+            raise
         from hlle_uv import atlas
 
-        if atlas.topology_cuts(mesh.vertices, mesh.faces):
-            return atlas.unwrap_atlas
-    from hlle_uv import pipeline
-
-    return pipeline.unwrap
+        return atlas.unwrap_atlas(mesh.vertices, mesh.faces, **arguments)
 
 
 def _given_texture(texture_path, checker, texture_size):

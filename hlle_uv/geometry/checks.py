@@ -18,7 +18,7 @@ import numpy as np
 
 from hlle_uv import _native as native
 from hlle_uv import execution
-from hlle_uv.errors import InputError, count_words
+from hlle_uv.errors import InputError, TopologyError, count_words
 from hlle_uv.geometry import measures, topology
 from hlle_uv.geometry.frame import bounds, frame_of, outlier_notes
 from hlle_uv.surface import Mesh
@@ -413,13 +413,13 @@ def _refuse_pieces(work, executor, parallel):
     counts = work.edges[1]
     n_comp, _ = components.result()
     if n_comp > 1:
-        raise InputError(
+        raise TopologyError(
             f"the mesh has {n_comp:,} connected components; "
             "hlle-uv needs one connected surface"
         )
     n_nonmanifold = int((counts > 2).sum())
     if n_nonmanifold:
-        raise InputError(
+        raise TopologyError(
             f"{count_words(n_nonmanifold, 'non-manifold edge')} "
             "(shared by more than two faces)"
         )
@@ -445,12 +445,12 @@ def _orientation_flips(work, executor, parallel):
         flip, failure = None, exc
     bowties = bowties.result()
     if len(bowties):
-        raise InputError(
+        raise TopologyError(
             f"{count_words(len(bowties), 'non-manifold vertex', 'non-manifold vertices')}"
             " (where separate fans of faces touch at a single point)"
         )
     if not np.any(edges[1] == 1):
-        raise InputError("no boundary: hlle-uv flattens open surfaces")
+        raise TopologyError("no boundary: hlle-uv flattens open surfaces")
     if failure is not None:
         raise failure
     if flip is None:
@@ -465,7 +465,7 @@ def _refuse_handles(work):
     """Refuse a surface ``work`` (a Mesh) of genus above 0."""
     genus, n_loops = surface_genus(work.faces, work.n_vertices, work.edges)
     if genus:
-        raise InputError(
+        raise TopologyError(
             f"the surface has genus {genus} ({count_words(genus, 'handle')}) and "
             f"{count_words(n_loops, 'boundary loop')}: only a surface of genus 0 "
             "(a disk with holes) flattens without cuts"
