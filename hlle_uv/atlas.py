@@ -186,6 +186,7 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
     given = checks.clean(Mesh(np.asarray(vertices, dtype=np.float64),
                               np.asarray(faces, dtype=np.int64), name=name,
                               repairs=tuple(repairs)))
+    reasons = topology_cuts(given.vertices, given.faces)
     given = _manifold(given)
     charts = _component_charts(given.vertices, given.faces)
     maps, sizes = [], []
@@ -227,7 +228,6 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
         seams=seams, cuts=[c.reason for c in charts if c.reason], boundary_loops=len(loops),
         repairs=list(given.repairs), n_samples=0,
         seconds={"total": round(time.perf_counter() - start, 4)})
-    reasons = topology_cuts(vertices, faces)
     log.warning("%s: %s: cut into %d chart%s with %d seam edges (--seams never refuses it)",
                 name, reasons, n_charts, "" if n_charts == 1 else "s", seams)
     return pipeline.UnwrapResult(mesh=mesh, uv=uv, metrics=measured, samples=np.zeros(0, int),

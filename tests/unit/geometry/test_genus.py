@@ -99,7 +99,19 @@ def test_the_refusal_comes_before_any_work():
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "pretzel.obj"
         trimesh.Trimesh(vertices, faces, process=False).export(path)
-        result = CliRunner().invoke(main, [str(path), "-o", str(Path(folder) / "p.glb")])
+        result = CliRunner().invoke(main, [str(path), "-o", str(Path(folder) / "p.glb"),
+                                           "--seams", "never"])
         assert result.exit_code == 1
         assert result.stderr.count("\n") == 1 and "genus 2" in result.stderr
         assert sorted(p.name for p in Path(folder).iterdir()) == ["pretzel.obj"]
+        # By default the handles are cut instead: a valid atlas, and a note why.
+        metrics = Path(folder) / "m.json"
+        result = CliRunner().invoke(main, [str(path), "-o", str(Path(folder) / "p.glb"),
+                                           "--metrics", str(metrics), "-q"])
+        assert result.exit_code == 0, result.stderr
+        assert "genus 2" in result.stderr and "--seams never" in result.stderr
+        import json
+
+        run = json.loads(metrics.read_text())
+        assert run["flipped"] == 0 and run["boundary_intersections"] == 0
+        assert run["seams"] > 0 and run["cuts"] == ["genus 2"]
