@@ -244,6 +244,25 @@ def test_khronos_validator_reports_nothing(tmp_path, offset):
         issues["messages"]
 
 
+@pytest.mark.skipif(not _node_package("gltf-validator"), reason="node or gltf-validator not installed")
+def test_an_atlas_glb_passes_the_khronos_validator(tmp_path):
+    """Seams as split vertices: still no error, warning, info or hint."""
+    import trimesh
+
+    from hlle_uv.atlas import unwrap_atlas
+
+    torus = trimesh.creation.torus(major_radius=2.0, minor_radius=0.7, major_sections=24,
+                                   minor_sections=12)
+    result = unwrap_atlas(np.asarray(torus.vertices), np.asarray(torus.faces), margin=0.02)
+    assert result.metrics["seams"] > 0
+    (path,) = hio.write_textured(tmp_path / "atlas.glb", result.mesh.vertices, result.mesh.faces,
+                                 result.uv, checker_texture(squares=4, size=64))
+    issues = _validate(path)["issues"]
+    counts = {k: issues[k] for k in ("numErrors", "numWarnings", "numInfos", "numHints")}
+    assert counts == {"numErrors": 0, "numWarnings": 0, "numInfos": 0, "numHints": 0}, \
+        issues["messages"]
+
+
 def _three(path):
     run = subprocess.run(["node", str(THREE_SCRIPT), str(NODE_MODULES / "three"), str(path)],
                          capture_output=True, text=True, timeout=120, check=False)
