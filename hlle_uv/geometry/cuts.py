@@ -231,6 +231,13 @@ def opening_cut(vertices, faces):
         p = int(parent[v])
         path.append((min(v, p), max(v, p)))
         v = p
+    if len(path) == 1:
+        # A one-edge slit opens nothing (its two ends stay single vertices
+        # and its two sides one edge): go on by an edge of a face at it.
+        a, b = path[0]
+        face = faces[np.flatnonzero(np.any(faces == a, axis=1) & np.any(faces == b, axis=1))[0]]
+        c = int(face[(face != a) & (face != b)][0])
+        path.append((min(b, c), max(b, c)))
     return np.array(path, dtype=np.int64).reshape(-1, 2)
 
 

@@ -74,3 +74,28 @@ def test_two_spheres_pack_into_one_square_at_one_texel_density():
     first = np.arange(len(f)) < len(a[1])
     ratio = uv_area[first].sum() / area[first].sum(), uv_area[~first].sum() / area[~first].sum()
     assert abs(ratio[0] / ratio[1] - 1) < 0.2
+
+
+def test_the_smallest_closed_surface_is_opened_by_a_two_edge_slit():
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    faces = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+    result = atlas.unwrap_atlas(vertices, faces, margin=0.02)
+    _check(result, len(vertices))
+    assert result.metrics["seams"] == 2
+
+
+def test_random_closed_and_multi_part_meshes_give_valid_atlases():
+    rng = np.random.default_rng(7)
+    for trial in range(4):
+        parts = []
+        for k in range(int(rng.integers(1, 4))):
+            sphere = trimesh.creation.icosphere(subdivisions=int(rng.integers(1, 3)))
+            v = np.asarray(sphere.vertices) * rng.uniform(0.5, 2.0, size=3)  # an ellipsoid
+            v = v + rng.normal(scale=0.03, size=v.shape) + [4.0 * k, 0, 0]
+            parts.append((v, np.asarray(sphere.faces)))
+        offsets = np.cumsum([0] + [len(v) for v, _ in parts])
+        vertices = np.vstack([v for v, _ in parts])
+        faces = np.vstack([f + offsets[i] for i, (_, f) in enumerate(parts)])
+        result = atlas.unwrap_atlas(vertices, faces, margin=0.02)
+        _check(result, len(vertices))
+        assert result.metrics["charts"] == len(parts), trial
