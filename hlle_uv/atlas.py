@@ -126,6 +126,101 @@ def _component_charts(vertices, faces):
     return charts
 
 
+#: Charts are slit further while their stretch_l2 is above this (unless
+#: --max-stretch says otherwise): the stretch of a good atlas chart.
+STRETCH_TARGET = 1.1
+#: At most this many slits per chart, each one more flattening of it.
+MAX_SLITS = 6
+#: Rings over which a slit's start looks for compression.
+SMOOTHING_RINGS = 5
+
+
+def _flattened(vertices, chart, name, stretch_target, options):
+    """Flatten ``chart``; slit it while its stretch stays above the target and slits help.
+
+    Each slit runs from the interior vertex whose triangles are most
+    compressed (the largest per-triangle L2 stretch, Sander et al.) along
+    a shortest path to the chart's boundary, as the cut augmentation of
+    geometry images (Gu, Gortler and Hoppe 2002): the map can then open
+    there, the way a cone singularity relieves a closed surface's
+    curvature.  A slit is kept only when it lowers the chart's stretch.
+
+    Returns
+    -------
+    chart : Chart
+        With the slits' vertices split.
+    faces : (f, 3) int64
+        Its triangles as the one-chart pipeline checked them.
+    uv : (k, 2) float64
+        In surface units (UV area equal to 3D area), its box at the origin.
+    """
+    from hlle_uv import pipeline
+
+    result = pipeline.unwrap(vertices[chart.vertices], chart.chart_faces, margin=0.0, name=name,
+                             **options)
+    for _ in range(MAX_SLITS if stretch_target is not None else 0):
+        if not result.metrics["stretch_l2"] > stretch_target:
+            break
+        slit = _slit(vertices[chart.vertices], result.mesh.faces, result.uv)
+        if slit is None:
+            break
+        chart_faces, source = cuts.cut_open(result.mesh.faces, len(chart.vertices), slit)
+        trial = pipeline.unwrap(vertices[chart.vertices[source]], chart_faces, margin=0.0,
+                                name=name, **options)
+        if not trial.metrics["stretch_l2"] < result.metrics["stretch_l2"]:
+            break
+        chart = Chart(faces=chart.faces, vertices=chart.vertices[source], chart_faces=chart_faces,
+                      reason=chart.reason or "stretch", seam_edges=chart.seam_edges + len(slit))
+        result = trial
+    if len(result.mesh.faces) != len(chart.chart_faces):
+        raise InputError(f"{name} lost triangles in its check")
+    # Surface units: the chart's UV area made its 3D area, so that every
+    # chart gets the same texels per unit of surface on average.
+    uv = result.uv * np.sqrt(_area(vertices[chart.vertices], result.mesh.faces)
+                             / max(float(np.sum(np.abs(_uv_area(result.uv, result.mesh.faces)))),
+                                   1e-300))
+    return chart, result.mesh.faces, uv - uv.min(axis=0)
+
+
+def _slit(vertices, faces, uv):
+    """Edges (k, 2) of a shortest path from the most compressed interior vertex to the
+    boundary, or None when every vertex is on the boundary."""
+    from hlle_uv.metrics import distortion
+
+    s1, s2, _, area3d, area_uv = distortion.triangle_singular_values(vertices, faces, uv)
+    scale = np.sqrt(area3d.sum() / max(float(np.abs(area_uv).sum()), 1e-300))
+    low = np.maximum(s2 * scale, 1e-12)
+    stretch = 0.5 * (1.0 / np.maximum(s1 * scale, 1e-12) ** 2 + 1.0 / low ** 2)
+    # Per vertex, the 3D-area-weighted mean over its triangles, smoothed over
+    # a few rings: a region that is compressed, not one sliver.
+    n = len(vertices)
+    weight = np.bincount(faces.ravel(), weights=np.repeat(area3d, 3), minlength=n)
+    worst = np.bincount(faces.ravel(), weights=np.repeat(area3d * stretch, 3),
+                        minlength=n) / np.maximum(weight, 1e-300)
+    adjacency = topology.vertex_adjacency(faces, n).astype(np.float64)
+    degree = np.maximum(np.asarray(adjacency.sum(axis=1)).ravel(), 1.0)
+    for _ in range(SMOOTHING_RINGS):
+        worst = 0.5 * worst + 0.5 * (adjacency @ worst) / degree
+    edges, counts, _ = topology.edge_counts(faces)
+    rim = np.unique(edges[counts == 1])
+    worst[rim] = -1.0
+    start = int(np.argmax(worst))
+    if worst[start] < 0:
+        return None
+    graph = topology.edge_length_graph(vertices, faces, edges=(edges, counts, None))
+    from scipy.sparse import csgraph
+
+    _, parent, _ = csgraph.dijkstra(graph, indices=rim, min_only=True, return_predecessors=True)
+    path, v = [], start
+    while parent[v] >= 0:
+        p = int(parent[v])
+        path.append((min(v, p), max(v, p)))
+        v = p
+    # (A slit reaching the boundary opens however short: its boundary end
+    # splits in two.)
+    return np.array(path, dtype=np.int64) if path else None
+
+
 def _area(vertices, faces):
     a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
     return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
@@ -157,7 +252,7 @@ def _shelf_pack(sizes, gap):
 
 
 def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0, store=None,
-                 **options):
+                 stretch_target=STRETCH_TARGET, **options):
     """Cut, flatten chart by chart, and pack: one atlas in the unit square.
 
     Parameters
@@ -169,6 +264,9 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
     name, repairs, aspect, store
         As :func:`hlle_uv.pipeline.unwrap` takes them; ``store`` receives the
         cut mesh's vertices.
+    stretch_target : float or None
+        A chart whose ``stretch_l2`` stays above it is slit further
+        (:func:`_flattened`); None: topological cuts only.
     **options
         ``samples``, ``refine``, ``seed``, ``progress``: passed to each
         chart's :func:`hlle_uv.pipeline.unwrap`.
@@ -191,18 +289,10 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
     charts = _component_charts(given.vertices, given.faces)
     maps, sizes = [], []
     for k, chart in enumerate(charts):
-        result = pipeline.unwrap(given.vertices[chart.vertices], chart.chart_faces, margin=0.0,
-                                 name=f"{name} chart {k + 1}", **options)
-        if len(result.mesh.faces) != len(chart.chart_faces):
-            raise InputError(f"chart {k + 1} lost triangles in its check")
-        # Surface units: the chart's UV area made its 3D area, so that
-        # every chart gets the same texels per unit of surface on average.
-        chart_vertices = given.vertices[chart.vertices]
-        uv = result.uv * np.sqrt(_area(chart_vertices, result.mesh.faces)
-                                 / max(float(np.sum(np.abs(_uv_area(result.uv, result.mesh.faces)))),
-                                       1e-300))
-        uv = uv - uv.min(axis=0)
-        maps.append((result.mesh.faces, uv))
+        chart, chart_faces, uv = _flattened(given.vertices, chart, f"{name} chart {k + 1}",
+                                            stretch_target, options)
+        charts[k] = chart
+        maps.append((chart_faces, uv))
         sizes.append(uv.max(axis=0))
     sizes = np.array(sizes)
     gap = float(margin) * 2.0 * float(np.sqrt(np.sum(sizes[:, 0] * sizes[:, 1])))
