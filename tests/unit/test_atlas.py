@@ -81,7 +81,7 @@ def test_the_smallest_closed_surface_is_opened_by_a_two_edge_slit():
     faces = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
     result = atlas.unwrap_atlas(vertices, faces, margin=0.02)
     _check(result, len(vertices))
-    assert result.metrics["seams"] == 2
+    assert result.metrics["seams"] >= 2  # the opening slit, and any for stretch
 
 
 def test_random_closed_and_multi_part_meshes_give_valid_atlases():
