@@ -252,7 +252,7 @@ def _shelf_pack(sizes, gap):
 
 
 def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0, store=None,
-                 stretch_target=STRETCH_TARGET, **options):
+                 stretch_target=STRETCH_TARGET, announce=True, **options):
     """Cut, flatten chart by chart, and pack: one atlas in the unit square.
 
     Parameters
@@ -267,6 +267,8 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
     stretch_target : float or None
         A chart whose ``stretch_l2`` stays above it is slit further
         (:func:`_flattened`); None: topological cuts only.
+    announce : bool
+        Log the one warning line that says why and how the mesh was cut.
     **options
         ``samples``, ``refine``, ``seed``, ``progress``: passed to each
         chart's :func:`hlle_uv.pipeline.unwrap`.
@@ -318,7 +320,8 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
         seams=seams, cuts=[c.reason for c in charts if c.reason], boundary_loops=len(loops),
         repairs=list(given.repairs), n_samples=0,
         seconds={"total": round(time.perf_counter() - start, 4)})
-    log.warning("%s: %s: cut into %d chart%s with %d seam edges (--seams never refuses it)",
-                name, reasons, n_charts, "" if n_charts == 1 else "s", seams)
+    if announce:
+        log.warning("%s: %s: cut into %d chart%s with %d seam edges (--seams never refuses it)",
+                    name, reasons, n_charts, "" if n_charts == 1 else "s", seams)
     return pipeline.UnwrapResult(mesh=mesh, uv=uv, metrics=measured, samples=np.zeros(0, int),
                                  eigenvalues=np.full(3, np.nan), stored=stored)

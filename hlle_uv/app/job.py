@@ -37,7 +37,8 @@ def output_path(input_path, output):
 
 
 def map_file(input_path, output, *, texture_path, checker, texture_size, samples, seed, margin,
-             refine="isometric", seams="never", metrics_path=None, progress=None, pictures=None):
+             refine="isometric", seams="never", seam_stretch=None, metrics_path=None, progress=None,
+             pictures=None):
     """Flatten one file and write its outputs (checked before the mesh is read).
 
     Parameters
@@ -52,9 +53,11 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     samples, seed, margin, refine
         As :func:`hlle_uv.unwrap` takes them.
     seams : {"never", "auto"}
-        ``"auto"``: a mesh the one-chart path refuses for its topology
-        (closed, handles, several parts, non-manifold) is cut into charts
+        ``"auto"``: a mesh one chart cannot hold is cut into an atlas
         (:func:`hlle_uv.atlas.unwrap_atlas`).
+    seam_stretch : float, optional
+        ``--max-stretch`` with ``seams="auto"``: the stretch charts are slit
+        down to (default 1.1), and that an open surface's one chart may have.
     metrics_path : str, optional
         Also write the metrics JSON there (``"-"``: stdout, last).
     progress : callable, optional
@@ -87,7 +90,8 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     if image is None:
         image = texture.checker_texture(squares=checker, size=texture_size)
     result = _flatten(mesh, input_path, out, image, progress=progress, seams=seams,
-                      samples=samples, refine=refine, margin=margin, seed=seed)
+                      seam_stretch=seam_stretch, samples=samples, refine=refine, margin=margin,
+                      seed=seed)
     # Reported only once the mesh is accepted, so a refusal stays one line.
     for note in result.mesh.repairs:
         log.warning("%s: %s", input_path, note)
@@ -114,8 +118,9 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
     return m
 
 
-def _flatten(mesh, input_path, out, image, *, progress, seams, **options):
-    """The map of ``mesh``: one chart, or (``seams="auto"``) an atlas where one cannot hold it."""
+def _flatten(mesh, input_path, out, image, *, progress, seams, seam_stretch, **options):
+    """The map of ``mesh``: one chart, or (``seams="auto"``) an atlas where one cannot hold it
+    or, given ``seam_stretch``, where one chart's stretch exceeds it."""
     from hlle_uv import formats, pipeline
 
     # Texels square on the surface; the metrics are measured on the
@@ -124,7 +129,7 @@ def _flatten(mesh, input_path, out, image, *, progress, seams, **options):
                  "progress": progress, "aspect": image.aspect,
                  "store": lambda vertices, uv: formats.store_output(out, vertices, uv)}
     try:
-        return pipeline.unwrap(mesh.vertices, mesh.faces, **arguments)
+        result = pipeline.unwrap(mesh.vertices, mesh.faces, **arguments)
     except TopologyError:
         # The check stage decides: what one chart cannot hold is cut into
         # an atlas, unless --seams never keeps the refusal.
@@ -132,7 +137,22 @@ def _flatten(mesh, input_path, out, image, *, progress, seams, **options):
             raise
         from hlle_uv import atlas
 
-        return atlas.unwrap_atlas(mesh.vertices, mesh.faces, **arguments)
+        target = atlas.STRETCH_TARGET if seam_stretch is None else seam_stretch
+        return atlas.unwrap_atlas(mesh.vertices, mesh.faces, stretch_target=target, **arguments)
+    if seams != "auto" or seam_stretch is None or result.metrics["stretch_l2"] <= seam_stretch:
+        return result
+    from hlle_uv import atlas
+
+    # Seams are worth it only if they bring the map within the target; else
+    # the cut-free map stands (and its gate reports the stretch).
+    slit = atlas.unwrap_atlas(mesh.vertices, mesh.faces, stretch_target=seam_stretch,
+                              announce=False, **arguments)
+    if not slit.metrics["stretch_l2"] <= seam_stretch:
+        return result
+    log.warning("%s: stretch_l2 %.4g above --max-stretch %g in one chart: slit into %d seam "
+                "edges for %.4g", input_path, result.metrics["stretch_l2"], seam_stretch,
+                slit.metrics["seams"], slit.metrics["stretch_l2"])
+    return slit
 
 
 def _given_texture(texture_path, checker, texture_size):

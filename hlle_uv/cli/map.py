@@ -59,7 +59,9 @@ log = logging.getLogger("hlle_uv")
               default=0.02, show_default=True, help="Free border of the unit square per side.")
 @click.option("--seams", type=click.Choice(["auto", "never"]), default="auto", show_default=True,
               help="'auto': cut a closed, handled, multi-part or non-manifold mesh into "
-                   "charts packed in one atlas (a note on stderr); 'never': refuse it.")
+                   "charts packed in one atlas (a note on stderr), slit further where "
+                   "stretch stays above 1.1 or --max-stretch, and slit an open surface "
+                   "whose one chart exceeds --max-stretch; 'never': refuse, never cut.")
 @gate_options(valid_map_required=True)
 @click.option("--out-dir", type=click.Path(file_okay=False), default=None,
               help="Batch: write OUT_DIR/<stem>.<format> per input (several inputs or a folder).")
@@ -95,7 +97,7 @@ def map_command(inputs, output, texture, checker, texture_size, samples, refine,
     # every file, so a new per-file option only needs adding here.
     options = {"texture_path": texture, "checker": checker, "texture_size": texture_size,
                    "samples": samples, "refine": refine, "seed": seed, "margin": margin,
-                   "seams": seams}
+                   "seams": seams, "seam_stretch": max_stretch}
     pictures = {"uv_plot_path": uv_plot_path, "color": uv_plot_color, "preview_path": preview_path,
                     "view": view}
     if out_dir is not None or len(inputs) > 1 or os.path.isdir(inputs[0]):
