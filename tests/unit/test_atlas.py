@@ -99,3 +99,15 @@ def test_random_closed_and_multi_part_meshes_give_valid_atlases():
         result = atlas.unwrap_atlas(vertices, faces, margin=0.02)
         _check(result, len(vertices))
         assert result.metrics["charts"] == len(parts), trial
+
+
+def test_the_triple_torus_sample_is_cut_at_its_handles():
+    from pathlib import Path
+
+    from hlle_uv.formats import load_mesh
+
+    mesh = load_mesh(Path(__file__).parents[2] / "sample_meshes" / "triple_torus.obj")
+    result = atlas.unwrap_atlas(mesh.vertices, mesh.faces, margin=0.02)
+    _check(result, len(mesh.vertices))
+    assert result.metrics["cuts"] == ["genus 3"]
+    assert result.metrics["stretch_l2"] <= atlas.STRETCH_TARGET
