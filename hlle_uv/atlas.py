@@ -231,6 +231,23 @@ def _uv_area(uv, faces):
     return 0.5 * ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
 
 
+#: Texels between packed charts: bilinear filtering and a mip level or two
+#: then do not mix one chart's texels into another's.
+GAP_TEXELS = 4
+
+
+def _pack(sizes, gap_uv, inner, aspect):
+    """:func:`_shelf_pack` with a gap of ``gap_uv`` texture units after the packing is
+    scaled into ``inner`` (the gap in surface units depends on that scale)."""
+    gap = 0.0
+    for _ in range(3):
+        corners = _shelf_pack(sizes, gap)
+        extent = max(float(np.max(corners[:, 0] + sizes[:, 0])),
+                     float(np.max(corners[:, 1] + sizes[:, 1])) * aspect)
+        gap = gap_uv * extent / inner
+    return _shelf_pack(sizes, gap)
+
+
 def _shelf_pack(sizes, gap):
     """Lower-left corners (c, 2) of boxes ``sizes`` (c, 2) packed in rows, tallest first.
 
@@ -252,7 +269,7 @@ def _shelf_pack(sizes, gap):
 
 
 def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0, store=None,
-                 stretch_target=STRETCH_TARGET, announce=True, **options):
+                 stretch_target=STRETCH_TARGET, announce=True, texels=1024, **options):
     """Cut, flatten chart by chart, and pack: one atlas in the unit square.
 
     Parameters
@@ -269,6 +286,9 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
         (:func:`_flattened`); None: topological cuts only.
     announce : bool
         Log the one warning line that says why and how the mesh was cut.
+    texels : int
+        Width of the texture in texels: charts are packed ``GAP_TEXELS``
+        texels apart.
     **options
         ``samples``, ``refine``, ``seed``, ``progress``: passed to each
         chart's :func:`hlle_uv.pipeline.unwrap`.
@@ -297,8 +317,7 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
         maps.append((chart_faces, uv))
         sizes.append(uv.max(axis=0))
     sizes = np.array(sizes)
-    gap = float(margin) * 2.0 * float(np.sqrt(np.sum(sizes[:, 0] * sizes[:, 1])))
-    corners = _shelf_pack(sizes, gap)
+    corners = _pack(sizes, GAP_TEXELS / float(texels), 1.0 - 2.0 * float(margin), aspect)
     offsets = np.cumsum([0] + [len(c.vertices) for c in charts])
     uv = np.vstack([m[1] + corners[k] for k, m in enumerate(maps)])
     cut_faces = np.vstack([m[0] + offsets[k] for k, m in enumerate(maps)])
