@@ -36,7 +36,11 @@ def write(out, meshes):
     default = sorted((REPO / "sample_meshes").glob("*.obj")) + [p for p in SHARED if p.is_file()]
     for path in meshes or default:
         mesh = load_mesh(path)
-        maps[Path(path).name] = hlle_uv.unwrap(mesh.vertices, mesh.faces).uv
+        try:
+            maps[Path(path).name] = hlle_uv.unwrap(mesh.vertices, mesh.faces).uv
+        except hlle_uv.TopologyError:  # the closed genus-3 sample: an atlas
+            maps[Path(path).name] = hlle_uv.unwrap_atlas(mesh.vertices, mesh.faces,
+                                                         margin=0.02).uv
     np.savez(out, **maps)
     print(f"{out}: {len(maps)} maps from hlle_uv {hlle_uv.__version__} at {hlle_uv.__file__}")
 
