@@ -71,8 +71,8 @@ def _hlle_uv(command, path, folder):
         return seconds, {"exit": run.returncode, "error": run.stderr.strip()}
     from hlle_uv.formats import load_uv_mesh
 
-    written = load_uv_mesh(out)
-    measured = _measure(written.vertices, written.faces, written.corner_uv)
+    vertices, faces, corner_uv = load_uv_mesh(out)
+    measured = _measure(vertices, faces, corner_uv)
     measured["exit"] = run.returncode
     measured["run_metrics"] = {k: json.loads(metrics.read_text()).get(k)
                                for k in ("seams", "charts", "stretch_l2", "cuts")}
