@@ -1,19 +1,21 @@
 """Surfaces the one-chart path refuses: cut into charts, each flattened, packed in one square.
 
-:func:`topology_cuts` says whether a mesh needs seams at all: a closed
-surface, one with handles, or several components cannot be flattened as
-one cut-free chart.  :func:`unwrap_atlas` then
+:func:`topology_cuts` says why a mesh needs seams: a closed surface, one
+with handles, several components or non-manifold edges and vertices
+cannot be flattened as one cut-free chart.  :func:`unwrap_atlas` then
 
-1. splits the mesh into its connected components;
+1. splits non-manifold edges and bowtie vertices apart, orients every
+   part consistently, and takes each connected component as a chart;
 2. cuts each one to genus 0 with at least one boundary loop
    (:mod:`hlle_uv.geometry.cuts`: tree-cotree loops for the handles, a
    shortest path between far vertices to open a closed sphere);
-3. flattens each cut component with the one-chart pipeline
+3. flattens each chart with the one-chart pipeline
    (:func:`hlle_uv.pipeline.unwrap`: HLLE, then the guaranteed flip-free
-   path), in surface units (the chart's ``uv_scale`` undone);
-4. packs the charts' boxes in rows (tallest first) with a gap of
-   ``margin`` of the square between them, and scales the packing
-   uniformly into the square, so every chart has the same texel density.
+   path), slitting it toward its boundary while its stretch stays above
+   the target and a slit helps (:func:`_flattened`);
+4. scales each chart so that its UV area is its 3D area (one texel
+   density), packs the charts' boxes in rows, tallest first, a few texels
+   apart, and scales the packing uniformly into the square.
 
 The result has one UV per vertex of the cut mesh: seam vertices are split
 (their positions repeated), which a GLB stores as they are.
@@ -27,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hlle_uv.errors import InputError
+from hlle_uv.errors import InputError, count_words
 from hlle_uv.geometry import checks, cuts, topology
 from hlle_uv.refine import rounding
 from hlle_uv.surface import Mesh
@@ -94,11 +96,33 @@ def _manifold(mesh):
     new_faces, source = cuts.cut_open(faces, len(mesh.vertices), np.zeros((0, 2), np.int64))
     notes = []
     if many:
-        notes.append(f"split {many} non-manifold edges")
+        notes.append(f"split {count_words(many, 'non-manifold edge')} apart")
     if len(bowties):
-        notes.append(f"split {len(bowties)} non-manifold vertices")
+        notes.append(f"split {count_words(len(bowties), 'non-manifold vertex', 'non-manifold vertices')} apart")
     return Mesh(mesh.vertices[source], new_faces, name=mesh.name,
                 repairs=tuple(mesh.repairs) + tuple(notes))
+
+
+def _oriented(mesh):
+    """``mesh`` with every part's faces wound one way (the one of larger area), or refused.
+
+    Cutting keeps only edges whose two faces agree on orientation, so a
+    part wound inconsistently would fall apart along its disagreements.
+    """
+    from hlle_uv.geometry import measures
+
+    flip = topology.orientation_flips(mesh.faces,
+                                      weights=measures.face_areas(mesh.vertices, mesh.faces))
+    if flip is None:
+        raise InputError("the surface is not orientable (like a Moebius strip); "
+                         "hlle-uv needs an orientable surface")
+    if not np.any(flip):
+        return mesh
+    faces = mesh.faces.copy()
+    faces[flip] = faces[flip][:, ::-1]
+    # Worded as the check stage words it.
+    return Mesh(mesh.vertices, faces, name=mesh.name, repairs=tuple(mesh.repairs) + (
+        f"re-oriented {count_words(int(flip.sum()), 'face')} for consistent orientation",))
 
 
 def _component_charts(vertices, faces):
@@ -307,7 +331,7 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
                               np.asarray(faces, dtype=np.int64), name=name,
                               repairs=tuple(repairs)))
     reasons = topology_cuts(given.vertices, given.faces)
-    given = _manifold(given)
+    given = _oriented(_manifold(given))
     charts = _component_charts(given.vertices, given.faces)
     maps, sizes = [], []
     for k, chart in enumerate(charts):

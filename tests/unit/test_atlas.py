@@ -111,3 +111,34 @@ def test_the_triple_torus_sample_is_cut_at_its_handles():
     _check(result, len(mesh.vertices))
     assert result.metrics["cuts"] == ["genus 3"]
     assert result.metrics["stretch_l2"] <= atlas.STRETCH_TARGET
+
+
+def test_a_closed_surface_wound_inconsistently_is_reoriented_then_cut():
+    vertices, faces = _sphere()
+    faces = faces.copy()
+    faces[::7] = faces[::7][:, ::-1]
+    result = atlas.unwrap_atlas(vertices, faces, margin=0.02)
+    _check(result, len(vertices))
+    assert result.metrics["charts"] == 1
+    assert any("re-oriented" in note for note in result.mesh.repairs)
+
+
+def test_a_moebius_strip_is_refused():
+    import pytest
+
+    from hlle_uv.errors import InputError
+
+    n = 24
+    t = np.arange(n) * 2 * np.pi / n
+    rim = []
+    for w in (-0.3, 0.3):
+        rim.append(np.column_stack([(1 + w * np.cos(t / 2)) * np.cos(t),
+                                    (1 + w * np.cos(t / 2)) * np.sin(t), w * np.sin(t / 2)]))
+    vertices = np.vstack(rim)
+    faces = []
+    for i in range(n - 1):
+        faces += [[i, i + 1, n + i + 1], [i, n + i + 1, n + i]]
+    # The last band joins each side to the other: a half twist.
+    faces += [[n - 1, n, 0], [n - 1, 0, 2 * n - 1]]
+    with pytest.raises(InputError, match="not orientable"):
+        atlas.unwrap_atlas(vertices, np.array(faces), margin=0.02)
