@@ -178,32 +178,55 @@ def _flattened(vertices, chart, name, stretch_target, options):
     uv : (k, 2) float64
         In surface units (UV area equal to 3D area), its box at the origin.
     """
-    from hlle_uv import pipeline
-
-    result = pipeline.unwrap(vertices[chart.vertices], chart.chart_faces, margin=0.0, name=name,
-                             **options)
+    faces, uv, stretch = _chart_map(vertices[chart.vertices], chart.chart_faces, name, options)
     for _ in range(MAX_SLITS if stretch_target is not None else 0):
-        if not result.metrics["stretch_l2"] > stretch_target:
+        if not stretch > stretch_target:
             break
-        slit = _slit(vertices[chart.vertices], result.mesh.faces, result.uv)
+        slit = _slit(vertices[chart.vertices], faces, uv)
         if slit is None:
             break
-        chart_faces, source = cuts.cut_open(result.mesh.faces, len(chart.vertices), slit)
-        trial = pipeline.unwrap(vertices[chart.vertices[source]], chart_faces, margin=0.0,
-                                name=name, **options)
-        if not trial.metrics["stretch_l2"] < result.metrics["stretch_l2"]:
+        chart_faces, source = cuts.cut_open(faces, len(chart.vertices), slit)
+        trial = _chart_map(vertices[chart.vertices[source]], chart_faces, name, options)
+        if not trial[2] < stretch:
             break
         chart = Chart(faces=chart.faces, vertices=chart.vertices[source], chart_faces=chart_faces,
                       reason=chart.reason or "stretch", seam_edges=chart.seam_edges + len(slit))
-        result = trial
-    if len(result.mesh.faces) != len(chart.chart_faces):
-        raise InputError(f"{name} lost triangles in its check")
+        faces, uv, stretch = trial
     # Surface units: the chart's UV area made its 3D area, so that every
     # chart gets the same texels per unit of surface on average.
-    uv = result.uv * np.sqrt(_area(vertices[chart.vertices], result.mesh.faces)
-                             / max(float(np.sum(np.abs(_uv_area(result.uv, result.mesh.faces)))),
-                                   1e-300))
-    return chart, result.mesh.faces, uv - uv.min(axis=0)
+    uv = uv * np.sqrt(_area(vertices[chart.vertices], faces)
+                      / max(float(np.sum(np.abs(_uv_area(uv, faces)))), 1e-300))
+    return chart, faces, uv - uv.min(axis=0)
+
+
+def _chart_map(vertices, faces, name, options):
+    """One chart's flip-free map: ``(faces (f, 3), uv (k, 2), stretch_l2)``.
+
+    A chart is a disk (with holes) whose cut boundary HLLE's local fits
+    handle badly, so the one-chart pipeline mostly ends on its guaranteed
+    path after spending its HLLE attempt: the chart goes there directly,
+    Tutte's embedding refined without leaving the injective maps
+    (:mod:`hlle_uv.refine.bijective`).  Above that refinement's size
+    limit, or when ``--refine`` asks for less than ``isometric``, the
+    one-chart pipeline runs instead.
+    """
+    from hlle_uv import pipeline, tolerances
+    from hlle_uv.options import RefineMode
+    from hlle_uv.refine import bijective, reference, tutte
+
+    refine = RefineMode.parse(options.get("refine", RefineMode.ISOMETRIC))
+    if refine == RefineMode.ISOMETRIC and len(vertices) <= tolerances.BIJECTIVE_MAX_VERTICES:
+        loops = topology.boundary_loops(faces)
+        start = tutte.tutte_embedding(vertices, faces, loops)
+        uv, report = bijective.refine_bijective(
+            vertices, faces, start, loops, reference.reference_shapes(vertices, faces),
+            max_iterations=tolerances.BIJECTIVE_MAX_ITERATIONS)
+        if np.all(_uv_area(uv, faces) > 0) and np.isfinite(report.stretch_l2):
+            return faces, uv, float(report.stretch_l2)
+    result = pipeline.unwrap(vertices, faces, margin=0.0, name=name, **options)
+    if len(result.mesh.faces) != len(faces):
+        raise InputError(f"{name} lost triangles in its check")
+    return result.mesh.faces, result.uv, float(result.metrics["stretch_l2"])
 
 
 def _slit(vertices, faces, uv):
