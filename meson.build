@@ -60,6 +60,7 @@ py.install_sources(
   'hlle_uv/errors.py',
   'hlle_uv/execution.py',
   'hlle_uv/options.py',
+  'hlle_uv/packing.py',
   'hlle_uv/pipeline.py',
   'hlle_uv/starts.py',
   'hlle_uv/surface.py',

@@ -283,6 +283,27 @@ def _uv_area(uv, faces):
 GAP_TEXELS = 4
 
 
+def _packed(maps, sizes, margin, aspect, texels):
+    """Every chart's UVs, packed into the square inside ``margin``: (k, 2) stacked.
+
+    By the charts' shapes on a grid of ``GAP_TEXELS``-texel cells
+    (:func:`hlle_uv.packing.raster_pack`) for a square texture, else (or
+    should that not fit) their boxes in rows.
+    """
+    from hlle_uv import packing
+
+    inner = 1.0 - 2.0 * float(margin)
+    if aspect == 1.0 and len(maps) > 1:
+        resolution = int(np.clip(texels * inner / GAP_TEXELS, 32, 512))
+        placed = packing.raster_pack([(uv, faces) for faces, uv in maps], resolution)
+        if placed is not None:
+            return float(margin) + inner * np.vstack(placed)
+    corners = _pack(sizes, GAP_TEXELS / float(texels), inner, aspect)
+    uv = np.vstack([m[1] + corners[k] for k, m in enumerate(maps)])
+    extent = float(max(uv[:, 0].max(), uv[:, 1].max() * aspect))
+    return float(margin) + uv * (inner / extent) * np.array([1.0, aspect])
+
+
 def _pack(sizes, gap_uv, inner, aspect):
     """:func:`_shelf_pack` with a gap of ``gap_uv`` texture units after the packing is
     scaled into ``inner`` (the gap in surface units depends on that scale)."""
@@ -363,15 +384,10 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
         charts[k] = chart
         maps.append((chart_faces, uv))
         sizes.append(uv.max(axis=0))
-    sizes = np.array(sizes)
-    corners = _pack(sizes, GAP_TEXELS / float(texels), 1.0 - 2.0 * float(margin), aspect)
     offsets = np.cumsum([0] + [len(c.vertices) for c in charts])
-    uv = np.vstack([m[1] + corners[k] for k, m in enumerate(maps)])
     cut_faces = np.vstack([m[0] + offsets[k] for k, m in enumerate(maps)])
     source = np.concatenate([c.vertices for c in charts])
-    extent = float(max(uv[:, 0].max(), uv[:, 1].max() * aspect))
-    inner = 1.0 - 2.0 * float(margin)
-    uv = float(margin) + uv * (inner / extent) * np.array([1.0, aspect])
+    uv = _packed(maps, np.array(sizes), margin, aspect, texels)
     mesh = Mesh(given.vertices[source], cut_faces, name=name, repairs=given.repairs)
     # The file's rounding must not fold the packed map either.
     uv, stored, _ = rounding.store_valid(mesh, mesh.vertices, uv, store)
