@@ -33,7 +33,9 @@ def write(out, meshes):
     from hlle_uv.formats import load_mesh
 
     maps = {}
-    default = sorted((REPO / "sample_meshes").glob("*.obj")) + [p for p in SHARED if p.is_file()]
+    default = (sorted((REPO / "sample_meshes").glob("*.obj"))
+               + sorted((REPO / "sample_meshes" / "closed").glob("*.obj"))
+               + [p for p in SHARED if p.is_file()])
     for path in meshes or default:
         mesh = load_mesh(path)
         try:

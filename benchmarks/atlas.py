@@ -6,7 +6,7 @@ How to run it (from the repository, with the venv's ``bench`` extra)::
 
 For each mesh one cut-free chart cannot hold (``../shared/meshes/closed``,
 ``messy/truck_50_components``, ``hard/copyroom_planeopt`` and the bundled
-``sample_meshes/triple_torus.obj``) it runs, alternating, the installed
+``sample_meshes/closed/triple_torus.obj``) it runs, alternating, the installed
 ``hlle-uv MESH -o OUT.glb --metrics M.json`` as a subprocess (whole
 process: load, cut, map, pack, write) and xatlas 0.0.x's
 ``xatlas.parametrize`` on the same arrays in this process (charts and
@@ -38,7 +38,7 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("HLLE_UV_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
 MESHES = [SHARED / "closed" / "spot.obj", SHARED / "closed" / "maxplanck_closed.obj",
           SHARED / "messy" / "truck_50_components.obj", SHARED / "hard" / "copyroom_planeopt.ply",
-          REPO / "sample_meshes" / "triple_torus.obj"]
+          REPO / "sample_meshes" / "closed" / "triple_torus.obj"]
 
 
 def _measure(vertices, faces, corner_uv):

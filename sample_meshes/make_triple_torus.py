@@ -1,4 +1,4 @@
-"""Write sample_meshes/triple_torus.obj: a closed surface of genus 3.
+"""Write sample_meshes/closed/triple_torus.obj: a closed surface of genus 3.
 
 Three tori side by side, overlapping, united by a mesh boolean (needs
 ``pip install manifold3d trimesh``; neither is a dependency of hlle-uv).
@@ -20,7 +20,7 @@ def main():
         parts.append(torus)
     united = trimesh.boolean.union(parts, engine="manifold")
     assert united.is_watertight and united.euler_number == -4  # genus 3
-    out = Path(__file__).with_name("triple_torus.obj")
+    out = Path(__file__).with_name("closed") / "triple_torus.obj"
     lines = ["# triple_torus.obj: closed, genus 3 (sample_meshes/make_triple_torus.py)"]
     lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in np.asarray(united.vertices)]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(united.faces)]

@@ -11,7 +11,7 @@ from hlle_uv.metrics import uvmesh
 
 xatlas = pytest.importorskip("xatlas")
 
-SAMPLE = Path(__file__).parents[2] / "sample_meshes" / "triple_torus.obj"
+SAMPLE = Path(__file__).parents[2] / "sample_meshes" / "closed" / "triple_torus.obj"
 
 
 def test_fewer_than_a_third_of_xatlas_seams_on_the_genus_3_sample():

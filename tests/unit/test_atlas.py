@@ -106,7 +106,7 @@ def test_the_triple_torus_sample_is_cut_at_its_handles():
 
     from hlle_uv.formats import load_mesh
 
-    mesh = load_mesh(Path(__file__).parents[2] / "sample_meshes" / "triple_torus.obj")
+    mesh = load_mesh(Path(__file__).parents[2] / "sample_meshes" / "closed" / "triple_torus.obj")
     result = atlas.unwrap_atlas(mesh.vertices, mesh.faces, margin=0.02)
     _check(result, len(mesh.vertices))
     assert result.metrics["cuts"] == ["genus 3"]
