@@ -7,7 +7,7 @@ charts' own texels instead: each chart is drawn conservatively on a grid
 first, in whichever of two orientations (0 or 90 degrees: a rotation
 keeps the map's orientation) puts its top lowest, at the lowest, then
 leftmost, free position found by correlating its mask with the grid
-(FFT).  The scale starts where the charts would fill 80% of the square and
+(FFT, numpy's).  The scale starts where the charts would fill 80% of the square and
 shrinks by 7% until every chart fits.  This is the chart-level raster
 packing atlas tools use (xatlas's, for one), written compactly: one grid,
 two orientations, no search over positions beyond the first fit.
@@ -16,8 +16,6 @@ two orientations, no search over positions beyond the first fit.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
-from scipy.signal import fftconvolve
 
 from hlle_uv.pictures.raster import coverage_counts
 
@@ -45,9 +43,35 @@ def _mask(uv, faces, gap):
     points = np.clip(points, 0, [w - 1, h - 1])
     inside[points[:, 1], points[:, 0]] = True
     if gap:
-        inside = np.pad(inside, gap)
-        inside = ndimage.binary_dilation(inside, structure=np.ones((3, 3), bool), iterations=gap)
+        inside = _grown(np.pad(inside, gap), gap)
     return inside
+
+
+def _grown(mask, steps):
+    """``mask`` grown by ``steps`` texels in the 8 directions (a square dilation)."""
+    for _ in range(steps):
+        grown = mask.copy()
+        grown[1:] |= mask[:-1]
+        grown[:-1] |= mask[1:]
+        rows = grown.copy()
+        grown[:, 1:] |= rows[:, :-1]
+        grown[:, :-1] |= rows[:, 1:]
+        mask = grown
+    return mask
+
+
+def _overlaps(grid_spectrum, shape, mask):
+    """Covered texels under ``mask`` at every placement that keeps it inside the grid.
+
+    A circular cross-correlation by FFT (numpy's, so that packing does not
+    load scipy.signal, whose import costs more than a packing): entries
+    whose window does not wrap around are the linear ones.
+    """
+    h, w = mask.shape
+    padded = np.zeros(shape)
+    padded[:h, :w] = mask
+    full = np.fft.irfft2(grid_spectrum * np.conj(np.fft.rfft2(padded)), s=shape)
+    return full[:shape[0] - h + 1, :shape[1] - w + 1]
 
 
 def _fractions(steps):
@@ -67,11 +91,12 @@ def _rotated(uv):
 def _place(grid, masks):
     """The lowest-topped first fit of one of ``masks`` in ``grid``: ``(y, x, k)`` or None."""
     best = None
+    spectrum = np.fft.rfft2(grid)
     for k, mask in enumerate(masks):
         h, w = mask.shape
         if h > grid.shape[0] or w > grid.shape[1]:
             continue
-        overlap = fftconvolve(grid, mask[::-1, ::-1].astype(np.float64), mode="valid")
+        overlap = _overlaps(spectrum, grid.shape, mask)
         free = np.argwhere(overlap < 0.5)
         if not len(free):
             continue
