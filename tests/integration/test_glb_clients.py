@@ -291,6 +291,27 @@ def test_three_gltf_loader_reads_positions_normals_and_uvs(tmp_path):
     np.testing.assert_allclose(seen["worldTranslation"], translation, rtol=1e-7)
 
 
+@pytest.mark.skipif(not _node_package("three"), reason="node or three not installed")
+def test_three_gltf_loader_reads_an_atlas(tmp_path):
+    """Seams as split vertices: three.js reads one UV per split vertex, and the texture."""
+    import trimesh
+
+    from hlle_uv.atlas import unwrap_atlas
+
+    torus = trimesh.creation.torus(major_radius=2.0, minor_radius=0.7, major_sections=24,
+                                   minor_sections=12)
+    result = unwrap_atlas(np.asarray(torus.vertices), np.asarray(torus.faces), margin=0.02)
+    (path,) = hio.write_textured(tmp_path / "atlas.glb", result.mesh.vertices, result.mesh.faces,
+                                 result.uv, checker_texture(squares=4, size=64))
+    seen = _three(path)
+    n = len(result.mesh.vertices)
+    assert n > len(torus.vertices)  # seam vertices are split
+    assert seen["attributes"]["uv"] == {"count": n, "itemSize": 2}
+    assert seen["attributes"]["position"] == {"count": n, "itemSize": 3}
+    assert seen["index"] == 3 * len(result.mesh.faces)
+    assert seen["map"] is True
+
+
 # ------------------------------------------------------------------ texture
 
 
