@@ -1,4 +1,4 @@
-"""hlle-uv: cut-free UV parameterization of open triangle meshes.
+"""hlle-uv: cut-free UV parameterization of open triangle meshes, and atlases of the rest.
 
 The public API is :func:`unwrap` (one cut-free chart of an open surface)
 and :func:`unwrap_atlas` (charts of any other mesh, packed in one square;

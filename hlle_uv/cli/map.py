@@ -82,7 +82,11 @@ def map_command(inputs, output, texture, checker, texture_size, samples, refine,
                 seed, margin, seams, max_flipped, max_crossings, max_stretch, max_overlap, out_dir,
                 out_format, jobs, summary_path, dask_address, uv_plot_path, uv_plot_color, preview_path,
                 view, verbose, level):
-    """Flatten the open triangle mesh INPUT into one cut-free UV chart.
+    """Flatten the triangle mesh INPUT: one cut-free UV chart, or an atlas.
+
+    An open surface of genus 0 becomes one chart without cuts; a closed,
+    handled, multi-part or non-manifold mesh is cut into charts packed in
+    one texture (--seams never refuses it instead).
 
     Writes OUTPUT (.glb, or .obj + .mtl + image) with texture coordinates
     and the texture attached.  Several inputs, a folder or --out-dir run a
