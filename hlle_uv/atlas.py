@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from hlle_uv.errors import InputError, count_words
-from hlle_uv.geometry import checks, cuts, topology
+from hlle_uv.geometry import checks, cuts, measures, topology
+from hlle_uv.hlle import normalize
 from hlle_uv.refine import rounding
 from hlle_uv.surface import Mesh
 
@@ -109,20 +110,12 @@ def _oriented(mesh):
     Cutting keeps only edges whose two faces agree on orientation, so a
     part wound inconsistently would fall apart along its disagreements.
     """
-    from hlle_uv.geometry import measures
-
     flip = topology.orientation_flips(mesh.faces,
                                       weights=measures.face_areas(mesh.vertices, mesh.faces))
     if flip is None:
         raise InputError("the surface is not orientable (like a Moebius strip); "
                          "hlle-uv needs an orientable surface")
-    if not np.any(flip):
-        return mesh
-    faces = mesh.faces.copy()
-    faces[flip] = faces[flip][:, ::-1]
-    # Worded as the check stage words it.
-    return Mesh(mesh.vertices, faces, name=mesh.name, repairs=tuple(mesh.repairs) + (
-        f"re-oriented {count_words(int(flip.sum()), 'face')} for consistent orientation",))
+    return checks.reoriented(mesh, flip)
 
 
 def _component_charts(vertices, faces):
@@ -194,8 +187,8 @@ def _flattened(vertices, chart, name, stretch_target, options):
         faces, uv, stretch = trial
     # Surface units: the chart's UV area made its 3D area, so that every
     # chart gets the same texels per unit of surface on average.
-    uv = uv * np.sqrt(_area(vertices[chart.vertices], faces)
-                      / max(float(np.sum(np.abs(_uv_area(uv, faces)))), 1e-300))
+    uv = uv * np.sqrt(float(measures.face_areas(vertices[chart.vertices], faces).sum())
+                      / max(float(np.sum(np.abs(normalize.signed_areas(uv, faces)))), 1e-300))
     return chart, faces, uv - uv.min(axis=0)
 
 
@@ -221,7 +214,7 @@ def _chart_map(vertices, faces, name, options):
         uv, report = bijective.refine_bijective(
             vertices, faces, start, loops, reference.reference_shapes(vertices, faces),
             max_iterations=tolerances.BIJECTIVE_MAX_ITERATIONS)
-        if np.all(_uv_area(uv, faces) > 0) and np.isfinite(report.stretch_l2):
+        if np.all(normalize.signed_areas(uv, faces) > 0) and np.isfinite(report.stretch_l2):
             return faces, uv, float(report.stretch_l2)
     result = pipeline.unwrap(vertices, faces, margin=0.0, name=name, **options)
     if len(result.mesh.faces) != len(faces):
@@ -266,16 +259,6 @@ def _slit(vertices, faces, uv):
     # (A slit reaching the boundary opens however short: its boundary end
     # splits in two.)
     return np.array(path, dtype=np.int64) if path else None
-
-
-def _area(vertices, faces):
-    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-    return float(0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
-
-
-def _uv_area(uv, faces):
-    a, b, c = uv[faces[:, 0]], uv[faces[:, 1]], uv[faces[:, 2]]
-    return 0.5 * ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
 
 
 #: Texels between packed charts: bilinear filtering and a mip level or two

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hlle_uv.hlle import normalize
 from hlle_uv.pictures.raster import coverage_counts
 
 #: Starting fill of the square, and the scale step when the charts do not fit.
@@ -144,7 +145,7 @@ def raster_pack(charts, resolution, gap=1):
         Each chart's UVs in ``[0, 1]²``, in the order given; None when no
         scale in ``MAX_TRIES`` steps fits them (the caller packs boxes).
     """
-    total = sum(float(np.sum(np.abs(_signed(uv, faces)))) for uv, faces in charts)
+    total = sum(float(np.sum(np.abs(normalize.signed_areas(uv, faces)))) for uv, faces in charts)
     if not total > 0:
         return None
     scale = np.sqrt(START_FILL * resolution * resolution / total)
@@ -158,8 +159,3 @@ def raster_pack(charts, resolution, gap=1):
             return out
         scale *= SHRINK
     return None
-
-
-def _signed(uv, faces):
-    a, b, c = uv[faces[:, 0]], uv[faces[:, 1]], uv[faces[:, 2]]
-    return 0.5 * ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])

@@ -399,7 +399,7 @@ def checked_surface(mesh: Mesh, executor=None):
     _refuse_pieces(work, executor, parallel)
     flip = _orientation_flips(work, executor, parallel)
     _refuse_handles(work)
-    work = _reoriented(work, flip)
+    work = reoriented(work, flip)
     source = replace(work, vertices=vertices if kept is None else
                      np.ascontiguousarray(vertices[kept]))
     return source, work
@@ -472,7 +472,7 @@ def _refuse_handles(work):
         )
 
 
-def _reoriented(work, flip):
+def reoriented(work, flip):
     """``work`` (a Mesh) with the faces ``flip`` (m,) bool reversed, noted in
     its repairs: a new Mesh, whose derived arrays are computed afresh (a
     reversed triangle's cross product rounds differently)."""
