@@ -211,8 +211,10 @@ HLLE_REFINE_UPDATES_PER_VERTEX = 300
 #: The bijective refinement from Tutte's embedding (hlle_uv.refine.bijective):
 #: at most this many projected Newton iterations, each one pass over the
 #: mesh plus one sparse factorization, so its cost is bounded by a known
-#: multiple of the mesh's.
-BIJECTIVE_MAX_ITERATIONS = 200
+#: multiple of the mesh's.  Where the flip barrier keeps cutting the steps
+#: short (CAD slivers) the stretch still falls by about 1% per iteration
+#: after 100; the cap trades that tail for time.
+BIJECTIVE_MAX_ITERATIONS = 100
 
 #: Above this many vertices the Tutte path refines by the stretch stage's
 #: L-BFGS (multigrid preconditioner, crossing guard) instead of the

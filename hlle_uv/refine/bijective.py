@@ -20,10 +20,15 @@ without boundary crossings) stays injective through every iterate:
   weight that follows the mesh's energy (1% of it);
 - each step solves the projected Newton system (per-triangle Hessians
   made positive semi-definite through their analytic eigensystem, see
-  :func:`hlle_uv._native.kernels.newton_terms`) with a sparse LDLᵀ factorization
-  whose symbolic analysis is done once: the scaffold enters the system
-  only through its per-vertex 2x2 blocks, so the matrix's pattern is the
-  mesh's, and every refactorization is numeric only;
+  :func:`hlle_uv._native.kernels.newton_terms`) of mesh and scaffold by a
+  sparse Cholesky factorization (:mod:`hlle_uv.refine.newton`): the mesh's
+  block pattern is analysed once per descent and merged with each new
+  scaffold's, so only a rebuilt scaffold costs a symbolic analysis;
+- the first iterations minimize the symmetric Dirichlet energy against
+  progressive targets (Liu et al. 2018), each triangle's moved from its
+  current shape toward its 3D one only as far as keeps the step well
+  conditioned, so a start as distorted as Tutte's map of a thin part
+  costs tens of iterations, not a collapse of the step length;
 - the line search starts below the largest step at which any mesh or
   scaffold triangle would degenerate, then backtracks (Armijo).
 
@@ -180,12 +185,16 @@ def _area_matched(x, ref):
     return x * (1.0 / np.sqrt(area))
 
 
-#: Largest |log σ| of the map against the progressive targets, for all
-#: but the ``1 - PROGRESSIVE_QUANTILE`` most distorted triangles (a few
-#: slivers or intrinsically distorted triangles must not hold every target
-#: back).
-PROGRESSIVE_QUANTILE = 0.99
-PROGRESSIVE_BOUND = 4.0
+#: Largest |log σ| of the map against any triangle's progressive target.
+#: Each triangle's target moves from its current shape toward its 3D one
+#: only this far, so every Newton step of the progressive phase models an
+#: energy whose triangles are all within a factor e² of their targets.
+PROGRESSIVE_BOUND = 2.0
+#: The progressive phase ends, before every target is the 3D triangle,
+#: once the area-weighted mean reach has not risen by this much within
+#: ``WINDOW`` iterations: the rest is intrinsic distortion (a sliver, a
+#: strongly curved patch) that only the stretch energy itself can trade.
+PROGRESSIVE_STALL = 1e-2
 
 
 #: Reference triangles thinner than this (smallest over largest singular
@@ -260,9 +269,21 @@ def _singular(jac):
 
 
 def _progressive_frames(x, ref):
-    """Targets ``B V Σ^-γ`` with the smallest ``γ`` that keeps every |log σ| of
-    the map against them within ``PROGRESSIVE_BOUND``; returns the frames
-    (4, m) and ``1 - γ`` (1: the 3D triangles themselves)."""
+    """Each triangle's target ``B V Σ^-γ``, with the smallest ``γ`` (its own)
+    that keeps the map's |log σ| against it within ``PROGRESSIVE_BOUND``.
+
+    Per triangle, not one ``γ`` for all: a few slivers or intrinsically
+    distorted triangles then hold back only their own targets, and every
+    other triangle is pulled toward its 3D shape as soon as the map is
+    within the bound of it.
+
+    Returns
+    -------
+    frames : (4, m) float64
+        ``ref.inverse_edges`` itself once every target is the 3D triangle.
+    reach : float
+        Area-weighted mean of ``1 - γ`` (1: the 3D triangles themselves).
+    """
     b = ref.inverse_edges
     a, bb, c = x[ref.corners[:, 0]], x[ref.corners[:, 1]], x[ref.corners[:, 2]]
     p1, p2 = bb - a, c - a
@@ -272,19 +293,19 @@ def _progressive_frames(x, ref):
     jac[:, 1, 0] = p1[:, 1] * b[0] + p2[:, 1] * b[2]
     jac[:, 1, 1] = p1[:, 1] * b[1] + p2[:, 1] * b[3]
     sigma, vt = _singular(jac)
-    logs = np.abs(np.log(sigma[ref.weights > 0]))
-    worst = float(np.quantile(logs, PROGRESSIVE_QUANTILE)) if logs.size else 0.0
-    reach = 1.0 if worst <= PROGRESSIVE_BOUND else PROGRESSIVE_BOUND / worst
-    if reach >= 1.0:
+    worst = np.abs(np.log(sigma)).max(axis=1)
+    reach = np.minimum(1.0, PROGRESSIVE_BOUND / np.maximum(worst, 1e-300))
+    reach[ref.weights <= 0] = 1.0
+    if np.all(reach >= 1.0):
         return ref.inverse_edges, 1.0
-    scale = sigma ** -(1.0 - reach)                       # Σ^-γ
+    scale = sigma ** -(1.0 - reach[:, None])              # Σ^-γ
     m_inv = np.transpose(vt, (0, 2, 1)) * scale[:, None, :]   # V Σ^-γ
     bm = np.empty((len(a), 2, 2))
     bm[:, 0, 0], bm[:, 0, 1], bm[:, 1, 0], bm[:, 1, 1] = b[0], b[1], b[2], b[3]
     target = bm @ m_inv
     frames = np.ascontiguousarray(np.stack([target[:, 0, 0], target[:, 0, 1],
                                             target[:, 1, 0], target[:, 1, 1]]))
-    return frames, reach
+    return frames, float(np.dot(ref.weights, reach))
 
 
 def refine_bijective(vertices, faces, uv, loops, ref, *, max_iterations, progress=None,
@@ -364,6 +385,7 @@ class _Descent:
         self.history = [energy]
         self.progressive = True
         self.inverse = self.reach = None
+        self.reaches = []
         self.scaffold_limited = False
         self.built_at = 0
         self.full_steps = 0
@@ -400,6 +422,7 @@ class _Descent:
                   f"progressive, reach {self.reach:.3g}," if self.progressive else "stretch,", t,
                   limit, np.sqrt(squared))
         if self.progressive:
+            self._end_stalled_progression()
             return False
         self.history.append(energy)
         self.full_steps = self.full_steps + 1 if t == 1.0 else 0
@@ -415,6 +438,14 @@ class _Descent:
             self.progressive = False
             return False
         return True
+
+    def _end_stalled_progression(self):
+        """Leave the progressive phase once its targets stopped moving toward the 3D shapes."""
+        self.reaches.append(self.reach)
+        if (len(self.reaches) > WINDOW and max(self.reaches[-WINDOW:])
+                <= max(self.reaches[:-WINDOW]) + PROGRESSIVE_STALL):
+            self.progressive = False
+            self.history = [_mesh_energy(self.x, self.ref)[0]]
 
     def _move_targets(self):
         # Progressive references (Liu et al. 2018): each triangle's target

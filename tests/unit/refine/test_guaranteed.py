@@ -265,6 +265,50 @@ def test_slivers_are_thickened_for_the_energy_only():
             assert np.allclose(b_thick, b)
 
 
+def test_progressive_targets_are_bounded_per_triangle():
+    """Each triangle's progressive target is its 3D shape when the map is
+    within the bound of it, and otherwise lies exactly the bound away from
+    the map (|log σ| of the map against it): one distorted triangle holds
+    back only its own target."""
+    from hlle_uv.refine import bijective as scaffold
+
+    rng = np.random.default_rng(3)
+    vertices, faces, _ = synthetic.wave_sheet_with_holes(n=400, holes=0)
+    ref = reference.reference_shapes(vertices, faces)
+    uv = vertices[:, :2] * 1.0
+    # Squash a patch of vertices a hundredfold: its triangles are far from
+    # their 3D shapes, the rest within the bound.
+    squash = np.linalg.norm(uv - uv.mean(axis=0), axis=1) < 0.15 * np.ptp(uv[:, 0])
+    uv[squash] = uv[squash].mean(axis=0) + 1e-2 * (uv[squash] - uv[squash].mean(axis=0))
+    uv += 1e-4 * rng.standard_normal(uv.shape)
+    assert np.all(normalize.signed_areas(uv, faces) > 0)
+    frames, reach = scaffold._progressive_frames(uv, ref)
+    against_3d = scaffold._singular(_jacobians(uv, ref.corners, ref.inverse_edges))[0]
+    against_target = scaffold._singular(_jacobians(uv, ref.corners, frames))[0]
+    far = np.abs(np.log(against_3d)).max(axis=1) > scaffold.PROGRESSIVE_BOUND
+    assert far.any() and (~far).any()
+    # A near triangle's target is its 3D shape (turned within its plane,
+    # which no energy of the singular values sees).
+    assert np.allclose(against_target[~far], against_3d[~far])
+    assert np.allclose(_shape(frames[:, ~far]), _shape(ref.inverse_edges[:, ~far]))
+    assert np.allclose(np.abs(np.log(against_target[far])).max(axis=1),
+                       scaffold.PROGRESSIVE_BOUND)
+    assert 0 < reach < 1
+
+
+def _shape(frames):
+    """Singular values (k, 2) of the edge matrices the frames (4, k) invert."""
+    return np.linalg.svd(np.linalg.inv(frames.T.reshape(-1, 2, 2)), compute_uv=False)
+
+
+def _jacobians(uv, corners, frames):
+    """(m, 2, 2) Jacobians of ``uv`` against the frames (4, m)."""
+    a, b, c = uv[corners[:, 0]], uv[corners[:, 1]], uv[corners[:, 2]]
+    e = np.stack([b - a, c - a], axis=2)                 # (m, 2, 2): columns e1, e2
+    inv = frames.T.reshape(-1, 2, 2)
+    return e @ inv
+
+
 def test_tutte_path_above_the_newton_size_stays_injective(monkeypatch):
     """Above BIJECTIVE_MAX_VERTICES the Tutte path refines by L-BFGS with
     the crossing guard: still injective, and no Newton iteration runs."""
