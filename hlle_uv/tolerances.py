@@ -205,16 +205,16 @@ HULL_TURN_TOL = 1e-12
 #: whatever this budget, so the budget only decides how much a map that
 #: will not come out valid may cost before that path starts.  The open
 #: meshes spend at most 112 per vertex (spothead; camelhead 79, igea 17);
-#: a map that stays folded or crossing spends all of it.
-HLLE_REFINE_UPDATES_PER_VERTEX = 300
+#: a map that stays folded or crossing spends all of it, which at 300 was
+#: a fifth of the folding range scan's run.
+HLLE_REFINE_UPDATES_PER_VERTEX = 150
 
 #: The bijective refinement from Tutte's embedding (hlle_uv.refine.bijective):
 #: at most this many projected Newton iterations, each one pass over the
 #: mesh plus one sparse factorization, so its cost is bounded by a known
-#: multiple of the mesh's.  Where the flip barrier keeps cutting the steps
-#: short (CAD slivers) the stretch still falls by about 1% per iteration
-#: after 100; the cap trades that tail for time.
-BIJECTIVE_MAX_ITERATIONS = 100
+#: multiple of the mesh's.  A chart cut open along a room scan's 27
+#: handles needs 187 of them to come within 7% of an isometry.
+BIJECTIVE_MAX_ITERATIONS = 200
 
 #: Above this many vertices the Tutte path refines by the stretch stage's
 #: L-BFGS (multigrid preconditioner, crossing guard) instead of the
