@@ -146,21 +146,29 @@ def _component_charts(vertices, faces):
 #: Charts are slit further while their stretch_l2 is above this (unless
 #: --max-stretch says otherwise): the stretch of a good atlas chart.
 STRETCH_TARGET = 1.1
-#: At most this many slits per chart, each one more flattening of it.
+#: At most this many rounds of slits per chart, each one more flattening of it.
 MAX_SLITS = 6
 #: Rings over which a slit's start looks for compression.
 SMOOTHING_RINGS = 5
 
 
-def _flattened(vertices, chart, name, stretch_target, options):
+def _flattened(vertices, chart, name, stretch_target, options, required=False):
     """Flatten ``chart``; slit it while its stretch stays above the target and slits help.
 
-    Each slit runs from the interior vertex whose triangles are most
+    Each slit runs from an interior vertex whose triangles are most
     compressed (the largest per-triangle L2 stretch, Sander et al.) along
     a shortest path to the chart's boundary, as the cut augmentation of
     geometry images (Gu, Gortler and Hoppe 2002): the map can then open
     there, the way a cone singularity relieves a closed surface's
-    curvature.  A slit is kept only when it lowers the chart's stretch.
+    curvature.  A round of slits is kept only when it lowers the chart's
+    stretch.
+
+    Toward the default target (a soft one) each round adds one slit: the
+    fewest seams.  When the target is ``required`` (``--max-stretch``)
+    each round doubles the slits of the last, each from its own
+    compressed region (:func:`_slits`): a stretch that one slit per
+    flattening would need dozens of rounds to bring down then takes a
+    handful.
 
     Returns
     -------
@@ -172,19 +180,24 @@ def _flattened(vertices, chart, name, stretch_target, options):
         In surface units (UV area equal to 3D area), its box at the origin.
     """
     faces, uv, stretch = _chart_map(vertices[chart.vertices], chart.chart_faces, name, options)
+    count = 1
     for _ in range(MAX_SLITS if stretch_target is not None else 0):
         if not stretch > stretch_target:
             break
-        slit = _slit(vertices[chart.vertices], faces, uv)
+        slit = _slits(vertices[chart.vertices], faces, uv, count, stretch_target)
         if slit is None:
             break
         chart_faces, source = cuts.cut_open(faces, len(chart.vertices), slit)
         trial = _chart_map(vertices[chart.vertices[source]], chart_faces, name, options)
+        log.debug("%s: %d slit%s, %d edges: stretch_l2 %.4g -> %.4g", name, count,
+                  "" if count == 1 else "s", len(slit), stretch, trial[2])
         if not trial[2] < stretch:
             break
         chart = Chart(faces=chart.faces, vertices=chart.vertices[source], chart_faces=chart_faces,
                       reason=chart.reason or "stretch", seam_edges=chart.seam_edges + len(slit))
         faces, uv, stretch = trial
+        if required:
+            count *= 2
     # Surface units: the chart's UV area made its 3D area, so that every
     # chart gets the same texels per unit of surface on average.
     uv = uv * np.sqrt(float(measures.face_areas(vertices[chart.vertices], faces).sum())
@@ -222,17 +235,15 @@ def _chart_map(vertices, faces, name, options):
     return result.mesh.faces, result.uv, float(result.metrics["stretch_l2"])
 
 
-def _slit(vertices, faces, uv):
-    """Edges (k, 2) of a shortest path from the most compressed interior vertex to the
-    boundary, or None when every vertex is on the boundary."""
+def _compression(vertices, faces, uv):
+    """Per vertex (n,): the 3D-area-weighted mean L2 stretch of its triangles,
+    smoothed over ``SMOOTHING_RINGS`` rings (a compressed region, not one sliver)."""
     from hlle_uv.metrics import distortion
 
     s1, s2, _, area3d, area_uv = distortion.triangle_singular_values(vertices, faces, uv)
     scale = np.sqrt(area3d.sum() / max(float(np.abs(area_uv).sum()), 1e-300))
     low = np.maximum(s2 * scale, 1e-12)
     stretch = 0.5 * (1.0 / np.maximum(s1 * scale, 1e-12) ** 2 + 1.0 / low ** 2)
-    # Per vertex, the 3D-area-weighted mean over its triangles, smoothed over
-    # a few rings: a region that is compressed, not one sliver.
     n = len(vertices)
     weight = np.bincount(faces.ravel(), weights=np.repeat(area3d, 3), minlength=n)
     worst = np.bincount(faces.ravel(), weights=np.repeat(area3d * stretch, 3),
@@ -241,23 +252,48 @@ def _slit(vertices, faces, uv):
     degree = np.maximum(np.asarray(adjacency.sum(axis=1)).ravel(), 1.0)
     for _ in range(SMOOTHING_RINGS):
         worst = 0.5 * worst + 0.5 * (adjacency @ worst) / degree
-    edges, counts, _ = topology.edge_counts(faces)
-    rim = np.unique(edges[counts == 1])
-    worst[rim] = -1.0
-    start = int(np.argmax(worst))
-    if worst[start] < 0:
-        return None
-    graph = topology.edge_length_graph(vertices, faces, edges=(edges, counts, None))
+    return worst
+
+
+def _slits(vertices, faces, uv, count, target):
+    """Edges (k, 2) of up to ``count`` slits, or None when no interior vertex is left.
+
+    The first slit starts at the most compressed interior vertex
+    (:func:`_compression`); each further one at the most compressed vertex
+    still above ``target`` squared that lies outside every earlier start's
+    geodesic ball, of radius that start's distance to the boundary (the
+    region a slit there relieves).  Each runs along a shortest path to the
+    boundary or to an earlier slit, so the slits form trees that each
+    touch the boundary once: the chart stays one connected disk with the
+    same holes.
+    """
     from scipy.sparse import csgraph
 
-    _, parent, _ = csgraph.dijkstra(graph, indices=rim, min_only=True, return_predecessors=True)
-    path, v = [], start
-    while parent[v] >= 0:
-        p = int(parent[v])
-        path.append((min(v, p), max(v, p)))
-        v = p
-    # (A slit reaching the boundary opens however short: its boundary end
-    # splits in two.)
+    worst = _compression(vertices, faces, uv)
+    edges, counts, _ = topology.edge_counts(faces)
+    reached = np.zeros(len(vertices), dtype=bool)
+    reached[np.unique(edges[counts == 1])] = True
+    graph = topology.edge_length_graph(vertices, faces, edges=(edges, counts, None))
+    open_ = ~reached
+    path = []
+    for k in range(count):
+        candidates = np.flatnonzero(open_ if k == 0 else open_ & (worst > target * target))
+        if not len(candidates):
+            break
+        start = int(candidates[np.argmax(worst[candidates])])
+        distance, parent, _ = csgraph.dijkstra(graph, indices=np.flatnonzero(reached),
+                                               min_only=True, return_predecessors=True)
+        v, slit = start, []
+        while parent[v] >= 0:
+            p = int(parent[v])
+            slit.append((min(v, p), max(v, p)))
+            v = p
+        # (A slit reaching the boundary opens however short: its boundary
+        # end splits in two.)
+        path.extend(slit)
+        reached[np.unique(np.array(slit, dtype=np.int64).ravel()) if slit else start] = True
+        ball = csgraph.dijkstra(graph, indices=start, limit=float(distance[start]))
+        open_ &= ~np.isfinite(ball) & ~reached
     return np.array(path, dtype=np.int64) if path else None
 
 
@@ -320,7 +356,8 @@ def _shelf_pack(sizes, gap):
 
 
 def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0, store=None,
-                 stretch_target=STRETCH_TARGET, announce=True, texels=1024, **options):
+                 stretch_target=STRETCH_TARGET, required=False, announce=True, texels=1024,
+                 **options):
     """Cut, flatten chart by chart, and pack: one atlas in the unit square.
 
     Parameters
@@ -335,6 +372,9 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
     stretch_target : float or None
         A chart whose ``stretch_l2`` stays above it is slit further
         (:func:`_flattened`); None: topological cuts only.
+    required : bool
+        ``stretch_target`` is the user's bound (``--max-stretch``), not the
+        default goal: each round of slits doubles the last.
     announce : bool
         Log the one warning line that says why and how the mesh was cut.
     texels : int
@@ -363,7 +403,7 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
     maps, sizes = [], []
     for k, chart in enumerate(charts):
         chart, chart_faces, uv = _flattened(given.vertices, chart, f"{name} chart {k + 1}",
-                                            stretch_target, options)
+                                            stretch_target, options, required)
         charts[k] = chart
         maps.append((chart_faces, uv))
         sizes.append(uv.max(axis=0))

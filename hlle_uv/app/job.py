@@ -139,7 +139,8 @@ def _flatten(mesh, input_path, out, image, *, progress, seams, seam_stretch, **o
 
         target = atlas.STRETCH_TARGET if seam_stretch is None else seam_stretch
         return atlas.unwrap_atlas(mesh.vertices, mesh.faces, stretch_target=target,
-                                  texels=image.width, **arguments)
+                                  required=seam_stretch is not None, texels=image.width,
+                                  **arguments)
     if seams != "auto" or seam_stretch is None or result.metrics["stretch_l2"] <= seam_stretch:
         return result
     from hlle_uv import atlas
@@ -147,7 +148,7 @@ def _flatten(mesh, input_path, out, image, *, progress, seams, seam_stretch, **o
     # Seams are worth it only if they bring the map within the target; else
     # the cut-free map stands (and its gate reports the stretch).
     slit = atlas.unwrap_atlas(mesh.vertices, mesh.faces, stretch_target=seam_stretch,
-                              announce=False, texels=image.width, **arguments)
+                              required=True, announce=False, texels=image.width, **arguments)
     if not slit.metrics["stretch_l2"] <= seam_stretch:
         return result
     log.warning("%s: stretch_l2 %.4g above --max-stretch %g in one chart: slit into %d seam "

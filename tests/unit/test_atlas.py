@@ -142,3 +142,27 @@ def test_a_moebius_strip_is_refused():
     faces += [[n - 1, n, 0], [n - 1, 0, 2 * n - 1]]
     with pytest.raises(InputError, match="not orientable"):
         atlas.unwrap_atlas(vertices, np.array(faces), margin=0.02)
+
+
+def test_several_slits_keep_the_chart_one_disk_with_its_holes():
+    """Slits from several compressed regions, some ending on earlier ones,
+    cut trees into the chart: it stays connected, of genus 0, with as many
+    boundary loops as before, and every slit edge becomes boundary."""
+    from hlle_uv import synthetic
+    from hlle_uv.geometry import cuts
+    from hlle_uv.refine import tutte
+
+    vertices, faces, _ = synthetic.wave_sheet_with_holes(n=900, holes=2, amplitude=1.5)
+    loops = topology.boundary_loops(faces)
+    uv = tutte.tutte_embedding(vertices, faces, loops)
+    slit = atlas._slits(vertices, faces, uv, 8, 1.0)
+    assert slit is not None and len(slit) >= 4
+    cut_faces, source = cuts.cut_open(faces, len(vertices), slit)
+    edges, counts, _ = topology.edge_counts(cut_faces)
+    n = len(source)
+    euler = n - len(edges) + len(cut_faces)
+    assert euler == 2 - len(loops)                       # genus 0, same number of holes
+    assert len(topology.boundary_loops(cut_faces)) == len(loops)
+    assert topology.connected_components(cut_faces, n)[0] == 1
+    rim = {tuple(e) for e in np.sort(source[edges[counts == 1]], axis=1)}
+    assert all(tuple(e) in rim for e in np.sort(slit, axis=1))
