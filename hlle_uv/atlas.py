@@ -300,21 +300,36 @@ def _slits(vertices, faces, uv, count, target):
 #: Texels between packed charts: bilinear filtering and a mip level or two
 #: then do not mix one chart's texels into another's.
 GAP_TEXELS = 4
+#: Texels per cell of the packing grid, the gap's: one cell of gap keeps
+#: charts apart.  Halving it costs four times the packing's time for about 1%
+#: more of the square on the 50-part truck.
+CELL_TEXELS = 4
+#: Cells per side of the packing grid, at least and at most (its FFTs' cost).
+MIN_CELLS, MAX_CELLS = 32, 512
 
 
 def _packed(maps, sizes, margin, aspect, texels):
     """Every chart's UVs, packed into the square inside ``margin``: (k, 2) stacked.
 
-    By the charts' shapes on a grid of ``GAP_TEXELS``-texel cells
-    (:func:`hlle_uv.packing.raster_pack`) for a square texture, else (or
+    One chart is turned to its smallest bounding rectangle of the texture's
+    shape and scaled into it.  Several are packed by their shapes on a grid
+    of ``CELL_TEXELS``-texel cells (:func:`hlle_uv.packing.raster_pack`) for
+    a square texture, at least ``GAP_TEXELS`` texels apart on it; else (or
     should that not fit) their boxes in rows.
     """
     from hlle_uv import packing
 
     inner = 1.0 - 2.0 * float(margin)
-    if aspect == 1.0 and len(maps) > 1:
-        resolution = int(np.clip(texels * inner / GAP_TEXELS, 32, 512))
-        placed = packing.raster_pack([(uv, faces) for faces, uv in maps], resolution)
+    if len(maps) == 1:
+        # A rotation: the chart keeps its orientation.
+        uv = packing.turned(maps[0][1], packing.square_angle(maps[0][1], aspect))
+        maps, sizes = [(maps[0][0], uv)], uv.max(axis=0)[None]
+    elif aspect == 1.0:
+        resolution = int(np.clip(texels * inner / CELL_TEXELS, MIN_CELLS, MAX_CELLS))
+        # A cell spans texels * inner / resolution texels of the texture (not
+        # quite CELL_TEXELS once clipped): enough cells for GAP_TEXELS.
+        gap = max(1, int(np.ceil(GAP_TEXELS * resolution / (texels * inner) - 1e-9)))
+        placed = packing.raster_pack([(uv, faces) for faces, uv in maps], resolution, gap)
         if placed is not None:
             return float(margin) + inner * np.vstack(placed)
     corners = _pack(sizes, GAP_TEXELS / float(texels), inner, aspect)

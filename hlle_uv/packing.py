@@ -1,16 +1,27 @@
-"""Packing an atlas's charts into one square, by their shapes on a texel grid.
+"""Packing an atlas's charts into one square, by their shapes on a grid of cells.
 
 Boxes waste the empty corners of irregular charts (a part cut from a closed
-surface fills half its box or less).  :func:`raster_pack` packs the
-charts' own texels instead: each chart is drawn conservatively on a grid
-(every texel a triangle touches, grown by the gap), and placed, largest
-first, in whichever of two orientations (0 or 90 degrees: a rotation
-keeps the map's orientation) puts its top lowest, at the lowest, then
-leftmost, free position found by correlating its mask with the grid
-(FFT, numpy's).  The scale starts where the charts would fill 80% of the square and
-shrinks by 7% until every chart fits.  This is the chart-level raster
-packing atlas tools use (xatlas's, for one), written compactly: one grid,
-two orientations, no search over positions beyond the first fit.
+surface fills half its box or less).  :func:`raster_pack` packs the charts'
+own cells instead, the chart-level raster packing atlas tools use
+(xatlas's, for one):
+
+* each chart is first turned so that its smallest-area bounding rectangle
+  is axis-aligned (rotating calipers on its convex hull, :func:`box_angle`);
+  a chart too large for the square at any fill is also tried turned to its
+  smallest bounding square (:func:`square_angle`);
+* at a given scale each is drawn conservatively (every cell that holds a
+  point of it, :func:`_cells`) and tried in the four quarter turns of that
+  drawing, which turn it exactly;
+* largest first, each goes where its top is lowest, then leftmost, among
+  the free spots found by correlating its cells with the occupied ones
+  (FFT), the spot taken checked cell by cell;
+* a placed chart occupies its cells grown by the gap, so that no later
+  chart comes within ``gap`` cells of it;
+* the scale comes down from high in small steps until every chart fits,
+  then is bisected between the last fill that failed and the first that fit.
+
+Only rotations are used, never a reflection: every chart keeps its
+orientation, so a flip-free chart stays flip-free.
 """
 
 from __future__ import annotations
@@ -20,36 +31,137 @@ import numpy as np
 from hlle_uv.hlle import normalize
 from hlle_uv.pictures.raster import coverage_counts
 
-#: Starting fill of the square, and the scale step when the charts do not fit.
+#: The scale search (:func:`_largest_fit`), in fills (chart area over the
+#: grid's): its start, its first step (relative), the factor each step grows
+#: by and its largest step, the packings it tries at most before giving up,
+#: and its bisections once a fill that fits is known.
 START_FILL = 0.8
-SHRINK = 0.93
+STEP = 0.02
+STEP_GROWTH = 1.05
+MAX_STEP = 0.2
 MAX_TRIES = 40
+REFINE = 2
+#: Slack (cells) in the conservative drawing: a floating-point rounding of a
+#: coordinate never drops a cell a chart reaches.
+_EPS = 1e-7
 
 
-def _mask(uv, faces, gap):
-    """Texels (h, w) bool any triangle of ``uv`` (in texels, box at the origin) touches, grown by ``gap``."""
-    size = np.ceil(uv.max(axis=0)).astype(int) + 1
-    h, w = int(size[1]), int(size[0])
+def hull(points):
+    """Convex hull of ``points`` (k, 2), counter-clockwise, without collinear points.
+
+    Andrew's monotone chain: sorted once, each point pushed and popped at
+    most once per half.
+    """
+    points = np.unique(np.asarray(points, dtype=np.float64), axis=0)  # sorted by x, then y
+    if len(points) < 3:
+        return points
+    halves = []
+    for sweep in (points, points[::-1]):
+        chain = []
+        for p in sweep:
+            while len(chain) >= 2:
+                (ax, ay), (bx, by) = chain[-2], chain[-1]
+                if (bx - ax) * (p[1] - ay) - (by - ay) * (p[0] - ax) > 0:
+                    break
+                chain.pop()
+            chain.append((p[0], p[1]))
+        halves.append(chain[:-1])
+    return np.array(halves[0] + halves[1])
+
+
+def _extents(points, angles):
+    """Width and height (a, 2) of ``points`` turned by each of ``angles`` (a,)."""
+    c, s = np.cos(angles), np.sin(angles)
+    x = points[:, :1] * c - points[:, 1:] * s
+    y = points[:, :1] * s + points[:, 1:] * c
+    return np.column_stack([x.max(axis=0) - x.min(axis=0), y.max(axis=0) - y.min(axis=0)])
+
+
+def box_angle(uv):
+    """The angle that turns ``uv``'s smallest-area bounding rectangle axis-aligned.
+
+    That rectangle has a side on an edge of the convex hull (Freeman and
+    Shapira 1975), so the hull's edge directions are the only candidates:
+    the rotating calipers, evaluated for all edges at once.
+    """
+    points = hull(uv)
+    if len(points) < 3:
+        return 0.0
+    edges = np.roll(points, -1, axis=0) - points
+    angles = -np.arctan2(edges[:, 1], edges[:, 0])
+    size = _extents(points, angles)
+    return float(angles[int(np.argmin(size[:, 0] * size[:, 1]))])
+
+
+def square_angle(uv, aspect=1.0):
+    """The angle that makes ``max(width, height * aspect)`` of ``uv`` smallest.
+
+    That side is a maximum of sinusoids, not smooth at the hull's edge
+    directions, so it is sampled (every 0.09 degrees) rather than solved for,
+    then sampled again finer around the best sample.
+    """
+    points = hull(uv)
+    if len(points) < 3:
+        return 0.0
+    weights = np.array([1.0, float(aspect)])
+    angles = np.linspace(0.0, np.pi, 2048, endpoint=False)
+    best = angles[int(np.argmin((_extents(points, angles) * weights).max(axis=1)))]
+    fine = best + np.linspace(-np.pi / 2048, np.pi / 2048, 65)
+    return float(fine[int(np.argmin((_extents(points, fine) * weights).max(axis=1)))])
+
+
+def turned(uv, angle):
+    """``uv`` turned counter-clockwise by ``angle`` (orientation kept), its box at the origin."""
+    c, s = np.cos(angle), np.sin(angle)
+    out = np.column_stack([c * uv[:, 0] - s * uv[:, 1], s * uv[:, 0] + c * uv[:, 1]])
+    return out - out.min(axis=0)
+
+
+def _cells(uv, faces, edges):
+    """Every cell (h, w) bool that holds a point of a triangle of ``uv`` (in cells, box at the origin).
+
+    Conservative by construction, not by sampling: a cell that meets a
+    closed triangle either has its centre inside (the coverage raster
+    marks it) or meets one of the triangle's edges (the cell is convex and
+    holds points in and out of the triangle).  An edge's cells are found
+    column by column: within one column it spans the rows between its
+    heights at the column's two sides.
+    """
+    w = int(np.floor(uv[:, 0].max() + _EPS)) + 1
+    h = int(np.floor(uv[:, 1].max() + _EPS)) + 1
     side = max(h, w)
-    inside = coverage_counts(uv[faces] / side, side)[:h, :w] > 0
-    # Edges sampled every half texel mark the texels thin triangles cross
-    # without covering a texel centre.
-    a, b = uv[faces], np.roll(uv[faces], -1, axis=1)
-    a, b = a.reshape(-1, 2), b.reshape(-1, 2)
-    steps = np.ceil(2.0 * np.linalg.norm(b - a, axis=1)).astype(int) + 1
-    t = _fractions(steps)
-    start = np.repeat(a, steps, axis=0)
-    end = np.repeat(b, steps, axis=0)
-    points = np.floor(start + t[:, None] * (end - start)).astype(int)
-    points = np.clip(points, 0, [w - 1, h - 1])
-    inside[points[:, 1], points[:, 0]] = True
-    if gap:
-        inside = _grown(np.pad(inside, gap), gap)
-    return inside
+    mask = coverage_counts(uv[faces] / side, side)[:h, :w] > 0
+    a, b = uv[edges[:, 0]], uv[edges[:, 1]]
+    swap = a[:, 0] > b[:, 0]
+    a[swap], b[swap] = b[swap], a[swap].copy()
+    first = np.floor(a[:, 0] - _EPS).astype(np.int64)
+    count = np.floor(b[:, 0] + _EPS).astype(np.int64) - first + 1
+    edge = np.repeat(np.arange(len(a)), count)
+    column = np.repeat(first, count) + _ramp(count)
+    ax, ay, bx, by = a[edge, 0], a[edge, 1], b[edge, 0], b[edge, 1]
+    run = bx - ax
+    slope = (by - ay) / np.where(run > 0, run, 1.0)
+    y0 = ay + slope * (np.clip(column, ax, bx) - ax)
+    y1 = ay + slope * (np.clip(column + 1.0, ax, bx) - ax)
+    # A vertical edge spans its own heights.
+    y0 = np.where(run > 0, y0, ay)
+    y1 = np.where(run > 0, y1, by)
+    low = np.floor(np.minimum(y0, y1) - _EPS).astype(np.int64)
+    rows = np.floor(np.maximum(y0, y1) + _EPS).astype(np.int64) - low + 1
+    row = np.repeat(low, rows) + _ramp(rows)
+    column = np.repeat(column, rows)
+    mask[np.clip(row, 0, h - 1), np.clip(column, 0, w - 1)] = True
+    return mask
+
+
+def _ramp(counts):
+    """``np.concatenate([np.arange(k) for k in counts])`` without the loop."""
+    return np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
 
 
 def _grown(mask, steps):
-    """``mask`` grown by ``steps`` texels in the 8 directions (a square dilation)."""
+    """``mask`` padded by ``steps`` and grown by ``steps`` cells in the 8 directions (a square dilation)."""
+    mask = np.pad(mask, steps)
     for _ in range(steps):
         grown = mask.copy()
         grown[1:] |= mask[:-1]
@@ -61,101 +173,245 @@ def _grown(mask, steps):
     return mask
 
 
-def _overlaps(grid_spectrum, shape, mask):
-    """Covered texels under ``mask`` at every placement that keeps it inside the grid.
+def _quarter_turned(uv, turns, shape):
+    """``uv`` turned as ``np.rot90(mask, turns)`` turns its mask of ``shape`` (rows, columns).
 
-    A circular cross-correlation by FFT (numpy's, so that packing does not
-    load scipy.signal, whose import costs more than a packing): entries
-    whose window does not wrap around are the linear ones.
+    ``np.rot90`` sends the cell in row ``r``, column ``c`` of a ``w``-column
+    mask to row ``w - 1 - c``, column ``r``: the points ``(x, y) -> (y, w - x)``,
+    a rotation (determinant 1), so each point stays in the turned cell.
     """
-    h, w = mask.shape
-    padded = np.zeros(shape)
-    padded[:h, :w] = mask
-    full = np.fft.irfft2(grid_spectrum * np.conj(np.fft.rfft2(padded)), s=shape)
-    return full[:shape[0] - h + 1, :shape[1] - w + 1]
+    x, y = uv[:, 0], uv[:, 1]
+    height, width = shape
+    for _ in range(turns):
+        x, y = y, width - x
+        width, height = height, width
+    return np.column_stack([x, y])
 
 
-def _fractions(steps):
-    """``np.concatenate([np.linspace(0, 1, k) for k in steps])`` without the loop."""
-    offsets = np.repeat(np.cumsum(steps) - steps, steps)
-    index = np.arange(int(steps.sum())) - offsets
-    denominator = np.repeat(np.maximum(steps - 1, 1), steps)
-    return index / denominator
+def _place(occupied, size, drawings, fft):
+    """The lowest-topped, then leftmost, free spot of a quarter turn of one of ``drawings``.
 
+    The cells a mask would cover at every spot are one FFT correlation
+    with the occupied ones.  The mask turned half a turn needs no transform
+    of its own: its correlation is the unturned mask's convolution, read
+    from the far corner.  A spot the rounded correlation calls free is
+    checked exactly before it is taken, so that the guarantee does not rest
+    on floating point.
 
-def _rotated(uv):
-    """``uv`` turned by 90 degrees (orientation kept), box at the origin."""
-    turned = np.column_stack([-uv[:, 1], uv[:, 0]])
-    return turned - turned.min(axis=0)
-
-
-def _place(grid, masks):
-    """The lowest-topped first fit of one of ``masks`` in ``grid``: ``(y, x, k)`` or None."""
+    Returns
+    -------
+    (y, x, j, turns) or None
+        The corner cell of ``np.rot90(drawings[j], turns)``.
+    """
+    shape = occupied.shape
+    spectrum = fft.rfft2(occupied.astype(np.float32))
     best = None
-    spectrum = np.fft.rfft2(grid)
-    for k, mask in enumerate(masks):
-        h, w = mask.shape
-        if h > grid.shape[0] or w > grid.shape[1]:
-            continue
-        overlap = _overlaps(spectrum, grid.shape, mask)
-        free = np.argwhere(overlap < 0.5)
-        if not len(free):
-            continue
-        y, x = free[0]
-        if best is None or (y + h, x) < (best[0] + masks[best[2]].shape[0], best[1]):
-            best = (int(y), int(x), k)
-    return best
+    for j, drawing in enumerate(drawings):
+        for odd in (0, 1):
+            mask = np.rot90(drawing, odd)
+            h, w = mask.shape
+            if h > size or w > size or (best is not None and h >= best[0]):
+                continue  # (no spot of it can have a lower top)
+            forward = fft.rfft2(mask.astype(np.float32), s=shape)
+            for half in (0, 1):
+                if best is not None and h >= best[0]:
+                    break
+                if half:
+                    cover = fft.irfft2(spectrum * forward, s=shape)[h - 1:size, w - 1:size]
+                    mask = mask[::-1, ::-1]
+                else:
+                    cover = fft.irfft2(spectrum * np.conj(forward), s=shape)[:size - h + 1,
+                                                                              :size - w + 1]
+                free = cover < 0.5
+                for y in np.flatnonzero(free.any(axis=1)):
+                    if best is not None and y + h >= best[0]:
+                        break
+                    row = free[y]
+                    x = int(np.argmax(row))
+                    while row[x] and (occupied[y:y + h, x:x + w] & mask).any():
+                        row[x] = False
+                        x = int(np.argmax(row))
+                    if row[x]:
+                        best = (int(y) + h, int(y), x, j, odd + 2 * half)
+                        break
+    return None if best is None else best[1:]
 
 
-def _try(charts, scale, resolution, gap):
-    """Placements ``[(dx, dy, turned)]`` (texels) of every chart at ``scale``, or None."""
-    grid = np.zeros((resolution, resolution))
-    areas = [float(np.prod(uv.max(axis=0))) for uv, _ in charts]
+def _try(charts, scale, size, gap, fft):
+    """Placements of every chart at ``scale``, or how densely they went in until one did not fit.
+
+    Returns
+    -------
+    list of (x, y, angle, turns, cells) or float
+        Per chart, the cell of its turned mask's corner, the index of its
+        angle, its quarter turns and the shape of its unturned mask; or,
+        when a chart does not fit, the placed charts' area over the cells
+        they occupy, gaps included (0 with none placed): about the largest
+        fill a packing can reach.
+    """
+    # Padded to a size the FFT likes; the spots read never reach the padding,
+    # so the circular correlation does not wrap there.
+    shape = (fft.next_fast_len(size, real=True),) * 2
+    occupied = np.zeros(shape, dtype=bool)
     placed = [None] * len(charts)
-    for i in np.argsort(areas, kind="stable")[::-1]:
-        uv, faces = charts[i]
-        shapes = [uv * scale, _rotated(uv) * scale]
-        masks = [_mask(shape, faces, gap) for shape in shapes]
-        spot = _place(grid, masks)
+    # Each chart's cells cover at least its area, and no two charts share a
+    # cell: a packing whose free cells are fewer than the area still to
+    # place is given up at once.
+    remaining = scale * scale * np.cumsum([c[3] for c in charts][::-1])[::-1]
+    for i, (faces, edges, shapes, _) in enumerate(charts):
+        used = np.count_nonzero(occupied[:size, :size])
+        density = float(remaining[0] - remaining[i]) / max(used, 1)
+        if remaining[i] > size * size - used:
+            return density
+        drawings = [_cells(uv * scale, faces, edges) for _, uv in shapes]
+        spot = _place(occupied, size, drawings, fft)
         if spot is None:
-            return None
-        y, x, k = spot
-        mask = masks[k]
-        grid[y:y + mask.shape[0], x:x + mask.shape[1]] += mask
-        placed[i] = (x + gap, y + gap, k == 1)
+            return density
+        y, x, angle, turns = spot
+        mask = np.rot90(drawings[angle], turns)
+        # Its cells grown by the gap, inside the grid (the gap may reach
+        # past the grid's sides, where no chart goes).
+        grown = _grown(mask, gap)
+        y0, x0 = y - gap, x - gap
+        rows = slice(max(y0, 0), min(y0 + grown.shape[0], size))
+        columns = slice(max(x0, 0), min(x0 + grown.shape[1], size))
+        occupied[rows, columns] |= grown[rows.start - y0:rows.stop - y0,
+                                         columns.start - x0:columns.stop - x0]
+        placed[i] = (x, y, angle, turns, drawings[angle].shape)
     return placed
 
 
+def _prepared(charts):
+    """The charts as :func:`_try` takes them, and how to read its answer.
+
+    Returns
+    -------
+    prepared : list of ((f, 3) int, (e, 2) int, list of (float, (k, 2) float), float)
+        Per chart, largest box first: its triangles, its edges, its UVs turned
+        to each angle it is tried at (box at the origin), and its area.
+    order : (c,) int
+        The given index of each prepared chart.
+    total : float
+        The charts' area.
+    side : float
+        The largest of the charts' smallest bounding squares' sides.
+    """
+    areas = np.array([float(np.sum(np.abs(normalize.signed_areas(uv, faces))))
+                      for uv, faces in charts])
+    total = float(areas.sum())
+    prepared, sides = [], []
+    for (uv, faces), area in zip(charts, areas, strict=True):
+        edges, uses = np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1),
+                                axis=0, return_counts=True)
+        # (A flip-free chart's hull is its boundary's.)
+        rim = hull(uv[np.unique(edges[uses == 1])] if np.any(uses == 1) else uv)
+        angles = [box_angle(rim)]
+        square = square_angle(rim)
+        sides.append(float(turned(uv, square).max()))
+        if sides[-1] ** 2 > total:
+            # Its smallest bounding square alone cannot fill the grid: that
+            # square may be what limits the scale (one chart that holds
+            # most of the area), so it is tried too.
+            angles.append(square)
+        prepared.append((faces, edges, [(a, turned(uv, a)) for a in angles], area))
+    # Largest box first: the hard charts go in while there is room.
+    order = np.argsort([-float(np.prod(p[2][0][1].max(axis=0))) for p in prepared], kind="stable")
+    return [prepared[i] for i in order], order, total, max(sides, default=0.0)
+
+
+def _largest_fit(attempt, bound):
+    """The packing at the largest fill found to fit: ``(fill, placements)`` or None.
+
+    Down from ``min(START_FILL, bound)`` in steps of ``STEP``, growing by
+    ``STEP_GROWTH`` (up, should the start fit), until one packing fits and
+    another does not; then ``REFINE`` bisections between the two.  Going
+    down is cheap: a packing that does not fit mostly fails at its first,
+    largest charts, in a fraction of a full packing's time.  One that went
+    in less densely than the next step needs goes down to that density
+    (at most ``MAX_STEP``) instead.  (Whether a greedy packing fits is not
+    monotone in the scale: the bracket is a local one, not a guarantee that
+    nothing larger fits.)
+
+    Parameters
+    ----------
+    attempt : callable
+        The placements at a fill (chart area over the grid's), or the
+        density the charts went in at until one did not fit (a float).
+    bound : float
+        The largest fill tried (one above which a chart cannot fit).
+
+    Returns
+    -------
+    (float, list) or None
+        The fill and ``attempt``'s placements there; None when nothing
+        tried fits.
+    """
+    fit, step = min(START_FILL, bound), STEP
+    best = low = high = None
+    for _ in range(MAX_TRIES):
+        placed = attempt(fit)
+        if not isinstance(placed, float):
+            best, low = (fit, placed), fit
+        else:
+            high = fit
+        if low is not None and (high is not None or fit >= bound):
+            break
+        if low is None:
+            # Charts that went in at a low density say the fill that fits
+            # is far below (many charts of one size): a longer step.
+            ratio = placed / fit if placed > 0 else 1.0
+            fit *= max(min(1.0 - step, ratio), 1.0 - MAX_STEP)
+        else:
+            fit = min(fit * (1.0 + step), bound)
+        step = min(step * STEP_GROWTH, MAX_STEP)
+    for _ in range(REFINE if low is not None and high is not None else 0):
+        fit = np.sqrt(low * high)
+        placed = attempt(fit)
+        if not isinstance(placed, float):
+            best, low = (fit, placed), fit
+        else:
+            high = fit
+    return best
+
+
 def raster_pack(charts, resolution, gap=1):
-    """Pack ``charts`` into a ``resolution``-texel square by their shapes.
+    """Pack ``charts`` into a ``resolution``-cell square by their shapes.
 
     Parameters
     ----------
     charts : list of ((k, 2) float, (f, 3) int)
-        Each chart's UVs in surface units (one texel density for all), box
-        at the origin, and its triangles.
+        Each chart's UVs in surface units (one texel density for all) and
+        its triangles, counter-clockwise.
     resolution : int
-        Texels per side of the packing grid.
+        Cells per side of the packing grid.
     gap : int
-        Free texels around every chart.
+        Cells kept free between charts: a point of one chart is at least
+        ``gap`` cells from every point of another, in ``u`` or in ``v``.
 
     Returns
     -------
     list of (k, 2) float64 or None
-        Each chart's UVs in ``[0, 1]²``, in the order given; None when no
-        scale in ``MAX_TRIES`` steps fits them (the caller packs boxes).
+        Each chart's UVs in ``[0, 1]²``, in the order given, turned (never
+        mirrored) and moved, all by one scale; None when no scale in
+        ``MAX_TRIES`` packings fits them (the caller packs boxes).
     """
-    total = sum(float(np.sum(np.abs(normalize.signed_areas(uv, faces)))) for uv, faces in charts)
+    from scipy import fft  # float32 transforms: three times numpy's speed at these sizes
+
+    prepared, order, total, side = _prepared(charts)
     if not total > 0:
         return None
-    scale = np.sqrt(START_FILL * resolution * resolution / total)
-    for _ in range(MAX_TRIES):
-        placed = _try(charts, scale, resolution, gap)
-        if placed is not None:
-            out = []
-            for (uv, _), (x, y, turned) in zip(charts, placed, strict=True):
-                shape = (_rotated(uv) if turned else uv) * scale
-                out.append((shape + [x, y]) / resolution)
-            return out
-        scale *= SHRINK
-    return None
+    # No chart fits beyond the fill at which its smallest bounding square
+    # spans the grid (less half a cell: its cells must fit, too).
+    bound = min(1.0, total / side ** 2 * (1.0 - 0.5 / resolution) ** 2)
+    best = _largest_fit(lambda fit: _try(prepared, np.sqrt(fit / total) * resolution, resolution,
+                                         gap, fft), bound)
+    if best is None:
+        return None
+    fit, placed = best
+    scale = np.sqrt(fit / total) * resolution
+    out = [None] * len(charts)
+    for i, (_, _, shapes, _), (x, y, angle, turns, cells) in zip(order, prepared, placed,
+                                                                 strict=True):
+        uv = shapes[angle][1] * scale
+        out[i] = (_quarter_turned(uv, turns, cells) + [x, y]) / resolution
+    return out

@@ -166,3 +166,52 @@ def test_several_slits_keep_the_chart_one_disk_with_its_holes():
     assert topology.connected_components(cut_faces, n)[0] == 1
     rim = {tuple(e) for e in np.sort(source[edges[counts == 1]], axis=1)}
     assert all(tuple(e) in rim for e in np.sort(slit, axis=1))
+
+
+def _charts(rng, count):
+    """Star-shaped charts (CCW fans, box at the origin) as the packing takes them: (faces, uv)."""
+    charts = []
+    for _ in range(count):
+        n = int(rng.integers(4, 10))
+        angles = 2 * np.pi * (np.arange(n) + rng.uniform(0.0, 0.5, n)) / n
+        radii = rng.uniform(0.1, 1.5) * rng.uniform(0.3, 1.0, n)
+        uv = np.vstack([[0.0, 0.0], np.column_stack([radii * np.cos(angles),
+                                                     radii * np.sin(angles)])])
+        charts.append((np.array([[0, 1 + k, 1 + (k + 1) % n] for k in range(n)]),
+                       uv - uv.min(axis=0)))
+    return charts
+
+
+def test_packed_charts_are_the_gap_apart_on_the_texture_inside_the_margin():
+    from scipy.ndimage import maximum_filter
+
+    from hlle_uv.pictures.raster import coverage_counts
+
+    rng = np.random.default_rng(11)
+    maps = _charts(rng, 20)
+    sizes = np.array([uv.max(axis=0) for _, uv in maps])
+    offsets = np.cumsum([0] + [len(uv) for _, uv in maps])
+    # 1024 texels: 4-texel cells, one apart; 64: the grid's least 32 cells, three apart.
+    for texels in (1024, 64):
+        uv = atlas._packed(maps, sizes, 0.02, 1.0, texels)
+        assert uv.min() >= 0.02 and uv.max() <= 0.98
+        fine = 2048
+        grow = atlas.GAP_TEXELS * fine // texels - 1  # fine texels just under the gap
+        taken = np.zeros((fine, fine), dtype=bool)
+        for k, (faces, _) in enumerate(maps):
+            chart = uv[offsets[k]:offsets[k + 1]]
+            assert np.all(signed_areas(chart, faces) > 0)
+            cover = coverage_counts(chart[faces], fine) > 0
+            assert not np.any(cover & taken), (texels, k)
+            taken |= maximum_filter(cover, size=2 * grow + 1)
+
+
+def test_one_chart_is_turned_to_its_smallest_square():
+    # A 3 x 1 strip fits a square of side 3 along a side, 4 / sqrt(2) diagonally.
+    strip = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 1.0], [0.0, 1.0]])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    uv = atlas._packed([(faces, strip)], strip.max(axis=0)[None], 0.02, 1.0, 1024)
+    assert np.all(signed_areas(uv, faces) > 0)
+    assert uv.min() >= 0.02 - 1e-12 and uv.max() <= 0.98 + 1e-12
+    share = np.sum(signed_areas(uv, faces)) / 0.96 ** 2
+    assert abs(share - 3.0 / 8.0) < 1e-3

@@ -1,7 +1,9 @@
 """Raster packing: charts placed by their shapes, never on each other, orientation kept."""
 
 import numpy as np
+from scipy.ndimage import maximum_filter
 
+from hlle_uv import packing
 from hlle_uv.packing import raster_pack
 from hlle_uv.pictures.raster import coverage_counts
 
@@ -16,9 +18,54 @@ def _fan(n, radius, rng):
     return uv - uv.min(axis=0), faces
 
 
+def _rectangle(width, height, angle):
+    """A ``width`` x ``height`` rectangle turned by ``angle``, two CCW triangles, box at the origin."""
+    corners = np.array([[0, 0], [width, 0], [width, height], [0, height]], dtype=float)
+    return packing.turned(corners, angle), np.array([[0, 1, 2], [0, 2, 3]])
+
+
 def _signed(uv, faces):
     a, b, c = uv[faces[:, 0]], uv[faces[:, 1]], uv[faces[:, 2]]
     return (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
+
+
+def _edges(faces):
+    return np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+
+
+def _points(uv, faces, rng, count=400):
+    """Points spread over the triangles, their edges and corners."""
+    tri = uv[faces]
+    weights = rng.dirichlet([0.3, 0.3, 0.3], size=(count, len(faces)))  # many near the edges
+    inside = np.einsum("kfi,fij->kfj", weights, tri).reshape(-1, 2)
+    t = rng.uniform(size=(count, 1, 1, 1))
+    along = (tri + t * (np.roll(tri, -1, axis=1) - tri)).reshape(-1, 2)
+    return np.vstack([inside, along, uv])
+
+
+def _held(mask, points):
+    """Whether every point lies in a (closed) cell of ``mask``: a point on a cell's side is
+    held by either cell."""
+    held = np.zeros(len(points), dtype=bool)
+    for row in (np.floor(points[:, 1]), np.ceil(points[:, 1]) - 1):
+        for column in (np.floor(points[:, 0]), np.ceil(points[:, 0]) - 1):
+            r, c = row.astype(int), column.astype(int)
+            ok = (r >= 0) & (r < mask.shape[0]) & (c >= 0) & (c < mask.shape[1])
+            held[ok] |= mask[r[ok], c[ok]]
+    return bool(held.all())
+
+
+def _apart(uvs, faces, texels, gap):
+    """No chart within ``gap`` texels (in u or v) of another at ``texels`` per side, seen on a
+    raster 16 times finer: each chart's fine texels grown by just under the gap meet no other's."""
+    fine, k = 16 * texels, 16
+    taken = np.zeros((fine, fine), dtype=bool)
+    for uv, f in zip(uvs, faces, strict=True):
+        cover = coverage_counts(uv[f], fine) > 0
+        if np.any(cover & taken):
+            return False
+        taken |= maximum_filter(cover, size=2 * (gap * k - 1) + 1)
+    return True
 
 
 def test_charts_never_share_a_texel_and_keep_their_orientation():
@@ -36,6 +83,16 @@ def test_charts_never_share_a_texel_and_keep_their_orientation():
     assert cover.max() == 1
 
 
+def test_charts_stay_the_gap_apart():
+    rng = np.random.default_rng(5)
+    charts = [_fan(int(rng.integers(3, 9)), float(rng.uniform(0.1, 1.5)), rng) for _ in range(25)]
+    charts.append(_rectangle(6.0, 0.05, 0.3))  # a sliver that crosses cells between their centres
+    for gap in (1, 3):
+        placed = raster_pack(charts, 64, gap=gap)
+        assert placed is not None
+        assert _apart(placed, [f for _, f in charts], 64, gap)
+
+
 def test_the_scale_is_one_for_all_charts():
     rng = np.random.default_rng(4)
     charts = [_fan(8, 1.0, rng), _fan(8, 3.0, rng)]
@@ -43,3 +100,55 @@ def test_the_scale_is_one_for_all_charts():
     ratios = [np.sum(_signed(p, f)) / np.sum(_signed(uv, f))
               for p, (uv, f) in zip(placed, charts, strict=True)]
     assert abs(ratios[0] / ratios[1] - 1) < 1e-9
+
+
+def test_a_chart_drawn_on_the_grid_covers_every_cell_it_reaches():
+    rng = np.random.default_rng(6)
+    shapes = [_fan(7, 3.0, rng), _rectangle(9.0, 0.02, 0.7), _rectangle(0.3, 0.2, 1.1),
+              _rectangle(5.0, 0.01, 0.0)]
+    for uv, faces in shapes:
+        uv = uv + rng.uniform(0.0, 1.0, 2)  # anywhere in its first cell
+        cells = packing._cells(uv, faces, _edges(faces))
+        points = _points(uv, faces, rng)
+        assert _held(cells, points)
+        # Not grown either: every cell marked is within one cell of the chart.
+        index = np.floor(points).astype(int)
+        near = np.zeros_like(cells)
+        near[index[:, 1], index[:, 0]] = True
+        assert not np.any(cells & ~maximum_filter(near, size=3))
+
+
+def test_quarter_turns_of_a_drawing_hold_the_turned_chart():
+    rng = np.random.default_rng(8)
+    uv, faces = _fan(9, 6.0, rng)
+    cells = packing._cells(uv, faces, _edges(faces))
+    points = _points(uv, faces, rng, count=50)
+    for turns in range(4):
+        turned = packing._quarter_turned(points, turns, cells.shape)
+        assert _held(np.rot90(cells, turns), turned)
+        chart = packing._quarter_turned(uv, turns, cells.shape)
+        assert np.all(_signed(chart, faces) > 0)
+
+
+def test_box_and_square_angles():
+    uv, _ = _rectangle(4.0, 1.0, 0.4)
+    size = packing.turned(uv, packing.box_angle(uv)).max(axis=0)
+    assert np.allclose(sorted(size), [1.0, 4.0])
+    # A 3 x 1 rectangle's smallest square holds it diagonally: side 4 / sqrt(2), not 3.
+    uv, _ = _rectangle(3.0, 1.0, 0.2)
+    side = packing.turned(uv, packing.square_angle(uv)).max()
+    assert abs(side - 4.0 / np.sqrt(2.0)) < 1e-4
+    # On a texture twice as wide as tall, the widths count once and the heights twice.
+    uv, _ = _rectangle(2.0, 1.0, 0.9)
+    turned = packing.turned(uv, packing.square_angle(uv, aspect=2.0))
+    assert abs(max(turned[:, 0].max(), 2.0 * turned[:, 1].max()) - 2.0) < 1e-4
+
+
+def test_a_chart_too_large_for_its_box_turned_square_goes_in_at_its_smallest_square():
+    rng = np.random.default_rng(9)
+    big = _rectangle(3.0, 1.0, 0.0)
+    charts = [big] + [_fan(5, 0.02, rng) for _ in range(5)]
+    placed = raster_pack(charts, 128)
+    area = 0.5 * np.sum(_signed(placed[0], big[1]))
+    # Laid along a side it could fill at most 1/3 of the square; diagonally 3/8.
+    assert area > 0.35
