@@ -14,8 +14,9 @@ cannot be flattened as one cut-free chart.  :func:`unwrap_atlas` then
    path), slitting it toward its boundary while its stretch stays above
    the target and a slit helps (:func:`_flattened`);
 4. scales each chart so that its UV area is its 3D area (one texel
-   density), packs the charts' boxes in rows, tallest first, a few texels
-   apart, and scales the packing uniformly into the square.
+   density) and packs the charts by their shapes on a texel grid, a few
+   texels apart, turned but never mirrored (:mod:`hlle_uv.packing`; boxes
+   in rows on a texture that is not square).
 
 The result has one UV per vertex of the cut mesh: seam vertices are split
 (their positions repeated), which a GLB stores as they are.
