@@ -444,8 +444,12 @@ class _Descent:
         self.reaches.append(self.reach)
         if (len(self.reaches) > WINDOW and max(self.reaches[-WINDOW:])
                 <= max(self.reaches[:-WINDOW]) + PROGRESSIVE_STALL):
-            self.progressive = False
-            self.history = [_mesh_energy(self.x, self.ref)[0]]
+            self._start_stretch_phase()
+
+    def _start_stretch_phase(self):
+        """The targets end and the stretch energy takes over, its convergence window from here."""
+        self.progressive = False
+        self.history = [_mesh_energy(self.x, self.ref)[0]]
 
     def _move_targets(self):
         # Progressive references (Liu et al. 2018): each triangle's target
@@ -456,8 +460,7 @@ class _Descent:
         self.x = _area_matched(self.x, self.ref)
         self.inverse, self.reach = _progressive_frames(self.x, self.ref)
         if self.reach >= 1.0:
-            self.progressive = False
-            self.history = [_mesh_energy(self.x, self.ref)[0]]
+            self._start_stretch_phase()
 
     def _rebuild_scaffold(self, iterations):
         """A fresh scaffold when due (or the last one limited a step); True if rebuilt."""

@@ -5,10 +5,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
-from conftest import REPO, shared_mesh_files
+from conftest import REPO, shared_mesh_files, sphere_with_holes
 
 from hlle_uv.cli import main
 from hlle_uv.errors import EXIT_INPUT, EXIT_OK, EXIT_USAGE
@@ -167,7 +166,7 @@ def test_max_stretch_slits_an_open_surface_within_it(runner, tmp_path):
     the written file measures what the run reported."""
     import trimesh
 
-    vertices, faces = _nearly_closed_sphere()
+    vertices, faces = sphere_with_holes(opening=12.0, holes=((100, 240),))
     mesh = tmp_path / "cap.obj"
     trimesh.Trimesh(vertices, faces, process=False).export(mesh)
     out = tmp_path / "cap.glb"
@@ -185,31 +184,6 @@ def test_max_stretch_slits_an_open_surface_within_it(runner, tmp_path):
     for key in ("charts", "seams", "flipped", "overlap"):
         assert read[key] == run[key], key
     assert abs(read["stretch_l2"] - run["stretch_l2"]) <= 1e-9 * run["stretch_l2"]
-
-
-def _nearly_closed_sphere(n=1500, opening=12.0, hole=(100.0, 240.0), radius=18.0):
-    """A unit sphere open at its north pole (``opening`` degrees) with one round hole."""
-    from scipy.spatial import ConvexHull
-
-    k = np.arange(n) + 0.5
-    z = 1 - 2 * k / n
-    phi = np.pi * (1 + 5 ** 0.5) * k
-    r = np.sqrt(1 - z * z)
-    points = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
-    faces = ConvexHull(points).simplices.astype(np.int64)
-    a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
-    inward = np.einsum("ij,ij->i", np.cross(b - a, c - a), a + b + c) < 0
-    faces[inward] = faces[inward][:, ::-1]
-    theta, azimuth = np.deg2rad(hole[0]), np.deg2rad(hole[1])
-    centre = np.array([np.sin(theta) * np.cos(azimuth), np.sin(theta) * np.sin(azimuth),
-                       np.cos(theta)])
-    keep = (points[:, 2] < np.cos(np.deg2rad(opening))) & (points @ centre
-                                                              < np.cos(np.deg2rad(radius)))
-    faces = faces[np.all(keep[faces], axis=1)]
-    used = np.unique(faces)
-    index = np.full(n, -1)
-    index[used] = np.arange(len(used))
-    return points[used], index[faces]
 
 
 def test_progress_line_names_the_stage_with_a_rising_share(capsys, tmp_path):

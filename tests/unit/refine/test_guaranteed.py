@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from scipy.spatial import ConvexHull
+from conftest import sphere_with_holes
 
 import hlle_uv
 from hlle_uv import synthetic
@@ -13,35 +13,6 @@ from hlle_uv.refine import stage as refine
 from hlle_uv.refine.budget import work_budget
 
 
-def _sphere_with_holes(n=1500, opening=25.0, holes=((60, 0), (90, 120), (100, 240), (130, 60)),
-                       radius=18.0):
-    """A unit sphere open at the north pole (``opening`` degrees) with round holes.
-
-    Nearly closed and curved the same way everywhere: HLLE's map of it
-    folds over, and refinement from that map does not reach a valid one.
-    """
-    k = np.arange(n) + 0.5
-    z = 1 - 2 * k / n
-    phi = np.pi * (1 + 5 ** 0.5) * k
-    r = np.sqrt(1 - z * z)
-    p = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
-    f = ConvexHull(p).simplices.astype(np.int64)
-    a, b, c = p[f[:, 0]], p[f[:, 1]], p[f[:, 2]]
-    inward = np.einsum("ij,ij->i", np.cross(b - a, c - a), a + b + c) < 0
-    f[inward] = f[inward][:, ::-1]
-    # Vertices, not faces, are removed, so no two fans touch at one vertex.
-    keep = p[:, 2] < np.cos(np.deg2rad(opening))
-    for theta, phi in holes:
-        t, q = np.deg2rad(theta), np.deg2rad(phi)
-        centre = np.array([np.sin(t) * np.cos(q), np.sin(t) * np.sin(q), np.cos(t)])
-        keep &= p @ centre < np.cos(np.deg2rad(radius))
-    f = f[np.all(keep[f], axis=1)]
-    used = np.unique(f)
-    index = np.full(n, -1)
-    index[used] = np.arange(len(used))
-    return p[used], index[f]
-
-
 def _assert_injective(uv, faces, loops):
     assert np.all(np.isfinite(uv))
     assert np.all(normalize.signed_areas(uv, faces) > 0)
@@ -49,7 +20,7 @@ def _assert_injective(uv, faces, loops):
 
 
 def test_folding_sphere_maps_through_tutte():
-    vertices, faces = _sphere_with_holes()
+    vertices, faces = sphere_with_holes()
     result = hlle_uv.unwrap(vertices, faces)
     m = result.metrics
     # The Tutte path runs only when the refined HLLE map is not valid.
@@ -100,7 +71,7 @@ def test_tutte_start_is_injective(seed):
 
 
 def test_tutte_start_of_sphere_with_holes_is_injective():
-    vertices, faces = _sphere_with_holes(n=800, opening=15.0, radius=12.0,
+    vertices, faces = sphere_with_holes(n=800, opening=15.0, radius=12.0,
                                          holes=((50, 0), (80, 90), (110, 180), (140, 270),
                                                 (95, 300)))
     loops = topology.boundary_loops(faces)
@@ -110,7 +81,7 @@ def test_tutte_start_of_sphere_with_holes_is_injective():
 
 
 def test_work_budget_bounds_refinement():
-    vertices, faces = _sphere_with_holes(n=600)
+    vertices, faces = sphere_with_holes(n=600)
     loops = topology.boundary_loops(faces)
     start = tutte.tutte_embedding(vertices, faces, loops)
     with work_budget(5 * len(vertices)) as budget:
@@ -148,7 +119,7 @@ def test_bijective_refinement_is_injective(seed):
 
 
 def test_bijective_refinement_of_folding_sphere_is_low_stretch():
-    vertices, faces = _sphere_with_holes(n=800, opening=15.0, radius=12.0,
+    vertices, faces = sphere_with_holes(n=800, opening=15.0, radius=12.0,
                                          holes=((50, 0), (80, 90), (110, 180), (140, 270),
                                                 (95, 300)))
     _, _, _, report = _bijective(vertices, faces, max_iterations=200)
@@ -321,7 +292,7 @@ def test_tutte_path_above_the_newton_size_stays_injective(monkeypatch):
         raise AssertionError("the Newton refinement ran above its size")
 
     monkeypatch.setattr(scaffold, "refine_bijective", no_newton)
-    vertices, faces = _sphere_with_holes(n=600)
+    vertices, faces = sphere_with_holes(n=600)
     result = hlle_uv.unwrap(vertices, faces)
     assert result.metrics["refine"]["path"] == "tutte"
     loops = topology.boundary_loops(faces)
