@@ -205,8 +205,8 @@ HULL_TURN_TOL = 1e-12
 #: whatever this budget, so the budget only decides how much a map that
 #: will not come out valid may cost before that path starts.  The open
 #: meshes spend at most 112 per vertex (spothead; camelhead 79, igea 17);
-#: a map that stays folded or crossing spends all of it, which at 300 was
-#: a fifth of the folding range scan's run.
+#: a map that stays folded or crossing spends all of it (300 would be a
+#: fifth of the dragon range scan's run).
 HLLE_REFINE_UPDATES_PER_VERTEX = 150
 
 #: The bijective refinement from Tutte's embedding (hlle_uv.refine.bijective):
