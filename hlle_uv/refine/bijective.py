@@ -207,23 +207,32 @@ SLIVER_RATIO = 0.05
 
 
 def _regularized(ref):
-    """``ref`` with every sliver's frame thickened to ``SLIVER_RATIO``, areas kept."""
-    b = ref.inverse_edges
-    inv = np.empty((b.shape[1], 2, 2))
-    inv[:, 0, 0], inv[:, 0, 1], inv[:, 1, 0], inv[:, 1, 1] = b[0], b[1], b[2], b[3]
-    det = inv[:, 0, 0] * inv[:, 1, 1] - inv[:, 0, 1] * inv[:, 1, 0]
-    ok = (ref.weights > 0) & np.isfinite(det) & (det != 0)
-    edges = np.zeros_like(inv)
-    edges[ok] = np.linalg.inv(inv[ok])
-    p, sigma, qt = np.linalg.svd(edges)
-    thin = ok & (sigma[:, 1] < SLIVER_RATIO * sigma[:, 0])
+    """``ref`` with every sliver's frame thickened to ``SLIVER_RATIO``, areas kept.
+
+    In closed form on ``B = E⁻¹`` (the inverse edge matrix), split into its
+    similarity part ``C`` and reflection part ``A``: ``|C| ± |A|`` are its
+    singular values, and scaling the two parts apart changes them while
+    keeping the singular vectors.  A sliver's edge matrix ``E`` has a small
+    σ2 against σ1, so ``B`` a large β1 = 1/σ2 against β2 = 1/σ1; β1 is
+    lowered to β2 / ``SLIVER_RATIO``.
+    """
+    b0, b1, b2, b3 = ref.inverse_edges
+    e, f = 0.5 * (b0 + b3), 0.5 * (b0 - b3)
+    g, h = 0.5 * (b2 + b1), 0.5 * (b2 - b1)
+    q, r = np.hypot(e, h), np.hypot(f, g)
+    with np.errstate(invalid="ignore"):
+        # det B = q² - r² > 0 for every triangle with an area.
+        thin = (ref.weights > 0) & np.isfinite(q) & (q > r) & (q - r < SLIVER_RATIO * (q + r))
     if not np.any(thin):
         return ref
-    sigma[thin, 1] = SLIVER_RATIO * sigma[thin, 0]
-    fixed = np.linalg.inv(p[thin] * sigma[thin][:, None, :] @ qt[thin])
-    frames = b.copy()
-    frames[0, thin], frames[1, thin] = fixed[:, 0, 0], fixed[:, 0, 1]
-    frames[2, thin], frames[3, thin] = fixed[:, 1, 0], fixed[:, 1, 1]
+    small = q[thin] - r[thin]                     # β2, kept
+    large = small / SLIVER_RATIO                  # the new β1
+    c_scale = 0.5 * (large + small) / q[thin]
+    a_scale = 0.5 * (large - small) / r[thin]
+    ct, at = (e[thin] * c_scale, h[thin] * c_scale), (f[thin] * a_scale, g[thin] * a_scale)
+    frames = ref.inverse_edges.copy()
+    frames[0, thin], frames[3, thin] = ct[0] + at[0], ct[0] - at[0]
+    frames[1, thin], frames[2, thin] = at[1] - ct[1], at[1] + ct[1]
     return type(ref)(faces=ref.faces, inverse_edges=np.ascontiguousarray(frames),
                      area=ref.area)
 
@@ -249,20 +258,23 @@ def _progressive_weights(weights):
     return np.ascontiguousarray(floored / floored.sum())
 
 
+def _rotations(j00, j01, j10, j11):
+    """Singular values ``σ1 ≥ σ2 > 0`` and the angle's ``(cos θ, sin θ)`` of
+    ``Vᵀ = R(θ)``, with ``J = U Σ Vᵀ``, of positive-determinant 2x2 matrices
+    given by their entries (k,), in closed form: ``J = R(φ) Σ R(θ)``."""
+    e, f = 0.5 * (j00 + j11), 0.5 * (j00 - j11)
+    g, h = 0.5 * (j10 + j01), 0.5 * (j10 - j01)
+    q, r = np.hypot(e, h), np.hypot(f, g)
+    s1 = q + r
+    s2 = np.where(q - r > 0, q - r, (j00 * j11 - j01 * j10) / s1)
+    theta = 0.5 * (np.arctan2(h, e) - np.arctan2(g, f))
+    return s1, s2, np.cos(theta), np.sin(theta)
+
+
 def _singular(jac):
     """Singular values (k, 2), σ1 ≥ σ2 > 0, and rotations ``Vᵀ`` (k, 2, 2)
-    with ``J = U Σ Vᵀ`` of positive-determinant 2x2 matrices, in closed
-    form: ``J = R(φ) Σ R(θ)``."""
-    e = 0.5 * (jac[:, 0, 0] + jac[:, 1, 1])
-    f = 0.5 * (jac[:, 0, 0] - jac[:, 1, 1])
-    g = 0.5 * (jac[:, 1, 0] + jac[:, 0, 1])
-    h = 0.5 * (jac[:, 1, 0] - jac[:, 0, 1])
-    q, r = np.hypot(e, h), np.hypot(f, g)
-    det = jac[:, 0, 0] * jac[:, 1, 1] - jac[:, 0, 1] * jac[:, 1, 0]
-    s1 = q + r
-    s2 = np.where(q - r > 0, q - r, det / s1)
-    theta = 0.5 * (np.arctan2(h, e) - np.arctan2(g, f))
-    c, s = np.cos(theta), np.sin(theta)
+    with ``J = U Σ Vᵀ`` of positive-determinant 2x2 matrices (k, 2, 2)."""
+    s1, s2, c, s = _rotations(jac[:, 0, 0], jac[:, 0, 1], jac[:, 1, 0], jac[:, 1, 1])
     vt = np.empty_like(jac)
     vt[:, 0, 0], vt[:, 0, 1], vt[:, 1, 0], vt[:, 1, 1] = c, -s, s, c
     return np.column_stack([s1, s2]), vt
@@ -284,27 +296,22 @@ def _progressive_frames(x, ref):
     reach : float
         Area-weighted mean of ``1 - γ`` (1: the 3D triangles themselves).
     """
-    b = ref.inverse_edges
-    a, bb, c = x[ref.corners[:, 0]], x[ref.corners[:, 1]], x[ref.corners[:, 2]]
-    p1, p2 = bb - a, c - a
-    jac = np.empty((len(a), 2, 2))
-    jac[:, 0, 0] = p1[:, 0] * b[0] + p2[:, 0] * b[2]
-    jac[:, 0, 1] = p1[:, 0] * b[1] + p2[:, 0] * b[3]
-    jac[:, 1, 0] = p1[:, 1] * b[0] + p2[:, 1] * b[2]
-    jac[:, 1, 1] = p1[:, 1] * b[1] + p2[:, 1] * b[3]
-    sigma, vt = _singular(jac)
-    worst = np.abs(np.log(sigma)).max(axis=1)
+    b0, b1, b2, b3 = ref.inverse_edges
+    a = x[ref.corners[:, 0]]
+    p1, p2 = x[ref.corners[:, 1]] - a, x[ref.corners[:, 2]] - a
+    s1, s2, c, s = _rotations(p1[:, 0] * b0 + p2[:, 0] * b2, p1[:, 0] * b1 + p2[:, 0] * b3,
+                              p1[:, 1] * b0 + p2[:, 1] * b2, p1[:, 1] * b1 + p2[:, 1] * b3)
+    log1, log2 = np.log(s1), np.log(s2)
+    worst = np.maximum(np.abs(log1), np.abs(log2))
     reach = np.minimum(1.0, PROGRESSIVE_BOUND / np.maximum(worst, 1e-300))
     reach[ref.weights <= 0] = 1.0
     if np.all(reach >= 1.0):
         return ref.inverse_edges, 1.0
-    scale = sigma ** -(1.0 - reach[:, None])              # Σ^-γ
-    m_inv = np.transpose(vt, (0, 2, 1)) * scale[:, None, :]   # V Σ^-γ
-    bm = np.empty((len(a), 2, 2))
-    bm[:, 0, 0], bm[:, 0, 1], bm[:, 1, 0], bm[:, 1, 1] = b[0], b[1], b[2], b[3]
-    target = bm @ m_inv
-    frames = np.ascontiguousarray(np.stack([target[:, 0, 0], target[:, 0, 1],
-                                            target[:, 1, 0], target[:, 1, 1]]))
+    # V Σ^-γ with V = R(θ)ᵀ, then B times it.
+    k1, k2 = np.exp(-(1.0 - reach) * log1), np.exp(-(1.0 - reach) * log2)
+    m00, m01, m10, m11 = c * k1, s * k2, -s * k1, c * k2
+    frames = np.stack([b0 * m00 + b1 * m10, b0 * m01 + b1 * m11,
+                       b2 * m00 + b3 * m10, b2 * m01 + b3 * m11])
     return frames, float(np.dot(ref.weights, reach))
 
 
@@ -425,7 +432,7 @@ class _Descent:
             self._end_stalled_progression()
             return False
         self.history.append(energy)
-        self.full_steps = self.full_steps + 1 if t == 1.0 else 0
+        self.full_steps = self.full_steps + 1 if t >= 1.0 else 0
         # Converged only when the last steps were whole Newton steps: steps
         # cut short by the flip barrier (slivers) also drop the energy
         # little, while the descent still has far to go.
@@ -521,11 +528,35 @@ class _Descent:
         t = min(1.0, STEP_FRACTION * limit)
         while t > 1e-16:
             trial = x + t * step
-            trial_energy = terms.measure(trial)
-            if np.isfinite(trial_energy):
-                s_trial = _sd_energy(np.vstack([trial, scaffold.box]), scaffold.faces,
-                                     terms.s_inverse, terms.s_weights)
-                if trial_energy + s_trial <= terms.total + ARMIJO * t * slope:
-                    return t, trial, limit
+            value = self._total(trial, terms)
+            if value <= terms.total + ARMIJO * t * slope:
+                return self._extrapolated(t, trial, value, step, terms, limit)
             t *= 0.5
         return None
+
+    def _total(self, trial, terms):
+        """Mesh plus scaffold energy at ``trial`` (inf where a mesh triangle flips)."""
+        trial_energy = terms.measure(trial)
+        if not np.isfinite(trial_energy):
+            return np.inf
+        return trial_energy + _sd_energy(np.vstack([trial, self.scaffold.box]),
+                                         self.scaffold.faces, terms.s_inverse, terms.s_weights)
+
+    def _extrapolated(self, t, trial, value, step, terms, limit):
+        """A whole step that lowered the energy, doubled while it lowers it further.
+
+        Where the map is far from its targets, the energy is dominated by
+        terms like 1/σ², on which a Newton step only grows σ by a third: the
+        minimum along the step lies several steps out.  Doubling (the last time
+        to the flip-free bound) finds it with a few cheap energy evaluations instead
+        of as many Newton iterations.
+        """
+        if t < 1.0:
+            return t, trial, limit
+        while (longer := min(2.0 * t, STEP_FRACTION * limit)) > t:
+            further = self.x + longer * step
+            further_value = self._total(further, terms)
+            if not further_value < value:
+                break
+            t, trial, value = longer, further, further_value
+        return t, trial, limit

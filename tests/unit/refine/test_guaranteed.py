@@ -297,3 +297,32 @@ def test_tutte_path_above_the_newton_size_stays_injective(monkeypatch):
     assert result.metrics["refine"]["path"] == "tutte"
     loops = topology.boundary_loops(faces)
     _assert_injective(result.uv, faces, loops)
+
+
+def test_line_search_extends_a_whole_step_only_while_it_pays():
+    """From a map squashed far from its targets, the whole Newton step
+    undershoots (the 1/σ² terms), so the line search doubles it, but only
+    while each doubling lowers the energy and stays below the flip-free
+    bound."""
+    from hlle_uv.refine import bijective as scaffold
+
+    vertices, faces, _ = synthetic.wave_sheet_with_holes(n=400, holes=0)
+    loops = topology.boundary_loops(faces)
+    uv = vertices[:, :2] * 1.0
+    # A patch squashed a hundredfold toward its centre.
+    squash = np.linalg.norm(uv - uv.mean(axis=0), axis=1) < 0.15 * np.ptp(uv[:, 0])
+    uv[squash] = uv[squash].mean(axis=0) + 1e-2 * (uv[squash] - uv[squash].mean(axis=0))
+    _assert_injective(uv, faces, loops)
+    descent = scaffold._Descent(vertices, faces, uv, loops,
+                                reference.reference_shapes(vertices, faces))
+    descent._move_targets()
+    step, slope, terms = descent._newton_step(descent._rebuild_scaffold(1))
+    t, moved, limit = descent._line_search(step, slope, terms)
+    assert t > 1.0
+    assert t <= scaffold.STEP_FRACTION * limit
+    assert np.array_equal(moved, descent.x + t * step)
+    assert descent._total(moved, terms) < descent._total(descent.x + 0.5 * t * step, terms)
+    longer = min(2.0 * t, scaffold.STEP_FRACTION * limit)
+    assert (longer == t
+            or not descent._total(descent.x + longer * step, terms) < descent._total(moved, terms))
+    _assert_injective(moved, faces, loops)
