@@ -30,7 +30,8 @@ without boundary crossings) stays injective through every iterate:
   conditioned, so a start as distorted as Tutte's map of a thin part
   costs tens of iterations, not a collapse of the step length;
 - the line search starts below the largest step at which any mesh or
-  scaffold triangle would degenerate, then backtracks (Armijo).
+  scaffold triangle would degenerate, then backtracks (Armijo); a whole
+  step that lowered the energy is extended while that lowers it further.
 
 Iterations are bounded by the caller's budget (a multiple of the vertex
 count, :mod:`hlle_uv.tolerances`) and stop early once the stretch no
@@ -61,7 +62,7 @@ SCAFFOLD_WEIGHT = 1e-2
 #: Half side of the scaffold's square, in units of the map's half extent.
 BOX_MARGIN = 1.6
 #: Stop when the stretch energy drops by less than this fraction of itself
-#: within ``WINDOW`` iterations, all of them whole Newton steps.
+#: within ``WINDOW`` iterations, all of them whole (or longer) Newton steps.
 WINDOW = 5
 WINDOW_DECREASE = 1e-3
 #: The first step tried, as a fraction of the largest flip-free step.
@@ -433,7 +434,7 @@ class _Descent:
             return False
         self.history.append(energy)
         self.full_steps = self.full_steps + 1 if t >= 1.0 else 0
-        # Converged only when the last steps were whole Newton steps: steps
+        # Converged only when the last steps were whole (or longer) steps: steps
         # cut short by the flip barrier (slivers) also drop the energy
         # little, while the descent still has far to go.
         return (len(self.history) > WINDOW and self.full_steps >= WINDOW
