@@ -12,6 +12,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
 from hlle_uv.geometry import topology
+from hlle_uv.linalg import SymmetricFactor
 
 
 def outer_loop(vertices, loops):
@@ -81,7 +82,10 @@ def tutte_embedding(vertices, faces, loops):
     free, fixed = np.flatnonzero(~pinned), np.flatnonzero(pinned)
     block = laplacian[free]
     rhs = -(block[:, fixed] @ x[fixed])
-    x[free] = sp.linalg.splu(block[:, free].tocsc()).solve(rhs)
+    # The free block of the uniform Laplacian is symmetric positive
+    # definite (every part reaches the pinned circle): a Cholesky
+    # factorization of its upper triangle, not an LU that ignores symmetry.
+    x[free] = SymmetricFactor(sp.triu(block[:, free], format="csc")).solve(rhs)
     x = x[:n]
     # The loop runs along the faces' orientation, so the circle is
     # counter-clockwise in their sense; a reflection fixes it if not.
