@@ -307,10 +307,36 @@ GAP_TEXELS = 4
 CELL_TEXELS = 4
 #: Cells per side of the packing grid, at least and at most (its FFTs' cost).
 MIN_CELLS, MAX_CELLS = 32, 512
+#: The free border (texels per side) around several packed charts under
+#: ``--margin auto``: half the gap, so that a repeated (tiled) texture keeps
+#: charts ``GAP_TEXELS`` apart across its edges too, and clamped sampling
+#: reads no other chart.  One chart keeps the one-chart border (2% of the
+#: square, ``tolerances.DEFAULT_MARGIN``), as :func:`hlle_uv.unwrap` has it.
+BORDER_TEXELS = GAP_TEXELS // 2
+
+
+def atlas_margin(margin, charts, aspect=1.0, texels=1024):
+    """The free border per side (a fraction of the square) of an atlas of ``charts`` charts.
+
+    ``"auto"``: ``tolerances.DEFAULT_MARGIN`` for one chart, else
+    ``BORDER_TEXELS`` texels of the texture's shorter side (``texels`` wide,
+    ``texels / aspect`` tall); a number is the border as given.
+    """
+    from hlle_uv import tolerances
+    from hlle_uv.options import AUTO_MARGIN, parse_margin
+
+    margin = parse_margin(margin)
+    if margin != AUTO_MARGIN:
+        return margin
+    if charts == 1:
+        return tolerances.DEFAULT_MARGIN
+    return BORDER_TEXELS / (float(texels) * min(1.0, 1.0 / float(aspect)))
 
 
 def _packed(maps, sizes, margin, aspect, texels):
     """Every chart's UVs, packed into the square inside ``margin``: (k, 2) stacked.
+
+    ``margin`` is a fraction of the square or ``"auto"`` (:func:`atlas_margin`).
 
     One chart is turned to its smallest bounding rectangle of the texture's
     shape and scaled into it.  Several are packed by their shapes on a grid
@@ -320,6 +346,7 @@ def _packed(maps, sizes, margin, aspect, texels):
     """
     from hlle_uv import packing
 
+    margin = atlas_margin(margin, len(maps), aspect, texels)
     inner = 1.0 - 2.0 * float(margin)
     if len(maps) == 1:
         # A rotation: the chart keeps its orientation.
@@ -371,7 +398,7 @@ def _shelf_pack(sizes, gap):
     return corners
 
 
-def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0, store=None,
+def unwrap_atlas(vertices, faces, *, margin="auto", name="mesh", repairs=(), aspect=1.0, store=None,
                  stretch_target=STRETCH_TARGET, required=False, announce=True, texels=1024,
                  **options):
     """Cut, flatten chart by chart, and pack: one atlas in the unit square.
@@ -380,8 +407,11 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
     ----------
     vertices : (n, 3) float
     faces : (m, 3) int
-    margin : float
-        Free border of the square, and the gap between charts.
+    margin : float or "auto"
+        Free border of the square per side, a fraction in ``[0, 0.5)``;
+        ``"auto"`` (default): 0.02 around one chart (as :func:`hlle_uv.unwrap`
+        has it), ``BORDER_TEXELS`` texels (half the gap) around several.
+        Charts are ``GAP_TEXELS`` apart either way.
     name, repairs, aspect, store
         As :func:`hlle_uv.pipeline.unwrap` takes them; ``store`` receives the
         cut mesh's vertices.
@@ -410,6 +440,7 @@ def unwrap_atlas(vertices, faces, *, margin, name="mesh", repairs=(), aspect=1.0
     from hlle_uv.metrics import distortion, uvmesh
 
     start = time.perf_counter()
+    atlas_margin(margin, 1)  # a bad value is refused before any work
     given = checks.clean(Mesh(np.asarray(vertices, dtype=np.float64),
                               np.asarray(faces, dtype=np.int64), name=name,
                               repairs=tuple(repairs)))

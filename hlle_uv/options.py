@@ -45,3 +45,41 @@ class RefineMode(str, enum.Enum):
             raise UsageError(f"refine must be one of {', '.join(cls.choices())}, "
                              f"not {shown(value)}")
         return cls(value)
+
+
+#: ``--margin``'s default: the border that suits the layout (see :func:`parse_margin`).
+AUTO_MARGIN = "auto"
+
+
+def parse_margin(value):
+    """A margin as the stages take it: ``"auto"``, or a float in ``[0, 0.5)``.
+
+    ``"auto"`` is the border that suits the layout: 2% of the square per
+    side around one chart (``hlle_uv.tolerances.DEFAULT_MARGIN``), half the
+    gap between charts around a packed atlas (``hlle_uv.atlas``).  A number
+    is the free border per side, as a fraction of the square, for either.
+    This is the one check of a margin the command line and
+    :func:`hlle_uv.unwrap_atlas` make.
+
+    Raises
+    ------
+    UsageError
+        ``value`` is neither ``"auto"`` nor a number in ``[0, 0.5)``.
+    """
+    if isinstance(value, str):
+        if value.strip().lower() == AUTO_MARGIN:
+            return AUTO_MARGIN
+        try:
+            number = float(value)
+        except ValueError:
+            number = None
+    elif isinstance(value, bool):
+        number = None
+    else:
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = None
+    if number is None or not (0.0 <= number < 0.5):  # (nan fails both)
+        raise UsageError(f"margin must be 'auto' or a number in [0, 0.5), not {shown(value)}")
+    return number

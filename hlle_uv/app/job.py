@@ -50,8 +50,11 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
         Image to attach; ``None``: a checker of ``checker`` squares per
         side, ``texture_size`` pixels.
     checker, texture_size : int
-    samples, seed, margin, refine
+    samples, seed, refine
         As :func:`hlle_uv.unwrap` takes them.
+    margin : float or "auto"
+        As :func:`hlle_uv.unwrap_atlas` takes it (``"auto"``: 0.02 for one
+        chart, as :func:`hlle_uv.unwrap` has it by default).
     seams : {"never", "auto"}
         ``"auto"``: a mesh one chart cannot hold is cut into an atlas
         (:func:`hlle_uv.atlas.unwrap_atlas`).
@@ -121,15 +124,20 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
 def _flatten(mesh, input_path, out, image, *, progress, seams, seam_stretch, **options):
     """The map of ``mesh``: one chart, or (``seams="auto"``) an atlas where one cannot hold it
     or, given ``seam_stretch``, where one chart's stretch exceeds it."""
-    from hlle_uv import formats, pipeline
+    from hlle_uv import formats, pipeline, tolerances
+    from hlle_uv.options import AUTO_MARGIN
 
     # Texels square on the surface; the metrics are measured on the
     # numbers the output file stores.
     arguments = {**options, "name": Path(input_path).name, "repairs": mesh.repairs,
                  "progress": progress, "aspect": image.aspect,
                  "store": lambda vertices, uv: formats.store_output(out, vertices, uv)}
+    # (Checked by the command line.)  "auto" is the one-chart default for
+    # one chart; an atlas sizes its own border.
+    one_chart = {**arguments, "margin": tolerances.DEFAULT_MARGIN
+                 if arguments["margin"] == AUTO_MARGIN else arguments["margin"]}
     try:
-        result = pipeline.unwrap(mesh.vertices, mesh.faces, **arguments)
+        result = pipeline.unwrap(mesh.vertices, mesh.faces, **one_chart)
     except TopologyError:
         # The check stage decides: what one chart cannot hold is cut into
         # an atlas, unless --seams never keeps the refusal.

@@ -26,6 +26,7 @@ from hlle_uv.cli.options import (
     gate_limits,
     gate_options,
     logging_options,
+    parse_margin,
     parse_samples,
     picture_options,
     texture_options,
@@ -55,8 +56,11 @@ log = logging.getLogger("hlle_uv")
               help="Write the metrics as JSON to FILE ('-' for stdout).")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the eigensolver's start vector.")
-@click.option("--margin", type=click.FloatRange(min=0.0, max=0.5, max_open=True),
-              default=0.02, show_default=True, help="Free border of the unit square per side.")
+@click.option("--margin", callback=parse_margin, default="auto", show_default=True,
+              metavar="F|auto",
+              help="Free border of the unit square per side, a fraction F in [0, 0.5) or "
+                   "'auto': 0.02 around one chart, 2 texels (half the 4-texel gap between "
+                   "charts) around an atlas.")
 @click.option("--seams", type=click.Choice(["auto", "never"]), default="auto", show_default=True,
               help="'auto': cut a closed, handled, multi-part or non-manifold mesh into "
                    "charts packed in one atlas (a note on stderr), slit further where "

@@ -36,6 +36,17 @@ def parse_samples(ctx, param, value):
     return count
 
 
+def parse_margin(ctx, param, value):
+    """--margin: ``auto`` or a fraction of the square in [0, 0.5) (:func:`hlle_uv.options.parse_margin`)."""
+    from hlle_uv.errors import UsageError
+    from hlle_uv.options import parse_margin as parsed
+
+    try:
+        return parsed(value)
+    except UsageError:
+        raise click.BadParameter(f"expected 'auto' or a number in [0, 0.5), not {value!r}") from None
+
+
 def png_path(ctx, param, value):
     """A picture's path, which must end in .png."""
     # Checked at parse time: a typo should not cost a whole unwrap first.

@@ -99,8 +99,9 @@ def test_missing_file_and_bad_texture(runner, tmp_path):
 
 @pytest.mark.parametrize(
     "args",
-    [["--samples", "lots"], ["--samples", "10"], ["--margin", "0.5"], ["-o", "x.ply"],
-     ["--checker", "0"], ["--bogus"]],
+    [["--samples", "lots"], ["--samples", "10"], ["--margin", "0.5"], ["--margin", "-0.01"],
+     ["--margin", "nan"], ["--margin", "inf"], ["--margin", "wide"], ["--margin", ""],
+     ["-o", "x.ply"], ["--checker", "0"], ["--bogus"]],
 )
 def test_bad_usage_exit_2(runner, tmp_path, monkeypatch, args):
     result, files = _run(runner, [SAMPLE, *args], tmp_path, monkeypatch)
@@ -242,3 +243,24 @@ def test_console_script_exit_code_and_streams(tmp_path, case):
         assert "hlle-uv: refine: " in proc.stderr
 
 
+
+
+#: sha256 of ``hlle-uv sample_meshes/strip_7holes.obj -o OUT.glb`` (every default) as
+#: written before the atlas's margin became ``auto`` (commit a874523, OpenBLAS on x86_64):
+#: one cut-free chart keeps its 2% border byte for byte.  (A BLAS that rounds differently
+#: changes a map's last digits: then this hash, not the map, is what is off.)
+STRIP_GLB_SHA256 = "94a4e9de92926123d070bcdf756685c9c165e0f12b97d28a453a8431794f7250"
+
+
+def test_one_chart_output_is_unchanged_by_the_auto_margin(runner, tmp_path):
+    import hashlib
+
+    outputs = {}
+    for margin in (None, "auto", "0.02"):
+        out = tmp_path / f"{margin}.glb"
+        extra = [] if margin is None else ["--margin", margin]
+        result = runner.invoke(main, [str(SAMPLE), "-o", str(out), "-q", *extra])
+        assert result.exit_code == EXIT_OK, result.output
+        outputs[margin] = out.read_bytes()
+    assert outputs[None] == outputs["auto"] == outputs["0.02"]
+    assert hashlib.sha256(outputs[None]).hexdigest() == STRIP_GLB_SHA256

@@ -215,3 +215,54 @@ def test_one_chart_is_turned_to_its_smallest_square():
     assert uv.min() >= 0.02 - 1e-12 and uv.max() <= 0.98 + 1e-12
     share = np.sum(signed_areas(uv, faces)) / 0.96 ** 2
     assert abs(share - 3.0 / 8.0) < 1e-3
+
+
+def test_auto_margin_is_the_one_chart_border_for_one_chart_and_half_the_gap_for_several():
+    from hlle_uv import tolerances
+
+    assert atlas.atlas_margin("auto", 1) == tolerances.DEFAULT_MARGIN
+    assert atlas.atlas_margin("auto", 5, texels=1024) == atlas.GAP_TEXELS / 2 / 1024
+    # On a texture twice as wide as tall, the shorter side has the texels.
+    assert atlas.atlas_margin("auto", 5, aspect=2.0, texels=1024) == atlas.GAP_TEXELS / 2 / 512
+    assert atlas.atlas_margin(0.1, 5) == atlas.atlas_margin("0.1", 1) == 0.1
+
+
+def test_a_bad_margin_is_refused_before_any_work():
+    import pytest
+
+    from hlle_uv.errors import UsageError
+
+    vertices, faces = _torus()
+    for margin in (0.5, -0.1, float("nan"), "wide", None):
+        with pytest.raises(UsageError, match="margin must be"):
+            atlas.unwrap_atlas(vertices, faces, margin=margin)
+
+
+def test_auto_border_keeps_charts_the_gap_apart_on_a_tiled_texture():
+    """Under --margin auto the packing reaches to within a cell of the 2-texel border, never
+    into it, and a 2 x 2 tiling of the texture keeps every chart copy GAP_TEXELS apart."""
+    from scipy.ndimage import maximum_filter
+
+    from hlle_uv.pictures.raster import coverage_counts
+
+    rng = np.random.default_rng(12)
+    maps = _charts(rng, 20)
+    sizes = np.array([uv.max(axis=0) for _, uv in maps])
+    offsets = np.cumsum([0] + [len(uv) for _, uv in maps])
+    texels = 256
+    uv = atlas._packed(maps, sizes, "auto", 1.0, texels)
+    border = atlas.BORDER_TEXELS / texels
+    assert uv.min() >= border and uv.max() <= 1.0 - border
+    # The border is what auto leaves, not more: the packing touches a cell from it.
+    cell = atlas.CELL_TEXELS / texels
+    assert uv.min(axis=0).min() < border + cell and uv.max(axis=0).max() > 1 - border - cell
+    fine = 8 * texels
+    grow = atlas.GAP_TEXELS * fine // texels - 1
+    taken = np.zeros((2 * fine, 2 * fine), dtype=bool)
+    for k, (faces, _) in enumerate(maps):
+        chart = uv[offsets[k]:offsets[k + 1]]
+        for du in (0.0, 1.0):
+            for dv in (0.0, 1.0):
+                cover = coverage_counts((chart + [du, dv])[faces] / 2.0, 2 * fine) > 0
+                assert not np.any(cover & taken), (k, du, dv)
+                taken |= maximum_filter(cover, size=2 * grow + 1)
