@@ -14,9 +14,14 @@ own cells instead, the chart-level raster packing atlas tools use
   drawing, which turn it exactly;
 * largest first, each goes where its top is lowest, then leftmost, among
   the free spots found by correlating its cells with the occupied ones
-  (FFT), the spot taken checked cell by cell;
+  (FFT, or for a small chart a direct correlation), the spot taken checked
+  cell by cell;
 * a placed chart occupies its cells grown by the gap, so that no later
   chart comes within ``gap`` cells of it;
+* a packing that fails early, at one of its first large charts, is tried
+  again from the largest chart's other starts (each quarter turn, in
+  either lower corner: :func:`_starts`), which leave the others different
+  room; the first that fits is taken;
 * the scale comes down from high in small steps until every chart fits,
   then is bisected between the last fill that failed and the first that fit.
 
@@ -41,6 +46,12 @@ STEP_GROWTH = 1.05
 MAX_STEP = 0.2
 MAX_TRIES = 40
 REFINE = 2
+#: The other starts of a packing (:func:`_attempt`) place at most this many
+#: times as many charts as there are (about that many full packings).
+START_BUDGET = 2
+#: Masks of at most this many cells are placed by direct correlation
+#: (:func:`_place_direct`), larger ones through the FFT.
+DIRECT_CELLS = 24
 #: Slack (cells) in the conservative drawing: a floating-point rounding of a
 #: coordinate never drops a cell a chart reaches.
 _EPS = 1e-7
@@ -188,7 +199,7 @@ def _quarter_turned(uv, turns, shape):
     return np.column_stack([x, y])
 
 
-def _place(occupied, size, drawings, fft):
+def _place(occupied, size, drawings, fft, spectra=None):
     """The lowest-topped, then leftmost, free spot of a quarter turn of one of ``drawings``.
 
     The cells a mask would cover at every spot are one FFT correlation
@@ -196,15 +207,26 @@ def _place(occupied, size, drawings, fft):
     of its own: its correlation is the unturned mask's convolution, read
     from the far corner.  A spot the rounded correlation calls free is
     checked exactly before it is taken, so that the guarantee does not rest
-    on floating point.
+    on floating point.  A mask of at most ``DIRECT_CELLS`` cells is
+    correlated directly instead (an OR of the occupied grid shifted by each
+    of its cells: exact, and cheaper than the transforms).
+
+    Parameters
+    ----------
+    spectra : dict, optional
+        The masks' transforms by ``(j, odd)``, filled in as they are made:
+        the packings tried at one scale share them.
 
     Returns
     -------
     (y, x, j, turns) or None
         The corner cell of ``np.rot90(drawings[j], turns)``.
     """
+    if max(int(np.count_nonzero(d)) for d in drawings) <= DIRECT_CELLS:
+        return _place_direct(occupied, size, drawings)
     shape = occupied.shape
     spectrum = fft.rfft2(occupied.astype(np.float32))
+    spectra = {} if spectra is None else spectra
     best = None
     for j, drawing in enumerate(drawings):
         for odd in (0, 1):
@@ -212,7 +234,9 @@ def _place(occupied, size, drawings, fft):
             h, w = mask.shape
             if h > size or w > size or (best is not None and h >= best[0]):
                 continue  # (no spot of it can have a lower top)
-            forward = fft.rfft2(mask.astype(np.float32), s=shape)
+            forward = spectra.get((j, odd))
+            if forward is None:
+                forward = spectra[j, odd] = fft.rfft2(mask.astype(np.float32), s=shape)
             for half in (0, 1):
                 if best is not None and h >= best[0]:
                     break
@@ -237,8 +261,92 @@ def _place(occupied, size, drawings, fft):
     return None if best is None else best[1:]
 
 
-def _try(charts, scale, size, gap, fft):
-    """Placements of every chart at ``scale``, or how densely they went in until one did not fit.
+def _place_direct(occupied, size, drawings):
+    """:func:`_place` for small masks: each turn's blocked spots as an OR of shifted grids."""
+    best = None
+    for j, drawing in enumerate(drawings):
+        for turns in (0, 2, 1, 3):  # (:func:`_place`'s order)
+            mask = np.rot90(drawing, turns)
+            h, w = mask.shape
+            # Only spots whose top is lower than the best one's matter.
+            rows = size - h + 1 if best is None else min(size - h + 1, best[0] - h)
+            if h > size or w > size or rows <= 0:
+                continue
+            blocked = np.zeros((rows, size - w + 1), dtype=bool)
+            for dy, dx in zip(*np.nonzero(mask), strict=True):
+                blocked |= occupied[dy:dy + rows, dx:dx + size - w + 1]
+            free = ~blocked
+            open_rows = np.flatnonzero(free.any(axis=1))
+            if len(open_rows):
+                y = int(open_rows[0])
+                best = (y + h, y, int(np.argmax(free[y])), j, turns)
+    return None if best is None else best[1:]
+
+
+def _occupy(occupied, size, mask, y, x, gap):
+    """Mark ``mask``'s cells at ``(y, x)``, grown by ``gap``, as occupied (inside the grid)."""
+    grown = _grown(mask, gap)
+    y0, x0 = y - gap, x - gap
+    rows = slice(max(y0, 0), min(y0 + grown.shape[0], size))
+    columns = slice(max(x0, 0), min(x0 + grown.shape[1], size))
+    occupied[rows, columns] |= grown[rows.start - y0:rows.stop - y0,
+                                     columns.start - x0:columns.stop - x0]
+
+
+class _Scale:
+    """The charts drawn at one scale, for the packings tried there (:func:`_try`).
+
+    Drawings and their transforms are made once a packing needs them and
+    kept for the next packing at the same scale (another start,
+    :func:`_starts`).
+    """
+
+    def __init__(self, charts, scale, size, gap, fft):
+        self.charts, self.scale, self.size, self.gap, self.fft = charts, scale, size, gap, fft
+        self.drawings = [None] * len(charts)
+        self.spectra = [{} for _ in charts]
+        #: Charts placed by the packings tried so far (their work), and the
+        #: index of the chart the last one stopped at.
+        self.placements = 0
+        self.failed_at = None
+
+    def drawing(self, i):
+        if self.drawings[i] is None:
+            faces, edges, shapes, _ = self.charts[i]
+            self.drawings[i] = [_cells(uv * self.scale, faces, edges) for _, uv in shapes]
+        return self.drawings[i]
+
+
+def _starts(grid):
+    """The spots of the first (largest) chart a packing may start from: ``(y, x, j, turns)``.
+
+    On the empty grid :func:`_place` puts it in the lower left corner in its
+    lowest quarter turn; each other quarter turn (and angle), in the lower
+    left or lower right corner, leaves the other charts a different room,
+    which matters when one chart holds much of the area.  The first is
+    :func:`_place`'s own choice.
+    """
+    size = grid.size
+    drawings = grid.drawing(0)
+    shapes = sorted((np.rot90(d, t).shape[0], j, t) for j, d in enumerate(drawings)
+                    for t in range(4))
+    starts = []
+    for _, j, t in shapes:
+        h, w = np.rot90(drawings[j], t).shape
+        if h <= size and w <= size:
+            starts += [(0, 0, j, t)] + ([(0, size - w, j, t)] if w < size else [])
+    return starts
+
+
+def _try(grid, first=None):
+    """Placements of every chart on ``grid`` (a :class:`_Scale`), or how densely they went in
+    until one did not fit.
+
+    Parameters
+    ----------
+    first : (y, x, j, turns), optional
+        Where the first chart goes (one of :func:`_starts`); by default
+        where :func:`_place` puts it.
 
     Returns
     -------
@@ -249,6 +357,7 @@ def _try(charts, scale, size, gap, fft):
         they occupy, gaps included (0 with none placed): about the largest
         fill a packing can reach.
     """
+    charts, scale, size, gap, fft = grid.charts, grid.scale, grid.size, grid.gap, grid.fft
     # Padded to a size the FFT likes; the spots read never reach the padding,
     # so the circular correlation does not wrap there.
     shape = (fft.next_fast_len(size, real=True),) * 2
@@ -258,26 +367,23 @@ def _try(charts, scale, size, gap, fft):
     # cell: a packing whose free cells are fewer than the area still to
     # place is given up at once.
     remaining = scale * scale * np.cumsum([c[3] for c in charts][::-1])[::-1]
-    for i, (faces, edges, shapes, _) in enumerate(charts):
+    for i in range(len(charts)):
         used = np.count_nonzero(occupied[:size, :size])
         density = float(remaining[0] - remaining[i]) / max(used, 1)
+        grid.failed_at = i
         if remaining[i] > size * size - used:
             return density
-        drawings = [_cells(uv * scale, faces, edges) for _, uv in shapes]
-        spot = _place(occupied, size, drawings, fft)
+        drawings = grid.drawing(i)
+        spot = first if i == 0 and first is not None else _place(
+            occupied, size, drawings, fft, grid.spectra[i])
         if spot is None:
             return density
         y, x, angle, turns = spot
-        mask = np.rot90(drawings[angle], turns)
         # Its cells grown by the gap, inside the grid (the gap may reach
         # past the grid's sides, where no chart goes).
-        grown = _grown(mask, gap)
-        y0, x0 = y - gap, x - gap
-        rows = slice(max(y0, 0), min(y0 + grown.shape[0], size))
-        columns = slice(max(x0, 0), min(x0 + grown.shape[1], size))
-        occupied[rows, columns] |= grown[rows.start - y0:rows.stop - y0,
-                                         columns.start - x0:columns.stop - x0]
+        _occupy(occupied, size, np.rot90(drawings[angle], turns), y, x, gap)
         placed[i] = (x, y, angle, turns, drawings[angle].shape)
+        grid.placements += 1
     return placed
 
 
@@ -374,6 +480,38 @@ def _largest_fit(attempt, bound):
     return best
 
 
+def _attempt(grid, memory):
+    """The placements at ``grid``'s scale, or the density reached (a float): :func:`_try`,
+    then, where it fails at a chart after the first two and in the first quarter, from the
+    other :func:`_starts`.
+
+    A packing that fails early fails for where its large charts went, and
+    the first (largest) chart's start is what changes that most; one that
+    fails late fails for its small charts, whatever the start.  The starts
+    that fail mostly do so within a few charts, at little cost; they are
+    given up once one of them fails past the first quarter, or once they have
+    placed ``START_BUDGET`` times the charts.  ``memory["lead"]``, the
+    last start that fitted, goes first: at a nearby fill it mostly fits
+    again.
+    """
+    placed = _try(grid)
+    n = len(grid.charts)
+    if not isinstance(placed, float) or not 2 <= grid.failed_at <= n // 4:
+        return placed
+    density = placed
+    starts = _starts(grid)
+    lead = memory.get("lead")
+    for k in sorted(range(1, len(starts)), key=lambda k: starts[k] != lead):
+        placed = _try(grid, starts[k])
+        if not isinstance(placed, float):
+            memory["lead"] = starts[k]
+            return placed
+        density = max(density, placed)
+        if grid.failed_at > n // 4 or grid.placements > START_BUDGET * n:
+            break
+    return density
+
+
 def raster_pack(charts, resolution, gap=1):
     """Pack ``charts`` into a ``resolution``-cell square by their shapes.
 
@@ -403,13 +541,21 @@ def raster_pack(charts, resolution, gap=1):
     # No chart fits beyond the fill at which its smallest bounding square
     # spans the grid (less half a cell: its cells must fit, too).
     bound = min(1.0, total / side ** 2 * (1.0 - 0.5 / resolution) ** 2)
-    best = _largest_fit(lambda fit: _try(prepared, np.sqrt(fit / total) * resolution, resolution,
-                                         gap, fft), bound)
+
+    def grid(fit):
+        return _Scale(prepared, np.sqrt(fit / total) * resolution, resolution, gap, fft)
+
+    memory = {}
+    best = _largest_fit(lambda fit: _attempt(grid(fit), memory), bound)
     if best is None:
         return None
     fit, placed = best
-    scale = np.sqrt(fit / total) * resolution
-    out = [None] * len(charts)
+    return _placed_uvs(prepared, order, placed, np.sqrt(fit / total) * resolution, resolution)
+
+
+def _placed_uvs(prepared, order, placed, scale, resolution):
+    """The charts' UVs in ``[0, 1]²`` (in the given order) from :func:`_try`'s placements."""
+    out = [None] * len(prepared)
     for i, (_, _, shapes, _), (x, y, angle, turns, cells) in zip(order, prepared, placed,
                                                                  strict=True):
         uv = shapes[angle][1] * scale

@@ -50,11 +50,8 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
         Image to attach; ``None``: a checker of ``checker`` squares per
         side, ``texture_size`` pixels.
     checker, texture_size : int
-    samples, seed, refine
-        As :func:`hlle_uv.unwrap` takes them.
-    margin : float or "auto"
-        As :func:`hlle_uv.unwrap_atlas` takes it (``"auto"``: 0.02 for one
-        chart, as :func:`hlle_uv.unwrap` has it by default).
+    samples, seed, margin, refine
+        As :func:`hlle_uv.unwrap_atlas` takes them (margin ``"auto"``: 0.02 for one chart).
     seams : {"never", "auto"}
         ``"auto"``: a mesh one chart cannot hold is cut into an atlas
         (:func:`hlle_uv.atlas.unwrap_atlas`).

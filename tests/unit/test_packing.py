@@ -152,3 +152,68 @@ def test_a_chart_too_large_for_its_box_turned_square_goes_in_at_its_smallest_squ
     area = 0.5 * np.sum(_signed(placed[0], big[1]))
     # Laid along a side it could fill at most 1/3 of the square; diagonally 3/8.
     assert area > 0.35
+
+
+def _u_shape(width, height, wall):
+    """A U (open at the top) of unit squares, two CCW triangles each, box at the origin."""
+    cells = [(i, j) for i in range(width) for j in range(height)
+             if j < wall or i < wall or i >= width - wall]
+    index, uv, faces = {}, [], []
+    for i, j in cells:
+        corners = []
+        for p in ((i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)):
+            if p not in index:
+                index[p] = len(uv)
+                uv.append(p)
+            corners.append(index[p])
+        faces += [[corners[0], corners[1], corners[2]], [corners[0], corners[2], corners[3]]]
+    return np.array(uv, dtype=float), np.array(faces)
+
+
+def test_direct_placement_finds_the_fft_spot():
+    rng = np.random.default_rng(10)
+    size = 40
+    for _ in range(20):
+        occupied = np.zeros((size + 8, size + 8), dtype=bool)
+        occupied[:size, :size] = rng.uniform(size=(size, size)) < rng.uniform(0.2, 0.7)
+        drawings = [rng.uniform(size=(int(rng.integers(1, 5)), int(rng.integers(1, 6)))) < 0.7]
+        drawings[0][0, 0] = True
+        from scipy import fft
+
+        spot = packing._place_direct(occupied, size, drawings)
+        saved = packing.DIRECT_CELLS
+        try:
+            packing.DIRECT_CELLS = -1  # every mask through the FFT
+            assert packing._place(occupied, size, drawings, fft) == spot
+        finally:
+            packing.DIRECT_CELLS = saved
+        if spot is not None:
+            y, x, j, turns = spot
+            mask = np.rot90(drawings[j], turns)
+            assert not (occupied[y:y + mask.shape[0], x:x + mask.shape[1]] & mask).any()
+
+
+def test_every_start_of_a_large_concave_chart_keeps_charts_apart_and_unmirrored():
+    """One U holding much of the area, and small charts: a packing from each of the U's
+    starts (:func:`packing._starts`: each quarter turn in either lower corner) keeps the
+    guarantees of the greedy one."""
+    from scipy import fft
+
+    rng = np.random.default_rng(13)
+    charts = [_u_shape(12, 10, 3)] + [_fan(int(rng.integers(3, 9)), float(rng.uniform(0.5, 2.5)),
+                                           rng) for _ in range(30)]
+    prepared, order, total, _ = packing._prepared(charts)
+    assert order[0] == 0  # the U goes first
+    size = 64
+    scale = np.sqrt(0.4 / total) * size
+    grid = packing._Scale(prepared, scale, size, 1, fft)
+    starts = packing._starts(grid)
+    assert len(starts) == 8 and len(set(starts)) == 8
+    for first in starts:
+        placed = packing._try(grid, first)
+        assert not isinstance(placed, float), first
+        uvs = packing._placed_uvs(prepared, order, placed, scale, size)
+        for uv, (_, faces) in zip(uvs, charts, strict=True):
+            assert uv.min() >= 0.0 and uv.max() <= 1.0
+            assert np.all(_signed(uv, faces) > 0)
+        assert _apart(uvs, [f for _, f in charts], size, 1)
