@@ -15,8 +15,9 @@ cannot be flattened as one cut-free chart.  :func:`unwrap_atlas` then
    the target and a slit helps (:func:`_flattened`);
 4. scales each chart so that its UV area is its 3D area (one texel
    density) and packs the charts by their shapes on a texel grid, a few
-   texels apart, turned but never mirrored (:mod:`hlle_uv.packing`; boxes
-   in rows on a texture that is not square).
+   texels apart and inside a border of half that (``--margin auto``),
+   turned but never mirrored (:mod:`hlle_uv.packing`; boxes in rows on a
+   texture that is not square).
 
 The result has one UV per vertex of the cut mesh: seam vertices are split
 (their positions repeated), which a GLB stores as they are.

@@ -405,24 +405,37 @@ def _prepared(charts):
     areas = np.array([float(np.sum(np.abs(normalize.signed_areas(uv, faces))))
                       for uv, faces in charts])
     total = float(areas.sum())
-    prepared, sides = [], []
+    prepared, rims = [], []
     for (uv, faces), area in zip(charts, areas, strict=True):
-        edges, uses = np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1),
-                                axis=0, return_counts=True)
+        # (The rows of np.unique(axis=0), in its order, through one integer key each.)
+        pairs = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
+        n = int(pairs.max(initial=0)) + 1
+        keys, uses = np.unique(pairs[:, 0] * n + pairs[:, 1], return_counts=True)
+        edges = np.column_stack([keys // n, keys % n])
         # (A flip-free chart's hull is its boundary's.)
-        rim = hull(uv[np.unique(edges[uses == 1])] if np.any(uses == 1) else uv)
-        angles = [box_angle(rim)]
-        square = square_angle(rim)
-        sides.append(float(turned(uv, square).max()))
-        if sides[-1] ** 2 > total:
+        rims.append(hull(uv[np.unique(edges[uses == 1])] if np.any(uses == 1) else uv))
+        angle = box_angle(rims[-1])
+        prepared.append((faces, edges, [(angle, turned(uv, angle))], area))
+    # A chart's smallest bounding square is at most its box's longer side
+    # (1% spares the sampled angle's error): only the charts whose box could
+    # hold the largest square, or could not fill the grid, need the search.
+    side = 0.0
+    uppers = [1.01 * float(p[2][0][1].max()) for p in prepared]
+    for k in np.argsort(uppers, kind="stable")[::-1]:
+        if uppers[k] < side and uppers[k] ** 2 <= total:
+            break
+        (uv, faces), (_, _, shapes, _) = charts[k], prepared[k]
+        square = square_angle(rims[k])
+        sides = float(turned(uv, square).max())
+        side = max(side, sides)
+        if sides ** 2 > total:
             # Its smallest bounding square alone cannot fill the grid: that
             # square may be what limits the scale (one chart that holds
             # most of the area), so it is tried too.
-            angles.append(square)
-        prepared.append((faces, edges, [(a, turned(uv, a)) for a in angles], area))
+            shapes.append((square, turned(uv, square)))
     # Largest box first: the hard charts go in while there is room.
     order = np.argsort([-float(np.prod(p[2][0][1].max(axis=0))) for p in prepared], kind="stable")
-    return [prepared[i] for i in order], order, total, max(sides, default=0.0)
+    return [prepared[i] for i in order], order, total, side
 
 
 def _largest_fit(attempt, bound):
