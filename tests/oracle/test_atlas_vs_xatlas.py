@@ -23,3 +23,23 @@ def test_fewer_than_a_third_of_xatlas_seams_on_the_genus_3_sample():
     assert result.metrics["seams"] * 3 <= theirs
     assert result.metrics["stretch_l2"] <= 1.25
     assert result.metrics["flipped"] == 0 and result.metrics["overlap"] == 0
+
+
+def test_the_truck_fills_more_of_the_square_than_xatlas_with_no_texel_twice(shared_meshes):
+    """Issue #26, item 3: the 50-part truck in one atlas at the default margin, no texel
+    covered twice at 1024², and more of the square covered than xatlas's charts cover."""
+    from hlle_uv.metrics import distortion
+
+    path = shared_meshes / "messy" / "truck_50_components.obj"
+    if not path.exists():
+        pytest.skip(f"{path} not found")
+    mesh = load_mesh(path, clean=False)
+    result = atlas.unwrap_atlas(mesh.vertices, mesh.faces, texels=1024)
+    cleaned = load_mesh(path)
+    _, indices, uvs = xatlas.parametrize(np.asarray(cleaned.vertices, np.float32),
+                                         np.asarray(cleaned.faces, np.uint32))
+    theirs = distortion.distortion_metrics(cleaned.vertices, np.asarray(cleaned.faces),
+                                           uvs[indices].astype(np.float64))
+    assert result.metrics["charts"] > 50
+    assert result.metrics["overlap"] == 0 and result.metrics["flipped"] == 0
+    assert result.metrics["uv_fill"] >= theirs["uv_fill"] + 0.01
