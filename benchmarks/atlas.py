@@ -151,10 +151,10 @@ def main(argv=None):
             f"{x['seams']} | {x['charts']} | {x['stretch_l2']:.4f} | {x['overlap']:.2g} | "
             f"{x['uv_fill']:.3f} | {h['seams'] / max(x['seams'], 1):.3f} | "
             f"{h['seconds'] / x['process_seconds']:.1f} | {h['seconds'] / x['seconds']:.1f} |")
-    lines += ["", "hlle-uv s and xatlas s (process): one whole process each (Python's start, "
-              "load, solve, write a GLB), alternating; xatlas s (solve): its "
-              "`xatlas.parametrize` call alone. The first time ratio compares like with like "
-              "(item 7 of issue #26); the second is hlle-uv's process over xatlas's solve."]
+    lines += ["", ("hlle-uv s and xatlas s (process): one whole process each (Python's start, "
+                   "load, solve, write a GLB), alternating; xatlas s (solve): its "
+                   "`xatlas.parametrize` call alone. The first time ratio compares like with like "
+                   "(item 7 of issue #26); the second is hlle-uv's process over xatlas's solve.")]
     (results / "atlas.md").write_text("\n".join(lines) + "\n")
 
 

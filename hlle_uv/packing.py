@@ -495,7 +495,7 @@ def _largest_fit(attempt, bound):
 
 def _attempt(grid, memory):
     """The placements at ``grid``'s scale, or the density reached (a float): :func:`_try`,
-    then, where it fails at a chart after the first two and in the first quarter, from the
+    then, where it fails at a chart after the first and in the first quarter, from the
     other :func:`_starts`.
 
     A packing that fails early fails for where its large charts went, and
@@ -509,7 +509,7 @@ def _attempt(grid, memory):
     """
     placed = _try(grid)
     n = len(grid.charts)
-    if not isinstance(placed, float) or not 2 <= grid.failed_at <= n // 4:
+    if not isinstance(placed, float) or not 1 <= grid.failed_at <= n // 4:
         return placed
     density = placed
     starts = _starts(grid)

@@ -43,7 +43,7 @@ from hlle_uv.execution import Executor, Stages, default_executor, numerical, tim
 from hlle_uv.geometry import checks, topology
 from hlle_uv.hlle import flatten, normalize, sampling
 from hlle_uv.metrics import distortion as metrics
-from hlle_uv.options import RefineMode
+from hlle_uv.options import AUTO_MARGIN, RefineMode, parse_margin
 from hlle_uv.refine import budget as refine_budget
 from hlle_uv.refine import rounding
 from hlle_uv.refine import stage as refinement
@@ -493,13 +493,15 @@ def _run_facts(job, outcome, scale, start, *, samples, margin, aspect, moved):
 
 
 def _check_options(margin, aspect, refine):
-    """The refine mode as a :class:`RefineMode`; option values out of range
-    are a UsageError."""
-    if not (0.0 <= float(margin) < 0.5):
-        raise UsageError(f"margin must be in [0, 0.5), not {margin}")
+    """The refine mode as a :class:`RefineMode` and the margin as a float
+    (``"auto"``: one chart's border); option values out of range are a
+    UsageError."""
+    margin = parse_margin(margin)
+    if margin == AUTO_MARGIN:
+        margin = tolerances.DEFAULT_MARGIN
     if not (np.isfinite(float(aspect)) and float(aspect) > 0):
         raise UsageError(f"aspect must be a positive number, not {aspect}")
-    return RefineMode.parse(refine)
+    return RefineMode.parse(refine), float(margin)
 
 
 def unwrap(vertices, faces, *, samples="auto", refine="isometric",
@@ -521,8 +523,8 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
         its geometric stretch; ``"untangle"`` stops once it is flip-free;
         ``"none"`` keeps the raw HLLE map (the paper's result, folds and
         all).  See :mod:`hlle_uv.refine.stage`.
-    margin : float
-        Free border of the unit square on each side, in ``[0, 0.5)``.
+    margin : float or "auto"
+        Free border of the unit square per side, in ``[0, 0.5)``, or "auto" (0.02).
     seed : int
         Seeds the eigensolver's start vector: the same seed and BLAS thread
         count give the same result (the command line uses one BLAS thread).
@@ -563,7 +565,7 @@ def unwrap(vertices, faces, *, samples="auto", refine="isometric",
     SolverError
         A numerical stage failed.
     """
-    refine = _check_options(margin, aspect, refine)
+    refine, margin = _check_options(margin, aspect, refine)
     start = time.perf_counter()
     stages = Stages(progress)
     executor = default_executor() if executor is None else executor

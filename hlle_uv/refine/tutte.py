@@ -85,7 +85,8 @@ def tutte_embedding(vertices, faces, loops):
     # The free block of the uniform Laplacian is symmetric positive
     # definite (every part reaches the pinned circle): a Cholesky
     # factorization of its upper triangle, not an LU that ignores symmetry.
-    x[free] = SymmetricFactor(sp.triu(block[:, free], format="csc")).solve(rhs)
+    if len(free):  # a small chart can have every vertex on its outer loop
+        x[free] = SymmetricFactor(sp.triu(block[:, free], format="csc")).solve(rhs)
     x = x[:n]
     # The loop runs along the faces' orientation, so the circle is
     # counter-clockwise in their sense; a reflection fixes it if not.

@@ -334,3 +334,20 @@ def test_isometric_linear_fit_undoes_a_linear_map_and_is_the_least_squares_fit()
     m = np.linalg.lstsq(design, np.ones(len(design)), rcond=None)[0]
     a = normalize.isometric_linear_fit(noisy, vertices, edges)
     np.testing.assert_allclose(a @ a.T, [[m[0], m[1]], [m[1], m[2]]], rtol=1e-9)
+
+
+def test_unwrap_takes_the_auto_margin_and_refuses_a_bad_one():
+    """``margin="auto"`` is the one-chart default to the bit; a margin that is
+    neither "auto" nor in [0, 0.5) is a UsageError, as on the command line."""
+    import pytest
+
+    import hlle_uv
+    from hlle_uv import synthetic
+    from hlle_uv.errors import UsageError
+
+    vertices, faces, _ = synthetic.wave_sheet_with_holes(n=300, holes=1)
+    assert np.array_equal(hlle_uv.unwrap(vertices, faces, margin="auto").uv,
+                          hlle_uv.unwrap(vertices, faces).uv)
+    for margin in (0.5, -0.1, float("nan"), "wide", None):
+        with pytest.raises(UsageError, match="margin must be"):
+            hlle_uv.unwrap(vertices, faces, margin=margin)

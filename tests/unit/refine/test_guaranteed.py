@@ -326,3 +326,12 @@ def test_line_search_extends_a_whole_step_only_while_it_pays():
     assert (longer == t
             or not descent._total(descent.x + longer * step, terms) < descent._total(moved, terms))
     _assert_injective(moved, faces, loops)
+
+
+def test_tutte_embedding_of_a_chart_without_interior_vertices():
+    """Every vertex on the outer loop (a small chart of an atlas): nothing to
+    solve, and the circle alone is the injective map."""
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0.3]], dtype=float)
+    faces = np.array([[0, 1, 2], [1, 3, 2]])
+    loops = topology.boundary_loops(faces)
+    _assert_injective(tutte.tutte_embedding(vertices, faces, loops), faces, loops)
