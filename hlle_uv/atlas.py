@@ -170,7 +170,10 @@ def _flattened(vertices, chart, name, stretch_target, options, required=False):
     each round doubles the slits of the last, each from its own
     compressed region (:func:`_slits`): a stretch that one slit per
     flattening would need dozens of rounds to bring down then takes a
-    handful.
+    handful.  A required round that does not lower the stretch is not
+    kept, but the next one still tries twice as many regions: a few slits
+    can leave a chart's stretch where it was (the bunny's first four
+    rounds) while more relieve it.
 
     Returns
     -------
@@ -194,6 +197,11 @@ def _flattened(vertices, chart, name, stretch_target, options, required=False):
         log.debug("%s: %d slit%s, %d edges: stretch_l2 %.4g -> %.4g", name, count,
                   "" if count == 1 else "s", len(slit), stretch, trial[2])
         if not trial[2] < stretch:
+            if required:
+                # A required target is not given up on because a few slits
+                # did not pay: the next round tries twice as many regions.
+                count *= 2
+                continue
             break
         chart = Chart(faces=chart.faces, vertices=chart.vertices[source], chart_faces=chart_faces,
                       reason=chart.reason or "stretch", seam_edges=chart.seam_edges + len(slit))
