@@ -266,3 +266,40 @@ def test_auto_border_keeps_charts_the_gap_apart_on_a_tiled_texture():
                 cover = coverage_counts((chart + [du, dv])[faces] / 2.0, 2 * fine) > 0
                 assert not np.any(cover & taken), (k, du, dv)
                 taken |= maximum_filter(cover, size=2 * grow + 1)
+
+
+def test_a_required_target_keeps_doubling_slits_past_a_round_that_did_not_pay(monkeypatch):
+    """Under --max-stretch a round of slits that leaves the stretch higher is
+    dropped, yet the next round still tries twice as many regions; toward a
+    soft target such a round ends the slitting."""
+    from hlle_uv import synthetic
+
+    vertices, faces, _ = synthetic.wave_sheet_with_holes(n=300, holes=0)
+    chart = atlas.Chart(faces=np.arange(len(faces)), vertices=np.arange(len(vertices)),
+                        chart_faces=faces, reason="", seam_edges=0)
+    # Stretch by the number of slits cut so far: one slit makes it worse,
+    # two (the next round) better.
+    stretch_after = {0: 1.5, 1: 1.6, 2: 1.3}
+    asked = []
+
+    def chart_map(v, f, name, options):
+        cut = (len(v) - len(vertices))
+        return f, v[:, :2].copy(), stretch_after.get(cut, 1.3)
+
+    def slits(v, f, uv, count, target):
+        asked.append(count)
+        return list(range(count))
+
+    def cut_open(f, n, slit):
+        # Each slit adds one vertex (a copy of vertex 0), enough for chart_map to count.
+        return f, np.concatenate([np.arange(n), np.zeros(len(slit), dtype=np.int64)])
+
+    monkeypatch.setattr(atlas, "_chart_map", chart_map)
+    monkeypatch.setattr(atlas, "_slits", slits)
+    monkeypatch.setattr(atlas.cuts, "cut_open", cut_open)
+    kept, _, _ = atlas._flattened(vertices, chart, "sheet", 1.2, {}, required=True)
+    assert asked[:2] == [1, 2]
+    assert kept.seam_edges == 2
+    asked.clear()
+    kept, _, _ = atlas._flattened(vertices, chart, "sheet", 1.2, {}, required=False)
+    assert asked == [1] and kept.seam_edges == 0
