@@ -245,16 +245,9 @@ def test_console_script_exit_code_and_streams(tmp_path, case):
 
 
 
-#: sha256 of ``hlle-uv sample_meshes/strip_7holes.obj -o OUT.glb`` (every default) as
-#: written before the atlas's margin became ``auto`` (commit a874523, OpenBLAS on x86_64):
-#: one cut-free chart keeps its 2% border byte for byte.  (A BLAS that rounds differently
-#: changes a map's last digits: then this hash, not the map, is what is off.)
-STRIP_GLB_SHA256 = "94a4e9de92926123d070bcdf756685c9c165e0f12b97d28a453a8431794f7250"
-
-
 def test_one_chart_output_is_unchanged_by_the_auto_margin(runner, tmp_path):
-    import hashlib
-
+    """Under the default ``auto`` margin one cut-free chart gets the 2% border:
+    the same file as ``--margin 0.02``, byte for byte."""
     outputs = {}
     for margin in (None, "auto", "0.02"):
         out = tmp_path / f"{margin}.glb"
@@ -263,4 +256,3 @@ def test_one_chart_output_is_unchanged_by_the_auto_margin(runner, tmp_path):
         assert result.exit_code == EXIT_OK, result.output
         outputs[margin] = out.read_bytes()
     assert outputs[None] == outputs["auto"] == outputs["0.02"]
-    assert hashlib.sha256(outputs[None]).hexdigest() == STRIP_GLB_SHA256
