@@ -331,14 +331,10 @@ def atlas_margin(margin, charts, aspect=1.0, texels=1024):
     ``BORDER_TEXELS`` texels of the texture's shorter side (``texels`` wide,
     ``texels / aspect`` tall); a number is the border as given.
     """
-    from hlle_uv import tolerances
-    from hlle_uv.options import AUTO_MARGIN, parse_margin
+    from hlle_uv.options import AUTO_MARGIN, one_chart_margin, parse_margin
 
-    margin = parse_margin(margin)
-    if margin != AUTO_MARGIN:
-        return margin
-    if charts == 1:
-        return tolerances.DEFAULT_MARGIN
+    if charts == 1 or parse_margin(margin) != AUTO_MARGIN:
+        return one_chart_margin(margin)
     return BORDER_TEXELS / (float(texels) * min(1.0, 1.0 / float(aspect)))
 
 

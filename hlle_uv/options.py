@@ -83,3 +83,12 @@ def parse_margin(value):
     if number is None or not (0.0 <= number < 0.5):  # (nan fails both)
         raise UsageError(f"margin must be 'auto' or a number in [0, 0.5), not {shown(value)}")
     return number
+
+
+def one_chart_margin(margin):
+    """The border per side of one chart, a float: :func:`parse_margin`'s value,
+    with ``"auto"`` the one-chart default ``tolerances.DEFAULT_MARGIN``."""
+    from hlle_uv import tolerances
+
+    margin = parse_margin(margin)
+    return tolerances.DEFAULT_MARGIN if margin == AUTO_MARGIN else margin

@@ -43,7 +43,7 @@ from hlle_uv.execution import Executor, Stages, default_executor, numerical, tim
 from hlle_uv.geometry import checks, topology
 from hlle_uv.hlle import flatten, normalize, sampling
 from hlle_uv.metrics import distortion as metrics
-from hlle_uv.options import AUTO_MARGIN, RefineMode, parse_margin
+from hlle_uv.options import RefineMode, one_chart_margin
 from hlle_uv.refine import budget as refine_budget
 from hlle_uv.refine import rounding
 from hlle_uv.refine import stage as refinement
@@ -496,9 +496,7 @@ def _check_options(margin, aspect, refine):
     """The refine mode as a :class:`RefineMode` and the margin as a float
     (``"auto"``: one chart's border); option values out of range are a
     UsageError."""
-    margin = parse_margin(margin)
-    if margin == AUTO_MARGIN:
-        margin = tolerances.DEFAULT_MARGIN
+    margin = one_chart_margin(margin)
     if not (np.isfinite(float(aspect)) and float(aspect) > 0):
         raise UsageError(f"aspect must be a positive number, not {aspect}")
     return RefineMode.parse(refine), float(margin)

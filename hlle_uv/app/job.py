@@ -121,20 +121,17 @@ def map_file(input_path, output, *, texture_path, checker, texture_size, samples
 def _flatten(mesh, input_path, out, image, *, progress, seams, seam_stretch, **options):
     """The map of ``mesh``: one chart, or (``seams="auto"``) an atlas where one cannot hold it
     or, given ``seam_stretch``, where one chart's stretch exceeds it."""
-    from hlle_uv import formats, pipeline, tolerances
-    from hlle_uv.options import AUTO_MARGIN
+    from hlle_uv import formats, pipeline
 
     # Texels square on the surface; the metrics are measured on the
     # numbers the output file stores.
     arguments = {**options, "name": Path(input_path).name, "repairs": mesh.repairs,
                  "progress": progress, "aspect": image.aspect,
                  "store": lambda vertices, uv: formats.store_output(out, vertices, uv)}
-    # (Checked by the command line.)  "auto" is the one-chart default for
-    # one chart; an atlas sizes its own border.
-    one_chart = {**arguments, "margin": tolerances.DEFAULT_MARGIN
-                 if arguments["margin"] == AUTO_MARGIN else arguments["margin"]}
+    # The margin ("auto" or a fraction) means one chart's border to
+    # pipeline.unwrap, and an atlas sizes its own border from it.
     try:
-        result = pipeline.unwrap(mesh.vertices, mesh.faces, **one_chart)
+        result = pipeline.unwrap(mesh.vertices, mesh.faces, **arguments)
     except TopologyError:
         # The check stage decides: what one chart cannot hold is cut into
         # an atlas, unless --seams never keeps the refusal.
