@@ -58,26 +58,13 @@ _EPS = 1e-7
 
 
 def hull(points):
-    """Convex hull of ``points`` (k, 2), counter-clockwise, without collinear points.
-
-    Andrew's monotone chain: sorted once, each point pushed and popped at
-    most once per half.
-    """
-    points = np.unique(np.asarray(points, dtype=np.float64), axis=0)  # sorted by x, then y
-    if len(points) < 3:
-        return points
-    halves = []
-    for sweep in (points, points[::-1]):
-        chain = []
-        for p in sweep:
-            while len(chain) >= 2:
-                (ax, ay), (bx, by) = chain[-2], chain[-1]
-                if (bx - ax) * (p[1] - ay) - (by - ay) * (p[0] - ax) > 0:
-                    break
-                chain.pop()
-            chain.append((p[0], p[1]))
-        halves.append(chain[:-1])
-    return np.array(halves[0] + halves[1])
+    """Convex hull of ``points`` (k, 2), counter-clockwise, without collinear points
+    (:func:`hlle_uv.hlle.normalize.convex_hull`); the distinct points themselves
+    when they are fewer than three or all on one line."""
+    corners = normalize.convex_hull(points)
+    if len(corners) >= 3:
+        return corners
+    return np.unique(np.asarray(points, dtype=np.float64), axis=0)
 
 
 def _extents(points, angles):
